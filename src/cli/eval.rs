@@ -1,0 +1,79 @@
+//! `gestured eval`: the few-shot protocol on a recorded data set.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use gestured::eval::{evaluate, Protocol};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Data-set folder (CLASS__ID.csv files), e.g. ../shared/data/NATOPS.
+    #[arg(long)]
+    data: PathBuf,
+    /// Training takes per class, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+    examples: Vec<usize>,
+    /// Test takes per class, at most.
+    #[arg(long, default_value_t = 20)]
+    test_per_class: usize,
+    /// Repeats with different random splits.
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
+    /// Seed of the splits.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Configuration preset: default, paper (= paper-b), paper-a.
+    #[arg(long, default_value = "default")]
+    preset: String,
+    /// A configuration file (JSON, as printed by `gestured config`); overrides --preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Skip the DTW baseline.
+    #[arg(long)]
+    no_dtw: bool,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let config = super::preset::load(&a.preset, a.config.as_ref())?;
+    let data =
+        gestured::dataset::load(&a.data).with_context(|| format!("cannot load data set {}", a.data.display()))?;
+    let protocol = Protocol {
+        ks: a.examples,
+        test_per_class: a.test_per_class,
+        repeats: a.repeats,
+        seed: a.seed,
+        dtw: !a.no_dtw,
+        ..Protocol::default()
+    };
+    let report = evaluate(&data, &config, &protocol)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&report)?);
+        return Ok(());
+    }
+    println!(
+        "{}: {} classes, {} takes",
+        report.dataset,
+        report.classes,
+        data.takes.len()
+    );
+    println!(
+        "{:>3}  {:>8}  {:>8}  {:>7}  {:>7}  {:>8}",
+        "k", "accuracy", "error", "mean V", "V<0", "DTW acc"
+    );
+    for r in &report.results {
+        let dtw = r.dtw_accuracy.map_or("-".to_string(), |d| format!("{d:.3}"));
+        println!(
+            "{:>3}  {:>8.3}  {:>8.3}  {:>7.2}  {:>7.3}  {:>8}",
+            r.k, r.accuracy, r.error_rate, r.mean_v, r.frac_v_negative, dtw
+        );
+    }
+    let t = &report.timing;
+    println!(
+        "time: {:.1} s total; codebooks {:.2} s, training {:.2} s, scoring {:.2} s (summed over splits)",
+        t.total_s, t.codebook_s, t.train_s, t.score_s
+    );
+    Ok(())
+}

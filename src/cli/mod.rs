@@ -1,0 +1,30 @@
+//! Command-line interface: flags and subcommands.
+
+mod eval;
+mod preset;
+
+use clap::{Parser, Subcommand};
+
+/// gestured: online, interactive learning of gestures with discrete HMMs.
+#[derive(Debug, Parser)]
+#[command(name = "gestured", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the few-shot evaluation protocol on a recorded data set, beside 1-NN DTW.
+    Eval(eval::Args),
+    /// Print a preset configuration as JSON (a starting point for --config files).
+    Config(preset::Args),
+}
+
+/// Runs the chosen subcommand.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Eval(a) => eval::run(a),
+        Command::Config(a) => preset::run(a),
+    }
+}

@@ -1,0 +1,42 @@
+//! `gestured config`: print a preset, and load configurations for other commands.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use gestured::core::config::{Config, Preset};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Preset to print: default, paper (= paper-b), paper-a, paper-b.
+    #[arg(long, default_value = "default")]
+    preset: String,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let config = load(&a.preset, None)?;
+    println!("{}", serde_json::to_string_pretty(&config)?);
+    Ok(())
+}
+
+/// The configuration from a JSON file if given, else from a preset.
+pub fn load(preset: &str, file: Option<&PathBuf>) -> anyhow::Result<Config> {
+    if let Some(path) = file {
+        return from_file(path);
+    }
+    match Preset::from_name(preset) {
+        Some(p) => Ok(p.config()),
+        None => bail!(
+            "unknown preset {preset:?}; choose one of: {}",
+            Preset::ALL.map(Preset::name).join(", ")
+        ),
+    }
+}
+
+fn from_file(path: &Path) -> anyhow::Result<Config> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let config: Config =
+        serde_json::from_str(&text).with_context(|| format!("{} is not a valid configuration", path.display()))?;
+    config.preprocess.check()?;
+    config.model.check()?;
+    Ok(config)
+}

@@ -1,0 +1,524 @@
+//! The bank of gesture models (paper section 3): per gesture a name, its HMM, its examples
+//! and an optional action; scoring, the confidence V, and the decision to act or to ask.
+
+use serde::{Deserialize, Serialize};
+
+use super::hmm::{DiscreteHmm, HmmError, Observations, TrainReport};
+use super::model::{Kernels, ModelConfig};
+use super::recording::Recording;
+
+/// Format tag of a bank file.
+pub const BANK_FORMAT: &str = "gestured-bank";
+/// Current version of the bank file format.
+pub const BANK_VERSION: u32 = 1;
+
+/// Longest gesture name, in bytes.
+pub const MAX_NAME_LEN: usize = 64;
+
+/// Errors from changing or loading a bank.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BankError {
+    /// A model that cannot be trained or is invalid.
+    #[error(transparent)]
+    Hmm(#[from] HmmError),
+    /// No gesture of that name.
+    #[error("no gesture named {0:?}")]
+    NotFound(String),
+    /// A name that is empty, too long or has characters other than letters, digits, '_',
+    /// '-' and '.'.
+    #[error("invalid gesture name {0:?}: use 1-64 letters, digits, '_', '-' or '.'")]
+    BadName(String),
+    /// A rename onto a name that exists.
+    #[error("a gesture named {0:?} exists already")]
+    Exists(String),
+    /// An example that is empty or does not fit the bank's alphabet.
+    #[error("bad example: {0}")]
+    BadExample(String),
+    /// A bank file of another format or version, or inconsistent.
+    #[error("bad bank file: {0}")]
+    File(String),
+}
+
+/// Where an example came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Origin {
+    /// A user confirmed the system's guess.
+    Confirmed,
+    /// A user corrected the guess to this gesture.
+    Corrected,
+    /// A user named it as a new gesture.
+    Named,
+    /// Added automatically after a certain recognition.
+    Auto,
+    /// Loaded from a data set or by a tool.
+    Imported,
+}
+
+/// What to do when a gesture is recognised: a command line for a target (a robot
+/// controller, say). The bank only stores it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Action {
+    /// The command line to send.
+    pub command: String,
+    /// Where to send it; `None` means the configured default endpoint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target: Option<String>,
+}
+
+/// One example of a gesture.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Example {
+    /// Its symbols under the bank's encoder.
+    pub symbols: Observations,
+    /// The raw readings, kept so that a new codebook can re-encode the example.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording: Option<Recording>,
+    /// Where it came from.
+    pub origin: Origin,
+    /// When it was added, in milliseconds since the Unix epoch (given by the caller).
+    pub added_ms: u64,
+}
+
+/// A gesture: its name, model, examples and action.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Gesture {
+    /// Unique name.
+    pub name: String,
+    /// The model scored for recognition.
+    pub hmm: DiscreteHmm,
+    /// Every example it was trained on, oldest first.
+    pub examples: Vec<Example>,
+    /// Performed when the gesture is recognised with certainty.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action: Option<Action>,
+    /// Lowest log-likelihood per symbol of its own examples: the yardstick for "unknown".
+    pub self_score: f64,
+}
+
+impl Gesture {
+    fn refresh_self_score(&mut self) {
+        self.self_score = self
+            .examples
+            .iter()
+            .map(|e| per_symbol(self.hmm.log_likelihood(&e.symbols), e.symbols.len()))
+            .fold(f64::INFINITY, f64::min);
+    }
+
+    fn observations(&self) -> Vec<&Observations> {
+        self.examples.iter().map(|e| &e.symbols).collect()
+    }
+}
+
+fn per_symbol(ll: f64, len: usize) -> f64 {
+    ll / len.max(1) as f64
+}
+
+/// When the bank acts and when it asks.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DecisionConfig {
+    /// Certain only when V ≤ this (V = -1: the best model is ten times likelier than all
+    /// others together). Above it, the bank asks: ambiguous.
+    pub certain_v: f64,
+    /// Unknown when the best log-likelihood per symbol falls this many nats below the
+    /// worst of that gesture's own examples.
+    pub unknown_margin: f64,
+}
+
+impl Default for DecisionConfig {
+    fn default() -> Self {
+        Self {
+            certain_v: -1.0,
+            unknown_margin: 2.0,
+        }
+    }
+}
+
+/// The bank's verdict on one gesture.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Decision {
+    /// Act on it.
+    Certain,
+    /// Ask: the best gestures are too close.
+    Ambiguous,
+    /// Ask: no known gesture explains it well.
+    Unknown,
+}
+
+/// One gesture's score.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Candidate {
+    /// Index in the bank.
+    pub index: usize,
+    /// ln P(O | λ).
+    pub log_likelihood: f64,
+}
+
+/// A scored and decided observation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Classification {
+    /// All gestures, best first.
+    pub candidates: Vec<Candidate>,
+    /// V of the best gesture: log10 of the others' total likelihood over the best's;
+    /// -∞ when there is only one gesture.
+    pub v: f64,
+    /// What to do.
+    pub decision: Decision,
+}
+
+impl Classification {
+    /// Index of the best gesture, if the bank has any.
+    pub fn best(&self) -> Option<usize> {
+        self.candidates.first().map(|c| c.index)
+    }
+}
+
+/// The paper's confidence V = log10(Σ_{i≠c} P_i / P_c) from natural-log likelihoods,
+/// computed in the log domain. V < 0 means gesture `c` beats all others together.
+pub fn confidence(log_likelihoods: &[f64], c: usize) -> f64 {
+    let pc = log_likelihoods[c];
+    let others = log_likelihoods
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| i != c)
+        .map(|(_, &l)| l);
+    let m = others.clone().fold(f64::NEG_INFINITY, f64::max);
+    if m == f64::NEG_INFINITY {
+        return f64::NEG_INFINITY;
+    }
+    if pc == f64::NEG_INFINITY {
+        return f64::INFINITY;
+    }
+    let sum: f64 = others.map(|l| (l - m).exp()).sum();
+    (m + sum.ln() - pc) / std::f64::consts::LN_10
+}
+
+/// What `learn` did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Learned {
+    /// Index of the gesture.
+    pub index: usize,
+    /// Whether the gesture was created.
+    pub created: bool,
+    /// Examples it now has.
+    pub examples: usize,
+    /// Baum-Welch's report.
+    pub report: TrainReport,
+}
+
+/// The bank of gesture models over one alphabet.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "BankFile", into = "BankFile")]
+pub struct Bank {
+    model: ModelConfig,
+    decision: DecisionConfig,
+    /// Alphabet size of each stream.
+    alphabet: Vec<usize>,
+    gestures: Vec<Gesture>,
+    /// Emission smoothing kernels (derived from the encoder; not stored).
+    kernels: Kernels,
+}
+
+#[derive(Serialize, Deserialize)]
+struct BankFile {
+    format: String,
+    version: u32,
+    model: ModelConfig,
+    decision: DecisionConfig,
+    alphabet: Vec<usize>,
+    gestures: Vec<Gesture>,
+}
+
+impl From<Bank> for BankFile {
+    fn from(b: Bank) -> Self {
+        BankFile {
+            format: BANK_FORMAT.into(),
+            version: BANK_VERSION,
+            model: b.model,
+            decision: b.decision,
+            alphabet: b.alphabet,
+            gestures: b.gestures,
+        }
+    }
+}
+
+impl TryFrom<BankFile> for Bank {
+    type Error = BankError;
+    fn try_from(f: BankFile) -> Result<Self, BankError> {
+        if f.format != BANK_FORMAT {
+            return Err(BankError::File(format!(
+                "format is {:?}, not {BANK_FORMAT:?}",
+                f.format
+            )));
+        }
+        if f.version != BANK_VERSION {
+            return Err(BankError::File(format!(
+                "version {} is not supported (this build reads {BANK_VERSION})",
+                f.version
+            )));
+        }
+        f.model.check()?;
+        let mut seen = std::collections::HashSet::new();
+        for g in &f.gestures {
+            check_name(&g.name)?;
+            if !seen.insert(g.name.as_str()) {
+                return Err(BankError::File(format!("gesture {:?} appears twice", g.name)));
+            }
+            // Models were checked as they were deserialised; the alphabet must agree too.
+            if g.hmm.symbols() != f.alphabet.as_slice() {
+                return Err(BankError::File(format!("gesture {:?} has another alphabet", g.name)));
+            }
+            if g.examples.is_empty() {
+                return Err(BankError::File(format!("gesture {:?} has no examples", g.name)));
+            }
+            for e in &g.examples {
+                g.hmm
+                    .check_observation(&e.symbols)
+                    .map_err(|err| BankError::File(format!("gesture {:?}: {err}", g.name)))?;
+            }
+        }
+        Ok(Bank {
+            model: f.model,
+            decision: f.decision,
+            alphabet: f.alphabet,
+            gestures: f.gestures,
+            kernels: None,
+        })
+    }
+}
+
+/// Checks a gesture name: 1-64 bytes of ASCII letters, digits, '_', '-' and '.'.
+pub fn check_name(name: &str) -> Result<(), BankError> {
+    let ok = !name.is_empty()
+        && name.len() <= MAX_NAME_LEN
+        && name.bytes().all(|b| b.is_ascii_alphanumeric() || b"_-.".contains(&b));
+    if ok {
+        Ok(())
+    } else {
+        Err(BankError::BadName(name.into()))
+    }
+}
+
+impl Bank {
+    /// An empty bank for an alphabet. `distances` are each stream's (K, K) squared codeword
+    /// distances, for emission smoothing.
+    pub fn new(
+        model: ModelConfig,
+        decision: DecisionConfig,
+        alphabet: &[usize],
+        distances: &[&[f64]],
+    ) -> Result<Self, BankError> {
+        model.check()?;
+        let kernels = model.kernels(distances, alphabet);
+        Ok(Self {
+            model,
+            decision,
+            alphabet: alphabet.to_vec(),
+            gestures: Vec::new(),
+            kernels,
+        })
+    }
+
+    /// Rebuilds the smoothing kernels after loading (they are derived from the encoder).
+    pub fn attach_distances(&mut self, distances: &[&[f64]]) {
+        self.kernels = self.model.kernels(distances, &self.alphabet);
+    }
+
+    /// Alphabet size of each stream.
+    pub fn alphabet(&self) -> &[usize] {
+        &self.alphabet
+    }
+
+    /// The model configuration.
+    pub fn model_config(&self) -> &ModelConfig {
+        &self.model
+    }
+
+    /// The decision thresholds.
+    pub fn decision_config(&self) -> &DecisionConfig {
+        &self.decision
+    }
+
+    /// All gestures, in creation order.
+    pub fn gestures(&self) -> &[Gesture] {
+        &self.gestures
+    }
+
+    /// Number of gestures.
+    pub fn len(&self) -> usize {
+        self.gestures.len()
+    }
+
+    /// True when the bank has no gestures.
+    pub fn is_empty(&self) -> bool {
+        self.gestures.is_empty()
+    }
+
+    /// Index of the gesture named `name`.
+    pub fn find(&self, name: &str) -> Option<usize> {
+        self.gestures.iter().position(|g| g.name == name)
+    }
+
+    /// The gesture named `name`.
+    pub fn get(&self, name: &str) -> Option<&Gesture> {
+        self.find(name).map(|i| &self.gestures[i])
+    }
+
+    /// Checks that `o` is a non-empty sequence over the bank's alphabet.
+    pub fn check_observation(&self, o: &Observations) -> Result<(), BankError> {
+        if o.is_empty() {
+            return Err(BankError::BadExample("no symbols".into()));
+        }
+        if o.streams() != self.alphabet.len() {
+            return Err(BankError::BadExample(format!(
+                "{} streams, bank has {}",
+                o.streams(),
+                self.alphabet.len()
+            )));
+        }
+        for t in 0..o.len() {
+            for (s, &sym) in o.step(t).iter().enumerate() {
+                if sym as usize >= self.alphabet[s] {
+                    return Err(BankError::BadExample(format!("symbol {sym} is outside the alphabet")));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// ln P(O | λ) of every gesture, in bank order.
+    ///
+    /// # Panics
+    /// If `o` does not fit the alphabet; see [`Self::check_observation`].
+    pub fn log_likelihoods(&self, o: &Observations) -> Vec<f64> {
+        self.gestures.iter().map(|g| g.hmm.log_likelihood(o)).collect()
+    }
+
+    /// Scores `o` against every gesture, ranks them and decides.
+    ///
+    /// # Panics
+    /// If `o` does not fit the alphabet; see [`Self::check_observation`].
+    pub fn classify(&self, o: &Observations) -> Classification {
+        let lls = self.log_likelihoods(o);
+        let mut candidates: Vec<Candidate> = lls
+            .iter()
+            .enumerate()
+            .map(|(index, &log_likelihood)| Candidate { index, log_likelihood })
+            .collect();
+        candidates.sort_by(|a, b| {
+            b.log_likelihood
+                .total_cmp(&a.log_likelihood)
+                .then(a.index.cmp(&b.index))
+        });
+        let Some(best) = candidates.first() else {
+            return Classification {
+                candidates,
+                v: f64::INFINITY,
+                decision: Decision::Unknown,
+            };
+        };
+        let v = confidence(&lls, best.index);
+        let gesture = &self.gestures[best.index];
+        let decision = if per_symbol(best.log_likelihood, o.len()) < gesture.self_score - self.decision.unknown_margin {
+            Decision::Unknown
+        } else if v > self.decision.certain_v {
+            Decision::Ambiguous
+        } else {
+            Decision::Certain
+        };
+        Classification {
+            candidates,
+            v,
+            decision,
+        }
+    }
+
+    /// Adds an example to gesture `name`, creating the gesture if it is new, and retrains
+    /// its model at once: a new gesture from uniform segmentation, a known one
+    /// incrementally from its current model (paper section 4).
+    pub fn learn(&mut self, name: &str, example: Example) -> Result<Learned, BankError> {
+        check_name(name)?;
+        self.check_observation(&example.symbols)?;
+        match self.find(name) {
+            Some(index) => {
+                let g = &mut self.gestures[index];
+                g.examples.push(example);
+                let examples: Vec<&Observations> = g.examples.iter().map(|e| &e.symbols).collect();
+                let mut hmm = g.hmm.clone();
+                let report = self.model.train_incremental(&mut hmm, &examples, &self.kernels)?;
+                g.hmm = hmm;
+                g.refresh_self_score();
+                Ok(Learned {
+                    index,
+                    created: false,
+                    examples: g.examples.len(),
+                    report,
+                })
+            }
+            None => {
+                let (hmm, report) = self
+                    .model
+                    .train_new(&self.alphabet, &[&example.symbols], &self.kernels)?;
+                let mut g = Gesture {
+                    name: name.to_string(),
+                    hmm,
+                    examples: vec![example],
+                    action: None,
+                    self_score: 0.0,
+                };
+                g.refresh_self_score();
+                self.gestures.push(g);
+                Ok(Learned {
+                    index: self.gestures.len() - 1,
+                    created: true,
+                    examples: 1,
+                    report,
+                })
+            }
+        }
+    }
+
+    /// Retrains gesture `index` in batch from random starts (paper section 7) and keeps the
+    /// new model only if it explains the examples better. Returns whether it was kept.
+    pub fn retrain_batch<R: rand::Rng>(&mut self, index: usize, rng: &mut R) -> Result<bool, BankError> {
+        let g = &self.gestures[index];
+        let examples = g.observations();
+        let current = g.hmm.total_log_likelihood(&examples);
+        let (hmm, _) = self
+            .model
+            .train_batch(&self.alphabet, g.hmm.n(), &examples, &self.kernels, rng)?;
+        let candidate = hmm.total_log_likelihood(&examples);
+        if candidate > current {
+            let g = &mut self.gestures[index];
+            g.hmm = hmm;
+            g.refresh_self_score();
+            return Ok(true);
+        }
+        Ok(false)
+    }
+
+    /// Renames a gesture.
+    pub fn rename(&mut self, from: &str, to: &str) -> Result<(), BankError> {
+        check_name(to)?;
+        let i = self.find(from).ok_or_else(|| BankError::NotFound(from.into()))?;
+        if from != to && self.find(to).is_some() {
+            return Err(BankError::Exists(to.into()));
+        }
+        self.gestures[i].name = to.into();
+        Ok(())
+    }
+
+    /// Deletes a gesture and returns it.
+    pub fn delete(&mut self, name: &str) -> Result<Gesture, BankError> {
+        let i = self.find(name).ok_or_else(|| BankError::NotFound(name.into()))?;
+        Ok(self.gestures.remove(i))
+    }
+
+    /// Binds (or with `None` unbinds) a gesture's action.
+    pub fn set_action(&mut self, name: &str, action: Option<Action>) -> Result<(), BankError> {
+        let i = self.find(name).ok_or_else(|| BankError::NotFound(name.into()))?;
+        self.gestures[i].action = action;
+        Ok(())
+    }
+}

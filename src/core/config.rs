@@ -1,0 +1,134 @@
+//! A complete recogniser configuration, and the named presets.
+
+use serde::{Deserialize, Serialize};
+
+use super::bank::DecisionConfig;
+use super::dsp::Feature;
+use super::features::{Normalization, PreprocessConfig, StreamSpec};
+use super::hmm::TrainOptions;
+use super::model::{ModelConfig, Smoothing, StateRule};
+
+/// Everything that decides how gestures are encoded, modelled and judged.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Config {
+    /// Readings to symbols.
+    pub preprocess: PreprocessConfig,
+    /// Symbols to models.
+    pub model: ModelConfig,
+    /// Scores to decisions.
+    pub decision: DecisionConfig,
+}
+
+/// The named configurations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// Paper section 5 and Figure 3 (a): 128 symbols, 10 Hz, 4-point windows.
+    PaperA,
+    /// Paper Figure 3 (b): 64 symbols, 20 Hz, 8-point windows.
+    PaperB,
+    /// gestured's default, measured on the real data sets (README.md).
+    Default,
+}
+
+impl Preset {
+    /// All presets, for listings.
+    pub const ALL: [Preset; 3] = [Preset::PaperA, Preset::PaperB, Preset::Default];
+
+    /// The preset's name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::PaperA => "paper-a",
+            Preset::PaperB => "paper-b",
+            Preset::Default => "default",
+        }
+    }
+
+    /// Looks a preset up by name ("paper" is paper-b, the paper's better setting).
+    pub fn from_name(name: &str) -> Option<Preset> {
+        match name {
+            "paper" | "paper-b" => Some(Preset::PaperB),
+            "paper-a" => Some(Preset::PaperA),
+            "default" => Some(Preset::Default),
+            _ => None,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(self) -> Config {
+        match self {
+            Preset::PaperA => paper(128, 10.0, 4),
+            Preset::PaperB => paper(64, 20.0, 8),
+            Preset::Default => default_config(),
+        }
+    }
+}
+
+/// The paper's pipeline: cubic resampling, Hamming-windowed power spectra of all channels
+/// in one vector, one codebook, 5-state Bakis HMMs. The paper does not say how it kept
+/// unseen symbols from zeroing a likelihood; a small Dirichlet prior does that here.
+fn paper(symbols: usize, rate: f64, window: usize) -> Config {
+    Config {
+        preprocess: PreprocessConfig {
+            resample_hz: rate,
+            window,
+            hop: (window / 2).max(1),
+            normalization: Normalization::Global,
+            streams: vec![StreamSpec {
+                features: vec![Feature::Spectrum],
+                codebook_size: symbols,
+            }],
+        },
+        model: ModelConfig {
+            states: StateRule::Fixed { states: 5 },
+            max_jump: 2,
+            end_states: 0,
+            train: TrainOptions::default(),
+            smoothing: Smoothing::OFF,
+            restarts: 5,
+        },
+        decision: DecisionConfig::default(),
+    }
+}
+
+fn default_config() -> Config {
+    Config {
+        preprocess: PreprocessConfig {
+            resample_hz: 30.0,
+            window: 2,
+            hop: 1,
+            normalization: Normalization::Start,
+            streams: vec![
+                StreamSpec {
+                    features: vec![Feature::Mean],
+                    codebook_size: 64,
+                },
+                StreamSpec {
+                    features: vec![Feature::Slope],
+                    codebook_size: 32,
+                },
+            ],
+        },
+        model: ModelConfig {
+            states: StateRule::PerFrames {
+                frames_per_state: 2.5,
+                min: 3,
+                max: 40,
+            },
+            max_jump: 2,
+            end_states: 2,
+            train: TrainOptions {
+                max_iterations: 20,
+                tolerance: 1e-4,
+                emission_prior: 0.01,
+            },
+            smoothing: Smoothing {
+                weight: 0.5,
+                decay: 0.5,
+                width: 1.0,
+            },
+            restarts: 3,
+        },
+        decision: DecisionConfig::default(),
+    }
+}

@@ -1,0 +1,230 @@
+//! The preprocessor up to the quantiser, as a streaming filter: readings in, one feature
+//! vector out per analysis window (paper Figure 1 [c]-[f]).
+//!
+//! reading → per-channel normalisation → cubic resampling → ring of the last W frames →
+//! every `hop` frames, the window's features.
+
+use serde::{Deserialize, Serialize};
+
+use super::dsp::{Feature, WindowFeatures};
+use super::resample::Resampler;
+
+/// How each channel is shifted before features are taken. Channels are always divided by
+/// a per-channel scale fitted with the codebook, so that channels of different units weigh
+/// alike.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Normalization {
+    /// Subtract the training data's per-channel mean: absolute posture matters.
+    Global,
+    /// Subtract the gesture's first reading: only movement from where the gesture started
+    /// matters, so the same gesture made from another starting posture looks the same.
+    Start,
+}
+
+/// One symbol stream: which features feed its codebook, and the codebook's size.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StreamSpec {
+    /// Features concatenated into this stream's vectors.
+    pub features: Vec<Feature>,
+    /// Codewords K in this stream's codebook.
+    pub codebook_size: usize,
+}
+
+/// Preprocessing parameters (the ones the paper tuned, and a few it did not have).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PreprocessConfig {
+    /// Resampling rate of the cubic interpolator, in Hz.
+    pub resample_hz: f64,
+    /// Frames per analysis window W (the paper used 4-8).
+    pub window: usize,
+    /// Frames between the starts of consecutive windows.
+    pub hop: usize,
+    /// How channels are centred.
+    pub normalization: Normalization,
+    /// The symbol streams; more than one makes a multi-stream HMM.
+    pub streams: Vec<StreamSpec>,
+}
+
+/// A preprocessing parameter out of range.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("invalid preprocessing config: {0}")]
+pub struct ConfigError(pub String);
+
+impl PreprocessConfig {
+    /// Checks every parameter's range.
+    pub fn check(&self) -> Result<(), ConfigError> {
+        let bad = |s: String| Err(ConfigError(s));
+        if !(self.resample_hz.is_finite() && self.resample_hz > 0.0 && self.resample_hz <= 10_000.0) {
+            return bad(format!("resample_hz {} is outside (0, 10000]", self.resample_hz));
+        }
+        if !(1..=256).contains(&self.window) {
+            return bad(format!("window {} is outside 1..=256", self.window));
+        }
+        if !(1..=self.window).contains(&self.hop) {
+            return bad(format!("hop {} is outside 1..=window", self.hop));
+        }
+        if self.streams.is_empty() {
+            return bad("no symbol streams".into());
+        }
+        for (i, s) in self.streams.iter().enumerate() {
+            if s.features.is_empty() {
+                return bad(format!("stream {i} has no features"));
+            }
+            if !(1..=super::vq::MAX_CODEBOOK).contains(&s.codebook_size) {
+                return bad(format!(
+                    "stream {i} codebook size {} is outside 1..=4096",
+                    s.codebook_size
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Feature values per window of each stream, for `channels` channels.
+    pub fn stream_dims(&self, channels: usize) -> Vec<usize> {
+        self.streams
+            .iter()
+            .map(|s| s.features.iter().map(|f| f.width(self.window) * channels).sum())
+            .collect()
+    }
+}
+
+/// Streaming feature extraction for one gesture at a time.
+#[derive(Clone, Debug)]
+pub struct FeatureStream {
+    channels: usize,
+    normalization: Normalization,
+    /// (C) offsets for [`Normalization::Global`].
+    offset: Vec<f64>,
+    /// (C) inverse scales.
+    inv_scale: Vec<f64>,
+    /// First reading of the gesture, for [`Normalization::Start`].
+    start: Option<Vec<f64>>,
+    normalized: Vec<f64>,
+    resampler: Resampler,
+    windows: Windower,
+}
+
+/// Cuts resampled frames into overlapping windows and computes their features.
+#[derive(Clone, Debug)]
+struct Windower {
+    window: usize,
+    hop: usize,
+    channels: usize,
+    /// Features of all streams, in order.
+    features: Vec<Feature>,
+    window_features: WindowFeatures,
+    /// (W, C) ring of the last W frames; `head` is the oldest.
+    ring: Vec<f64>,
+    head: usize,
+    frames: u64,
+    emitted: u64,
+    out: Vec<f64>,
+}
+
+impl FeatureStream {
+    /// A feature stream for `config` with the fitted channel offset and scale.
+    ///
+    /// # Panics
+    /// If the config is invalid or the offset and scale do not have C positive entries.
+    pub fn new(config: &PreprocessConfig, offset: &[f64], scale: &[f64]) -> Self {
+        config.check().expect("valid config");
+        let channels = scale.len();
+        assert!(
+            channels > 0 && offset.len() == channels,
+            "offset and scale must have C entries"
+        );
+        assert!(scale.iter().all(|&s| s > 0.0), "scales must be positive");
+        Self {
+            channels,
+            normalization: config.normalization,
+            offset: offset.to_vec(),
+            inv_scale: scale.iter().map(|s| 1.0 / s).collect(),
+            start: None,
+            normalized: vec![0.0; channels],
+            resampler: Resampler::new(config.resample_hz, channels),
+            windows: Windower {
+                window: config.window,
+                hop: config.hop,
+                channels,
+                features: config.streams.iter().flat_map(|s| s.features.iter().copied()).collect(),
+                window_features: WindowFeatures::new(config.window, channels),
+                ring: vec![0.0; config.window * channels],
+                head: 0,
+                frames: 0,
+                emitted: 0,
+                out: Vec::new(),
+            },
+        }
+    }
+
+    /// Channels per reading.
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+
+    /// Readings dropped because their time did not increase.
+    pub fn out_of_order(&self) -> u64 {
+        self.resampler.out_of_order()
+    }
+
+    /// Feeds one reading; calls `emit` with the feature vector of every window it completes.
+    ///
+    /// # Panics
+    /// If `values` does not have C entries.
+    pub fn push(&mut self, t_ms: f64, values: &[f64], mut emit: impl FnMut(&[f64])) {
+        assert_eq!(values.len(), self.channels, "wrong channel count");
+        let offset: &[f64] = match self.normalization {
+            Normalization::Global => &self.offset,
+            Normalization::Start => self.start.get_or_insert_with(|| values.to_vec()),
+        };
+        for (((n, v), o), s) in self.normalized.iter_mut().zip(values).zip(offset).zip(&self.inv_scale) {
+            *n = (v - o) * s;
+        }
+        let windows = &mut self.windows;
+        self.resampler
+            .push(t_ms, &self.normalized, |frame| windows.push_frame(frame, &mut emit));
+    }
+
+    /// Ends the gesture and gets ready for the next. A gesture shorter than one window is
+    /// padded with its last frame, so that every gesture gives at least one vector.
+    pub fn finish(&mut self, mut emit: impl FnMut(&[f64])) {
+        let windows = &mut self.windows;
+        self.resampler.finish(|frame| windows.push_frame(frame, &mut emit));
+        windows.finish(&mut emit);
+        self.start = None;
+    }
+}
+
+impl Windower {
+    fn push_frame(&mut self, frame: &[f64], emit: &mut impl FnMut(&[f64])) {
+        let c = self.channels;
+        self.ring[self.head * c..(self.head + 1) * c].copy_from_slice(frame);
+        self.head = (self.head + 1) % self.window;
+        self.frames += 1;
+        let w = self.window as u64;
+        if self.frames >= w && (self.frames - w) % self.hop as u64 == 0 {
+            let (newer, older) = self.ring.split_at(self.head * c);
+            self.out.clear();
+            self.window_features
+                .extract((older, newer), &self.features, &mut self.out);
+            self.emitted += 1;
+            emit(&self.out);
+        }
+    }
+
+    fn finish(&mut self, emit: &mut impl FnMut(&[f64])) {
+        if self.emitted == 0 && self.frames > 0 {
+            let c = self.channels;
+            let newest = (self.head + self.window - 1) % self.window;
+            let last = self.ring[newest * c..(newest + 1) * c].to_vec();
+            while self.emitted == 0 {
+                self.push_frame(&last, emit);
+            }
+        }
+        self.frames = 0;
+        self.emitted = 0;
+        self.head = 0;
+    }
+}

@@ -1,0 +1,861 @@
+//! Discrete hidden Markov models λ = (A, B, π) with a Bakis (left-right) topology.
+//!
+//! Notation follows Rabiner: N states, T time steps, and for each of S independent
+//! symbol streams an alphabet of K_s symbols. A multi-stream model (paper section 8)
+//! shares one transition matrix and has one emission matrix per stream, so that
+//! b_j(o_t) = Π_s B_s[j, o_t,s].
+//!
+//! Everything here is pure computation: no I/O, no logging.
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// One quantised observation symbol.
+pub type Symbol = u16;
+
+/// The most states a model may have. Forward passes keep their state on the stack.
+pub const MAX_STATES: usize = 64;
+
+/// Errors from building, checking or training a model.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum HmmError {
+    /// The model's sizes or probabilities are inconsistent.
+    #[error("invalid model: {0}")]
+    Invalid(String),
+    /// An observation sequence does not fit the model.
+    #[error("observation does not fit the model: {0}")]
+    BadObservation(String),
+    /// Training was given no sequences.
+    #[error("no training sequences")]
+    NoData,
+}
+
+/// A sequence of T observations over S streams, stored time-major.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Observations {
+    streams: usize,
+    symbols: Vec<Symbol>,
+}
+
+impl Observations {
+    /// Builds a sequence from time-major symbols (`symbols.len()` must be a multiple of `streams`).
+    pub fn new(streams: usize, symbols: Vec<Symbol>) -> Result<Self, HmmError> {
+        if streams == 0 || symbols.len() % streams != 0 {
+            return Err(HmmError::BadObservation(format!(
+                "{} symbols do not split into {streams} streams",
+                symbols.len()
+            )));
+        }
+        Ok(Self { streams, symbols })
+    }
+
+    /// A single-stream sequence.
+    pub fn single(symbols: Vec<Symbol>) -> Self {
+        Self { streams: 1, symbols }
+    }
+
+    /// Number of time steps T.
+    pub fn len(&self) -> usize {
+        self.symbols.len() / self.streams
+    }
+
+    /// True when there are no time steps.
+    pub fn is_empty(&self) -> bool {
+        self.symbols.is_empty()
+    }
+
+    /// Number of streams S.
+    pub fn streams(&self) -> usize {
+        self.streams
+    }
+
+    /// The S symbols observed at time `t`.
+    pub fn step(&self, t: usize) -> &[Symbol] {
+        &self.symbols[t * self.streams..(t + 1) * self.streams]
+    }
+
+    /// All symbols, time-major.
+    pub fn as_slice(&self) -> &[Symbol] {
+        &self.symbols
+    }
+
+    /// Appends one time step.
+    ///
+    /// # Panics
+    /// If `step.len()` differs from the number of streams.
+    pub fn push(&mut self, step: &[Symbol]) {
+        assert_eq!(step.len(), self.streams, "wrong number of streams");
+        self.symbols.extend_from_slice(step);
+    }
+}
+
+/// The shape of a Bakis model.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Topology {
+    /// Number of states N.
+    pub states: usize,
+    /// From state i the chain may move to i, i+1, …, i+max_jump (2 in the paper).
+    pub max_jump: usize,
+    /// A sequence should end in one of the last `end_states` states; 0 lets it end anywhere.
+    /// The constraint is soft (see [`END_PENALTY`]) so that every sequence keeps a finite
+    /// likelihood, however short it is.
+    pub end_states: usize,
+}
+
+/// Weight of ending outside the last `end_states` states: small, but never zero.
+pub const END_PENALTY: f64 = 1e-4;
+
+impl Topology {
+    /// The paper's 5-state Bakis model, free to end in any state.
+    pub const PAPER: Topology = Topology {
+        states: 5,
+        max_jump: 2,
+        end_states: 0,
+    };
+
+    fn check(&self) -> Result<(), HmmError> {
+        if self.states == 0 || self.states > MAX_STATES {
+            return Err(HmmError::Invalid(format!(
+                "{} states (allowed 1..={MAX_STATES})",
+                self.states
+            )));
+        }
+        Ok(())
+    }
+
+    /// Whether the topology allows the transition i → j.
+    pub fn allows(&self, i: usize, j: usize) -> bool {
+        j >= i && j - i <= self.max_jump && j < self.states
+    }
+
+    fn end_weights(&self) -> Vec<f64> {
+        let n = self.states;
+        let e = self.end_states.min(n);
+        (0..n)
+            .map(|i| if e == 0 || i >= n - e { 1.0 } else { END_PENALTY })
+            .collect()
+    }
+}
+
+/// Options for Baum-Welch re-estimation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainOptions {
+    /// Stop after this many iterations.
+    pub max_iterations: usize,
+    /// Stop when the total log-likelihood improves by less than this (nats per sequence).
+    pub tolerance: f64,
+    /// Dirichlet pseudo-count added to every emission count, so that a model trained on one
+    /// example still gives a finite likelihood to symbols it never saw. 0 is plain maximum
+    /// likelihood.
+    pub emission_prior: f64,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        Self {
+            max_iterations: 30,
+            tolerance: 1e-4,
+            emission_prior: 0.01,
+        }
+    }
+}
+
+/// What a Baum-Welch run did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainReport {
+    /// Iterations run.
+    pub iterations: usize,
+    /// Total log-likelihood of the training sequences under the final model.
+    pub log_likelihood: f64,
+    /// Whether it stopped because the improvement fell below the tolerance.
+    pub converged: bool,
+}
+
+/// A discrete HMM with a Bakis topology.
+///
+/// Internally the emission matrices are stored transposed, (K_s, N), so that the column of
+/// emission probabilities for one symbol is contiguous: the forward pass reads one row per
+/// time step. The serialised form uses the natural (N, K_s) layout.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "HmmFile", into = "HmmFile")]
+pub struct DiscreteHmm {
+    topology: Topology,
+    /// Alphabet size per stream.
+    symbols: Vec<usize>,
+    /// (N, N) row-major transition matrix.
+    a: Vec<f64>,
+    /// (N) initial distribution.
+    pi: Vec<f64>,
+    /// Per stream, (K_s, N): b[s][k * N + j] = P(symbol k | state j).
+    b: Vec<Vec<f64>>,
+    /// (N) end weights from the topology.
+    end: Vec<f64>,
+}
+
+/// Serialised form of a model, in Rabiner's layout.
+#[derive(Serialize, Deserialize)]
+struct HmmFile {
+    topology: Topology,
+    /// (N, N)
+    a: Vec<Vec<f64>>,
+    /// (N)
+    pi: Vec<f64>,
+    /// (S, N, K_s)
+    b: Vec<Vec<Vec<f64>>>,
+}
+
+impl From<DiscreteHmm> for HmmFile {
+    fn from(m: DiscreteHmm) -> Self {
+        let n = m.n();
+        HmmFile {
+            topology: m.topology,
+            a: m.a.chunks(n).map(<[f64]>::to_vec).collect(),
+            pi: m.pi.clone(),
+            b: (0..m.symbols.len())
+                .map(|s| (0..n).map(|j| m.emission_row(s, j)).collect())
+                .collect(),
+        }
+    }
+}
+
+impl TryFrom<HmmFile> for DiscreteHmm {
+    type Error = HmmError;
+    fn try_from(f: HmmFile) -> Result<Self, HmmError> {
+        let n = f.topology.states;
+        f.topology.check()?;
+        if f.a.len() != n || f.a.iter().any(|r| r.len() != n) {
+            return Err(HmmError::Invalid(format!("A is not {n}x{n}")));
+        }
+        if f.b.is_empty() {
+            return Err(HmmError::Invalid("no emission matrix".into()));
+        }
+        let mut symbols = Vec::new();
+        let mut b = Vec::new();
+        for (s, bs) in f.b.iter().enumerate() {
+            let k = bs.first().map_or(0, Vec::len);
+            if bs.len() != n || k == 0 || bs.iter().any(|r| r.len() != k) {
+                return Err(HmmError::Invalid(format!("B[{s}] is not {n}xK")));
+            }
+            let mut t = vec![0.0; k * n];
+            for (j, row) in bs.iter().enumerate() {
+                for (sym, &p) in row.iter().enumerate() {
+                    t[sym * n + j] = p;
+                }
+            }
+            symbols.push(k);
+            b.push(t);
+        }
+        let model = DiscreteHmm {
+            topology: f.topology,
+            symbols,
+            a: f.a.concat(),
+            pi: f.pi,
+            end: f.topology.end_weights(),
+            b,
+        };
+        model.check()?;
+        Ok(model)
+    }
+}
+
+/// Tolerance for a probability row to count as summing to one.
+const SUM_TOLERANCE: f64 = 1e-6;
+
+/// Expected visits below which a row is left as it was rather than re-estimated from noise.
+const MIN_VISITS: f64 = 1e-12;
+
+/// Forward-pass state is rescaled when its sum falls below this, keeping it inside f64's range.
+const RESCALE_BELOW: f64 = 1e-100;
+
+impl DiscreteHmm {
+    /// A model with uniform allowed transitions, starting in state 0, and uniform emissions.
+    pub fn uniform(topology: Topology, symbols: &[usize]) -> Result<Self, HmmError> {
+        topology.check()?;
+        if symbols.is_empty() || symbols.iter().any(|&k| k == 0 || k > Symbol::MAX as usize + 1) {
+            return Err(HmmError::Invalid(format!("bad alphabet sizes {symbols:?}")));
+        }
+        let n = topology.states;
+        let mut a = vec![0.0; n * n];
+        for i in 0..n {
+            let allowed: Vec<usize> = (i..n).filter(|&j| topology.allows(i, j)).collect();
+            for &j in &allowed {
+                a[i * n + j] = 1.0 / allowed.len() as f64;
+            }
+        }
+        let mut pi = vec![0.0; n];
+        pi[0] = 1.0;
+        let b = symbols.iter().map(|&k| vec![1.0 / k as f64; k * n]).collect();
+        Ok(Self {
+            topology,
+            symbols: symbols.to_vec(),
+            a,
+            pi,
+            b,
+            end: topology.end_weights(),
+        })
+    }
+
+    /// A model with random allowed transitions and random emissions, starting in state 0.
+    pub fn random<R: Rng>(topology: Topology, symbols: &[usize], rng: &mut R) -> Result<Self, HmmError> {
+        let mut m = Self::uniform(topology, symbols)?;
+        let n = m.n();
+        for i in 0..n {
+            let row = &mut m.a[i * n..(i + 1) * n];
+            for (j, p) in row.iter_mut().enumerate() {
+                if *p > 0.0 {
+                    // Favour staying a little, as gestures dwell in each phase.
+                    *p = rng.gen_range(0.1..1.0) + if j == i { 0.5 } else { 0.0 };
+                }
+            }
+            normalize(row);
+        }
+        for (s, &k) in m.symbols.clone().iter().enumerate() {
+            for j in 0..n {
+                let mut row: Vec<f64> = (0..k).map(|_| rng.gen_range(0.01..1.0)).collect();
+                normalize(&mut row);
+                m.set_emission_row(s, j, &row);
+            }
+        }
+        Ok(m)
+    }
+
+    /// Initial estimate from uniform segmentation: each sequence is cut into N equal parts,
+    /// part j is taken to be emitted by state j, and transitions follow the part lengths.
+    pub fn from_segmentation(
+        topology: Topology,
+        symbols: &[usize],
+        sequences: &[&Observations],
+        emission_prior: f64,
+    ) -> Result<Self, HmmError> {
+        let mut m = Self::uniform(topology, symbols)?;
+        if sequences.is_empty() {
+            return Err(HmmError::NoData);
+        }
+        for o in sequences {
+            m.check_observation(o)?;
+        }
+        let n = m.n();
+        let mut stay = vec![0.0f64; n];
+        let mut visits = vec![0.0f64; n];
+        for (s, &k) in symbols.iter().enumerate() {
+            let mut counts = vec![vec![emission_prior.max(1e-3); k]; n];
+            for o in sequences {
+                let t_len = o.len();
+                for t in 0..t_len {
+                    let j = (t * n / t_len.max(1)).min(n - 1);
+                    counts[j][o.step(t)[s] as usize] += 1.0;
+                    if s == 0 {
+                        visits[j] += 1.0;
+                        if t + 1 < t_len && ((t + 1) * n / t_len).min(n - 1) == j {
+                            stay[j] += 1.0;
+                        }
+                    }
+                }
+            }
+            for (j, row) in counts.iter_mut().enumerate() {
+                normalize(row);
+                m.set_emission_row(s, j, row);
+            }
+        }
+        for i in 0..n {
+            let allowed: Vec<usize> = (i..n).filter(|&j| topology.allows(i, j)).collect();
+            if allowed.len() < 2 {
+                continue;
+            }
+            // Stay with the observed dwell frequency (kept away from 0 and 1), and share
+            // the rest among the forward moves, nearer ones first.
+            let p_stay = ((stay[i] + 1.0) / (visits[i] + 2.0)).clamp(0.05, 0.95);
+            let row = &mut m.a[i * n..(i + 1) * n];
+            row.fill(0.0);
+            row[i] = p_stay;
+            let forward = &allowed[1..];
+            let weights: Vec<f64> = (0..forward.len()).map(|r| 0.5f64.powi(r as i32)).collect();
+            let total: f64 = weights.iter().sum();
+            for (&j, w) in forward.iter().zip(&weights) {
+                row[j] = (1.0 - p_stay) * w / total;
+            }
+        }
+        Ok(m)
+    }
+
+    /// Number of states N.
+    pub fn n(&self) -> usize {
+        self.topology.states
+    }
+
+    /// Alphabet size of each stream.
+    pub fn symbols(&self) -> &[usize] {
+        &self.symbols
+    }
+
+    /// The model's topology.
+    pub fn topology(&self) -> Topology {
+        self.topology
+    }
+
+    /// Transition probability a_ij.
+    pub fn a(&self, i: usize, j: usize) -> f64 {
+        self.a[i * self.n() + j]
+    }
+
+    /// Initial probability π_i.
+    pub fn pi(&self, i: usize) -> f64 {
+        self.pi[i]
+    }
+
+    /// Emission probability B_s[j, k].
+    pub fn b(&self, stream: usize, state: usize, symbol: usize) -> f64 {
+        self.b[stream][symbol * self.n() + state]
+    }
+
+    /// Row j of B_s: the emission distribution of state j over stream s.
+    pub fn emission_row(&self, stream: usize, state: usize) -> Vec<f64> {
+        let n = self.n();
+        (0..self.symbols[stream])
+            .map(|k| self.b[stream][k * n + state])
+            .collect()
+    }
+
+    fn set_emission_row(&mut self, stream: usize, state: usize, row: &[f64]) {
+        let n = self.n();
+        for (k, &p) in row.iter().enumerate() {
+            self.b[stream][k * n + state] = p;
+        }
+    }
+
+    /// Checks shapes, stochasticity and the topology's zeros.
+    pub fn check(&self) -> Result<(), HmmError> {
+        let n = self.n();
+        self.topology.check()?;
+        let bad = |what: String| Err(HmmError::Invalid(what));
+        if self.a.len() != n * n || self.pi.len() != n || self.end.len() != n {
+            return bad("sizes disagree".into());
+        }
+        let prob_ok = |p: f64| p.is_finite() && (0.0..=1.0 + SUM_TOLERANCE).contains(&p);
+        for i in 0..n {
+            let row = &self.a[i * n..(i + 1) * n];
+            if row.iter().any(|&p| !prob_ok(p)) || (row.iter().sum::<f64>() - 1.0).abs() > SUM_TOLERANCE {
+                return bad(format!("row {i} of A is not a probability distribution"));
+            }
+            if row
+                .iter()
+                .enumerate()
+                .any(|(j, &p)| p > 0.0 && !self.topology.allows(i, j))
+            {
+                return bad(format!("row {i} of A breaks the Bakis topology"));
+            }
+        }
+        if self.pi.iter().any(|&p| !prob_ok(p)) || (self.pi.iter().sum::<f64>() - 1.0).abs() > SUM_TOLERANCE {
+            return bad("pi is not a probability distribution".into());
+        }
+        for (s, &k) in self.symbols.iter().enumerate() {
+            if self.b[s].len() != k * n {
+                return bad(format!("B[{s}] has the wrong size"));
+            }
+            for j in 0..n {
+                let row = self.emission_row(s, j);
+                if row.iter().any(|&p| !prob_ok(p)) || (row.iter().sum::<f64>() - 1.0).abs() > SUM_TOLERANCE {
+                    return bad(format!("row {j} of B[{s}] is not a probability distribution"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks that `o` has this model's streams and only symbols of its alphabets.
+    pub fn check_observation(&self, o: &Observations) -> Result<(), HmmError> {
+        if o.streams() != self.symbols.len() {
+            return Err(HmmError::BadObservation(format!(
+                "{} streams, model has {}",
+                o.streams(),
+                self.symbols.len()
+            )));
+        }
+        for t in 0..o.len() {
+            for (s, &sym) in o.step(t).iter().enumerate() {
+                if sym as usize >= self.symbols[s] {
+                    return Err(HmmError::BadObservation(format!(
+                        "symbol {sym} at t={t} is outside stream {s}'s alphabet of {}",
+                        self.symbols[s]
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Emission probabilities of every state for the observation at one time step.
+    #[inline]
+    fn emissions(&self, step: &[Symbol], out: &mut [f64]) {
+        let n = self.n();
+        let first = &self.b[0][step[0] as usize * n..][..n];
+        out[..n].copy_from_slice(first);
+        for (s, &sym) in step.iter().enumerate().skip(1) {
+            let col = &self.b[s][sym as usize * n..][..n];
+            for (o, &p) in out.iter_mut().zip(col) {
+                *o *= p;
+            }
+        }
+    }
+
+    /// ln P(O | λ) by the forward algorithm, rescaled lazily so that it never underflows.
+    /// An empty sequence has likelihood 1; one the model cannot produce gives -∞.
+    ///
+    /// # Panics
+    /// If `o` does not fit the model (see [`Self::check_observation`]); callers that take
+    /// observations from outside check them first.
+    pub fn log_likelihood(&self, o: &Observations) -> f64 {
+        let n = self.n();
+        let t_len = o.len();
+        if t_len == 0 {
+            return 0.0;
+        }
+        assert_eq!(
+            o.streams(),
+            self.symbols.len(),
+            "observation streams differ from the model's"
+        );
+        let jump = self.topology.max_jump;
+        let mut alpha = [0.0f64; MAX_STATES];
+        let mut e = [0.0f64; MAX_STATES];
+        self.emissions(o.step(0), &mut e);
+        for j in 0..n {
+            alpha[j] = self.pi[j] * e[j];
+        }
+        let mut log_scale = 0.0;
+        let mut sum: f64 = alpha[..n].iter().sum();
+        for t in 1..t_len {
+            if sum < RESCALE_BELOW {
+                if sum <= 0.0 {
+                    return f64::NEG_INFINITY;
+                }
+                let inv = 1.0 / sum;
+                alpha[..n].iter_mut().for_each(|x| *x *= inv);
+                log_scale += sum.ln();
+            }
+            self.emissions(o.step(t), &mut e);
+            sum = 0.0;
+            // Descending j lets alpha be updated in place: alpha[j] needs only i <= j.
+            for j in (0..n).rev() {
+                let lo = j.saturating_sub(jump);
+                let mut s = 0.0;
+                for i in lo..=j {
+                    s += alpha[i] * self.a[i * n + j];
+                }
+                let v = s * e[j];
+                alpha[j] = v;
+                sum += v;
+            }
+        }
+        let end: f64 = alpha[..n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
+        if end <= 0.0 {
+            return f64::NEG_INFINITY;
+        }
+        log_scale + end.ln()
+    }
+
+    /// The most likely state path and its log-probability (Viterbi, in the log domain).
+    pub fn viterbi(&self, o: &Observations) -> (Vec<usize>, f64) {
+        let n = self.n();
+        let t_len = o.len();
+        if t_len == 0 {
+            return (Vec::new(), 0.0);
+        }
+        let ln = |p: f64| if p > 0.0 { p.ln() } else { f64::NEG_INFINITY };
+        let mut e = [0.0f64; MAX_STATES];
+        let mut delta = vec![f64::NEG_INFINITY; n];
+        let mut back = vec![0usize; t_len * n];
+        self.emissions(o.step(0), &mut e);
+        for j in 0..n {
+            delta[j] = ln(self.pi[j]) + ln(e[j]);
+        }
+        let mut next = vec![f64::NEG_INFINITY; n];
+        for t in 1..t_len {
+            self.emissions(o.step(t), &mut e);
+            for j in 0..n {
+                let (mut best, mut arg) = (f64::NEG_INFINITY, j);
+                for i in j.saturating_sub(self.topology.max_jump)..=j {
+                    let v = delta[i] + ln(self.a[i * n + j]);
+                    if v > best {
+                        best = v;
+                        arg = i;
+                    }
+                }
+                next[j] = best + ln(e[j]);
+                back[t * n + j] = arg;
+            }
+            std::mem::swap(&mut delta, &mut next);
+        }
+        let (mut state, mut best) = (0, f64::NEG_INFINITY);
+        for j in 0..n {
+            let v = delta[j] + ln(self.end[j]);
+            if v > best {
+                best = v;
+                state = j;
+            }
+        }
+        let mut path = vec![0; t_len];
+        for t in (0..t_len).rev() {
+            path[t] = state;
+            state = back[t * n + state];
+        }
+        (path, best)
+    }
+
+    /// Re-estimates the model from `sequences` by multi-sequence Baum-Welch, starting from
+    /// the current parameters. Zeros of A and π stay zero, so the topology is kept.
+    ///
+    /// With `emission_prior` = 0 this is maximum likelihood and the total log-likelihood never
+    /// decreases from one iteration to the next; with a prior it is the MAP estimate.
+    pub fn baum_welch(&mut self, sequences: &[&Observations], opts: &TrainOptions) -> Result<TrainReport, HmmError> {
+        if sequences.is_empty() {
+            return Err(HmmError::NoData);
+        }
+        for o in sequences {
+            self.check_observation(o)?;
+        }
+        let mut acc = Accumulator::new(self);
+        let mut previous = f64::NEG_INFINITY;
+        let mut report = TrainReport {
+            iterations: 0,
+            log_likelihood: previous,
+            converged: false,
+        };
+        for iteration in 1..=opts.max_iterations {
+            acc.clear();
+            let total: f64 = sequences.iter().map(|o| acc.add(self, o)).sum();
+            report.log_likelihood = total;
+            if total.is_finite() && previous.is_finite() && (total - previous) < opts.tolerance * sequences.len() as f64
+            {
+                report.converged = true;
+                break;
+            }
+            acc.update(self, opts.emission_prior);
+            report.iterations = iteration;
+            previous = total;
+        }
+        if !report.converged {
+            report.log_likelihood = self.total_log_likelihood(sequences);
+        }
+        Ok(report)
+    }
+
+    /// Sum of ln P(O | λ) over the sequences.
+    pub fn total_log_likelihood(&self, sequences: &[&Observations]) -> f64 {
+        sequences.iter().map(|o| self.log_likelihood(o)).sum()
+    }
+
+    /// Blends each state's emission distribution of one stream with its image under a
+    /// row-stochastic (K, K) kernel: B ← (1 - weight) B + weight B·K. A kernel over codeword
+    /// distances spreads probability to symbols near the ones seen.
+    ///
+    /// # Panics
+    /// If the kernel is not K×K for that stream.
+    pub fn smooth_emissions(&mut self, stream: usize, kernel: &[f64], weight: f64) {
+        let (n, k) = (self.n(), self.symbols[stream]);
+        assert_eq!(kernel.len(), k * k, "kernel must be K x K");
+        for j in 0..n {
+            let row = self.emission_row(stream, j);
+            let mut out: Vec<f64> = row.iter().map(|p| (1.0 - weight) * p).collect();
+            for (from, &p) in row.iter().enumerate() {
+                if p == 0.0 {
+                    continue;
+                }
+                let w = weight * p;
+                for (o, &kv) in out.iter_mut().zip(&kernel[from * k..(from + 1) * k]) {
+                    *o += w * kv;
+                }
+            }
+            normalize(&mut out);
+            self.set_emission_row(stream, j, &out);
+        }
+    }
+}
+
+/// Expected counts gathered over sequences in one Baum-Welch iteration, with reusable
+/// per-sequence work buffers.
+struct Accumulator {
+    n: usize,
+    /// (N) expected starts.
+    pi: Vec<f64>,
+    /// (N, N) expected transitions.
+    trans: Vec<f64>,
+    /// Per stream, (N, K_s) expected emissions.
+    emit: Vec<Vec<f64>>,
+    /// (T, N) scaled forward variables.
+    alpha: Vec<f64>,
+    /// (T, N) scaled backward variables.
+    beta: Vec<f64>,
+    /// (T, N) emission probabilities.
+    e: Vec<f64>,
+    /// (T) scale factors.
+    c: Vec<f64>,
+}
+
+impl Accumulator {
+    fn new(m: &DiscreteHmm) -> Self {
+        let n = m.n();
+        Self {
+            n,
+            pi: vec![0.0; n],
+            trans: vec![0.0; n * n],
+            emit: m.symbols.iter().map(|&k| vec![0.0; n * k]).collect(),
+            alpha: Vec::new(),
+            beta: Vec::new(),
+            e: Vec::new(),
+            c: Vec::new(),
+        }
+    }
+
+    fn clear(&mut self) {
+        self.pi.fill(0.0);
+        self.trans.fill(0.0);
+        self.emit.iter_mut().for_each(|e| e.fill(0.0));
+    }
+
+    /// Adds one sequence's expected counts; returns its log-likelihood.
+    fn add(&mut self, m: &DiscreteHmm, o: &Observations) -> f64 {
+        let (n, t_len) = (self.n, o.len());
+        if t_len == 0 {
+            return 0.0;
+        }
+        let jump = m.topology.max_jump;
+        self.alpha.resize(t_len * n, 0.0);
+        self.beta.resize(t_len * n, 0.0);
+        self.e.resize(t_len * n, 0.0);
+        self.c.resize(t_len, 0.0);
+        for t in 0..t_len {
+            m.emissions(o.step(t), &mut self.e[t * n..(t + 1) * n]);
+        }
+        // Forward, normalised to sum 1 at each step.
+        let mut log_p = 0.0;
+        for t in 0..t_len {
+            let (done, rest) = self.alpha.split_at_mut(t * n);
+            let cur = &mut rest[..n];
+            let e = &self.e[t * n..(t + 1) * n];
+            if t == 0 {
+                for j in 0..n {
+                    cur[j] = m.pi[j] * e[j];
+                }
+            } else {
+                let prev = &done[(t - 1) * n..];
+                for j in 0..n {
+                    let s: f64 = (j.saturating_sub(jump)..=j).map(|i| prev[i] * m.a[i * n + j]).sum();
+                    cur[j] = s * e[j];
+                }
+            }
+            let c: f64 = cur.iter().sum();
+            if c <= 0.0 || !c.is_finite() {
+                return f64::NEG_INFINITY;
+            }
+            cur.iter_mut().for_each(|x| *x /= c);
+            self.c[t] = c;
+            log_p += c.ln();
+        }
+        let last = &self.alpha[(t_len - 1) * n..];
+        let z: f64 = last.iter().zip(&m.end).map(|(a, w)| a * w).sum();
+        if z <= 0.0 {
+            return f64::NEG_INFINITY;
+        }
+        log_p += z.ln();
+        // Backward, normalised at each step by its own sum. (Reusing the forward scale
+        // factors lets beta overflow in states the forward pass cannot reach yet, and a
+        // left-right model has many.) Posteriors are then normalised per time step.
+        self.beta[(t_len - 1) * n..].copy_from_slice(&m.end);
+        normalize(&mut self.beta[(t_len - 1) * n..]);
+        for t in (0..t_len - 1).rev() {
+            let (head, tail) = self.beta.split_at_mut((t + 1) * n);
+            let next = &tail[..n];
+            let cur = &mut head[t * n..];
+            let e = &self.e[(t + 1) * n..(t + 2) * n];
+            for i in 0..n {
+                let hi = (i + jump).min(n - 1);
+                cur[i] = (i..=hi).map(|j| m.a[i * n + j] * e[j] * next[j]).sum();
+            }
+            normalize(cur);
+        }
+        // gamma_t(i) ∝ alpha_t(i) beta_t(i); xi_t(i,j) ∝ alpha_t(i) a_ij e_{t+1}(j) beta_{t+1}(j).
+        for t in 0..t_len {
+            let al = &self.alpha[t * n..(t + 1) * n];
+            let be = &self.beta[t * n..(t + 1) * n];
+            let norm: f64 = al.iter().zip(be).map(|(a, b)| a * b).sum();
+            if norm <= 0.0 || !norm.is_finite() {
+                continue;
+            }
+            let inv = 1.0 / norm;
+            let step = o.step(t);
+            for i in 0..n {
+                let g = al[i] * be[i] * inv;
+                if g == 0.0 {
+                    continue;
+                }
+                if t == 0 {
+                    self.pi[i] += g;
+                }
+                for (s, &sym) in step.iter().enumerate() {
+                    let k = m.symbols[s];
+                    self.emit[s][i * k + sym as usize] += g;
+                }
+            }
+            if t + 1 < t_len {
+                let e = &self.e[(t + 1) * n..(t + 2) * n];
+                let be_next = &self.beta[(t + 1) * n..(t + 2) * n];
+                let mut total = 0.0;
+                for i in 0..n {
+                    let hi = (i + jump).min(n - 1);
+                    for j in i..=hi {
+                        total += al[i] * m.a[i * n + j] * e[j] * be_next[j];
+                    }
+                }
+                if total <= 0.0 || !total.is_finite() {
+                    continue;
+                }
+                let w = 1.0 / total;
+                for i in 0..n {
+                    let hi = (i + jump).min(n - 1);
+                    for j in i..=hi {
+                        self.trans[i * n + j] += al[i] * m.a[i * n + j] * e[j] * be_next[j] * w;
+                    }
+                }
+            }
+        }
+        log_p
+    }
+
+    /// M-step: writes the re-estimated parameters into `m`. Rows with (next to) no expected
+    /// visits keep their old values, so unvisited states stay well defined.
+    fn update(&self, m: &mut DiscreteHmm, prior: f64) {
+        let n = self.n;
+        if self.pi.iter().sum::<f64>() > MIN_VISITS {
+            m.pi.copy_from_slice(&self.pi);
+            normalize(&mut m.pi);
+        }
+        for i in 0..n {
+            let row = &self.trans[i * n..(i + 1) * n];
+            if row.iter().sum::<f64>() > MIN_VISITS {
+                m.a[i * n..(i + 1) * n].copy_from_slice(row);
+                normalize(&mut m.a[i * n..(i + 1) * n]);
+            }
+        }
+        for (s, &k) in m.symbols.clone().iter().enumerate() {
+            for j in 0..n {
+                let counts = &self.emit[s][j * k..(j + 1) * k];
+                if counts.iter().sum::<f64>() <= MIN_VISITS && prior <= 0.0 {
+                    continue;
+                }
+                let mut row: Vec<f64> = counts.iter().map(|c| c + prior).collect();
+                normalize(&mut row);
+                m.set_emission_row(s, j, &row);
+            }
+        }
+    }
+}
+
+/// Scales a non-negative vector to sum to one (left alone if it sums to zero).
+pub(crate) fn normalize(v: &mut [f64]) {
+    let s: f64 = v.iter().sum();
+    // Divide rather than multiply by 1/s: for a subnormal sum 1/s overflows.
+    if s > 0.0 && s.is_finite() {
+        v.iter_mut().for_each(|x| *x /= s);
+    }
+}

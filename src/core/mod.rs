@@ -1,0 +1,24 @@
+//! The recognition core: pure computation, no I/O, no logging, no async.
+//!
+//! Data flows through it in this order (paper Figures 1 and 2):
+//!
+//! - [`segment`]: a stream of readings → gestures.
+//! - [`resample`], [`dsp`], [`features`]: a gesture's readings → feature vectors.
+//! - [`vq`]: feature vectors → symbols, and LBG codebook training.
+//! - [`encoder`]: the fitted preprocessor (all of the above, saved as one codebook file).
+//! - [`hmm`]: discrete Bakis HMMs, forward, Viterbi, Baum-Welch.
+//! - [`model`]: how a gesture's HMM is shaped, trained and smoothed.
+//! - [`bank`]: the gesture bank, confidence V and the act-or-ask decision.
+//! - [`config`]: complete configurations and named presets.
+
+pub mod bank;
+pub mod config;
+pub mod dsp;
+pub mod encoder;
+pub mod features;
+pub mod hmm;
+pub mod model;
+pub mod recording;
+pub mod resample;
+pub mod segment;
+pub mod vq;

@@ -1,0 +1,195 @@
+//! Recorded gestures in the shared data-set layout:
+//!
+//! ```text
+//! NAME/CLASS__ID.csv   one gesture per file: header `t_ms,<channels>`, one row per reading
+//! NAME/INFO.json       provenance (optional here)
+//! ```
+
+use std::collections::BTreeSet;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use crate::core::recording::Recording;
+
+/// Errors reading a data set; each names the file, and the line where there is one.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// The folder or a file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A file's contents are malformed.
+    #[error("{path}:{line}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// The folder holds no gesture files.
+    #[error("{0}: no CLASS__ID.csv files")]
+    Empty(PathBuf),
+    /// Files disagree on their channels.
+    #[error("{path}: channels {found:?} differ from {expected:?} in the other files")]
+    Channels {
+        /// The file.
+        path: PathBuf,
+        /// Its channels.
+        found: Vec<String>,
+        /// The others' channels.
+        expected: Vec<String>,
+    },
+}
+
+/// One recorded gesture.
+#[derive(Clone, Debug)]
+pub struct Take {
+    /// Its label.
+    pub class: String,
+    /// The take's id within its class.
+    pub id: String,
+    /// Its readings.
+    pub recording: Recording,
+}
+
+/// A data set: takes of several classes over the same channels.
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    /// The folder's name.
+    pub name: String,
+    /// Channel names from the CSV header.
+    pub channels: Vec<String>,
+    /// Takes, sorted by class then id.
+    pub takes: Vec<Take>,
+}
+
+impl Dataset {
+    /// Class names, sorted.
+    pub fn classes(&self) -> Vec<String> {
+        let set: BTreeSet<&str> = self.takes.iter().map(|t| t.class.as_str()).collect();
+        set.into_iter().map(String::from).collect()
+    }
+
+    /// Indices of the takes of each class, in the order of [`Self::classes`].
+    pub fn by_class(&self) -> Vec<Vec<usize>> {
+        let classes = self.classes();
+        classes
+            .iter()
+            .map(|c| (0..self.takes.len()).filter(|&i| &self.takes[i].class == c).collect())
+            .collect()
+    }
+}
+
+/// Loads every `CLASS__ID.csv` in `dir`.
+pub fn load(dir: &Path) -> Result<Dataset, DatasetError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| DatasetError::Io { path, source }
+    };
+    let mut files: Vec<PathBuf> = fs::read_dir(dir)
+        .map_err(io(dir))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "csv") && stem(p).contains("__"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(DatasetError::Empty(dir.to_path_buf()));
+    }
+    let mut channels: Option<Vec<String>> = None;
+    let mut takes = Vec::new();
+    for path in files {
+        let text = fs::read_to_string(&path).map_err(io(&path))?;
+        let (names, recording) = parse_csv(&text).map_err(|(line, message)| DatasetError::Parse {
+            path: path.clone(),
+            line,
+            message,
+        })?;
+        match &channels {
+            Some(expected) if *expected != names => {
+                return Err(DatasetError::Channels {
+                    path,
+                    found: names,
+                    expected: expected.clone(),
+                })
+            }
+            Some(_) => {}
+            None => channels = Some(names),
+        }
+        let s = stem(&path);
+        let (class, id) = s.split_once("__").expect("filtered on __");
+        takes.push(Take {
+            class: class.to_string(),
+            id: id.to_string(),
+            recording,
+        });
+    }
+    takes.sort_by(|a, b| (&a.class, &a.id).cmp(&(&b.class, &b.id)));
+    Ok(Dataset {
+        name: dir
+            .canonicalize()
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| dir.display().to_string()),
+        channels: channels.unwrap_or_default(),
+        takes,
+    })
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Parses one take: a `t_ms,<channels>` header, then rows of numbers. Errors carry the
+/// 1-based line number.
+pub fn parse_csv(text: &str) -> Result<(Vec<String>, Recording), (usize, String)> {
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let (_, header) = lines.next().ok_or((1, "empty file".to_string()))?;
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    if cols.first() != Some(&"t_ms") {
+        return Err((
+            1,
+            format!("header must start with t_ms, found {:?}", cols.first().unwrap_or(&"")),
+        ));
+    }
+    if cols.len() < 2 {
+        return Err((1, "header names no channels".into()));
+    }
+    let channels: Vec<String> = cols[1..].iter().map(|s| s.to_string()).collect();
+    let c = channels.len();
+    let mut t_ms = Vec::new();
+    let mut values = Vec::new();
+    for (i, line) in lines {
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        if cells.len() != c + 1 {
+            return Err((i + 1, format!("{} cells, header has {}", cells.len(), c + 1)));
+        }
+        for (j, cell) in cells.iter().enumerate() {
+            let v: f64 = cell
+                .parse()
+                .ok()
+                .filter(|v: &f64| v.is_finite())
+                .ok_or_else(|| (i + 1, format!("cell {} ({:?}) is not a finite number", j + 1, cell)))?;
+            if j == 0 {
+                if t_ms.last().is_some_and(|&last| v <= last) {
+                    return Err((i + 1, format!("t_ms {v} does not increase")));
+                }
+                t_ms.push(v);
+            } else {
+                values.push(v);
+            }
+        }
+    }
+    if t_ms.is_empty() {
+        return Err((2, "no readings".into()));
+    }
+    let rec = Recording::new(c, t_ms, values).map_err(|e| (1, e.to_string()))?;
+    Ok((channels, rec))
+}
