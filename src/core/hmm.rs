@@ -484,17 +484,15 @@ impl DiscreteHmm {
         Ok(())
     }
 
-    /// Emission probabilities of every state for the observation at one time step.
+    /// Emission probabilities b_j(o_t) of every state for the observation at one time step.
     #[inline]
     fn emissions(&self, step: &[Symbol], out: &mut [f64]) {
         let n = self.n();
-        let first = &self.b[0][step[0] as usize * n..][..n];
-        out[..n].copy_from_slice(first);
+        let out = &mut out[..n];
+        out.copy_from_slice(&self.b[0][step[0] as usize * n..][..n]);
         for (s, &sym) in step.iter().enumerate().skip(1) {
             let col = &self.b[s][sym as usize * n..][..n];
-            for (o, &p) in out.iter_mut().zip(col) {
-                *o *= p;
-            }
+            out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
         }
     }
 
@@ -783,7 +781,6 @@ impl Accumulator {
                 continue;
             }
             let inv = 1.0 / norm;
-            let step = o.step(t);
             for i in 0..n {
                 let g = al[i] * be[i] * inv;
                 if g == 0.0 {
@@ -792,7 +789,7 @@ impl Accumulator {
                 if t == 0 {
                     self.pi[i] += g;
                 }
-                for (s, &sym) in step.iter().enumerate() {
+                for (s, &sym) in o.step(t).iter().enumerate() {
                     let k = m.symbols[s];
                     self.emit[s][i * k + sym as usize] += g;
                 }
