@@ -1,0 +1,147 @@
+//! The gesture bank: confidence V, learning from one or two examples, decisions, and its
+//! file format.
+
+use gestured::core::bank::{confidence, Bank, BankError, Decision, DecisionConfig, Example, Origin};
+use gestured::core::config::Preset;
+use gestured::core::hmm::Observations;
+
+fn bank() -> Bank {
+    let config = Preset::PaperB.config();
+    Bank::new(config.model, DecisionConfig::default(), &[16], &[]).unwrap()
+}
+
+fn example(symbols: &[u16]) -> Example {
+    Example {
+        symbols: Observations::single(symbols.to_vec()),
+        recording: None,
+        origin: Origin::Named,
+        added_ms: 1,
+    }
+}
+
+/// Three distinct "gestures" as symbol patterns, and a noisy performance of each.
+const UP: [u16; 10] = [0, 0, 1, 1, 2, 2, 3, 3, 4, 4];
+const DOWN: [u16; 10] = [9, 9, 8, 8, 7, 7, 6, 6, 5, 5];
+const FLAT: [u16; 10] = [12, 12, 12, 13, 13, 13, 12, 12, 13, 13];
+
+#[test]
+fn confidence_matches_hand_values() {
+    let ln = |p: f64| p.ln();
+    // P = (0.5, 0.25, 0.25): V for gesture 0 is log10(0.5 / 0.5) = 0.
+    let l = [ln(0.5), ln(0.25), ln(0.25)];
+    assert!(confidence(&l, 0).abs() < 1e-12);
+    // For gesture 1: log10(0.75 / 0.25) = log10 3.
+    assert!((confidence(&l, 1) - 3f64.log10()).abs() < 1e-12);
+    // Extreme log-likelihoods stay finite in the log domain.
+    let l = [-5000.0, -5000.0 - 10.0 * std::f64::consts::LN_10];
+    assert!((confidence(&l, 0) + 10.0).abs() < 1e-9);
+    assert_eq!(confidence(&[-3.0], 0), f64::NEG_INFINITY);
+}
+
+#[test]
+fn learns_from_one_example_and_recognises_the_next_performance() {
+    let mut b = bank();
+    assert_eq!(
+        b.classify(&Observations::single(UP.to_vec())).decision,
+        Decision::Unknown
+    );
+    let learned = b.learn("up", example(&UP)).unwrap();
+    assert!(learned.created && learned.examples == 1);
+    b.learn("down", example(&DOWN)).unwrap();
+    b.learn("flat", example(&FLAT)).unwrap();
+    let again = Observations::single(vec![0, 1, 1, 1, 2, 3, 3, 4, 4, 4]);
+    let c = b.classify(&again);
+    assert_eq!(b.gestures()[c.best().unwrap()].name, "up");
+    assert_eq!(c.decision, Decision::Certain, "V = {}", c.v);
+    assert!(c.v < -2.0);
+    // A second example updates the model in place.
+    let learned = b.learn("up", example(&[0, 0, 0, 1, 2, 2, 3, 4, 4, 4])).unwrap();
+    assert!(!learned.created && learned.examples == 2);
+    assert_eq!(b.len(), 3);
+}
+
+#[test]
+fn something_new_is_unknown_and_a_blend_is_ambiguous() {
+    let mut b = bank();
+    b.learn("up", example(&UP)).unwrap();
+    b.learn("down", example(&DOWN)).unwrap();
+    let never_seen = Observations::single(vec![15, 14, 15, 14, 15, 14, 15, 14, 15, 14]);
+    assert_eq!(b.classify(&never_seen).decision, Decision::Unknown);
+    // Two gestures taught with the same performance cannot be told apart: V = 0.
+    let decision = DecisionConfig {
+        certain_v: -1.0,
+        unknown_margin: 100.0,
+    };
+    let mut strict = Bank::new(Preset::PaperB.config().model, decision, &[16], &[]).unwrap();
+    strict.learn("a", example(&UP)).unwrap();
+    strict.learn("b", example(&UP)).unwrap();
+    strict.learn("c", example(&DOWN)).unwrap();
+    let c = strict.classify(&Observations::single(UP.to_vec()));
+    assert_eq!(c.decision, Decision::Ambiguous, "V = {}", c.v);
+    assert!(c.v.abs() < 1e-6);
+}
+
+#[test]
+fn names_are_checked() {
+    let mut b = bank();
+    for bad in ["", "has space", "x".repeat(65).as_str(), "ünï"] {
+        assert!(
+            matches!(b.learn(bad, example(&UP)), Err(BankError::BadName(_))),
+            "{bad:?}"
+        );
+    }
+    b.learn("halt", example(&UP)).unwrap();
+    b.learn("go", example(&DOWN)).unwrap();
+    assert!(matches!(b.rename("halt", "go"), Err(BankError::Exists(_))));
+    b.rename("halt", "stop").unwrap();
+    assert!(b.get("stop").is_some() && b.get("halt").is_none());
+    assert!(matches!(b.delete("halt"), Err(BankError::NotFound(_))));
+    b.delete("stop").unwrap();
+    assert_eq!(b.len(), 1);
+}
+
+#[test]
+fn examples_outside_the_alphabet_are_refused() {
+    let mut b = bank();
+    assert!(matches!(b.learn("x", example(&[3, 99])), Err(BankError::BadExample(_))));
+    assert!(matches!(b.learn("x", example(&[])), Err(BankError::BadExample(_))));
+}
+
+#[test]
+fn bank_round_trips_and_rejects_corrupt_files() {
+    let mut b = bank();
+    b.learn("up", example(&UP)).unwrap();
+    b.learn("down", example(&DOWN)).unwrap();
+    let json = serde_json::to_string(&b).unwrap();
+    let back: Bank = serde_json::from_str(&json).unwrap();
+    assert_eq!(back.gestures(), b.gestures());
+    let corrupt = |f: &dyn Fn(&mut serde_json::Value)| {
+        let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+        f(&mut v);
+        serde_json::from_value::<Bank>(v).unwrap_err().to_string()
+    };
+    assert!(corrupt(&|v| v["version"] = 2.into()).contains("version 2"));
+    assert!(corrupt(&|v| v["format"] = "other".into()).contains("format"));
+    assert!(corrupt(&|v| v["gestures"][1]["name"] = "up".into()).contains("twice"));
+    assert!(corrupt(&|v| v["gestures"][0]["hmm"]["a"][0][0] = 2.0.into()).contains("A"));
+    assert!(corrupt(&|v| v["alphabet"] = serde_json::json!([8])).contains("alphabet"));
+    assert!(corrupt(&|v| v["gestures"][0]["examples"] = serde_json::json!([])).contains("no examples"));
+    assert!(serde_json::from_str::<Bank>("{\"format\":").is_err());
+    assert!(serde_json::from_str::<Bank>("[]").is_err());
+}
+
+#[test]
+fn batch_retraining_keeps_only_a_better_model() {
+    use rand::SeedableRng;
+    let mut b = bank();
+    b.learn("up", example(&UP)).unwrap();
+    b.learn("up", example(&[0, 1, 1, 2, 2, 2, 3, 4, 4, 4])).unwrap();
+    let examples: Vec<Observations> = b.gestures()[0].examples.iter().map(|e| e.symbols.clone()).collect();
+    let obs: Vec<&Observations> = examples.iter().collect();
+    let before = b.gestures()[0].hmm.total_log_likelihood(&obs);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let kept = b.retrain_batch(0, &mut rng).unwrap();
+    let after = b.gestures()[0].hmm.total_log_likelihood(&obs);
+    assert!(after >= before);
+    assert_eq!(kept, after > before);
+}

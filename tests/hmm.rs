@@ -1,0 +1,270 @@
+//! The HMM against oracles: a model worked by hand, brute force over all state paths, and
+//! the properties Baum-Welch must keep.
+
+use gestured::core::hmm::{DiscreteHmm, Observations, Topology, TrainOptions};
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A model from explicit A (N, N), pi and one B (N, K), through the serialised form so that
+/// validation runs as it does for a file.
+fn model(topology: Topology, a: &[&[f64]], pi: &[f64], b: &[&[f64]]) -> DiscreteHmm {
+    let json = serde_json::json!({ "topology": topology, "a": a, "pi": pi, "b": [b] });
+    serde_json::from_value(json).expect("valid model")
+}
+
+fn two_state() -> DiscreteHmm {
+    // States 0 → {0, 1}, 1 → {1}; two symbols.
+    model(
+        Topology {
+            states: 2,
+            max_jump: 1,
+            end_states: 0,
+        },
+        &[&[0.6, 0.4], &[0.0, 1.0]],
+        &[1.0, 0.0],
+        &[&[0.9, 0.1], &[0.2, 0.8]],
+    )
+}
+
+#[test]
+fn forward_matches_hand_computation() {
+    // O = (0, 1). Paths: 0→0: 1 · .9 · .6 · .1 = .054; 0→1: 1 · .9 · .4 · .8 = .288.
+    let m = two_state();
+    let o = Observations::single(vec![0, 1]);
+    let expected = (0.054f64 + 0.288).ln();
+    assert!((m.log_likelihood(&o) - expected).abs() < 1e-12);
+    // O = (1, 1, 0): 0-0-0: .1·.6·.1·.6·.9 = .00324; 0-0-1: .1·.6·.1·.4·.2 = .00048;
+    // 0-1-1: .1·.4·.8·1·.2 = .0064.
+    let o = Observations::single(vec![1, 1, 0]);
+    let expected = (0.00324f64 + 0.00048 + 0.0064).ln();
+    assert!((m.log_likelihood(&o) - expected).abs() < 1e-12);
+    // Viterbi picks 0-1-1 with probability .0064.
+    let (path, lp) = m.viterbi(&o);
+    assert_eq!(path, vec![0, 1, 1]);
+    assert!((lp - 0.0064f64.ln()).abs() < 1e-12);
+}
+
+/// Sum over every state path of P(path, O), and the best path's probability.
+fn brute_force(m: &DiscreteHmm, o: &Observations) -> (f64, f64) {
+    let n = m.n();
+    let t_len = o.len();
+    let end = |i: usize| {
+        let e = m.topology().end_states.min(n);
+        if e == 0 || i >= n - e {
+            1.0
+        } else {
+            gestured::core::hmm::END_PENALTY
+        }
+    };
+    let (mut total, mut best) = (0.0, 0.0f64);
+    let mut path = vec![0usize; t_len];
+    loop {
+        let mut p = m.pi(path[0]);
+        for t in 0..t_len {
+            if t > 0 {
+                p *= m.a(path[t - 1], path[t]);
+            }
+            for (s, &sym) in o.step(t).iter().enumerate() {
+                p *= m.b(s, path[t], sym as usize);
+            }
+        }
+        p *= end(path[t_len - 1]);
+        total += p;
+        best = best.max(p);
+        // Next path in lexicographic order.
+        let mut i = t_len;
+        loop {
+            if i == 0 {
+                return (total, best);
+            }
+            i -= 1;
+            path[i] += 1;
+            if path[i] < n {
+                break;
+            }
+            path[i] = 0;
+        }
+    }
+}
+
+fn random_model(seed: u64, states: usize, jump: usize, end_states: usize, alphabet: &[usize]) -> DiscreteHmm {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let topology = Topology {
+        states,
+        max_jump: jump,
+        end_states,
+    };
+    DiscreteHmm::random(topology, alphabet, &mut rng).expect("model")
+}
+
+fn random_sequence(seed: u64, len: usize, alphabet: &[usize]) -> Observations {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
+    let symbols = (0..len)
+        .flat_map(|_| alphabet.iter().map(|&k| rng.gen_range(0..k as u16)).collect::<Vec<_>>())
+        .collect();
+    Observations::new(alphabet.len(), symbols).expect("whole steps")
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn forward_and_viterbi_equal_brute_force(
+        seed in any::<u64>(),
+        states in 1usize..=4,
+        jump in 1usize..=2,
+        end_states in 0usize..=2,
+        len in 1usize..=6,
+        two_streams in any::<bool>(),
+    ) {
+        let alphabet: Vec<usize> = if two_streams { vec![3, 2] } else { vec![4] };
+        let m = random_model(seed, states, jump, end_states, &alphabet);
+        let o = random_sequence(seed, len, &alphabet);
+        let (total, best) = brute_force(&m, &o);
+        let ll = m.log_likelihood(&o);
+        prop_assert!((ll - total.ln()).abs() < 1e-9, "forward {} vs brute force {}", ll, total.ln());
+        let (path, lp) = m.viterbi(&o);
+        prop_assert!((lp - best.ln()).abs() < 1e-9);
+        prop_assert_eq!(path.len(), len);
+    }
+
+    #[test]
+    fn baum_welch_never_lowers_likelihood_and_keeps_zeros(
+        seed in any::<u64>(),
+        states in 2usize..=6,
+        n_seqs in 1usize..=4,
+    ) {
+        let alphabet = [5usize];
+        let mut m = random_model(seed, states, 2, 0, &alphabet);
+        let seqs: Vec<Observations> = (0..n_seqs).map(|i| random_sequence(seed.wrapping_add(i as u64), 4 + i * 3, &alphabet)).collect();
+        let refs: Vec<&Observations> = seqs.iter().collect();
+        let opts = TrainOptions { max_iterations: 1, tolerance: 0.0, emission_prior: 0.0 };
+        let mut previous = m.total_log_likelihood(&refs);
+        for _ in 0..15 {
+            m.baum_welch(&refs, &opts).expect("train");
+            let now = m.total_log_likelihood(&refs);
+            prop_assert!(now >= previous - 1e-9, "likelihood fell from {} to {}", previous, now);
+            previous = now;
+        }
+        m.check().expect("still a valid Bakis model");
+        for i in 0..m.n() {
+            for j in 0..m.n() {
+                if j < i || j > i + 2 {
+                    prop_assert_eq!(m.a(i, j), 0.0);
+                }
+            }
+        }
+        prop_assert_eq!(m.pi(0), 1.0);
+    }
+
+    #[test]
+    fn serde_round_trip(seed in any::<u64>(), states in 1usize..=8) {
+        let m = random_model(seed, states, 2, 1, &[7, 3]);
+        let json = serde_json::to_string(&m).unwrap();
+        let back: DiscreteHmm = serde_json::from_str(&json).unwrap();
+        prop_assert_eq!(back, m);
+    }
+}
+
+#[test]
+fn no_underflow_on_long_sequences() {
+    let alphabet = [64usize];
+    let m = random_model(7, 5, 2, 2, &alphabet);
+    let o = random_sequence(7, 1000, &alphabet);
+    let ll = m.log_likelihood(&o);
+    assert!(ll.is_finite() && ll < -1000.0, "ll = {ll}");
+    let (_, lp) = m.viterbi(&o);
+    assert!(lp.is_finite() && lp <= ll);
+    // Baum-Welch on it stays finite too.
+    let mut m2 = m.clone();
+    let r = m2.baum_welch(&[&o], &TrainOptions::default()).unwrap();
+    assert!(r.log_likelihood.is_finite() && r.log_likelihood > ll);
+}
+
+#[test]
+fn one_example_with_prior_gives_finite_likelihood_to_unseen_symbols() {
+    let topology = Topology {
+        states: 3,
+        max_jump: 2,
+        end_states: 0,
+    };
+    let train = Observations::single(vec![0, 0, 1, 1, 2, 2]);
+    let unseen = Observations::single(vec![5, 6, 7]);
+    let with_prior = TrainOptions {
+        emission_prior: 0.01,
+        ..TrainOptions::default()
+    };
+    let mut m = DiscreteHmm::from_segmentation(topology, &[8], &[&train], 0.01).unwrap();
+    m.baum_welch(&[&train], &with_prior).unwrap();
+    assert!(m.log_likelihood(&unseen).is_finite());
+    assert!(m.log_likelihood(&train) > m.log_likelihood(&unseen));
+
+    let ml = TrainOptions {
+        emission_prior: 0.0,
+        max_iterations: 50,
+        ..TrainOptions::default()
+    };
+    let mut m = DiscreteHmm::from_segmentation(topology, &[8], &[&train], 0.0).unwrap();
+    m.baum_welch(&[&train], &ml).unwrap();
+    // Pure maximum likelihood drives unseen symbols towards zero.
+    assert!(m.log_likelihood(&unseen) < -30.0);
+}
+
+#[test]
+fn corrupt_models_are_rejected() {
+    let good = serde_json::to_value(two_state()).unwrap();
+    let cases: Vec<(&str, serde_json::Value)> = vec![
+        ("row of A does not sum to 1", {
+            let mut v = good.clone();
+            v["a"][0][0] = 0.9.into();
+            v
+        }),
+        ("A breaks the topology", {
+            let mut v = good.clone();
+            v["a"][1] = serde_json::json!([0.5, 0.5]);
+            v
+        }),
+        ("B has the wrong shape", {
+            let mut v = good.clone();
+            v["b"][0][1] = serde_json::json!([1.0]);
+            v
+        }),
+        ("negative probability", {
+            let mut v = good.clone();
+            v["b"][0][0] = serde_json::json!([1.5, -0.5]);
+            v
+        }),
+        ("too many states", {
+            let mut v = good.clone();
+            v["topology"]["states"] = 1000.into();
+            v
+        }),
+        ("pi does not sum to 1", {
+            let mut v = good.clone();
+            v["pi"] = serde_json::json!([0.5, 0.0]);
+            v
+        }),
+    ];
+    for (what, v) in cases {
+        assert!(serde_json::from_value::<DiscreteHmm>(v).is_err(), "accepted: {what}");
+    }
+}
+
+#[test]
+fn observations_outside_the_alphabet_are_reported() {
+    let m = two_state();
+    let err = m.check_observation(&Observations::single(vec![0, 2])).unwrap_err();
+    assert!(err.to_string().contains("outside"), "{err}");
+    assert!(m.check_observation(&Observations::new(2, vec![0, 1]).unwrap()).is_err());
+}
+
+#[test]
+fn batch_restarts_do_not_all_start_alike() {
+    // GRT's restarts all began from the same point; ours draw from one seeded generator.
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let t = Topology::PAPER;
+    let a = DiscreteHmm::random(t, &[16], &mut rng).unwrap();
+    let b = DiscreteHmm::random(t, &[16], &mut rng).unwrap();
+    assert_ne!(a, b);
+}

@@ -1,0 +1,224 @@
+//! The preprocessor as a data filter: resampling against an independent batch reference,
+//! and streaming symbols equal to whole-recording symbols however the input is chunked.
+
+use std::sync::Arc;
+
+use gestured::core::config::Preset;
+use gestured::core::dsp::{hamming, Feature, WindowFeatures};
+use gestured::core::encoder::Encoder;
+use gestured::core::features::{Normalization, PreprocessConfig, StreamSpec};
+use gestured::core::recording::Recording;
+use gestured::core::resample::resample;
+use gestured::core::vq::LbgOptions;
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Irregularly timed readings of smooth random signals.
+fn recording(seed: u64, readings: usize, channels: usize) -> Recording {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let phase: Vec<f64> = (0..channels).map(|_| rng.gen_range(0.0..6.28)).collect();
+    let mut t = 0.0;
+    let mut rec = Recording::empty(channels);
+    for _ in 0..readings {
+        let v: Vec<f64> = (0..channels)
+            .map(|c| (t / 150.0 + phase[c]).sin() * (c + 1) as f64 + rng.gen_range(-0.05..0.05))
+            .collect();
+        rec.push(t, &v);
+        t += rng.gen_range(5.0..30.0);
+    }
+    rec
+}
+
+/// Batch reference: for every output time, find its interval by search and evaluate the
+/// Catmull-Rom segment there.
+fn reference_resample(t: &[f64], v: &[f64], c: usize, rate: f64) -> Vec<f64> {
+    let n = t.len();
+    let period = 1000.0 / rate;
+    let p = |i: usize| &v[i * c..(i + 1) * c];
+    let mut out = Vec::new();
+    let mut m = 0u64;
+    loop {
+        let g = t[0] + m as f64 * period;
+        if g > t[n - 1] {
+            break;
+        }
+        if m == 0 || n == 1 {
+            out.extend_from_slice(p(0));
+            m += 1;
+            continue;
+        }
+        // The interval (t[b], t[b+1]] that holds g.
+        let b = t.partition_point(|&x| x < g).max(1) - 1;
+        let (a, c2, d) = (b.saturating_sub(1), b + 1, (b + 2).min(n - 1));
+        let h = t[c2] - t[b];
+        let s = (g - t[b]) / h;
+        for ch in 0..c {
+            let mb = (p(c2)[ch] - p(a)[ch]) / (t[c2] - t[a]);
+            let mc = (p(d)[ch] - p(b)[ch]) / (t[d] - t[b]);
+            let (s2, s3) = (s * s, s * s * s);
+            out.push(
+                (2.0 * s3 - 3.0 * s2 + 1.0) * p(b)[ch]
+                    + (s3 - 2.0 * s2 + s) * h * mb
+                    + (-2.0 * s3 + 3.0 * s2) * p(c2)[ch]
+                    + (s3 - s2) * h * mc,
+            );
+        }
+        m += 1;
+    }
+    out
+}
+
+#[test]
+fn resampling_reproduces_linear_signals_exactly() {
+    let t = [0.0, 7.0, 19.0, 40.0, 41.0, 77.0];
+    let v: Vec<f64> = t.iter().map(|&x| 3.0 - 0.25 * x).collect();
+    let out = resample(&t, &v, 1, 100.0);
+    assert_eq!(out.len(), 8); // 0, 10, ..., 70 ms
+    for (m, y) in out.iter().enumerate() {
+        let want = 3.0 - 0.25 * (m as f64 * 10.0);
+        assert!((y - want).abs() < 1e-12, "at {} ms: {y} != {want}", m * 10);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    #[test]
+    fn streaming_resampler_equals_batch_reference(seed in any::<u64>(), n in 1usize..40, rate in 5.0f64..120.0) {
+        let rec = recording(seed, n, 3);
+        let got = resample(rec.times(), rec.values(), 3, rate);
+        let want = reference_resample(rec.times(), rec.values(), 3, rate);
+        prop_assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(&want) {
+            prop_assert!((g - w).abs() < 1e-9, "{} vs {}", g, w);
+        }
+    }
+
+    #[test]
+    fn streaming_symbols_equal_whole_recording_symbols(seed in any::<u64>(), n in 1usize..80, cut in 0usize..80) {
+        let encoder = trained_encoder();
+        let rec = recording(seed, n, 4);
+        let whole = encoder.encode(&rec);
+        // Feed the same readings through one preprocessor that has already seen another
+        // gesture, collecting symbols as they are emitted.
+        let mut p = encoder.preprocessor();
+        let _ = p.encode(&recording(seed ^ 1, 30, 4));
+        let mut streamed = Vec::new();
+        let mut emitted_before_end = 0;
+        for (i, (t, v)) in rec.readings().enumerate() {
+            p.push(t, v, |s| streamed.extend_from_slice(s));
+            if i == cut.min(n - 1) {
+                emitted_before_end = streamed.len();
+            }
+        }
+        p.finish(|s| streamed.extend_from_slice(s));
+        prop_assert_eq!(streamed.as_slice(), whole.as_slice());
+        // A data filter: long gestures give symbols before they end.
+        if n >= 40 && cut >= 30 {
+            prop_assert!(emitted_before_end > 0);
+        }
+    }
+}
+
+fn config() -> PreprocessConfig {
+    PreprocessConfig {
+        resample_hz: 25.0,
+        window: 4,
+        hop: 2,
+        normalization: Normalization::Start,
+        streams: vec![
+            StreamSpec {
+                features: vec![Feature::Mean, Feature::Spectrum],
+                codebook_size: 8,
+            },
+            StreamSpec {
+                features: vec![Feature::Slope],
+                codebook_size: 4,
+            },
+        ],
+    }
+}
+
+fn trained_encoder() -> Arc<Encoder> {
+    let train: Vec<Recording> = (0..6).map(|s| recording(100 + s, 50, 4)).collect();
+    let refs: Vec<&Recording> = train.iter().collect();
+    let (e, _) = Encoder::fit(&config(), &refs, &LbgOptions::default(), |_, _| {}).expect("fit");
+    Arc::new(e)
+}
+
+#[test]
+fn window_features_match_a_direct_dft() {
+    let w = 8;
+    let frames: Vec<f64> = (0..w).map(|t| ((t * t) as f64 * 0.3).cos()).collect();
+    let mut f = WindowFeatures::new(w, 1);
+    let mut out = Vec::new();
+    f.extract(
+        (&frames[..3], &frames[3..]),
+        &[Feature::Spectrum, Feature::Mean, Feature::Slope],
+        &mut out,
+    );
+    assert_eq!(out.len(), w / 2 + 1 + 2);
+    let h = hamming(w);
+    for k in 0..=w / 2 {
+        let (mut re, mut im) = (0.0, 0.0);
+        for t in 0..w {
+            let ang = -2.0 * std::f64::consts::PI * (k * t) as f64 / w as f64;
+            re += frames[t] * h[t] * ang.cos();
+            im += frames[t] * h[t] * ang.sin();
+        }
+        assert!((out[k] - (re * re + im * im) / w as f64).abs() < 1e-12);
+    }
+    let mean = frames.iter().sum::<f64>() / w as f64;
+    assert!((out[w / 2 + 1] - mean).abs() < 1e-12);
+    // Slope of an exact line is its gradient.
+    let line: Vec<f64> = (0..w).map(|t| 2.0 + 0.5 * t as f64).collect();
+    out.clear();
+    f.extract((&line, &[]), &[Feature::Slope], &mut out);
+    assert!((out[0] - 0.5).abs() < 1e-12);
+}
+
+#[test]
+fn short_gestures_still_give_a_symbol() {
+    let encoder = trained_encoder();
+    let mut rec = Recording::empty(4);
+    rec.push(0.0, &[0.0, 1.0, 2.0, 3.0]);
+    assert_eq!(encoder.encode(&rec).len(), 1);
+}
+
+#[test]
+fn start_normalisation_ignores_where_the_gesture_began() {
+    let encoder = trained_encoder();
+    let rec = recording(9, 60, 4);
+    let shifted = Recording::new(4, rec.times().to_vec(), rec.values().iter().map(|v| v + 5.0).collect()).unwrap();
+    assert_eq!(encoder.encode(&rec), encoder.encode(&shifted));
+}
+
+#[test]
+fn encoder_round_trips_and_rejects_bad_files() {
+    let encoder = trained_encoder();
+    let json = serde_json::to_string(&*encoder).unwrap();
+    let back: Encoder = serde_json::from_str(&json).unwrap();
+    assert_eq!(&back, &*encoder);
+    let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    v["version"] = 99.into();
+    assert!(serde_json::from_value::<Encoder>(v)
+        .unwrap_err()
+        .to_string()
+        .contains("version 99"));
+    let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    v["scale"][0] = (-1.0).into();
+    assert!(serde_json::from_value::<Encoder>(v).is_err());
+    let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    v["streams"][0]["codebook"]["dim"] = 3.into();
+    assert!(serde_json::from_value::<Encoder>(v).is_err());
+}
+
+#[test]
+fn presets_are_valid() {
+    for p in Preset::ALL {
+        let c = p.config();
+        c.preprocess.check().unwrap();
+        c.model.check().unwrap();
+    }
+}

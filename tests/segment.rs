@@ -1,0 +1,101 @@
+//! The segmenter on synthetic streams: still, move, still, move, still.
+
+use gestured::core::segment::{SegmentEnd, Segmenter, SegmenterConfig};
+
+/// A 100 Hz stream of two channels: rest, then each (start_ms, end_ms) a smooth bump.
+fn stream(moves: &[(f64, f64)], total_ms: f64) -> Vec<(f64, Vec<f64>)> {
+    let mut out = Vec::new();
+    let mut t = 0.0;
+    while t <= total_ms {
+        let mut v = vec![0.0, 0.0];
+        for &(a, b) in moves {
+            if t > a && t < b {
+                let phase = (t - a) / (b - a) * std::f64::consts::PI;
+                v[0] += 2.0 * phase.sin();
+                v[1] += 1.0 - phase.cos();
+            }
+        }
+        out.push((t, v));
+        t += 10.0;
+    }
+    out
+}
+
+#[test]
+fn splits_at_stillness() {
+    let mut s = Segmenter::new(SegmenterConfig::default(), &[1.0, 1.0]);
+    let mut got = Vec::new();
+    for (t, v) in stream(&[(500.0, 1500.0), (2500.0, 3300.0)], 5000.0) {
+        if let Some(seg) = s.push(t, &v) {
+            got.push(seg);
+        }
+    }
+    assert!(s.flush().is_none());
+    assert_eq!(got.len(), 2, "{got:?}");
+    for (seg, (a, b)) in got.iter().zip([(500.0, 1500.0), (2500.0, 3300.0)]) {
+        assert_eq!(seg.end, SegmentEnd::Still);
+        let start = seg.recording.times()[0];
+        let end = *seg.recording.times().last().unwrap();
+        assert!(
+            (start - a).abs() <= 60.0 && (end - b).abs() <= 60.0,
+            "{start}..{end} for {a}..{b}"
+        );
+    }
+}
+
+#[test]
+fn short_twitches_are_dropped_and_long_moves_cut() {
+    let config = SegmenterConfig {
+        max_ms: 800.0,
+        ..SegmenterConfig::default()
+    };
+    let mut s = Segmenter::new(config, &[1.0, 1.0]);
+    let mut got = Vec::new();
+    for (t, v) in stream(&[(500.0, 560.0), (1500.0, 3500.0)], 5000.0) {
+        got.extend(s.push(t, &v));
+    }
+    got.extend(s.flush());
+    assert_eq!(s.dropped_short(), 1);
+    assert!(got.iter().any(|g| g.end == SegmentEnd::MaxLength));
+    assert!(got.iter().all(|g| g.recording.duration_ms() <= 800.0));
+}
+
+#[test]
+fn acceleration_threshold_cuts_gestures_that_do_not_stop() {
+    // Two bumps back to back on one channel: the hand slows to a near stop for a moment
+    // (far shorter than still_ms), then speeds up again.
+    let moves: Vec<(f64, Vec<f64>)> = stream(&[(500.0, 1500.0), (1500.0, 2500.0)], 4000.0)
+        .into_iter()
+        .map(|(t, v)| (t, vec![0.0, v[1]]))
+        .collect();
+    let count = |accel: Option<f64>| {
+        let config = SegmenterConfig {
+            accel_threshold: accel,
+            speed_threshold: 0.2,
+            ..SegmenterConfig::default()
+        };
+        let mut s = Segmenter::new(config, &[1.0, 1.0]);
+        let mut n = 0;
+        for (t, v) in &moves {
+            n += usize::from(s.push(*t, v).is_some());
+        }
+        n + usize::from(s.flush().is_some())
+    };
+    assert_eq!(count(None), 1);
+    assert_eq!(count(Some(5.0)), 2);
+}
+
+#[test]
+fn channel_scales_matter() {
+    // A move of 0.002 units is noise on a channel whose scale is 1, a gesture at scale 0.001.
+    let moves: Vec<(f64, Vec<f64>)> = stream(&[(500.0, 1500.0)], 3000.0)
+        .into_iter()
+        .map(|(t, v)| (t, v.iter().map(|x| x * 0.001).collect()))
+        .collect();
+    let run = |scale: f64| {
+        let mut s = Segmenter::new(SegmenterConfig::default(), &[scale, scale]);
+        moves.iter().filter_map(|(t, v)| s.push(*t, v)).count()
+    };
+    assert_eq!(run(1.0), 0);
+    assert_eq!(run(0.001), 1);
+}
