@@ -1,5 +1,6 @@
 //! The preprocessor as a data filter: resampling against an independent batch reference,
 //! and streaming symbols equal to whole-recording symbols however the input is chunked.
+#![allow(clippy::needless_range_loop)]
 
 use std::sync::Arc;
 
@@ -17,7 +18,9 @@ use rand_chacha::ChaCha8Rng;
 /// Irregularly timed readings of smooth random signals.
 fn recording(seed: u64, readings: usize, channels: usize) -> Recording {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let phase: Vec<f64> = (0..channels).map(|_| rng.gen_range(0.0..6.28)).collect();
+    let phase: Vec<f64> = (0..channels)
+        .map(|_| rng.gen_range(0.0..std::f64::consts::TAU))
+        .collect();
     let mut t = 0.0;
     let mut rec = Recording::empty(channels);
     for _ in 0..readings {
