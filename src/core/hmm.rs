@@ -190,6 +190,9 @@ pub struct DiscreteHmm {
     b: Vec<Vec<f64>>,
     /// (N) end weights from the topology.
     end: Vec<f64>,
+    /// (N, w) the Bakis band of A, derived from `a` by [`Self::sync_band`]: entry (j, k) is
+    /// a(j - jump + k, j), the transitions into j, zero where the source would be below 0.
+    band: Vec<f64>,
 }
 
 /// Serialised form of a model, in Rabiner's layout.
@@ -252,8 +255,11 @@ impl TryFrom<HmmFile> for DiscreteHmm {
             pi: f.pi,
             end: f.topology.end_weights(),
             b,
+            band: Vec::new(),
         };
         model.check()?;
+        let mut model = model;
+        model.sync_band();
         Ok(model)
     }
 }
@@ -263,6 +269,9 @@ const SUM_TOLERANCE: f64 = 1e-6;
 
 /// Expected visits below which a row is left as it was rather than re-estimated from noise.
 const MIN_VISITS: f64 = 1e-12;
+
+/// The widest band (jump + 1) the fast forward pass handles; wider jumps take the dense path.
+const MAX_BAND: usize = 4;
 
 /// Forward-pass state is rescaled when its sum falls below this, keeping it inside f64's range.
 const RESCALE_BELOW: f64 = 1e-100;
@@ -285,14 +294,17 @@ impl DiscreteHmm {
         let mut pi = vec![0.0; n];
         pi[0] = 1.0;
         let b = symbols.iter().map(|&k| vec![1.0 / k as f64; k * n]).collect();
-        Ok(Self {
+        let mut m = Self {
             topology,
             symbols: symbols.to_vec(),
             a,
             pi,
             b,
             end: topology.end_weights(),
-        })
+            band: Vec::new(),
+        };
+        m.sync_band();
+        Ok(m)
     }
 
     /// A model with random allowed transitions and random emissions, starting in state 0.
@@ -316,6 +328,7 @@ impl DiscreteHmm {
                 m.set_emission_row(s, j, &row);
             }
         }
+        m.sync_band();
         Ok(m)
     }
 
@@ -375,7 +388,27 @@ impl DiscreteHmm {
                 row[j] = (1.0 - p_stay) * w / total;
             }
         }
+        m.sync_band();
         Ok(m)
+    }
+
+    /// Width of the transition band: jump + 1, at most N.
+    fn band_width(&self) -> usize {
+        self.topology.max_jump.min(self.n() - 1) + 1
+    }
+
+    /// Recomputes the band form of A after A changed.
+    fn sync_band(&mut self) {
+        let (n, w) = (self.n(), self.band_width());
+        let jump = w - 1;
+        self.band = vec![0.0; n * w];
+        for j in 0..n {
+            for k in 0..w {
+                if let Some(i) = (j + k).checked_sub(jump) {
+                    self.band[j * w + k] = self.a[i * n + j];
+                }
+            }
+        }
     }
 
     /// Number of states N.
@@ -496,8 +529,23 @@ impl DiscreteHmm {
         }
     }
 
+    /// b_j(o_t) for every state: a column of B for one stream, else their product in `buf`.
+    #[inline]
+    fn emissions_at<'a>(&'a self, step: &[Symbol], buf: &'a mut [f64; MAX_STATES]) -> &'a [f64] {
+        let n = self.n();
+        if let [sym] = step {
+            return &self.b[0][*sym as usize * n..][..n];
+        }
+        self.emissions(step, buf);
+        &buf[..n]
+    }
+
     /// ln P(O | λ) by the forward algorithm, rescaled lazily so that it never underflows.
     /// An empty sequence has likelihood 1; one the model cannot produce gives -∞.
+    ///
+    /// This is the recogniser's hot path: it walks only the Bakis band (N·(jump+1)
+    /// multiply-adds per symbol, not N²) and takes a logarithm only when the forward
+    /// variables have shrunk by 1e-100, not at every step.
     ///
     /// # Panics
     /// If `o` does not fit the model (see [`Self::check_observation`]); callers that take
@@ -508,11 +556,64 @@ impl DiscreteHmm {
         if t_len == 0 {
             return 0.0;
         }
-        assert_eq!(
-            o.streams(),
-            self.symbols.len(),
-            "observation streams differ from the model's"
-        );
+        assert_eq!(o.streams(), self.symbols.len(), "observation streams differ from the model's");
+        match self.band_width() {
+            1 => self.forward_band::<1>(o),
+            2 => self.forward_band::<2>(o),
+            3 => self.forward_band::<3>(o),
+            4 => self.forward_band::<4>(o),
+            _ => self.log_likelihood_dense(o),
+        }
+    }
+
+    /// The forward pass for a band of width W = jump + 1, fixed at compile time so that the
+    /// band's dot product unrolls.
+    fn forward_band<const W: usize>(&self, o: &Observations) -> f64 {
+        let n = self.n();
+        let jump = W - 1;
+        let band = &self.band[..n * W];
+        // alpha[jump + i] holds state i; the first `jump` entries stay zero as padding.
+        let mut alpha = [0.0f64; MAX_STATES + MAX_BAND];
+        let mut e = [0.0f64; MAX_STATES];
+        let e0 = self.emissions_at(o.step(0), &mut e);
+        for j in 0..n {
+            alpha[jump + j] = self.pi[j] * e0[j];
+        }
+        let mut log_scale = 0.0;
+        let mut sum: f64 = alpha[jump..jump + n].iter().sum();
+        for t in 1..o.len() {
+            if sum < RESCALE_BELOW {
+                if sum <= 0.0 {
+                    return f64::NEG_INFINITY;
+                }
+                alpha[jump..jump + n].iter_mut().for_each(|x| *x /= sum);
+                log_scale += sum.ln();
+            }
+            let et = self.emissions_at(o.step(t), &mut e);
+            sum = 0.0;
+            // Descending j updates alpha in place: state j reads only states j-jump..=j.
+            for j in (0..n).rev() {
+                let src: &[f64; W] = alpha[j..j + W].try_into().expect("W entries");
+                let into: &[f64; W] = band[j * W..j * W + W].try_into().expect("W entries");
+                let mut s = 0.0;
+                for k in 0..W {
+                    s += src[k] * into[k];
+                }
+                let v = s * et[j];
+                alpha[jump + j] = v;
+                sum += v;
+            }
+        }
+        let end: f64 = alpha[jump..jump + n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
+        if end <= 0.0 {
+            return f64::NEG_INFINITY;
+        }
+        log_scale + end.ln()
+    }
+
+    /// The forward algorithm over the full band, for jumps wider than [`MAX_BAND`] allows.
+    fn log_likelihood_dense(&self, o: &Observations) -> f64 {
+        let n = self.n();
         let jump = self.topology.max_jump;
         let mut alpha = [0.0f64; MAX_STATES];
         let mut e = [0.0f64; MAX_STATES];
@@ -521,28 +622,17 @@ impl DiscreteHmm {
             alpha[j] = self.pi[j] * e[j];
         }
         let mut log_scale = 0.0;
-        let mut sum: f64 = alpha[..n].iter().sum();
-        for t in 1..t_len {
-            if sum < RESCALE_BELOW {
-                if sum <= 0.0 {
-                    return f64::NEG_INFINITY;
-                }
-                let inv = 1.0 / sum;
-                alpha[..n].iter_mut().for_each(|x| *x *= inv);
-                log_scale += sum.ln();
+        for t in 1..o.len() {
+            let sum: f64 = alpha[..n].iter().sum();
+            if sum <= 0.0 {
+                return f64::NEG_INFINITY;
             }
+            alpha[..n].iter_mut().for_each(|x| *x /= sum);
+            log_scale += sum.ln();
             self.emissions(o.step(t), &mut e);
-            sum = 0.0;
-            // Descending j lets alpha be updated in place: alpha[j] needs only i <= j.
             for j in (0..n).rev() {
-                let lo = j.saturating_sub(jump);
-                let mut s = 0.0;
-                for i in lo..=j {
-                    s += alpha[i] * self.a[i * n + j];
-                }
-                let v = s * e[j];
-                alpha[j] = v;
-                sum += v;
+                let s: f64 = (j.saturating_sub(jump)..=j).map(|i| alpha[i] * self.a[i * n + j]).sum();
+                alpha[j] = s * e[j];
             }
         }
         let end: f64 = alpha[..n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
@@ -822,6 +912,11 @@ impl Accumulator {
     /// M-step: writes the re-estimated parameters into `m`. Rows with (next to) no expected
     /// visits keep their old values, so unvisited states stay well defined.
     fn update(&self, m: &mut DiscreteHmm, prior: f64) {
+        self.update_parameters(m, prior);
+        m.sync_band();
+    }
+
+    fn update_parameters(&self, m: &mut DiscreteHmm, prior: f64) {
         let n = self.n;
         if self.pi.iter().sum::<f64>() > MIN_VISITS {
             m.pi.copy_from_slice(&self.pi);

@@ -1,0 +1,132 @@
+//! Benchmarks of the recognition core's hot paths (issue targets in BENCHMARKS.md).
+//!
+//! Run: `cargo bench --bench core`. Single-threaded.
+
+use std::hint::black_box;
+use std::sync::Arc;
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use gestured::core::bank::{Bank, DecisionConfig, Example, Origin};
+use gestured::core::config::Preset;
+use gestured::core::encoder::Encoder;
+use gestured::core::hmm::{DiscreteHmm, Observations, Topology};
+use gestured::core::model::{ModelConfig, Smoothing, StateRule};
+use gestured::core::recording::Recording;
+use gestured::core::vq::{train_lbg, LbgOptions};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const K: usize = 64;
+
+fn sequence(rng: &mut ChaCha8Rng, len: usize) -> Observations {
+    Observations::single((0..len).map(|_| rng.gen_range(0..K as u16)).collect())
+}
+
+/// The paper's model shape: 5-state Bakis, skip 2, 64 symbols.
+fn paper_model() -> ModelConfig {
+    ModelConfig {
+        states: StateRule::Fixed { states: 5 },
+        smoothing: Smoothing::OFF,
+        ..Preset::PaperB.config().model
+    }
+}
+
+fn bank_of(n: usize, rng: &mut ChaCha8Rng) -> Bank {
+    let mut bank = Bank::new(paper_model(), DecisionConfig::default(), &[K], &[]).unwrap();
+    for g in 0..n {
+        let ex = Example {
+            symbols: sequence(rng, 10),
+            recording: None,
+            origin: Origin::Imported,
+            added_ms: 0,
+        };
+        bank.learn(&format!("g{g}"), ex).unwrap();
+    }
+    bank
+}
+
+fn scoring(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let o = sequence(&mut rng, 10);
+    for n in [14, 100] {
+        let bank = bank_of(n, &mut rng);
+        c.bench_function(&format!("classify 10 symbols against {n} gestures"), |b| {
+            b.iter(|| black_box(bank.classify(black_box(&o))))
+        });
+    }
+    let m = DiscreteHmm::random(Topology::PAPER, &[K], &mut rng).unwrap();
+    c.bench_function("forward, 5 states, 10 symbols", |b| {
+        b.iter(|| black_box(m.log_likelihood(black_box(&o))))
+    });
+}
+
+fn training(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut bank = bank_of(1, &mut rng);
+    for _ in 0..19 {
+        let ex = Example {
+            symbols: sequence(&mut rng, 10),
+            recording: None,
+            origin: Origin::Imported,
+            added_ms: 0,
+        };
+        bank.learn("g0", ex).unwrap();
+    }
+    let next = Example {
+        symbols: sequence(&mut rng, 10),
+        recording: None,
+        origin: Origin::Imported,
+        added_ms: 0,
+    };
+    c.bench_function("incremental update, 20th example, 10 symbols each", |b| {
+        b.iter_batched(
+            || bank.clone(),
+            |mut bank| black_box(bank.learn("g0", next.clone()).unwrap()),
+            BatchSize::SmallInput,
+        )
+    });
+}
+
+fn codebook(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let dim = 22;
+    let data: Vec<f64> = (0..10_000 * dim).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let mut group = c.benchmark_group("lbg");
+    group.sample_size(10);
+    group.bench_function("64 codewords from 10,000 vectors of 22", |b| {
+        b.iter(|| {
+            black_box(train_lbg(&data, dim, &LbgOptions { size: 64, ..LbgOptions::default() }, |_| {}).unwrap())
+        })
+    });
+    group.finish();
+}
+
+/// A 22-channel glove gesture: 150 readings at 100 Hz with jittered times.
+fn glove_gesture(rng: &mut ChaCha8Rng) -> Recording {
+    let mut r = Recording::empty(22);
+    let mut t = 0.0;
+    for i in 0..150 {
+        let v: Vec<f64> = (0..22).map(|c| ((i as f64) * 0.05 + c as f64).sin() * 40.0 + rng.gen_range(-1.0..1.0)).collect();
+        r.push(t, &v);
+        t += rng.gen_range(9.0..11.0);
+    }
+    r
+}
+
+fn preprocessing(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let train: Vec<Recording> = (0..20).map(|_| glove_gesture(&mut rng)).collect();
+    let refs: Vec<&Recording> = train.iter().collect();
+    let gesture = glove_gesture(&mut rng);
+    for preset in [Preset::Default, Preset::PaperB] {
+        let (e, _) = Encoder::fit(&preset.config().preprocess, &refs, &LbgOptions::default(), |_, _| {}).unwrap();
+        let e = Arc::new(e);
+        let mut p = e.preprocessor();
+        c.bench_function(&format!("preprocess one 1.5 s, 22-channel gesture ({})", preset.name()), |b| {
+            b.iter(|| black_box(p.encode(black_box(&gesture))))
+        });
+    }
+}
+
+criterion_group!(benches, scoring, training, codebook, preprocessing);
+criterion_main!(benches);
