@@ -95,7 +95,18 @@ fn codebook(c: &mut Criterion) {
     group.sample_size(10);
     group.bench_function("64 codewords from 10,000 vectors of 22", |b| {
         b.iter(|| {
-            black_box(train_lbg(&data, dim, &LbgOptions { size: 64, ..LbgOptions::default() }, |_| {}).unwrap())
+            black_box(
+                train_lbg(
+                    &data,
+                    dim,
+                    &LbgOptions {
+                        size: 64,
+                        ..LbgOptions::default()
+                    },
+                    |_| {},
+                )
+                .unwrap(),
+            )
         })
     });
     group.finish();
@@ -106,7 +117,9 @@ fn glove_gesture(rng: &mut ChaCha8Rng) -> Recording {
     let mut r = Recording::empty(22);
     let mut t = 0.0;
     for i in 0..150 {
-        let v: Vec<f64> = (0..22).map(|c| ((i as f64) * 0.05 + c as f64).sin() * 40.0 + rng.gen_range(-1.0..1.0)).collect();
+        let v: Vec<f64> = (0..22)
+            .map(|c| ((i as f64) * 0.05 + c as f64).sin() * 40.0 + rng.gen_range(-1.0..1.0))
+            .collect();
         r.push(t, &v);
         t += rng.gen_range(9.0..11.0);
     }
@@ -122,9 +135,10 @@ fn preprocessing(c: &mut Criterion) {
         let (e, _) = Encoder::fit(&preset.config().preprocess, &refs, &LbgOptions::default(), |_, _| {}).unwrap();
         let e = Arc::new(e);
         let mut p = e.preprocessor();
-        c.bench_function(&format!("preprocess one 1.5 s, 22-channel gesture ({})", preset.name()), |b| {
-            b.iter(|| black_box(p.encode(black_box(&gesture))))
-        });
+        c.bench_function(
+            &format!("preprocess one 1.5 s, 22-channel gesture ({})", preset.name()),
+            |b| b.iter(|| black_box(p.encode(black_box(&gesture)))),
+        );
     }
 }
 

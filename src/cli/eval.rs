@@ -22,7 +22,7 @@ pub struct Args {
     /// Seed of the splits.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Configuration preset: default, paper (= paper-b), paper-a.
+    /// Configuration preset: default, absolute, paper (= paper-b), paper-a.
     #[arg(long, default_value = "default")]
     preset: String,
     /// A configuration file (JSON, as printed by `gestured config`); overrides --preset.

@@ -7,7 +7,7 @@ use gestured::core::config::{Config, Preset};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Preset to print: default, paper (= paper-b), paper-a, paper-b.
+    /// Preset to print: default, absolute, paper (= paper-b), paper-a, paper-b.
     #[arg(long, default_value = "default")]
     preset: String,
 }

@@ -29,11 +29,15 @@ pub enum Preset {
     PaperB,
     /// gestured's default, measured on the real data sets (README.md).
     Default,
+    /// The default for sensors whose absolute level carries meaning (accelerometers, whose
+    /// level is the direction of gravity): channels centred on the training mean, not on
+    /// the gesture's first reading, with stronger smoothing early on.
+    Absolute,
 }
 
 impl Preset {
     /// All presets, for listings.
-    pub const ALL: [Preset; 3] = [Preset::PaperA, Preset::PaperB, Preset::Default];
+    pub const ALL: [Preset; 4] = [Preset::PaperA, Preset::PaperB, Preset::Default, Preset::Absolute];
 
     /// The preset's name on the command line.
     pub fn name(self) -> &'static str {
@@ -41,6 +45,7 @@ impl Preset {
             Preset::PaperA => "paper-a",
             Preset::PaperB => "paper-b",
             Preset::Default => "default",
+            Preset::Absolute => "absolute",
         }
     }
 
@@ -50,6 +55,7 @@ impl Preset {
             "paper" | "paper-b" => Some(Preset::PaperB),
             "paper-a" => Some(Preset::PaperA),
             "default" => Some(Preset::Default),
+            "absolute" => Some(Preset::Absolute),
             _ => None,
         }
     }
@@ -60,6 +66,7 @@ impl Preset {
             Preset::PaperA => paper(128, 10.0, 4),
             Preset::PaperB => paper(64, 20.0, 8),
             Preset::Default => default_config(),
+            Preset::Absolute => absolute(),
         }
     }
 }
@@ -131,4 +138,17 @@ fn default_config() -> Config {
         },
         decision: DecisionConfig::default(),
     }
+}
+
+fn absolute() -> Config {
+    let mut c = default_config();
+    c.preprocess.normalization = Normalization::Global;
+    c.preprocess.streams[1].codebook_size = 64;
+    c.model.train.max_iterations = 8;
+    c.model.smoothing = Smoothing {
+        weight: 1.0,
+        decay: 1.0,
+        width: 3.0,
+    };
+    c
 }

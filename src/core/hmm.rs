@@ -556,7 +556,11 @@ impl DiscreteHmm {
         if t_len == 0 {
             return 0.0;
         }
-        assert_eq!(o.streams(), self.symbols.len(), "observation streams differ from the model's");
+        assert_eq!(
+            o.streams(),
+            self.symbols.len(),
+            "observation streams differ from the model's"
+        );
         match self.band_width() {
             1 => self.forward_band::<1>(o),
             2 => self.forward_band::<2>(o),
