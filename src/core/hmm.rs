@@ -551,9 +551,7 @@ impl DiscreteHmm {
     /// If `o` does not fit the model (see [`Self::check_observation`]); callers that take
     /// observations from outside check them first.
     pub fn log_likelihood(&self, o: &Observations) -> f64 {
-        let n = self.n();
-        let t_len = o.len();
-        if t_len == 0 {
+        if o.is_empty() {
             return 0.0;
         }
         assert_eq!(
