@@ -193,3 +193,33 @@ pub fn parse_csv(text: &str) -> Result<(Vec<String>, Recording), (usize, String)
     let rec = Recording::new(c, t_ms, values).map_err(|e| (1, e.to_string()))?;
     Ok((channels, rec))
 }
+
+/// Writes one take as `dir/CLASS__ID.csv` in the layout [`load`] reads.
+pub fn write_take(
+    dir: &Path,
+    class: &str,
+    id: &str,
+    channels: &[String],
+    recording: &Recording,
+) -> Result<PathBuf, DatasetError> {
+    use std::fmt::Write as _;
+    let path = dir.join(format!("{class}__{id}.csv"));
+    let mut text = String::from("t_ms");
+    for c in channels {
+        text.push(',');
+        text.push_str(c);
+    }
+    text.push('\n');
+    for (t, v) in recording.readings() {
+        let _ = write!(text, "{t}");
+        for x in v {
+            let _ = write!(text, ",{x}");
+        }
+        text.push('\n');
+    }
+    fs::write(&path, text).map_err(|source| DatasetError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}

@@ -5,8 +5,11 @@
 //!
 //! - [`core`]: the pure recognition core (segmenter, preprocessor, vector quantiser, HMMs,
 //!   gesture bank). Knows nothing of files or sockets.
-//! - [`dataset`]: reading recorded gestures in the shared data-set layout.
+//! - [`dataset`]: reading and writing recorded gestures in the shared data-set layout.
+//! - [`glove`]: the CyberGlove serial protocol and a synthetic hand (pure).
 //! - [`eval`]: the few-shot evaluation protocol and the DTW baseline.
+//! - [`protocol`]: the wire protocol's messages, decoding and line framing (no I/O).
+//! - [`server`]: the recognizer service over TCP, and the bank's durable store.
 #![deny(missing_docs)]
 // The numeric kernels index several arrays with one state or time index; iterator chains
 // would hide the recurrences that the comments spell out.
@@ -15,3 +18,6 @@
 pub mod core;
 pub mod dataset;
 pub mod eval;
+pub mod glove;
+pub mod protocol;
+pub mod server;

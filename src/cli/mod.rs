@@ -1,5 +1,6 @@
 //! Command-line interface: flags and subcommands.
 
+mod emulate;
 mod eval;
 mod preset;
 
@@ -19,6 +20,8 @@ enum Command {
     Eval(eval::Args),
     /// Print a preset configuration as JSON (a starting point for --config files).
     Config(preset::Args),
+    /// Emulate a CyberGlove performing the paper's 14 letters.
+    Emulate(emulate::Args),
 }
 
 /// Runs the chosen subcommand.
@@ -26,5 +29,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Eval(a) => eval::run(a),
         Command::Config(a) => preset::run(a),
+        Command::Emulate(a) => emulate::run(a),
     }
 }

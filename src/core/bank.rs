@@ -438,64 +438,109 @@ impl Bank {
     /// its model at once: a new gesture from uniform segmentation, a known one
     /// incrementally from its current model (paper section 4).
     pub fn learn(&mut self, name: &str, example: Example) -> Result<Learned, BankError> {
+        let (hmm, created, report) = self.train_candidate(name, &example)?;
+        let index = self.insert_trained(name, example, hmm)?;
+        Ok(Learned {
+            index,
+            created,
+            examples: self.gestures[index].examples.len(),
+            report,
+        })
+    }
+
+    /// Trains what `learn` would produce, without changing the bank: the new or updated
+    /// model, whether the gesture is new, and Baum-Welch's report. With
+    /// [`Self::insert_trained`] this lets a caller make a change durable before applying it.
+    pub fn train_candidate(
+        &self,
+        name: &str,
+        example: &Example,
+    ) -> Result<(DiscreteHmm, bool, TrainReport), BankError> {
         check_name(name)?;
         self.check_observation(&example.symbols)?;
         match self.find(name) {
             Some(index) => {
-                let g = &mut self.gestures[index];
-                g.examples.push(example);
-                let examples: Vec<&Observations> = g.examples.iter().map(|e| &e.symbols).collect();
+                let g = &self.gestures[index];
+                let mut examples: Vec<&Observations> = g.examples.iter().map(|e| &e.symbols).collect();
+                examples.push(&example.symbols);
                 let mut hmm = g.hmm.clone();
                 let report = self.model.train_incremental(&mut hmm, &examples, &self.kernels)?;
-                g.hmm = hmm;
-                g.refresh_self_score();
-                Ok(Learned {
-                    index,
-                    created: false,
-                    examples: g.examples.len(),
-                    report,
-                })
+                Ok((hmm, false, report))
             }
             None => {
                 let (hmm, report) = self
                     .model
                     .train_new(&self.alphabet, &[&example.symbols], &self.kernels)?;
-                let mut g = Gesture {
-                    name: name.to_string(),
-                    hmm,
-                    examples: vec![example],
-                    action: None,
-                    self_score: 0.0,
-                };
-                g.refresh_self_score();
-                self.gestures.push(g);
-                Ok(Learned {
-                    index: self.gestures.len() - 1,
-                    created: true,
-                    examples: 1,
-                    report,
-                })
+                Ok((hmm, true, report))
             }
         }
     }
 
-    /// Retrains gesture `index` in batch from random starts (paper section 7) and keeps the
-    /// new model only if it explains the examples better. Returns whether it was kept.
-    pub fn retrain_batch<R: rand::Rng>(&mut self, index: usize, rng: &mut R) -> Result<bool, BankError> {
+    /// Adds an example with the model trained for it (by [`Self::train_candidate`], or read
+    /// back from a journal), creating the gesture if it is new. Returns its index.
+    pub fn insert_trained(&mut self, name: &str, example: Example, hmm: DiscreteHmm) -> Result<usize, BankError> {
+        check_name(name)?;
+        self.check_observation(&example.symbols)?;
+        if hmm.symbols() != self.alphabet.as_slice() {
+            return Err(BankError::BadExample("model has another alphabet".into()));
+        }
+        let index = match self.find(name) {
+            Some(i) => i,
+            None => {
+                self.gestures.push(Gesture {
+                    name: name.to_string(),
+                    hmm: hmm.clone(),
+                    examples: Vec::new(),
+                    action: None,
+                    self_score: 0.0,
+                });
+                self.gestures.len() - 1
+            }
+        };
+        let g = &mut self.gestures[index];
+        g.examples.push(example);
+        g.hmm = hmm;
+        g.refresh_self_score();
+        Ok(index)
+    }
+
+    /// Replaces a gesture's model (after batch retraining, or from a journal).
+    pub fn replace_model(&mut self, name: &str, hmm: DiscreteHmm) -> Result<(), BankError> {
+        let i = self.find(name).ok_or_else(|| BankError::NotFound(name.into()))?;
+        if hmm.symbols() != self.alphabet.as_slice() {
+            return Err(BankError::BadExample("model has another alphabet".into()));
+        }
+        let g = &mut self.gestures[i];
+        g.hmm = hmm;
+        g.refresh_self_score();
+        Ok(())
+    }
+
+    /// Batch-trains gesture `index` from random starts (paper section 7) without changing
+    /// the bank; returns the candidate model if it explains the examples better than the
+    /// current one.
+    pub fn batch_candidate<R: rand::Rng>(&self, index: usize, rng: &mut R) -> Result<Option<DiscreteHmm>, BankError> {
         let g = &self.gestures[index];
         let examples = g.observations();
         let current = g.hmm.total_log_likelihood(&examples);
         let (hmm, _) = self
             .model
             .train_batch(&self.alphabet, g.hmm.n(), &examples, &self.kernels, rng)?;
-        let candidate = hmm.total_log_likelihood(&examples);
-        if candidate > current {
-            let g = &mut self.gestures[index];
-            g.hmm = hmm;
-            g.refresh_self_score();
-            return Ok(true);
+        Ok((hmm.total_log_likelihood(&examples) > current).then_some(hmm))
+    }
+
+    /// Retrains gesture `index` in batch from random starts (paper section 7) and keeps the
+    /// new model only if it explains the examples better. Returns whether it was kept.
+    pub fn retrain_batch<R: rand::Rng>(&mut self, index: usize, rng: &mut R) -> Result<bool, BankError> {
+        match self.batch_candidate(index, rng)? {
+            Some(hmm) => {
+                let g = &mut self.gestures[index];
+                g.hmm = hmm;
+                g.refresh_self_score();
+                Ok(true)
+            }
+            None => Ok(false),
         }
-        Ok(false)
     }
 
     /// Renames a gesture.

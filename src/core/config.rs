@@ -71,7 +71,7 @@ impl Preset {
     }
 }
 
-/// The paper's pipeline: cubic resampling, Hamming-windowed power spectra of all channels
+/// The paper's pipeline: raw channels (scaled, not centred), cubic resampling, Hamming-windowed power spectra of all channels
 /// in one vector, one codebook, 5-state Bakis HMMs. The paper does not say how it kept
 /// unseen symbols from zeroing a likelihood; a small Dirichlet prior does that here.
 fn paper(symbols: usize, rate: f64, window: usize) -> Config {
@@ -80,7 +80,7 @@ fn paper(symbols: usize, rate: f64, window: usize) -> Config {
             resample_hz: rate,
             window,
             hop: (window / 2).max(1),
-            normalization: Normalization::Global,
+            normalization: Normalization::None,
             streams: vec![StreamSpec {
                 features: vec![Feature::Spectrum],
                 codebook_size: symbols,

@@ -44,6 +44,13 @@ pub struct StreamCoder {
     pub stages: Vec<LbgStage>,
 }
 
+impl StreamCoder {
+    /// Mean squared distance of a training vector to its codeword.
+    pub fn distortion(&self) -> f64 {
+        self.stages.last().map_or(0.0, |s| s.distortion)
+    }
+}
+
 /// A fitted preprocessor: turns a gesture's readings into a symbol sequence.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "EncoderFile", into = "EncoderFile")]
@@ -219,6 +226,11 @@ impl Encoder {
         self.channels
     }
 
+    /// Per-channel scale fitted from the training data (the segmenter uses it too).
+    pub fn channel_scale(&self) -> &[f64] {
+        &self.scale
+    }
+
     /// Alphabet size of each stream.
     pub fn alphabet(&self) -> Vec<usize> {
         self.streams.iter().map(|s| s.codebook.len()).collect()
@@ -266,8 +278,9 @@ impl Encoder {
     }
 }
 
-/// Per-channel offset and scale: the training mean and standard deviation, or for
-/// [`Normalization::Start`] the spread of readings around their gesture's first reading.
+/// Per-channel offset and scale: the training mean (zero for [`Normalization::None`]) and
+/// standard deviation, or for [`Normalization::Start`] the spread of readings around their
+/// gesture's first reading.
 fn channel_stats(normalization: Normalization, recordings: &[&Recording], channels: usize) -> (Vec<f64>, Vec<f64>) {
     let mut sum = vec![0.0; channels];
     let mut count = 0usize;
@@ -283,7 +296,7 @@ fn channel_stats(normalization: Normalization, recordings: &[&Recording], channe
         let first = r.readings().next().map(|(_, v)| v.to_vec());
         for (_, v) in r.readings() {
             let centre: &[f64] = match normalization {
-                Normalization::Global => &mean,
+                Normalization::Global | Normalization::None => &mean,
                 Normalization::Start => first.as_deref().unwrap_or(&mean),
             };
             for ((q, x), c) in sq.iter_mut().zip(v).zip(centre) {
@@ -302,7 +315,11 @@ fn channel_stats(normalization: Normalization, recordings: &[&Recording], channe
             }
         })
         .collect();
-    (mean, scale)
+    let offset = match normalization {
+        Normalization::None => vec![0.0; channels],
+        _ => mean,
+    };
+    (offset, scale)
 }
 
 /// A streaming preprocessor: feed readings, get symbols as soon as each window is complete.

@@ -20,6 +20,9 @@ pub enum Normalization {
     /// Subtract the gesture's first reading: only movement from where the gesture started
     /// matters, so the same gesture made from another starting posture looks the same.
     Start,
+    /// Subtract nothing (the paper): a joint angle's size then survives the power
+    /// spectrum, whose DC bin is the window mean squared.
+    None,
 }
 
 /// One symbol stream: which features feed its codebook, and the codebook's size.
@@ -176,7 +179,7 @@ impl FeatureStream {
     pub fn push(&mut self, t_ms: f64, values: &[f64], mut emit: impl FnMut(&[f64])) {
         assert_eq!(values.len(), self.channels, "wrong channel count");
         let offset: &[f64] = match self.normalization {
-            Normalization::Global => &self.offset,
+            Normalization::Global | Normalization::None => &self.offset,
             Normalization::Start => self.start.get_or_insert_with(|| values.to_vec()),
         };
         for (((n, v), o), s) in self.normalized.iter_mut().zip(values).zip(offset).zip(&self.inv_scale) {

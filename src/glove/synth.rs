@@ -1,0 +1,68 @@
+//! Recorded gestures from the synthetic hand, made as the real path makes them: sampled at
+//! the glove's rate with timing jitter, and quantised to the glove's 8-bit counts through
+//! the default calibration.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::hand::{Performance, Performer, LETTERS, SENSORS};
+use super::protocol::Calibration;
+use crate::core::recording::Recording;
+
+/// Sampling of a synthetic recording.
+#[derive(Clone, Copy, Debug)]
+pub struct Sampling {
+    /// Readings per second.
+    pub rate_hz: f64,
+    /// Each reading's time is off by up to this much, ms.
+    pub jitter_ms: f64,
+}
+
+impl Default for Sampling {
+    fn default() -> Self {
+        Self {
+            rate_hz: 100.0,
+            jitter_ms: 1.0,
+        }
+    }
+}
+
+/// One performance of `letter`, from rest to rest, as a recording with times from 0.
+pub fn perform<R: Rng>(letter: &str, who: &Performer, sampling: Sampling, rng: &mut R) -> Recording {
+    let p = Performance::new(letter, who, rng);
+    let calibration = Calibration::default_for(SENSORS);
+    let period = 1000.0 / sampling.rate_hz;
+    let mut rec = Recording::empty(SENSORS);
+    let mut raw = Vec::with_capacity(SENSORS);
+    let mut angles = Vec::with_capacity(SENSORS);
+    let mut last_t = f64::NEG_INFINITY;
+    let steps = (p.duration_ms / period).ceil() as usize;
+    for i in 0..=steps {
+        let t = (i as f64 * period + rng.gen_range(-sampling.jitter_ms..=sampling.jitter_ms)).max(0.0);
+        if t <= last_t {
+            continue;
+        }
+        last_t = t;
+        let pose = p.at(t, rng);
+        raw.clear();
+        raw.extend((0..SENSORS).map(|s| calibration.raw(s, pose[s])));
+        calibration.angles(&raw, &mut angles);
+        rec.push(t, &angles);
+    }
+    rec
+}
+
+/// A labelled corpus: every letter performed `takes` times by each of `performers` people.
+pub fn corpus(performers: usize, takes: usize, seed: u64) -> Vec<(String, Recording)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let people: Vec<Performer> = (0..performers).map(|_| Performer::random(&mut rng)).collect();
+    let mut out = Vec::new();
+    for who in &people {
+        for _ in 0..takes {
+            for letter in LETTERS {
+                out.push((letter.to_string(), perform(letter, who, Sampling::default(), &mut rng)));
+            }
+        }
+    }
+    out
+}

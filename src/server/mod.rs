@@ -1,0 +1,374 @@
+//! `gestured serve`: the TCP line-protocol service around the recognizer (paper section 6).
+//!
+//! - [`run`] accepts connections (bounded by a semaphore) until `shutdown` resolves.
+//! - Each connection has a reader task (framing, decoding, auth, forwarding requests) and
+//!   a writer task (draining the client's bounded outbound queue).
+//! - One [`recognizer::Recognizer`] thread owns the bank and does all training and fsync.
+//! - [`store`] keeps the bank durable; [`actions`] forwards actions to a robot endpoint.
+
+pub mod actions;
+pub mod recognizer;
+pub mod store;
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{mpsc, watch, Notify, Semaphore};
+use tokio::task::JoinSet;
+
+use crate::core::bank::Bank;
+use crate::core::config::Config;
+use crate::core::encoder::Encoder;
+use crate::protocol::framing::{Frame, LineFramer};
+use crate::protocol::{decode, ErrorCode, Message, ProtoError, Request, Role, Topic, PROTO_VERSION};
+use recognizer::{ClientHandle, Event, Recognizer, RecognizerConfig};
+use store::Store;
+
+/// Default port.
+pub const DEFAULT_PORT: u16 = 7878;
+
+/// Server settings.
+#[derive(Clone, Debug)]
+pub struct ServerConfig {
+    /// Where the bank lives.
+    pub bank_dir: PathBuf,
+    /// Snapshot after this many changes.
+    pub snapshot_every: usize,
+    /// Longest line accepted.
+    pub max_line: usize,
+    /// Most connections at once; one more is told `server_busy`.
+    pub max_connections: usize,
+    /// Lines queued per client before it counts as not reading.
+    pub send_queue: usize,
+    /// A connection silent this long is closed (`None`: never).
+    pub idle_timeout: Option<Duration>,
+    /// A write to a client that takes longer than this closes it.
+    pub write_timeout: Duration,
+    /// The shared token clients must give in hello (`None`: no hello needed).
+    pub token: Option<String>,
+    /// Where actions go when they name no target.
+    pub action_endpoint: Option<String>,
+    /// The recognizer's own settings.
+    pub recognizer: RecognizerConfig,
+}
+
+impl ServerConfig {
+    /// Defaults for a bank directory.
+    pub fn new(bank_dir: PathBuf) -> Self {
+        Self {
+            bank_dir,
+            snapshot_every: 100,
+            max_line: crate::protocol::DEFAULT_MAX_LINE,
+            max_connections: 1024,
+            send_queue: 1024,
+            idle_timeout: Some(Duration::from_secs(600)),
+            write_timeout: Duration::from_secs(10),
+            token: None,
+            action_endpoint: None,
+            recognizer: RecognizerConfig::default(),
+        }
+    }
+}
+
+/// The bank directory's default: `$XDG_DATA_HOME/gestured/bank`, else
+/// `~/.local/share/gestured/bank`, else `./gestured-bank`.
+pub fn default_bank_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("XDG_DATA_HOME").filter(|d| !d.is_empty()) {
+        return PathBuf::from(d).join("gestured/bank");
+    }
+    if let Some(h) = std::env::var_os("HOME").filter(|d| !d.is_empty()) {
+        return PathBuf::from(h).join(".local/share/gestured/bank");
+    }
+    PathBuf::from("gestured-bank")
+}
+
+/// Compares tokens in time independent of where they differ.
+pub fn token_matches(expected: &str, given: &str) -> bool {
+    let (a, b) = (expected.as_bytes(), given.as_bytes());
+    let mut diff = a.len() ^ b.len();
+    for i in 0..a.len().max(b.len()) {
+        diff |= (a.get(i).copied().unwrap_or(0) ^ b.get(i).copied().unwrap_or(0)) as usize;
+    }
+    diff == 0
+}
+
+struct Shared {
+    config: ServerConfig,
+    events: mpsc::Sender<Event>,
+}
+
+/// What [`open`] loaded.
+pub struct Opened {
+    /// The recognizer, ready to run.
+    pub recognizer: Recognizer,
+    /// Gestures loaded.
+    pub gestures: usize,
+    /// What loading found.
+    pub report: store::LoadReport,
+}
+
+/// Loads (or creates) the bank and builds the recognizer.
+pub fn open(
+    encoder: Arc<Encoder>,
+    model: &Config,
+    config: &ServerConfig,
+    actions: Option<mpsc::Sender<recognizer::ActionLine>>,
+) -> anyhow::Result<Opened> {
+    let fingerprint = store::fingerprint(&serde_json::to_vec(&*encoder).expect("encoders serialise"));
+    let distances: Vec<&[f64]> = (0..encoder.streams().len())
+        .map(|s| encoder.codeword_distances(s))
+        .collect();
+    let alphabet = encoder.alphabet();
+    let (store, bank, report) = Store::open(
+        &config.bank_dir,
+        fingerprint,
+        config.snapshot_every,
+        || Bank::new(model.model.clone(), model.decision, &alphabet, &distances).expect("checked config"),
+        |b| b.attach_distances(&distances),
+    )
+    .with_context(|| format!("cannot open the bank in {}", config.bank_dir.display()))?;
+    let mut rconfig = config.recognizer.clone();
+    rconfig.max_line = config.max_line;
+    rconfig.auth_required = config.token.is_some();
+    let gestures = bank.len();
+    Ok(Opened {
+        recognizer: Recognizer::new(rconfig, encoder, bank, store, actions),
+        gestures,
+        report,
+    })
+}
+
+/// Serves until `shutdown` resolves, then closes every connection and writes a snapshot.
+/// Returns the bank as it was at the end.
+pub async fn run(
+    listener: TcpListener,
+    encoder: Arc<Encoder>,
+    model: &Config,
+    config: ServerConfig,
+    shutdown: impl Future<Output = ()>,
+) -> anyhow::Result<Bank> {
+    let (action_tx, action_rx) = mpsc::channel(256);
+    tokio::spawn(actions::forward(config.action_endpoint.clone(), action_rx));
+    let opened = open(encoder, model, &config, Some(action_tx))?;
+    tracing::info!(
+        gestures = opened.gestures,
+        replayed = opened.report.replayed,
+        truncated = opened.report.truncated_bytes,
+        dir = %config.bank_dir.display(),
+        "bank loaded"
+    );
+    for bad in &opened.report.bad_snapshots {
+        tracing::warn!(snapshot = %bad, "skipped a damaged snapshot");
+    }
+    let (events, rx) = mpsc::channel(4096);
+    let recognizer = opened.recognizer;
+    let thread = std::thread::Builder::new()
+        .name("recognizer".into())
+        .spawn(move || recognizer.run(rx))
+        .context("cannot start the recognizer thread")?;
+    let ticker = {
+        let events = events.clone();
+        tokio::spawn(async move {
+            let mut every = tokio::time::interval(Duration::from_millis(200));
+            loop {
+                every.tick().await;
+                if events.send(Event::Tick).await.is_err() {
+                    break;
+                }
+            }
+        })
+    };
+    let shared = Arc::new(Shared {
+        config: config.clone(),
+        events: events.clone(),
+    });
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let permits = Arc::new(Semaphore::new(config.max_connections));
+    let next_client = AtomicU64::new(1);
+    let mut tasks = JoinSet::new();
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            accepted = listener.accept() => {
+                let (socket, peer) = match accepted {
+                    Ok(x) => x,
+                    Err(e) => {
+                        // Out of file descriptors, say: wait a moment rather than spin.
+                        tracing::error!(cause = %e, "accept failed");
+                        tokio::time::sleep(Duration::from_millis(50)).await;
+                        continue;
+                    }
+                };
+                let _ = socket.set_nodelay(true);
+                let client = next_client.fetch_add(1, Ordering::Relaxed);
+                match Arc::clone(&permits).try_acquire_owned() {
+                    Ok(permit) => {
+                        let shared = Arc::clone(&shared);
+                        let stop = stop_rx.clone();
+                        tasks.spawn(async move {
+                            connection(socket, peer, client, shared, stop).await;
+                            drop(permit);
+                        });
+                    }
+                    Err(_) => {
+                        tasks.spawn(refuse(socket, ProtoError::new(ErrorCode::ServerBusy, "too many connections; try again later")));
+                    }
+                }
+                // Reap finished connections so the set does not grow.
+                while tasks.try_join_next().is_some() {}
+            }
+            _ = &mut shutdown => break,
+        }
+    }
+    tracing::info!("shutting down");
+    drop(listener);
+    let _ = stop_tx.send(true);
+    let drain = async { while tasks.join_next().await.is_some() {} };
+    if tokio::time::timeout(Duration::from_secs(5), drain).await.is_err() {
+        tracing::warn!("some connections did not close in 5 s");
+    }
+    ticker.abort();
+    let _ = events.send(Event::Shutdown).await;
+    drop(events);
+    drop(shared);
+    let bank = tokio::task::spawn_blocking(move || thread.join())
+        .await
+        .context("recognizer thread")?
+        .map_err(|_| anyhow::anyhow!("the recognizer thread panicked"))?;
+    Ok(bank)
+}
+
+/// Tells a connection why it is refused, then closes it.
+async fn refuse(mut socket: TcpStream, e: ProtoError) {
+    let line = Message::error(None, &e).encode();
+    let _ = tokio::time::timeout(Duration::from_secs(1), socket.write_all(line.as_bytes())).await;
+}
+
+/// Why a connection ends.
+enum Close {
+    Eof,
+    Fatal(ProtoError),
+    Killed,
+}
+
+async fn connection(
+    socket: TcpStream,
+    peer: SocketAddr,
+    client: u64,
+    shared: Arc<Shared>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let config = &shared.config;
+    let (mut reader, writer) = socket.into_split();
+    let (tx, rx) = mpsc::channel::<Arc<str>>(config.send_queue);
+    let kill = Arc::new(Notify::new());
+    let handle = ClientHandle {
+        tx: tx.clone(),
+        kill: Arc::clone(&kill),
+        topics: Topic::ALL.into_iter().collect(),
+        role: Role::Client,
+    };
+    if shared.events.send(Event::Connect { client, handle }).await.is_err() {
+        return;
+    }
+    tracing::debug!(client, %peer, "connected");
+    let write_task = tokio::spawn(write_loop(writer, rx, config.write_timeout));
+    let mut framer = LineFramer::new(config.max_line);
+    let mut authed = config.token.is_none();
+    let mut buf = vec![0u8; 16 * 1024];
+    let idle = config.idle_timeout.unwrap_or(Duration::from_secs(u64::MAX / 4));
+    let reply = |e: ProtoError, re| tx.try_send(Message::error(re, &e).encode().into()).is_ok();
+    let close = 'conn: loop {
+        tokio::select! {
+            read = tokio::time::timeout(idle, reader.read(&mut buf)) => {
+                let n = match read {
+                    Err(_) => break Close::Fatal(ProtoError::new(ErrorCode::IdleTimeout, format!("nothing received for {} s", idle.as_secs()))),
+                    Ok(Err(e)) => {
+                        tracing::debug!(client, cause = %e, "read failed");
+                        break Close::Eof;
+                    }
+                    Ok(Ok(0)) => break Close::Eof,
+                    Ok(Ok(n)) => n,
+                };
+                framer.push(&buf[..n]);
+                while let Some(frame) = framer.next_frame() {
+                    let line = match frame {
+                        Frame::TooLong => {
+                            let e = ProtoError::new(ErrorCode::LineTooLong, format!("line longer than {} bytes; discarded", config.max_line));
+                            if !reply(e, None) { break 'conn Close::Killed; }
+                            continue;
+                        }
+                        Frame::Line(l) => l,
+                    };
+                    if line.iter().all(u8::is_ascii_whitespace) {
+                        continue;
+                    }
+                    let envelope = match decode(&line) {
+                        Ok(e) => e,
+                        Err((re, e)) => {
+                            if !reply(e, re) { break 'conn Close::Killed; }
+                            continue;
+                        }
+                    };
+                    if let Request::Hello { proto, token, role, .. } = &envelope.request {
+                        if *proto != PROTO_VERSION {
+                            break 'conn Close::Fatal(ProtoError::new(ErrorCode::UnsupportedProto, format!("this server speaks proto {PROTO_VERSION}, not {proto}")));
+                        }
+                        if let Some(expected) = &config.token {
+                            if !token.as_deref().is_some_and(|t| token_matches(expected, t)) {
+                                // Slow down guessing.
+                                tokio::time::sleep(Duration::from_millis(200)).await;
+                                break 'conn Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, "wrong or missing token"));
+                            }
+                        }
+                        authed = true;
+                        let _ = shared.events.send(Event::Hello { client, role: *role }).await;
+                    } else if !authed {
+                        break 'conn Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, "say hello with the token first"));
+                    }
+                    let event = Event::Request { client, id: envelope.id, request: envelope.request };
+                    if shared.events.send(event).await.is_err() {
+                        break 'conn Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping"));
+                    }
+                }
+            }
+            _ = kill.notified() => break Close::Killed,
+            _ = stop.changed() => break Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping")),
+        }
+    };
+    let _ = shared.events.send(Event::Disconnect { client }).await;
+    match close {
+        Close::Eof => {
+            drop(tx);
+            let _ = write_task.await;
+        }
+        Close::Fatal(e) => {
+            tracing::debug!(client, code = ?e.code, "closing");
+            let _ = tx.try_send(Message::error(None, &e).encode().into());
+            drop(tx);
+            let _ = write_task.await;
+        }
+        Close::Killed => {
+            // Its queue is full: it is not reading. Drop what is queued.
+            tracing::debug!(client, "closing a slow consumer");
+            write_task.abort();
+        }
+    }
+}
+
+async fn write_loop(mut writer: tokio::net::tcp::OwnedWriteHalf, mut rx: mpsc::Receiver<Arc<str>>, timeout: Duration) {
+    while let Some(line) = rx.recv().await {
+        match tokio::time::timeout(timeout, writer.write_all(line.as_bytes())).await {
+            Ok(Ok(())) => {}
+            _ => return,
+        }
+    }
+    let _ = writer.shutdown().await;
+}

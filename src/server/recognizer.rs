@@ -1,0 +1,889 @@
+//! The recognizer: sole owner of the bank, the encoder and every stream's segmenter. It runs
+//! on a thread of its own, takes [`Event`]s from the connections, and answers through each
+//! client's bounded outbound queue. Training and fsync happen here, off the async runtime.
+
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::{json, Value};
+use tokio::sync::{mpsc, Notify};
+
+use crate::core::bank::{Bank, BankError, Classification, Decision, Example, Origin};
+use crate::core::encoder::{Encoder, Preprocessor};
+use crate::core::hmm::Observations;
+use crate::core::recording::Recording;
+use crate::core::segment::{Segmenter, SegmenterConfig};
+use crate::protocol::{
+    CandidateMsg, ErrorCode, GestureSummary, Message, ProtoError, QueryReason, ReadingItem, Request, Role, Topic,
+};
+
+use super::store::{Op, Store, StoreError};
+
+/// A connection's number.
+pub type ClientId = u64;
+
+/// What the recognizer needs to reach a client.
+#[derive(Debug)]
+pub struct ClientHandle {
+    /// Outbound lines, bounded: when it is full the client is too slow and is dropped.
+    pub tx: mpsc::Sender<Arc<str>>,
+    /// Wakes the connection to close it.
+    pub kill: Arc<Notify>,
+    /// Pushes it wants.
+    pub topics: HashSet<Topic>,
+    /// Collector or client.
+    pub role: Role,
+}
+
+/// Input to the recognizer.
+#[derive(Debug)]
+pub enum Event {
+    /// A connection opened.
+    Connect {
+        /// Its number.
+        client: ClientId,
+        /// How to reach it.
+        handle: ClientHandle,
+    },
+    /// A connection said hello.
+    Hello {
+        /// Its number.
+        client: ClientId,
+        /// Its role.
+        role: Role,
+    },
+    /// A connection closed.
+    Disconnect {
+        /// Its number.
+        client: ClientId,
+    },
+    /// A decoded request.
+    Request {
+        /// From whom.
+        client: ClientId,
+        /// Its id.
+        id: Option<Value>,
+        /// The request.
+        request: Request,
+    },
+    /// Time passes: expire queries, retrain when idle.
+    Tick,
+    /// Write a final snapshot and stop.
+    Shutdown,
+}
+
+/// Recognizer settings.
+#[derive(Clone, Debug)]
+pub struct RecognizerConfig {
+    /// How gestures are cut from streams.
+    pub segmenter: SegmenterConfig,
+    /// Unanswered queries expire after this.
+    pub query_ttl: Duration,
+    /// At most this many open queries; the oldest expires first.
+    pub max_queries: usize,
+    /// Retrain in batch after this long without readings.
+    pub idle_retrain_after: Duration,
+    /// Seed for batch retraining's random starts.
+    pub seed: u64,
+    /// Keep raw readings with each example, so a new codebook can re-encode it.
+    pub keep_recordings: bool,
+    /// Longest line, for the hello.
+    pub max_line: usize,
+    /// Whether clients must say hello with a token first, for the hello.
+    pub auth_required: bool,
+}
+
+impl Default for RecognizerConfig {
+    fn default() -> Self {
+        Self {
+            segmenter: SegmenterConfig::default(),
+            query_ttl: Duration::from_secs(120),
+            max_queries: 100,
+            idle_retrain_after: Duration::from_secs(2),
+            seed: 1,
+            keep_recordings: true,
+            max_line: crate::protocol::DEFAULT_MAX_LINE,
+            auth_required: false,
+        }
+    }
+}
+
+struct StreamState {
+    segmenter: Segmenter,
+    last_seq: Option<u64>,
+}
+
+struct PendingQuery {
+    stream: String,
+    best: Option<String>,
+    recording: Recording,
+    symbols: Observations,
+    opened: Instant,
+}
+
+/// How a query ended, remembered for a while to tell late answers why they failed.
+#[derive(Clone, Copy)]
+enum Closed {
+    Answered,
+    Expired,
+}
+
+/// Counters reported by `stats`.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Stats {
+    /// Readings accepted.
+    pub readings: u64,
+    /// Readings refused (bad channel count, say).
+    pub readings_refused: u64,
+    /// Readings whose seq was not after the stream's last (resent after a reconnect).
+    pub readings_duplicate: u64,
+    /// Readings missing from seq gaps.
+    pub readings_missing: u64,
+    /// Gestures classified.
+    pub gestures: u64,
+    /// By decision.
+    pub certain: u64,
+    /// By decision.
+    pub ambiguous: u64,
+    /// By decision.
+    pub unknown: u64,
+    /// Queries answered.
+    pub answered: u64,
+    /// Queries expired.
+    pub expired: u64,
+    /// Examples learned.
+    pub learned: u64,
+    /// Batch retrains that kept a better model.
+    pub retrained: u64,
+    /// Changes refused because storage failed.
+    pub storage_errors: u64,
+    /// Clients dropped for not reading.
+    pub slow_consumers: u64,
+    /// Actions sent.
+    pub actions: u64,
+    /// Total time spent training, ms.
+    pub train_ms_total: f64,
+    /// Total time spent encoding and scoring gestures, ms.
+    pub classify_ms_total: f64,
+}
+
+/// The recognizer's state.
+pub struct Recognizer {
+    config: RecognizerConfig,
+    encoder: Arc<Encoder>,
+    preprocessor: Preprocessor,
+    bank: Bank,
+    store: Store,
+    streams: HashMap<String, StreamState>,
+    queries: HashMap<String, PendingQuery>,
+    closed: HashMap<String, Closed>,
+    closed_order: VecDeque<String>,
+    clients: HashMap<ClientId, ClientHandle>,
+    next_qid: u64,
+    push_seq: u64,
+    stats: Stats,
+    started: Instant,
+    last_reading: Instant,
+    /// Gestures changed since their last batch retrain.
+    dirty: Vec<String>,
+    rng: ChaCha8Rng,
+    actions: Option<mpsc::Sender<ActionLine>>,
+}
+
+/// An action to forward to a robot endpoint.
+#[derive(Clone, Debug)]
+pub struct ActionLine {
+    /// Where to ("host:port"); `None` for the configured default.
+    pub target: Option<String>,
+    /// The line to send, without newline.
+    pub line: String,
+}
+
+const CLOSED_MEMORY: usize = 1024;
+const MAX_CANDIDATES: usize = 5;
+
+fn now_ms() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
+}
+
+fn proto_err(code: ErrorCode, m: impl Into<String>) -> ProtoError {
+    ProtoError::new(code, m)
+}
+
+fn bank_err(e: BankError) -> ProtoError {
+    let code = match &e {
+        BankError::NotFound(_) => ErrorCode::NotFound,
+        BankError::BadName(_) => ErrorCode::BadLabel,
+        BankError::Exists(_) => ErrorCode::Exists,
+        BankError::BadExample(_) => ErrorCode::BadValue,
+        BankError::Hmm(_) | BankError::File(_) => ErrorCode::Internal,
+    };
+    proto_err(code, e.to_string())
+}
+
+fn store_err(e: StoreError) -> ProtoError {
+    proto_err(ErrorCode::StorageError, format!("not saved, so not changed: {e}"))
+}
+
+impl Recognizer {
+    /// A recognizer over a loaded bank and its store.
+    pub fn new(
+        config: RecognizerConfig,
+        encoder: Arc<Encoder>,
+        bank: Bank,
+        store: Store,
+        actions: Option<mpsc::Sender<ActionLine>>,
+    ) -> Self {
+        let dirty = bank.gestures().iter().map(|g| g.name.clone()).collect();
+        Self {
+            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            preprocessor: encoder.preprocessor(),
+            config,
+            encoder,
+            bank,
+            store,
+            streams: HashMap::new(),
+            queries: HashMap::new(),
+            closed: HashMap::new(),
+            closed_order: VecDeque::new(),
+            clients: HashMap::new(),
+            next_qid: 1,
+            push_seq: 0,
+            stats: Stats::default(),
+            started: Instant::now(),
+            last_reading: Instant::now(),
+            dirty,
+            actions,
+        }
+    }
+
+    /// Runs until `Shutdown` arrives or every sender is gone, then writes a snapshot.
+    pub fn run(mut self, mut events: mpsc::Receiver<Event>) -> Bank {
+        while let Some(event) = events.blocking_recv() {
+            if matches!(event, Event::Shutdown) {
+                break;
+            }
+            self.handle(event);
+        }
+        if let Err(e) = self.store.snapshot(&self.bank) {
+            tracing::error!(cause = %e, "final snapshot failed; the journal still holds every change");
+        }
+        self.bank
+    }
+
+    /// Handles one event.
+    pub fn handle(&mut self, event: Event) {
+        match event {
+            Event::Connect { client, handle } => {
+                self.clients.insert(client, handle);
+                let hello = Message::Hello {
+                    server: "gestured".into(),
+                    version: env!("CARGO_PKG_VERSION").into(),
+                    proto: crate::protocol::PROTO_VERSION,
+                    max_line: self.config.max_line,
+                    channels: self.encoder.channels(),
+                    auth_required: self.config.auth_required,
+                    gestures: self.bank.len(),
+                    query_ttl_s: self.config.query_ttl.as_secs_f64(),
+                };
+                self.send(client, &hello);
+            }
+            Event::Hello { client, role } => {
+                if let Some(c) = self.clients.get_mut(&client) {
+                    c.role = role;
+                }
+            }
+            Event::Disconnect { client } => {
+                self.clients.remove(&client);
+            }
+            Event::Request { client, id, request } => {
+                if let Some(reply) = self.request(client, id.clone(), request) {
+                    let msg = match reply {
+                        Ok(detail) => Message::ok(id, detail),
+                        Err(e) => Message::error(id, &e),
+                    };
+                    self.send(client, &msg);
+                }
+            }
+            Event::Tick => self.tick(),
+            Event::Shutdown => {}
+        }
+    }
+
+    /// Sends to one client; a full queue drops the client.
+    fn send(&mut self, client: ClientId, msg: &Message) {
+        let line: Arc<str> = msg.encode().into();
+        self.send_line(client, line);
+    }
+
+    fn send_line(&mut self, client: ClientId, line: Arc<str>) {
+        let Some(c) = self.clients.get(&client) else { return };
+        if c.tx.try_send(line).is_err() {
+            // Full (or closed): this client does not keep up. Drop it; nobody else waits.
+            if let Some(c) = self.clients.remove(&client) {
+                self.stats.slow_consumers += 1;
+                c.kill.notify_one();
+                tracing::warn!(client, "dropping a client that does not read its messages");
+            }
+        }
+    }
+
+    /// Pushes to every client subscribed to the message's topic.
+    fn push(&mut self, msg: Message) {
+        let topic = msg.topic().expect("pushes have topics");
+        let line: Arc<str> = msg.encode().into();
+        let targets: Vec<ClientId> = self
+            .clients
+            .iter()
+            .filter(|(_, c)| c.topics.contains(&topic))
+            .map(|(&id, _)| id)
+            .collect();
+        for id in targets {
+            self.send_line(id, Arc::clone(&line));
+        }
+    }
+
+    fn next_seq(&mut self) -> u64 {
+        self.push_seq += 1;
+        self.push_seq
+    }
+
+    /// Answers a request: `None` for readings (no reply unless they are refused).
+    fn request(&mut self, client: ClientId, _id: Option<Value>, request: Request) -> Option<Result<Value, ProtoError>> {
+        let result = match request {
+            Request::Reading {
+                stream,
+                seq,
+                t_ms,
+                values,
+            } => {
+                return self
+                    .readings(&stream, &[ReadingItem { seq, t_ms, values }])
+                    .err()
+                    .map(Err)
+            }
+            Request::Readings { stream, items } => return self.readings(&stream, &items).err().map(Err),
+            Request::End { stream } => {
+                let segment = self.streams.get_mut(&stream).and_then(|s| s.segmenter.flush());
+                let found = segment.is_some();
+                if let Some(seg) = segment {
+                    self.gesture(&stream, seg.recording);
+                }
+                Ok(json!({ "ended": found }))
+            }
+            Request::Gesture { stream, t_ms, values } => {
+                let channels = self.encoder.channels();
+                if let Some(v) = values.iter().find(|v| v.len() != channels) {
+                    Err(proto_err(
+                        ErrorCode::WrongChannels,
+                        format!("a reading has {} values; the codebook has {channels} channels", v.len()),
+                    ))
+                } else {
+                    match Recording::new(channels, t_ms, values.concat()) {
+                        Ok(rec) => {
+                            let qid = self.gesture(&stream, rec);
+                            Ok(json!({ "qid": qid }))
+                        }
+                        Err(e) => Err(proto_err(ErrorCode::BadValue, e.to_string())),
+                    }
+                }
+            }
+            Request::Confirm { qid } => self.answer(&qid, None, false, None),
+            Request::Correct { qid, label } => self.answer(&qid, Some(label), false, None),
+            Request::New { qid, label, action } => self.answer(&qid, Some(label), true, action),
+            Request::List {} => Ok(json!({ "gestures": self.summaries() })),
+            Request::Show { gesture } => self.show(&gesture),
+            Request::Rename { from, to } => self
+                .change(Op::Rename {
+                    from: from.clone(),
+                    to: to.clone(),
+                })
+                .map(|_| {
+                    self.rename_dirty(&from, &to);
+                    self.bank_push("renamed", &from, Some(to.clone()));
+                    json!({ "gesture": to })
+                }),
+            Request::Delete { gesture } => self
+                .change(Op::Delete {
+                    gesture: gesture.clone(),
+                })
+                .map(|_| {
+                    self.dirty.retain(|g| g != &gesture);
+                    self.bank_push("deleted", &gesture, None);
+                    json!({ "gesture": gesture })
+                }),
+            Request::Bind { gesture, action } => self
+                .change(Op::SetAction {
+                    gesture: gesture.clone(),
+                    action: Some(action),
+                })
+                .map(|_| {
+                    self.bank_push("bound", &gesture, None);
+                    json!({ "gesture": gesture })
+                }),
+            Request::Unbind { gesture } => self
+                .change(Op::SetAction {
+                    gesture: gesture.clone(),
+                    action: None,
+                })
+                .map(|_| {
+                    self.bank_push("unbound", &gesture, None);
+                    json!({ "gesture": gesture })
+                }),
+            Request::Retrain { gesture } => match self.bank.find(&gesture) {
+                None => Err(proto_err(ErrorCode::NotFound, format!("no gesture named {gesture:?}"))),
+                Some(i) => self
+                    .retrain(i)
+                    .map(|improved| json!({ "gesture": gesture, "improved": improved })),
+            },
+            Request::Codebook {} => Ok(self.codebook_info()),
+            Request::Stats {} => Ok(self.stats_json()),
+            Request::Ping {} => Ok(json!({ "pong": true })),
+            Request::Subscribe { topics } => {
+                if let Some(c) = self.clients.get_mut(&client) {
+                    c.topics = topics.iter().copied().collect();
+                }
+                Ok(json!({ "topics": topics }))
+            }
+            Request::Hello { .. } => Ok(json!({})),
+        };
+        Some(result)
+    }
+
+    fn readings(&mut self, stream: &str, items: &[ReadingItem]) -> Result<(), ProtoError> {
+        let channels = self.encoder.channels();
+        if let Some(item) = items.iter().find(|i| i.values.len() != channels) {
+            self.stats.readings_refused += items.len() as u64;
+            return Err(proto_err(
+                ErrorCode::WrongChannels,
+                format!(
+                    "a reading has {} values; the codebook has {channels} channels",
+                    item.values.len()
+                ),
+            ));
+        }
+        self.last_reading = Instant::now();
+        if !self.streams.contains_key(stream) {
+            let scale = self.encoder.channel_scale().to_vec();
+            self.streams.insert(
+                stream.to_string(),
+                StreamState {
+                    segmenter: Segmenter::new(self.config.segmenter.clone(), &scale),
+                    last_seq: None,
+                },
+            );
+        }
+        let mut finished = Vec::new();
+        let state = self.streams.get_mut(stream).expect("inserted");
+        for item in items {
+            if let Some(last) = state.last_seq {
+                if item.seq <= last {
+                    self.stats.readings_duplicate += 1;
+                    continue;
+                }
+                self.stats.readings_missing += item.seq - last - 1;
+            }
+            state.last_seq = Some(item.seq);
+            self.stats.readings += 1;
+            if let Some(seg) = state.segmenter.push(item.t_ms, &item.values) {
+                finished.push(seg.recording);
+            }
+        }
+        for rec in finished {
+            self.gesture(stream, rec);
+        }
+        Ok(())
+    }
+
+    /// Classifies a segmented gesture, pushes the result and acts or asks. Returns the qid
+    /// when it asks.
+    fn gesture(&mut self, stream: &str, recording: Recording) -> Option<String> {
+        let t0 = Instant::now();
+        let symbols = self.preprocessor.encode(&recording);
+        let c = self.bank.classify(&symbols);
+        self.stats.classify_ms_total += t0.elapsed().as_secs_f64() * 1e3;
+        self.stats.gestures += 1;
+        let names: Vec<CandidateMsg> = self.candidates(&c);
+        let best = c.best().map(|i| self.bank.gestures()[i].name.clone());
+        let v = c.v.is_finite().then_some(c.v);
+        let qid = match c.decision {
+            Decision::Certain => {
+                self.stats.certain += 1;
+                None
+            }
+            Decision::Ambiguous | Decision::Unknown => {
+                if c.decision == Decision::Ambiguous {
+                    self.stats.ambiguous += 1;
+                } else {
+                    self.stats.unknown += 1;
+                }
+                Some(self.open_query(stream, best.clone(), recording, symbols.clone()))
+            }
+        };
+        let seq = self.next_seq();
+        self.push(Message::Classified {
+            seq,
+            stream: stream.to_string(),
+            gesture: best.clone(),
+            v,
+            decision: c.decision,
+            symbols: symbols.len(),
+            candidates: names.clone(),
+            qid: qid.clone(),
+        });
+        match &qid {
+            None => {
+                let g = &self.bank.gestures()[c.best().expect("certain needs a gesture")];
+                if let Some(action) = g.action.clone() {
+                    let gesture = g.name.clone();
+                    self.stats.actions += 1;
+                    if let Some(tx) = &self.actions {
+                        let line = ActionLine {
+                            target: action.target.clone(),
+                            line: action.command.clone(),
+                        };
+                        if tx.try_send(line).is_err() {
+                            tracing::warn!(%gesture, "action queue full; action not forwarded");
+                        }
+                    }
+                    let seq = self.next_seq();
+                    self.push(Message::Action {
+                        seq,
+                        gesture,
+                        action,
+                        stream: stream.to_string(),
+                    });
+                }
+            }
+            Some(qid) => {
+                let seq = self.next_seq();
+                let reason = if c.decision == Decision::Unknown {
+                    QueryReason::Unknown
+                } else {
+                    QueryReason::Ambiguous
+                };
+                self.push(Message::Query {
+                    seq,
+                    qid: qid.clone(),
+                    stream: stream.to_string(),
+                    reason,
+                    best,
+                    candidates: names,
+                    expires_s: self.config.query_ttl.as_secs_f64(),
+                });
+            }
+        }
+        qid
+    }
+
+    fn candidates(&self, c: &Classification) -> Vec<CandidateMsg> {
+        c.candidates
+            .iter()
+            .take(MAX_CANDIDATES)
+            .map(|k| CandidateMsg {
+                gesture: self.bank.gestures()[k.index].name.clone(),
+                log_likelihood: if k.log_likelihood.is_finite() {
+                    k.log_likelihood
+                } else {
+                    -1e300
+                },
+            })
+            .collect()
+    }
+
+    fn open_query(
+        &mut self,
+        stream: &str,
+        best: Option<String>,
+        recording: Recording,
+        symbols: Observations,
+    ) -> String {
+        while self.queries.len() >= self.config.max_queries {
+            let oldest = self
+                .queries
+                .iter()
+                .min_by_key(|(_, q)| q.opened)
+                .map(|(k, _)| k.clone())
+                .expect("non-empty");
+            self.close_query(&oldest, Closed::Expired);
+        }
+        let qid = format!("q{}", self.next_qid);
+        self.next_qid += 1;
+        self.queries.insert(
+            qid.clone(),
+            PendingQuery {
+                stream: stream.to_string(),
+                best,
+                recording,
+                symbols,
+                opened: Instant::now(),
+            },
+        );
+        qid
+    }
+
+    fn close_query(&mut self, qid: &str, how: Closed) -> Option<PendingQuery> {
+        let q = self.queries.remove(qid)?;
+        if matches!(how, Closed::Expired) {
+            self.stats.expired += 1;
+        }
+        self.closed.insert(qid.to_string(), how);
+        self.closed_order.push_back(qid.to_string());
+        while self.closed_order.len() > CLOSED_MEMORY {
+            if let Some(old) = self.closed_order.pop_front() {
+                self.closed.remove(&old);
+            }
+        }
+        Some(q)
+    }
+
+    /// Confirm (`label` None), correct, or name a new gesture.
+    fn answer(
+        &mut self,
+        qid: &str,
+        label: Option<String>,
+        new: bool,
+        action: Option<crate::core::bank::Action>,
+    ) -> Result<Value, ProtoError> {
+        let Some(q) = self.queries.get(qid) else {
+            return Err(match self.closed.get(qid) {
+                Some(Closed::Answered) => proto_err(ErrorCode::AlreadyAnswered, format!("{qid} was answered already")),
+                Some(Closed::Expired) => proto_err(ErrorCode::QueryExpired, format!("{qid} expired unanswered")),
+                None => proto_err(ErrorCode::NotFound, format!("no query {qid}")),
+            });
+        };
+        let (label, origin) = match (label, new) {
+            (None, _) => match &q.best {
+                Some(b) => (b.clone(), Origin::Confirmed),
+                None => {
+                    return Err(proto_err(
+                        ErrorCode::NotFound,
+                        "there is no guess to confirm; answer with new and a label",
+                    ))
+                }
+            },
+            (Some(l), false) => {
+                if self.bank.find(&l).is_none() {
+                    return Err(proto_err(
+                        ErrorCode::NotFound,
+                        format!("no gesture named {l:?}; answer with new to create it"),
+                    ));
+                }
+                (l, Origin::Corrected)
+            }
+            (Some(l), true) => {
+                if self.bank.find(&l).is_some() {
+                    return Err(proto_err(
+                        ErrorCode::Exists,
+                        format!("{l:?} exists already; answer with correct to add to it"),
+                    ));
+                }
+                (l, Origin::Named)
+            }
+        };
+        crate::core::bank::check_name(&label).map_err(bank_err)?;
+        let example = Example {
+            symbols: q.symbols.clone(),
+            recording: self.config.keep_recordings.then(|| q.recording.clone()),
+            origin,
+            added_ms: now_ms(),
+        };
+        let detail = self.learn(&label, example)?;
+        if let Some(action) = action {
+            self.change(Op::SetAction {
+                gesture: label.clone(),
+                action: Some(action),
+            })?;
+        }
+        let q = self.close_query(qid, Closed::Answered).expect("open query");
+        self.stats.answered += 1;
+        let mut detail = detail;
+        detail["stream"] = Value::from(q.stream);
+        Ok(detail)
+    }
+
+    /// Trains, makes the change durable, applies it, and pushes `learned`.
+    fn learn(&mut self, label: &str, example: Example) -> Result<Value, ProtoError> {
+        let t0 = Instant::now();
+        let (hmm, created, _) = self.bank.train_candidate(label, &example).map_err(bank_err)?;
+        let train_ms = t0.elapsed().as_secs_f64() * 1e3;
+        self.stats.train_ms_total += train_ms;
+        self.change(Op::Learn {
+            gesture: label.to_string(),
+            example: Box::new(example),
+            hmm: Box::new(hmm),
+        })?;
+        self.stats.learned += 1;
+        if !self.dirty.iter().any(|g| g == label) {
+            self.dirty.push(label.to_string());
+        }
+        let examples = self.bank.get(label).map_or(0, |g| g.examples.len());
+        let seq = self.next_seq();
+        self.push(Message::Learned {
+            seq,
+            gesture: label.to_string(),
+            examples,
+            created,
+            train_ms,
+        });
+        Ok(json!({ "gesture": label, "examples": examples, "created": created, "train_ms": train_ms }))
+    }
+
+    /// Checks a change, journals it, then applies it: nothing is acknowledged that is not
+    /// on disk, and nothing is journaled that would not apply.
+    fn change(&mut self, op: Op) -> Result<(), ProtoError> {
+        op.check(&self.bank).map_err(bank_err)?;
+        if let Err(e) = self.store.append(&op) {
+            self.stats.storage_errors += 1;
+            tracing::error!(cause = %e, "could not make a change durable");
+            return Err(store_err(e));
+        }
+        if let Err(e) = op.apply(&mut self.bank) {
+            // check() accepted it, so this is a bug; the journal and the bank now disagree
+            // until restart, when the journal wins.
+            tracing::error!(cause = %e, "a checked change did not apply");
+            return Err(proto_err(ErrorCode::Internal, e.to_string()));
+        }
+        if self.store.wants_snapshot() {
+            if let Err(e) = self.store.snapshot(&self.bank) {
+                tracing::error!(cause = %e, "snapshot failed; the journal still holds every change");
+            }
+        }
+        Ok(())
+    }
+
+    fn retrain(&mut self, index: usize) -> Result<bool, ProtoError> {
+        let name = self.bank.gestures()[index].name.clone();
+        let t0 = Instant::now();
+        let candidate = self.bank.batch_candidate(index, &mut self.rng).map_err(bank_err)?;
+        self.stats.train_ms_total += t0.elapsed().as_secs_f64() * 1e3;
+        let Some(hmm) = candidate else { return Ok(false) };
+        self.change(Op::ReplaceModel {
+            gesture: name.clone(),
+            hmm: Box::new(hmm),
+        })?;
+        self.stats.retrained += 1;
+        self.bank_push("retrained", &name, None);
+        Ok(true)
+    }
+
+    fn rename_dirty(&mut self, from: &str, to: &str) {
+        for g in &mut self.dirty {
+            if g == from {
+                *g = to.to_string();
+            }
+        }
+    }
+
+    fn bank_push(&mut self, event: &str, gesture: &str, to: Option<String>) {
+        let seq = self.next_seq();
+        self.push(Message::Bank {
+            seq,
+            event: event.into(),
+            gesture: gesture.into(),
+            to,
+        });
+    }
+
+    fn tick(&mut self) {
+        let ttl = self.config.query_ttl;
+        let expired: Vec<String> = self
+            .queries
+            .iter()
+            .filter(|(_, q)| q.opened.elapsed() >= ttl)
+            .map(|(k, _)| k.clone())
+            .collect();
+        for qid in expired {
+            self.close_query(&qid, Closed::Expired);
+        }
+        // While nobody is gesturing, try batch training from random starts on one changed
+        // gesture per tick (paper section 7); keep it only if it explains the examples better.
+        if self.last_reading.elapsed() >= self.config.idle_retrain_after && self.store.failed().is_none() {
+            if let Some(name) = self.dirty.pop() {
+                if let Some(i) = self.bank.find(&name) {
+                    if let Err(e) = self.retrain(i) {
+                        tracing::warn!(gesture = %name, cause = %e, "background retraining failed");
+                    }
+                }
+            }
+        }
+    }
+
+    fn summaries(&self) -> Vec<GestureSummary> {
+        self.bank
+            .gestures()
+            .iter()
+            .map(|g| GestureSummary {
+                name: g.name.clone(),
+                examples: g.examples.len(),
+                states: g.hmm.n(),
+                action: g.action.clone(),
+            })
+            .collect()
+    }
+
+    fn show(&self, name: &str) -> Result<Value, ProtoError> {
+        let g = self
+            .bank
+            .get(name)
+            .ok_or_else(|| proto_err(ErrorCode::NotFound, format!("no gesture named {name:?}")))?;
+        let examples: Vec<Value> = g
+            .examples
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                json!({
+                    "index": i,
+                    "origin": e.origin,
+                    "added_ms": e.added_ms,
+                    "symbols": e.symbols.len(),
+                    "readings": e.recording.as_ref().map(Recording::len),
+                })
+            })
+            .collect();
+        Ok(json!({
+            "gesture": g.name,
+            "states": g.hmm.n(),
+            "action": g.action,
+            "self_score": g.self_score,
+            "examples": examples,
+        }))
+    }
+
+    fn codebook_info(&self) -> Value {
+        let c = self.encoder.config();
+        let streams: Vec<Value> = self
+            .encoder
+            .streams()
+            .iter()
+            .zip(&c.streams)
+            .map(|(s, spec)| json!({ "features": spec.features, "size": s.codebook.len(), "dim": s.codebook.dim(), "distortion": s.distortion() }))
+            .collect();
+        json!({
+            "channels": self.encoder.channels(),
+            "resample_hz": c.resample_hz,
+            "window": c.window,
+            "hop": c.hop,
+            "normalization": c.normalization,
+            "streams": streams,
+        })
+    }
+
+    fn stats_json(&self) -> Value {
+        let mut v = serde_json::to_value(&self.stats).expect("stats serialise");
+        v["uptime_s"] = json!(self.started.elapsed().as_secs_f64());
+        v["clients"] = json!(self.clients.len());
+        v["collectors"] = json!(self.clients.values().filter(|c| c.role == Role::Collector).count());
+        v["gestures_known"] = json!(self.bank.len());
+        v["queries_open"] = json!(self.queries.len());
+        v["streams"] = json!(self.streams.len());
+        v["bank_generation"] = json!(self.store.generation());
+        v["storage_failed"] = json!(self.store.failed());
+        v
+    }
+}

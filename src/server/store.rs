@@ -1,0 +1,467 @@
+//! The bank on disk: snapshots plus a journal of every change since, each change fsynced
+//! before it is acknowledged.
+//!
+//! ```text
+//! DIR/snapshot-GGGGGGGG.json   the bank as of generation G (written to .tmp, fsynced,
+//!                              renamed, directory fsynced)
+//! DIR/journal-GGGGGGGG.log     changes after snapshot G: records [len u32 LE][crc32 u32 LE][json]
+//! ```
+//!
+//! Loading takes the newest snapshot that reads, then replays every journal from its
+//! generation on. A damaged last record (torn by a crash while it was written, so never
+//! acknowledged) is cut off; a damaged record with good ones after it is corruption and
+//! loading stops with an error naming the file and offset. Two generations are kept, so a
+//! damaged newest snapshot falls back to the one before. After a failed write or fsync the
+//! store refuses further changes (fsync is not retried: the kernel may have dropped the
+//! dirty pages).
+
+use std::fs::{self, File, OpenOptions};
+use std::io::{self, Read, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::core::bank::{Action, Bank, BankError, Example};
+use crate::core::hmm::DiscreteHmm;
+
+/// Errors from the store.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// A file could not be read, written or synced.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: io::Error,
+    },
+    /// A journal is damaged before its end.
+    #[error("{path}: damaged record at byte {offset} with good records after it; refusing to start (move the file away to start from the snapshot)")]
+    Corrupt {
+        /// The journal.
+        path: PathBuf,
+        /// Offset of the bad record.
+        offset: u64,
+    },
+    /// A snapshot or record does not decode, or does not apply to the bank.
+    #[error("{path}: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The bank was made with another codebook.
+    #[error("the bank in {0} was built with another codebook (fingerprint {1:016x}, this one is {2:016x}); use the codebook it was built with or another --bank")]
+    OtherCodebook(PathBuf, u64, u64),
+    /// An earlier write failed; the store takes no more changes.
+    #[error("storage failed earlier ({0}); changes are refused until restart")]
+    Failed(String),
+}
+
+/// One durable change to the bank.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "op", rename_all = "snake_case")]
+pub enum Op {
+    /// An example was added, with the model trained on it.
+    Learn {
+        /// The gesture.
+        gesture: String,
+        /// The example.
+        example: Box<Example>,
+        /// Its model after training.
+        hmm: Box<DiscreteHmm>,
+    },
+    /// A gesture was renamed.
+    Rename {
+        /// Old name.
+        from: String,
+        /// New name.
+        to: String,
+    },
+    /// A gesture was deleted.
+    Delete {
+        /// The gesture.
+        gesture: String,
+    },
+    /// An action was bound or unbound.
+    SetAction {
+        /// The gesture.
+        gesture: String,
+        /// The action, or none.
+        action: Option<Action>,
+    },
+    /// A model was replaced by a better one from batch training.
+    ReplaceModel {
+        /// The gesture.
+        gesture: String,
+        /// The model.
+        hmm: Box<DiscreteHmm>,
+    },
+}
+
+impl Op {
+    /// Checks, without changing the bank, that the change would apply: it is journaled only
+    /// if it will.
+    pub fn check(&self, bank: &Bank) -> Result<(), BankError> {
+        let exists = |name: &str| {
+            bank.find(name)
+                .map(|_| ())
+                .ok_or_else(|| BankError::NotFound(name.into()))
+        };
+        let same_alphabet = |hmm: &DiscreteHmm| {
+            if hmm.symbols() == bank.alphabet() {
+                Ok(())
+            } else {
+                Err(BankError::BadExample("model has another alphabet".into()))
+            }
+        };
+        match self {
+            Op::Learn { gesture, example, hmm } => {
+                crate::core::bank::check_name(gesture)?;
+                bank.check_observation(&example.symbols)?;
+                same_alphabet(hmm)
+            }
+            Op::Rename { from, to } => {
+                exists(from)?;
+                crate::core::bank::check_name(to)?;
+                if from != to && bank.find(to).is_some() {
+                    return Err(BankError::Exists(to.clone()));
+                }
+                Ok(())
+            }
+            Op::Delete { gesture } | Op::SetAction { gesture, .. } => exists(gesture),
+            Op::ReplaceModel { gesture, hmm } => {
+                exists(gesture)?;
+                same_alphabet(hmm)
+            }
+        }
+    }
+
+    /// Applies the change to a bank.
+    pub fn apply(self, bank: &mut Bank) -> Result<(), BankError> {
+        match self {
+            Op::Learn { gesture, example, hmm } => bank.insert_trained(&gesture, *example, *hmm).map(|_| ()),
+            Op::Rename { from, to } => bank.rename(&from, &to),
+            Op::Delete { gesture } => bank.delete(&gesture).map(|_| ()),
+            Op::SetAction { gesture, action } => bank.set_action(&gesture, action),
+            Op::ReplaceModel { gesture, hmm } => bank.replace_model(&gesture, *hmm),
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct Snapshot {
+    generation: u64,
+    codebook: u64,
+    bank: Bank,
+}
+
+/// What loading found.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LoadReport {
+    /// Generation of the snapshot loaded (0: none).
+    pub generation: u64,
+    /// Journal records replayed.
+    pub replayed: usize,
+    /// Bytes cut from a torn journal tail.
+    pub truncated_bytes: u64,
+    /// Snapshots skipped because they did not read.
+    pub bad_snapshots: Vec<String>,
+}
+
+/// The bank's directory, open for appending changes.
+#[derive(Debug)]
+pub struct Store {
+    dir: PathBuf,
+    generation: u64,
+    codebook: u64,
+    journal: File,
+    since_snapshot: usize,
+    snapshot_every: usize,
+    failed: Option<String>,
+}
+
+const HEADER: usize = 8;
+/// Largest record accepted when reading a journal.
+const MAX_RECORD: u32 = 64 << 20;
+
+fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {
+    move |source| StoreError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn snapshot_path(dir: &Path, g: u64) -> PathBuf {
+    dir.join(format!("snapshot-{g:08}.json"))
+}
+
+fn journal_path(dir: &Path, g: u64) -> PathBuf {
+    dir.join(format!("journal-{g:08}.log"))
+}
+
+fn generations(dir: &Path, prefix: &str) -> Result<Vec<u64>, StoreError> {
+    let mut out: Vec<u64> = fs::read_dir(dir)
+        .map_err(io_err(dir))?
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let rest = name.strip_prefix(prefix)?;
+            let digits = rest.split('.').next()?;
+            (rest.ends_with(".json") || rest.ends_with(".log")).then(|| digits.parse().ok())?
+        })
+        .collect();
+    out.sort_unstable();
+    Ok(out)
+}
+
+fn sync_dir(dir: &Path) -> Result<(), StoreError> {
+    File::open(dir).and_then(|d| d.sync_all()).map_err(io_err(dir))
+}
+
+/// Encodes one journal record.
+pub fn encode_record(op: &Op) -> Vec<u8> {
+    let payload = serde_json::to_vec(op).expect("ops serialise");
+    let mut out = Vec::with_capacity(HEADER + payload.len());
+    out.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    out.extend_from_slice(&payload);
+    out
+}
+
+/// The records of a journal's bytes, and where the good prefix ends. A bad record at the end
+/// is a torn tail (`Ok`, with the good length); one followed by a good record is
+/// corruption (`Err(offset)`).
+pub fn decode_journal(bytes: &[u8]) -> Result<(Vec<Op>, usize), u64> {
+    let mut ops = Vec::new();
+    let mut at = 0;
+    while at < bytes.len() {
+        match read_record(&bytes[at..]) {
+            Some((op, len)) => {
+                ops.push(op);
+                at += len;
+            }
+            None => {
+                // Is anything after this point a good record? Then this is not a torn tail.
+                if (at + 1..bytes.len()).any(|start| read_record(&bytes[start..]).is_some()) {
+                    return Err(at as u64);
+                }
+                return Ok((ops, at));
+            }
+        }
+    }
+    Ok((ops, at))
+}
+
+fn read_record(bytes: &[u8]) -> Option<(Op, usize)> {
+    if bytes.len() < HEADER {
+        return None;
+    }
+    let len = u32::from_le_bytes(bytes[0..4].try_into().ok()?);
+    let crc = u32::from_le_bytes(bytes[4..8].try_into().ok()?);
+    if len == 0 || len > MAX_RECORD || bytes.len() < HEADER + len as usize {
+        return None;
+    }
+    let payload = &bytes[HEADER..HEADER + len as usize];
+    if crc32fast::hash(payload) != crc {
+        return None;
+    }
+    let op = serde_json::from_slice(payload).ok()?;
+    Some((op, HEADER + len as usize))
+}
+
+impl Store {
+    /// Opens (creating if needed) the bank directory and loads the bank. `empty` makes the
+    /// bank to start from when there is no snapshot; `codebook` fingerprints the encoder the
+    /// bank must have been built with.
+    pub fn open(
+        dir: &Path,
+        codebook: u64,
+        snapshot_every: usize,
+        empty: impl FnOnce() -> Bank,
+        attach: impl Fn(&mut Bank),
+    ) -> Result<(Self, Bank, LoadReport), StoreError> {
+        fs::create_dir_all(dir).map_err(io_err(dir))?;
+        let mut report = LoadReport::default();
+        let snapshots = generations(dir, "snapshot-")?;
+        let mut loaded = None;
+        for &g in snapshots.iter().rev() {
+            let path = snapshot_path(dir, g);
+            match fs::read(&path)
+                .map_err(|e| e.to_string())
+                .and_then(|b| serde_json::from_slice::<Snapshot>(&b).map_err(|e| e.to_string()))
+            {
+                Ok(s) => {
+                    if s.codebook != codebook {
+                        return Err(StoreError::OtherCodebook(dir.to_path_buf(), s.codebook, codebook));
+                    }
+                    loaded = Some((g, s.bank));
+                    break;
+                }
+                Err(e) => report.bad_snapshots.push(format!("{}: {e}", path.display())),
+            }
+        }
+        let (start, mut bank) = match loaded {
+            Some((g, bank)) => (g, bank),
+            None => {
+                // With no readable snapshot, a journal that starts later than generation 0
+                // cannot be replayed onto an empty bank.
+                if let Some(bad) = report.bad_snapshots.first() {
+                    return Err(StoreError::Invalid {
+                        path: dir.to_path_buf(),
+                        message: format!("no snapshot reads ({bad})"),
+                    });
+                }
+                (0, empty())
+            }
+        };
+        attach(&mut bank);
+        report.generation = start;
+        let journals: Vec<u64> = generations(dir, "journal-")?
+            .into_iter()
+            .filter(|&g| g >= start)
+            .collect();
+        let last = journals.last().copied().unwrap_or(start);
+        for &g in &journals {
+            let path = journal_path(dir, g);
+            let mut bytes = Vec::new();
+            File::open(&path)
+                .and_then(|mut f| f.read_to_end(&mut bytes))
+                .map_err(io_err(&path))?;
+            let (ops, good) = decode_journal(&bytes).map_err(|offset| StoreError::Corrupt {
+                path: path.clone(),
+                offset,
+            })?;
+            if good < bytes.len() {
+                if g != last {
+                    return Err(StoreError::Corrupt {
+                        path,
+                        offset: good as u64,
+                    });
+                }
+                report.truncated_bytes = (bytes.len() - good) as u64;
+                let f = OpenOptions::new().write(true).open(&path).map_err(io_err(&path))?;
+                f.set_len(good as u64)
+                    .and_then(|_| f.sync_all())
+                    .map_err(io_err(&path))?;
+            }
+            for (i, op) in ops.into_iter().enumerate() {
+                op.apply(&mut bank).map_err(|e| StoreError::Invalid {
+                    path: path.clone(),
+                    message: format!("record {i} does not apply: {e}"),
+                })?;
+                report.replayed += 1;
+            }
+        }
+        let path = journal_path(dir, last);
+        let journal = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        sync_dir(dir)?;
+        let store = Store {
+            dir: dir.to_path_buf(),
+            generation: last,
+            codebook,
+            journal,
+            since_snapshot: report.replayed,
+            snapshot_every: snapshot_every.max(1),
+            failed: None,
+        };
+        Ok((store, bank, report))
+    }
+
+    /// The directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The current generation.
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    /// Whether an earlier write failed.
+    pub fn failed(&self) -> Option<&str> {
+        self.failed.as_deref()
+    }
+
+    /// Appends a change and fsyncs it. Only after this returns `Ok` may the change be
+    /// applied and acknowledged.
+    pub fn append(&mut self, op: &Op) -> Result<(), StoreError> {
+        if let Some(f) = &self.failed {
+            return Err(StoreError::Failed(f.clone()));
+        }
+        let record = encode_record(op);
+        let path = journal_path(&self.dir, self.generation);
+        let result = self.journal.write_all(&record).and_then(|_| self.journal.sync_data());
+        if let Err(e) = result {
+            self.failed = Some(e.to_string());
+            return Err(io_err(&path)(e));
+        }
+        self.since_snapshot += 1;
+        Ok(())
+    }
+
+    /// Whether enough changes have accumulated for a new snapshot.
+    pub fn wants_snapshot(&self) -> bool {
+        self.since_snapshot >= self.snapshot_every && self.failed.is_none()
+    }
+
+    /// Writes `bank` as the next generation's snapshot, starts its journal, and removes all
+    /// but the previous generation.
+    pub fn snapshot(&mut self, bank: &Bank) -> Result<(), StoreError> {
+        if let Some(f) = &self.failed {
+            return Err(StoreError::Failed(f.clone()));
+        }
+        let next = self.generation + 1;
+        let path = snapshot_path(&self.dir, next);
+        let tmp = path.with_extension("json.tmp");
+        let body = serde_json::to_vec(&Snapshot {
+            generation: next,
+            codebook: self.codebook,
+            bank: bank.clone(),
+        })
+        .expect("banks serialise");
+        let written = File::create(&tmp)
+            .and_then(|mut f| f.write_all(&body).and_then(|_| f.sync_all()))
+            .and_then(|_| fs::rename(&tmp, &path));
+        if let Err(e) = written {
+            let _ = fs::remove_file(&tmp);
+            return Err(io_err(&path)(e));
+        }
+        sync_dir(&self.dir)?;
+        let jpath = journal_path(&self.dir, next);
+        let journal = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&jpath)
+            .map_err(io_err(&jpath))?;
+        sync_dir(&self.dir)?;
+        self.journal = journal;
+        self.generation = next;
+        self.since_snapshot = 0;
+        for g in generations(&self.dir, "snapshot-")?
+            .into_iter()
+            .filter(|&g| g + 1 < next)
+        {
+            let _ = fs::remove_file(snapshot_path(&self.dir, g));
+        }
+        for g in generations(&self.dir, "journal-")?
+            .into_iter()
+            .filter(|&g| g + 1 < next)
+        {
+            let _ = fs::remove_file(journal_path(&self.dir, g));
+        }
+        Ok(())
+    }
+}
+
+/// A 64-bit FNV-1a fingerprint of bytes (of a codebook file, say).
+pub fn fingerprint(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
