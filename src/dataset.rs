@@ -223,3 +223,54 @@ pub fn write_take(
     })?;
     Ok(path)
 }
+
+/// Splits a JSON-lines recording (lines of `{"type":"reading","stream":..,"t_ms":..,
+/// "values":[..]}`, other lines ignored) into one recording per stream and gesture, cut
+/// where a stream is silent for more than a second or by `{"type":"end"}` lines.
+pub fn parse_jsonl(text: &str) -> Result<Vec<Recording>, (usize, String)> {
+    use std::collections::BTreeMap;
+    let mut open: BTreeMap<String, Recording> = BTreeMap::new();
+    let mut done = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_str(line).map_err(|e| (i + 1, e.to_string()))?;
+        let stream = v["stream"].as_str().unwrap_or("default").to_string();
+        match v["type"].as_str() {
+            Some("reading") => {
+                let t = v["t_ms"].as_f64().ok_or((i + 1, "reading without t_ms".to_string()))?;
+                let values: Vec<f64> = v["values"]
+                    .as_array()
+                    .ok_or((i + 1, "reading without values".to_string()))?
+                    .iter()
+                    .map(|x| x.as_f64().ok_or((i + 1, "a value is not a number".to_string())))
+                    .collect::<Result<_, _>>()?;
+                let rec = open
+                    .entry(stream.clone())
+                    .or_insert_with(|| Recording::empty(values.len()));
+                if rec.channels() != values.len() {
+                    return Err((
+                        i + 1,
+                        format!("{} values, earlier readings had {}", values.len(), rec.channels()),
+                    ));
+                }
+                let gap = rec.times().last().is_some_and(|&last| t - last > 1000.0 || t <= last);
+                if gap {
+                    let c = rec.channels();
+                    done.push(std::mem::replace(rec, Recording::empty(c)));
+                }
+                rec.push(t, &values);
+            }
+            Some("end") => {
+                if let Some(rec) = open.remove(&stream) {
+                    done.push(rec);
+                }
+            }
+            _ => {}
+        }
+    }
+    done.extend(open.into_values());
+    done.retain(|r| !r.is_empty());
+    Ok(done)
+}

@@ -5,6 +5,7 @@
 //!
 //! - [`core`]: the pure recognition core (segmenter, preprocessor, vector quantiser, HMMs,
 //!   gesture bank). Knows nothing of files or sockets.
+//! - [`assets`]: the embedded default codebook.
 //! - [`dataset`]: reading and writing recorded gestures in the shared data-set layout.
 //! - [`glove`]: the CyberGlove serial protocol and a synthetic hand (pure).
 //! - [`eval`]: the few-shot evaluation protocol and the DTW baseline.
@@ -15,6 +16,7 @@
 // would hide the recurrences that the comments spell out.
 #![allow(clippy::needless_range_loop)]
 
+pub mod assets;
 pub mod core;
 pub mod dataset;
 pub mod eval;

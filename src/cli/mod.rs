@@ -1,8 +1,11 @@
 //! Command-line interface: flags and subcommands.
 
+mod codebook;
 mod emulate;
 mod eval;
 mod preset;
+mod recordings;
+mod serve;
 
 use clap::{Parser, Subcommand};
 
@@ -10,12 +13,19 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "gestured", version, about, long_about = None)]
 pub struct Cli {
+    /// Log format on stderr: text or json. Levels follow RUST_LOG (default: info).
+    #[arg(long, global = true, default_value = "text", value_parser = ["text", "json"])]
+    log_format: String,
     #[command(subcommand)]
     command: Command,
 }
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the recognizer service: one JSON object per line over TCP.
+    Serve(serve::Args),
+    /// Build a codebook file by LBG from recordings (the offline half of the preprocessor).
+    Codebook(codebook::Args),
     /// Run the few-shot evaluation protocol on a recorded data set, beside 1-NN DTW.
     Eval(eval::Args),
     /// Print a preset configuration as JSON (a starting point for --config files).
@@ -26,9 +36,47 @@ enum Command {
 
 /// Runs the chosen subcommand.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    init_logging(&cli.log_format);
     match cli.command {
+        Command::Serve(a) => serve::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Codebook(a) => codebook::run(a),
         Command::Config(a) => preset::run(a),
         Command::Emulate(a) => emulate::run(a),
+    }
+}
+
+fn init_logging(format: &str) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    if format == "json" {
+        builder.json().init();
+    } else {
+        builder.init();
+    }
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
     }
 }

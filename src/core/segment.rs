@@ -2,13 +2,23 @@
 //!
 //! A gesture starts when the hand moves and ends when it has been still for a while. Speed
 //! is the RMS over channels of each channel's rate of change divided by that channel's
-//! scale, so channels in different units count alike. An optional acceleration threshold
-//! also cuts a gesture where the hand speeds up sharply again after slowing, for gestures
-//! that run into each other without a pause.
+//! scale, so channels in different units count alike. Readings are first smoothed
+//! (exponential moving average) and speed is taken across a short window rather than
+//! between neighbouring readings, so that sensor noise at a high sampling rate does not look
+//! like motion. A gesture keeps the readings of that window from before motion was
+//! detected. An optional acceleration threshold also cuts a gesture where the hand speeds
+//! up sharply again after slowing, for gestures that run into each other without a pause.
+//!
+//! Memory is bounded: the window by `MAX_HISTORY` readings, a gesture by `max_readings`.
+
+use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
 use super::recording::Recording;
+
+/// Most readings kept for the speed window.
+const MAX_HISTORY: usize = 256;
 
 /// Segmenter parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -17,10 +27,14 @@ pub struct SegmenterConfig {
     pub speed_threshold: f64,
     /// A gesture ends after this long below the speed threshold, in ms.
     pub still_ms: f64,
+    /// Time constant of the smoothing before speed is measured, ms (0: none).
+    pub smooth_ms: f64,
+    /// Speed is measured across this much time, ms.
+    pub speed_window_ms: f64,
     /// Cut where speed rises faster than this (scale units per s²) out of a local minimum;
     /// `None` turns it off.
     pub accel_threshold: Option<f64>,
-    /// Gestures shorter than this (ms, first to last moving reading) are dropped as noise.
+    /// Gestures shorter than this (ms) are dropped as noise.
     pub min_ms: f64,
     /// Gestures are cut at this length (ms), so that buffering stays bounded.
     pub max_ms: f64,
@@ -31,8 +45,10 @@ pub struct SegmenterConfig {
 impl Default for SegmenterConfig {
     fn default() -> Self {
         Self {
-            speed_threshold: 0.5,
-            still_ms: 300.0,
+            speed_threshold: 1.0,
+            still_ms: 500.0,
+            smooth_ms: 40.0,
+            speed_window_ms: 100.0,
             accel_threshold: None,
             min_ms: 150.0,
             max_ms: 10_000.0,
@@ -68,12 +84,14 @@ pub struct Segment {
 #[derive(Clone, Debug)]
 pub struct Segmenter {
     config: SegmenterConfig,
-    /// (C) per-channel scales.
+    /// (C) per-channel inverse scales.
     inv_scale: Vec<f64>,
-    previous: Option<(f64, Vec<f64>)>,
-    previous_speed: f64,
-    /// Speed two readings back, to spot a local minimum.
-    before_previous_speed: f64,
+    /// Recent readings: (time, raw values, smoothed values), oldest first, spanning at
+    /// least the speed window.
+    history: VecDeque<(f64, Vec<f64>, Vec<f64>)>,
+    /// The slowest moment (time, speed) since the hand last moved above the threshold,
+    /// while a gesture is under way: where an acceleration cut would fall.
+    dip: Option<(f64, f64)>,
     current: Option<Recording>,
     /// Readings of `current` up to the last moving one; the still tail after it is trimmed.
     moving_len: usize,
@@ -94,9 +112,8 @@ impl Segmenter {
         Self {
             config,
             inv_scale: scale.iter().map(|s| 1.0 / s).collect(),
-            previous: None,
-            previous_speed: 0.0,
-            before_previous_speed: 0.0,
+            history: VecDeque::new(),
+            dip: None,
             current: None,
             moving_len: 0,
             last_moving_t: 0.0,
@@ -121,47 +138,88 @@ impl Segmenter {
     /// If `values` does not have the segmenter's channel count.
     pub fn push(&mut self, t_ms: f64, values: &[f64]) -> Option<Segment> {
         assert_eq!(values.len(), self.inv_scale.len(), "wrong channel count");
-        let Some((pt, pv)) = &self.previous else {
-            self.previous = Some((t_ms, values.to_vec()));
+        let Some((last_t, _, last_smooth)) = self.history.back() else {
+            self.history.push_back((t_ms, values.to_vec(), values.to_vec()));
             return None;
         };
-        let dt = t_ms - pt;
+        let dt = t_ms - last_t;
         if dt.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
-        let c = values.len() as f64;
-        let speed = (values
+        let alpha = if self.config.smooth_ms > 0.0 {
+            dt / (self.config.smooth_ms + dt)
+        } else {
+            1.0
+        };
+        let smooth: Vec<f64> = values
             .iter()
-            .zip(pv)
+            .zip(last_smooth)
+            .map(|(v, s)| s + alpha * (v - s))
+            .collect();
+        // Speed across the window: against the newest reading at least a window old.
+        let window_start = t_ms - self.config.speed_window_ms;
+        let base = self
+            .history
+            .iter()
+            .rev()
+            .find(|(t, _, _)| *t <= window_start)
+            .or(self.history.front())
+            .expect("history is not empty");
+        let span = (t_ms - base.0) / 1000.0;
+        let c = values.len() as f64;
+        let speed = (smooth
+            .iter()
+            .zip(&base.2)
             .zip(&self.inv_scale)
             .map(|((v, p), s)| ((v - p) * s).powi(2))
             .sum::<f64>()
             / c)
             .sqrt()
-            / (dt / 1000.0);
-        let accel = (speed - self.previous_speed) / (dt / 1000.0);
-        let was_minimum = self.previous_speed < self.before_previous_speed;
-        let previous = self.previous.take().expect("previous reading");
+            / span;
         let moving = speed > self.config.speed_threshold;
         let mut finished = None;
 
-        if let Some(rec) = &mut self.current {
-            let cut_by_accel = self
-                .config
-                .accel_threshold
-                .is_some_and(|a| moving && was_minimum && accel > a && rec.duration_ms() >= self.config.min_ms);
-            if cut_by_accel {
-                finished = self.close(SegmentEnd::Acceleration);
-                // The new gesture starts from the reading at the minimum.
-                self.open(previous.0, &previous.1);
-            } else {
-                let rec = self.current.as_mut().expect("open gesture");
-                rec.push(t_ms, values);
-                if moving {
-                    self.moving_len = rec.len();
-                    self.last_moving_t = t_ms;
+        if let Some(rec) = &self.current {
+            if !moving && self.dip.is_none_or(|(_, s)| speed < s) {
+                self.dip = Some((t_ms, speed));
+            }
+            // The hand nearly stopped and is now speeding up sharply: a new gesture began at
+            // the slowest moment.
+            let cut_at = match (self.config.accel_threshold, self.dip) {
+                (Some(a), Some((dip_t, dip_speed))) if moving => {
+                    let rate = (speed - dip_speed) / ((t_ms - dip_t).max(1e-3) / 1000.0);
+                    let long_enough = dip_t - rec.times()[0] - self.config.speed_window_ms >= self.config.min_ms;
+                    (rate > a && long_enough).then_some(dip_t)
                 }
-                let too_long = rec.duration_ms() >= self.config.max_ms || rec.len() >= self.config.max_readings;
+                _ => None,
+            };
+            if moving {
+                self.dip = None;
+            }
+            if let Some(dip_t) = cut_at {
+                let rec = self.current.take().expect("open gesture");
+                let split = rec.times().partition_point(|&t| t <= dip_t);
+                let c = rec.channels();
+                let head = Recording::new(c, rec.times()[..split].to_vec(), rec.values()[..split * c].to_vec())
+                    .expect("prefix of a valid recording");
+                let tail: Vec<(f64, Vec<f64>)> = rec
+                    .readings()
+                    .skip(split.saturating_sub(1))
+                    .map(|(t, v)| (t, v.to_vec()))
+                    .collect();
+                self.current = Some(head);
+                self.moving_len = split;
+                finished = self.close(SegmentEnd::Acceleration);
+                self.open_with(&tail);
+            }
+            let rec = self.current.as_mut().expect("open gesture");
+            rec.push(t_ms, values);
+            if moving {
+                self.moving_len = rec.len();
+                self.last_moving_t = t_ms;
+            }
+            let too_long = rec.duration_ms() >= self.config.max_ms || rec.len() >= self.config.max_readings;
+            if finished.is_none() {
                 if t_ms - self.last_moving_t >= self.config.still_ms {
                     finished = self.close(SegmentEnd::Still);
                 } else if too_long {
@@ -169,34 +227,52 @@ impl Segmenter {
                 }
             }
         } else if moving {
-            self.open(previous.0, &previous.1);
+            // Start from the window's readings: motion began before it was detected.
+            let pre: Vec<(f64, Vec<f64>)> = self
+                .history
+                .iter()
+                .filter(|(t, _, _)| *t >= base.0)
+                .map(|(t, v, _)| (*t, v.clone()))
+                .collect();
+            self.open_with(&pre);
             let rec = self.current.as_mut().expect("open gesture");
             rec.push(t_ms, values);
             self.moving_len = rec.len();
             self.last_moving_t = t_ms;
         }
-        self.before_previous_speed = self.previous_speed;
-        self.previous_speed = speed;
-        self.previous = Some((t_ms, values.to_vec()));
+        self.history.push_back((t_ms, values.to_vec(), smooth));
+        // Keep just enough history for the window (and never more than MAX_HISTORY).
+        while self.history.len() > MAX_HISTORY
+            || (self.history.len() > 2 && self.history[1].0 <= t_ms - self.config.speed_window_ms)
+        {
+            self.history.pop_front();
+        }
         finished
     }
 
     /// Ends the gesture under way, if any (the stream stopped).
     pub fn flush(&mut self) -> Option<Segment> {
-        self.previous = None;
+        self.history.clear();
         self.close(SegmentEnd::Flush)
     }
 
-    fn open(&mut self, t_ms: f64, values: &[f64]) {
-        let mut rec = Recording::empty(values.len());
-        rec.push(t_ms, values);
+    fn open_with(&mut self, readings: &[(f64, Vec<f64>)]) {
+        let mut rec = Recording::empty(self.inv_scale.len());
+        for (t, v) in readings {
+            rec.push(*t, v);
+        }
+        self.moving_len = rec.len();
+        self.last_moving_t = readings.last().map_or(0.0, |r| r.0);
         self.current = Some(rec);
-        self.moving_len = 1;
-        self.last_moving_t = t_ms;
     }
 
     fn close(&mut self, end: SegmentEnd) -> Option<Segment> {
+        self.dip = None;
         let rec = self.current.take()?;
+        // Speed is measured across a window and on smoothed readings, so it stays above the
+        // threshold for about half a window plus the smoothing lag after the hand stops.
+        let last = self.last_moving_t - self.config.speed_window_ms / 2.0 - self.config.smooth_ms;
+        self.moving_len = rec.times().partition_point(|&t| t <= last).max(1).min(self.moving_len);
         let keep = if end == SegmentEnd::Still {
             self.moving_len
         } else {
@@ -209,7 +285,8 @@ impl Segmenter {
         } else {
             rec
         };
-        if recording.duration_ms() < self.config.min_ms {
+        // The pre-roll (one speed window) does not count towards the minimum length.
+        if recording.duration_ms() - self.config.speed_window_ms < self.config.min_ms {
             self.dropped_short += 1;
             return None;
         }

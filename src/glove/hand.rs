@@ -307,7 +307,7 @@ impl Performance {
         }
         let phase = |base: f64, rng: &mut R| base * who.tempo * rng.gen_range(0.7..1.3);
         let rise_ms = phase(400.0, rng);
-        let hold_ms = phase(450.0, rng);
+        let hold_ms = phase(300.0, rng);
         let fall_ms = phase(400.0, rng);
         let start: [f64; 6] = std::array::from_fn(|_| rng.gen_range(0.0..120.0));
         let drift: Pose = std::array::from_fn(|_| rng.gen_range(-3.0..3.0));

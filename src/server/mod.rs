@@ -7,6 +7,7 @@
 //! - [`store`] keeps the bank durable; [`actions`] forwards actions to a robot endpoint.
 
 pub mod actions;
+pub mod outbox;
 pub mod recognizer;
 pub mod store;
 
@@ -45,8 +46,8 @@ pub struct ServerConfig {
     pub max_line: usize,
     /// Most connections at once; one more is told `server_busy`.
     pub max_connections: usize,
-    /// Lines queued per client before it counts as not reading.
-    pub send_queue: usize,
+    /// Bytes queued for a client before it counts as not reading and is dropped.
+    pub send_queue_bytes: usize,
     /// A connection silent this long is closed (`None`: never).
     pub idle_timeout: Option<Duration>,
     /// A write to a client that takes longer than this closes it.
@@ -67,7 +68,7 @@ impl ServerConfig {
             snapshot_every: 100,
             max_line: crate::protocol::DEFAULT_MAX_LINE,
             max_connections: 1024,
-            send_queue: 1024,
+            send_queue_bytes: 1 << 20,
             idle_timeout: Some(Duration::from_secs(600)),
             write_timeout: Duration::from_secs(10),
             token: None,
@@ -254,7 +255,8 @@ async fn refuse(mut socket: TcpStream, e: ProtoError) {
 /// Why a connection ends.
 enum Close {
     Eof,
-    Fatal(ProtoError),
+    /// A fatal error, with the id of the request that caused it.
+    Fatal(ProtoError, Option<serde_json::Value>),
     Killed,
 }
 
@@ -267,7 +269,7 @@ async fn connection(
 ) {
     let config = &shared.config;
     let (mut reader, writer) = socket.into_split();
-    let (tx, rx) = mpsc::channel::<Arc<str>>(config.send_queue);
+    let (tx, rx) = outbox::outbox(config.send_queue_bytes);
     let kill = Arc::new(Notify::new());
     let handle = ClientHandle {
         tx: tx.clone(),
@@ -284,12 +286,12 @@ async fn connection(
     let mut authed = config.token.is_none();
     let mut buf = vec![0u8; 16 * 1024];
     let idle = config.idle_timeout.unwrap_or(Duration::from_secs(u64::MAX / 4));
-    let reply = |e: ProtoError, re| tx.try_send(Message::error(re, &e).encode().into()).is_ok();
+    let reply = |e: ProtoError, re| tx.send(Message::error(re, &e).encode().into());
     let close = 'conn: loop {
         tokio::select! {
             read = tokio::time::timeout(idle, reader.read(&mut buf)) => {
                 let n = match read {
-                    Err(_) => break Close::Fatal(ProtoError::new(ErrorCode::IdleTimeout, format!("nothing received for {} s", idle.as_secs()))),
+                    Err(_) => break Close::Fatal(ProtoError::new(ErrorCode::IdleTimeout, format!("nothing received for {} s", idle.as_secs())), None),
                     Ok(Err(e)) => {
                         tracing::debug!(client, cause = %e, "read failed");
                         break Close::Eof;
@@ -319,28 +321,28 @@ async fn connection(
                     };
                     if let Request::Hello { proto, token, role, .. } = &envelope.request {
                         if *proto != PROTO_VERSION {
-                            break 'conn Close::Fatal(ProtoError::new(ErrorCode::UnsupportedProto, format!("this server speaks proto {PROTO_VERSION}, not {proto}")));
+                            break 'conn Close::Fatal(ProtoError::new(ErrorCode::UnsupportedProto, format!("this server speaks proto {PROTO_VERSION}, not {proto}")), envelope.id);
                         }
                         if let Some(expected) = &config.token {
                             if !token.as_deref().is_some_and(|t| token_matches(expected, t)) {
                                 // Slow down guessing.
                                 tokio::time::sleep(Duration::from_millis(200)).await;
-                                break 'conn Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, "wrong or missing token"));
+                                break 'conn Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, "wrong or missing token"), envelope.id);
                             }
                         }
                         authed = true;
                         let _ = shared.events.send(Event::Hello { client, role: *role }).await;
                     } else if !authed {
-                        break 'conn Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, "say hello with the token first"));
+                        break 'conn Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, "say hello with the token first"), envelope.id);
                     }
                     let event = Event::Request { client, id: envelope.id, request: envelope.request };
                     if shared.events.send(event).await.is_err() {
-                        break 'conn Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping"));
+                        break 'conn Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping"), None);
                     }
                 }
             }
             _ = kill.notified() => break Close::Killed,
-            _ = stop.changed() => break Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping")),
+            _ = stop.changed() => break Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping"), None),
         }
     };
     let _ = shared.events.send(Event::Disconnect { client }).await;
@@ -349,9 +351,9 @@ async fn connection(
             drop(tx);
             let _ = write_task.await;
         }
-        Close::Fatal(e) => {
+        Close::Fatal(e, re) => {
             tracing::debug!(client, code = ?e.code, "closing");
-            let _ = tx.try_send(Message::error(None, &e).encode().into());
+            let _ = tx.send(Message::error(re, &e).encode().into());
             drop(tx);
             let _ = write_task.await;
         }
@@ -363,10 +365,10 @@ async fn connection(
     }
 }
 
-async fn write_loop(mut writer: tokio::net::tcp::OwnedWriteHalf, mut rx: mpsc::Receiver<Arc<str>>, timeout: Duration) {
+async fn write_loop(mut writer: tokio::net::tcp::OwnedWriteHalf, mut rx: outbox::Inbox, timeout: Duration) {
     while let Some(line) = rx.recv().await {
         match tokio::time::timeout(timeout, writer.write_all(line.as_bytes())).await {
-            Ok(Ok(())) => {}
+            Ok(Ok(())) => rx.written(&line),
             _ => return,
         }
     }

@@ -28,8 +28,9 @@ pub type ClientId = u64;
 /// What the recognizer needs to reach a client.
 #[derive(Debug)]
 pub struct ClientHandle {
-    /// Outbound lines, bounded: when it is full the client is too slow and is dropped.
-    pub tx: mpsc::Sender<Arc<str>>,
+    /// Outbound lines, bounded in bytes: when it is full the client is too slow and is
+    /// dropped.
+    pub tx: super::outbox::Outbox,
     /// Wakes the connection to close it.
     pub kill: Arc<Notify>,
     /// Pushes it wants.
@@ -323,7 +324,7 @@ impl Recognizer {
 
     fn send_line(&mut self, client: ClientId, line: Arc<str>) {
         let Some(c) = self.clients.get(&client) else { return };
-        if c.tx.try_send(line).is_err() {
+        if !c.tx.send(line) {
             // Full (or closed): this client does not keep up. Drop it; nobody else waits.
             if let Some(c) = self.clients.remove(&client) {
                 self.stats.slow_consumers += 1;

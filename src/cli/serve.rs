@@ -1,0 +1,105 @@
+//! `gestured serve`: the recognizer service.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+use gestured::core::encoder::Encoder;
+use gestured::server::{self, ServerConfig};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Address to listen on. Anything but loopback needs --token.
+    #[arg(long, default_value = "127.0.0.1:7878")]
+    listen: SocketAddr,
+    /// Codebook file made by `gestured codebook` (default: the embedded one for the
+    /// 22-sensor CyberGlove).
+    #[arg(long)]
+    codebook: Option<PathBuf>,
+    /// Model and decision preset: default, absolute, paper.
+    #[arg(long, default_value = "default")]
+    preset: String,
+    /// A configuration file (JSON, as printed by `gestured config`); overrides --preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Directory of the gesture bank (default: $XDG_DATA_HOME/gestured/bank or
+    /// ~/.local/share/gestured/bank).
+    #[arg(long)]
+    bank: Option<PathBuf>,
+    /// Shared token that clients must give in hello; required to listen beyond loopback.
+    #[arg(long, env = "GESTURED_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// Where to send actions that name no target (host:port of a robot controller).
+    #[arg(long, value_name = "HOST:PORT")]
+    action_endpoint: Option<String>,
+    /// Most simultaneous connections.
+    #[arg(long, default_value_t = 1024)]
+    max_connections: usize,
+    /// Longest accepted line, bytes.
+    #[arg(long, default_value_t = gestured::protocol::DEFAULT_MAX_LINE)]
+    max_line: usize,
+    /// Close connections silent for this many seconds (0: never).
+    #[arg(long, default_value_t = 600)]
+    idle_timeout_s: u64,
+    /// Unanswered queries expire after this many seconds.
+    #[arg(long, default_value_t = 120)]
+    query_ttl_s: u64,
+    /// A gesture ends after the hand is still this long, ms.
+    #[arg(long, default_value_t = 500.0)]
+    still_ms: f64,
+    /// Also cut gestures where the hand speeds up sharply after slowing (scale units/s²).
+    #[arg(long)]
+    accel_threshold: Option<f64>,
+    /// Snapshot the bank after this many changes.
+    #[arg(long, default_value_t = 100)]
+    snapshot_every: usize,
+}
+
+/// Loads the codebook file, or the embedded default.
+pub fn load_encoder(path: Option<&PathBuf>) -> anyhow::Result<Encoder> {
+    match path {
+        None => Ok(gestured::assets::default_encoder()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read codebook {}", p.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("{} is not a valid codebook file", p.display()))
+        }
+    }
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    if !a.listen.ip().is_loopback() && a.token.as_deref().is_none_or(str::is_empty) {
+        bail!(
+            "listening on {} (beyond this machine) needs --token or GESTURED_TOKEN",
+            a.listen
+        );
+    }
+    let model = super::preset::load(&a.preset, a.config.as_ref())?;
+    let encoder = Arc::new(load_encoder(a.codebook.as_ref())?);
+    let mut config = ServerConfig::new(a.bank.unwrap_or_else(server::default_bank_dir));
+    config.token = a.token.filter(|t| !t.is_empty());
+    config.action_endpoint = a.action_endpoint;
+    config.max_connections = a.max_connections.max(1);
+    config.max_line = a.max_line.max(1024);
+    config.idle_timeout = (a.idle_timeout_s > 0).then(|| Duration::from_secs(a.idle_timeout_s));
+    config.snapshot_every = a.snapshot_every.max(1);
+    config.recognizer.query_ttl = Duration::from_secs(a.query_ttl_s.max(1));
+    config.recognizer.segmenter.still_ms = a.still_ms;
+    config.recognizer.segmenter.accel_threshold = a.accel_threshold;
+    let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
+    runtime.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(a.listen)
+            .await
+            .with_context(|| format!("cannot listen on {}", a.listen))?;
+        tracing::info!(
+            addr = %listener.local_addr()?,
+            channels = encoder.channels(),
+            bank = %config.bank_dir.display(),
+            "gestured serving"
+        );
+        eprintln!("gestured: listening on {}", listener.local_addr()?);
+        server::run(listener, encoder, &model, config, super::shutdown_signal()).await?;
+        Ok(())
+    })
+}

@@ -1,0 +1,175 @@
+//! Helpers for tests that talk to a real server over real sockets.
+#![allow(dead_code)]
+
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+
+use gestured::core::config::Preset;
+use gestured::core::recording::Recording;
+use gestured::glove::hand::Performer;
+use gestured::glove::synth::{perform, Sampling};
+use gestured::server::{self, ServerConfig};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::{json, Value};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+
+/// A server running in this process on a port-0 listener.
+pub struct TestServer {
+    pub addr: SocketAddr,
+    stop: Option<oneshot::Sender<()>>,
+    task: Option<JoinHandle<anyhow::Result<gestured::core::bank::Bank>>>,
+}
+
+impl TestServer {
+    pub async fn start(bank: &Path) -> Self {
+        Self::start_with(ServerConfig::new(bank.to_path_buf())).await
+    }
+
+    pub async fn start_with(mut config: ServerConfig) -> Self {
+        config.recognizer.idle_retrain_after = Duration::from_secs(3600);
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (tx, rx) = oneshot::channel();
+        let encoder = Arc::new(gestured::assets::default_encoder());
+        let task = tokio::spawn(async move {
+            let model = Preset::Default.config();
+            server::run(listener, encoder, &model, config, async {
+                let _ = rx.await;
+            })
+            .await
+        });
+        Self {
+            addr,
+            stop: Some(tx),
+            task: Some(task),
+        }
+    }
+
+    /// Stops the server gracefully and returns its bank.
+    pub async fn stop(mut self) -> gestured::core::bank::Bank {
+        let _ = self.stop.take().unwrap().send(());
+        self.task.take().unwrap().await.unwrap().unwrap()
+    }
+}
+
+/// A line-protocol client.
+pub struct Client {
+    reader: BufReader<OwnedReadHalf>,
+    writer: OwnedWriteHalf,
+    /// Messages read while looking for another, oldest first.
+    backlog: std::collections::VecDeque<Value>,
+}
+
+pub const TIMEOUT: Duration = Duration::from_secs(10);
+
+impl Client {
+    /// Connects and reads the server's hello.
+    pub async fn connect(addr: SocketAddr) -> (Self, Value) {
+        let s = TcpStream::connect(addr).await.unwrap();
+        let (r, w) = s.into_split();
+        let mut c = Self {
+            reader: BufReader::new(r),
+            writer: w,
+            backlog: Default::default(),
+        };
+        let hello = c.recv().await.expect("hello");
+        assert_eq!(hello["type"], "hello", "{hello}");
+        (c, hello)
+    }
+
+    pub async fn send_raw(&mut self, bytes: &[u8]) {
+        self.writer.write_all(bytes).await.unwrap();
+    }
+
+    pub async fn send(&mut self, v: Value) {
+        let mut line = v.to_string();
+        line.push('\n');
+        self.writer.write_all(line.as_bytes()).await.unwrap();
+    }
+
+    /// The next message, or `None` on EOF or timeout.
+    pub async fn recv(&mut self) -> Option<Value> {
+        if let Some(m) = self.backlog.pop_front() {
+            return Some(m);
+        }
+        self.read().await
+    }
+
+    async fn read(&mut self) -> Option<Value> {
+        let mut line = String::new();
+        match tokio::time::timeout(TIMEOUT, self.reader.read_line(&mut line)).await {
+            Ok(Ok(0)) | Err(_) | Ok(Err(_)) => None,
+            Ok(Ok(_)) => Some(serde_json::from_str(&line).unwrap_or_else(|e| panic!("bad line {line:?}: {e}"))),
+        }
+    }
+
+    /// The first message matching `want`, keeping the others for later.
+    async fn find(&mut self, what: &str, want: impl Fn(&Value) -> bool) -> Value {
+        if let Some(i) = self.backlog.iter().position(&want) {
+            return self.backlog.remove(i).unwrap();
+        }
+        loop {
+            let m = self.read().await.unwrap_or_else(|| panic!("no {what}"));
+            if want(&m) {
+                return m;
+            }
+            self.backlog.push_back(m);
+        }
+    }
+
+    /// The next message of type `t`, keeping others for later.
+    pub async fn recv_type(&mut self, t: &str) -> Value {
+        self.find(&format!("{t} message"), |m| m["type"] == t).await
+    }
+
+    /// The reply to request `id`, keeping pushes for later.
+    pub async fn reply(&mut self, id: &str) -> Value {
+        self.find(&format!("reply to {id}"), |m| m["re"] == id).await
+    }
+
+    /// Sends a request with an id and waits for its reply.
+    pub async fn call(&mut self, mut v: Value, id: &str) -> Value {
+        v["id"] = json!(id);
+        self.send(v).await;
+        self.reply(id).await
+    }
+}
+
+/// One performance of `letter` padded with rest, as (t_ms, values) from `t0`.
+pub fn letter_stream(letter: &str, performer_seed: u64, take_seed: u64, t0: f64) -> Vec<(f64, Vec<f64>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(performer_seed);
+    let who = Performer::random(&mut rng);
+    let mut rng = ChaCha8Rng::seed_from_u64(take_seed);
+    let rec: Recording = perform(letter, &who, Sampling::default(), &mut rng);
+    let mut out: Vec<(f64, Vec<f64>)> = rec.readings().map(|(t, v)| (t0 + t, v.to_vec())).collect();
+    // 900 ms of stillness after it, so the segmenter ends the gesture.
+    let (last_t, last_v) = out.last().cloned().unwrap();
+    for i in 1..=90 {
+        out.push((last_t + i as f64 * 10.0, last_v.clone()));
+    }
+    out
+}
+
+/// Sends readings in batches of 50.
+pub async fn send_readings(c: &mut Client, stream: &str, readings: &[(f64, Vec<f64>)], seq0: u64) -> u64 {
+    let mut seq = seq0;
+    for chunk in readings.chunks(50) {
+        let items: Vec<Value> = chunk
+            .iter()
+            .map(|(t, v)| {
+                seq += 1;
+                json!({ "seq": seq, "t_ms": t, "values": v })
+            })
+            .collect();
+        c.send(json!({ "type": "readings", "stream": stream, "items": items }))
+            .await;
+    }
+    seq
+}

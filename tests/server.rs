@@ -1,0 +1,328 @@
+//! The recognizer server as its users use it: real TCP connections to a server on a port-0
+//! listener, JSON lines both ways.
+
+mod common;
+
+use std::time::Duration;
+
+use common::{letter_stream, send_readings, Client, TestServer};
+use gestured::server::ServerConfig;
+use serde_json::{json, Value};
+use tokio::io::AsyncBufReadExt;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_interactive_loop_learns_a_gesture_from_one_example() {
+    let dir = tempfile::tempdir().unwrap();
+    // A robot controller that receives actions.
+    let robot = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let robot_addr = robot.local_addr().unwrap();
+    let mut config = ServerConfig::new(dir.path().to_path_buf());
+    config.action_endpoint = Some(robot_addr.to_string());
+    let server = TestServer::start_with(config).await;
+
+    let (mut glove, hello) = Client::connect(server.addr).await;
+    assert_eq!(hello["channels"], 22);
+    assert_eq!(hello["proto"], 1);
+    let (mut user, _) = Client::connect(server.addr).await;
+    let r = glove
+        .call(
+            json!({"type":"hello","proto":1,"role":"collector","name":"glove-1"}),
+            "h",
+        )
+        .await;
+    assert_eq!(r["type"], "ok", "{r}");
+
+    // 1. A gesture nobody taught: the server asks.
+    let seq = send_readings(&mut glove, "glove-1", &letter_stream("L", 1, 10, 0.0), 0).await;
+    let classified = user.recv_type("classified").await;
+    assert_eq!(classified["decision"], "unknown", "{classified}");
+    let query = user.recv_type("query").await;
+    assert_eq!(query["reason"], "unknown");
+    assert!(query["best"].is_null());
+    let qid = query["qid"].as_str().unwrap().to_string();
+
+    // 2. The user names it, with an action.
+    let r = user
+        .call(
+            json!({"type":"new","qid":qid,"label":"halt","action":{"command":"STOP arm1"}}),
+            "n1",
+        )
+        .await;
+    assert_eq!(r["type"], "ok", "{r}");
+    assert_eq!(r["examples"], 1);
+    let learned = user.recv_type("learned").await;
+    assert_eq!(learned["gesture"], "halt");
+    assert_eq!(learned["created"], true);
+
+    // 3. The same gesture again, another take: recognised with certainty, action performed.
+    send_readings(&mut glove, "glove-1", &letter_stream("L", 1, 11, 10_000.0), seq).await;
+    let classified = user.recv_type("classified").await;
+    assert_eq!(classified["gesture"], "halt", "{classified}");
+    assert_eq!(classified["decision"], "certain", "{classified}");
+    let action = user.recv_type("action").await;
+    assert_eq!(action["action"]["command"], "STOP arm1");
+    let (robot_conn, _) = tokio::time::timeout(Duration::from_secs(5), robot.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    let mut lines = tokio::io::BufReader::new(robot_conn).lines();
+    let line = tokio::time::timeout(Duration::from_secs(5), lines.next_line())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(line.as_deref(), Some("STOP arm1"));
+
+    let list = user.call(json!({"type":"list"}), "l").await;
+    assert_eq!(list["gestures"][0]["name"], "halt");
+    assert_eq!(list["gestures"][0]["action"]["command"], "STOP arm1");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_first_answer_wins() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(dir.path()).await;
+    let (mut a, _) = Client::connect(server.addr).await;
+    let (mut b, _) = Client::connect(server.addr).await;
+    // A whole gesture sent at once gets a query too.
+    let readings = letter_stream("Y", 2, 1, 0.0);
+    let t: Vec<f64> = readings.iter().map(|r| r.0).collect();
+    let v: Vec<Vec<f64>> = readings.iter().map(|r| r.1.clone()).collect();
+    let r = a
+        .call(json!({"type":"gesture","stream":"s","t_ms":t,"values":v}), "g")
+        .await;
+    let qid = r["qid"].as_str().unwrap().to_string();
+    let qa = a.recv_type("query").await;
+    let qb = b.recv_type("query").await;
+    assert_eq!(qa["qid"], qid);
+    assert_eq!(qb["qid"], qid);
+    a.send(json!({"type":"new","qid":qid,"label":"Y","id":"a"})).await;
+    b.send(json!({"type":"new","qid":qid,"label":"why","id":"b"})).await;
+    let ra = a.reply("a").await;
+    let rb = b.reply("b").await;
+    let codes: Vec<&Value> = vec![&ra["type"], &rb["type"]];
+    assert_eq!(codes.iter().filter(|c| **c == "ok").count(), 1, "{ra} {rb}");
+    let loser = if ra["type"] == "ok" { &rb } else { &ra };
+    assert_eq!(loser["code"], "already_answered", "{loser}");
+    assert_eq!(loser["fatal"], false);
+    let list = a.call(json!({"type":"list"}), "l").await;
+    assert_eq!(list["gestures"].as_array().unwrap().len(), 1);
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_gets_a_coded_error_and_the_connection_stays_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(dir.path()).await;
+    let (mut c, _) = Client::connect(server.addr).await;
+    let twenty_one: Vec<f64> = vec![1.0; 21];
+    let cases: Vec<(Vec<u8>, &str)> = vec![
+        (b"this is not json\n".to_vec(), "bad_json"),
+        (b"[1,2,3]\n".to_vec(), "bad_json"),
+        (b"\xff\xfe\xfd\n".to_vec(), "bad_utf8"),
+        (b"{\"type\":\"teleport\"}\n".to_vec(), "unknown_type"),
+        (b"{\"no_type\":1}\n".to_vec(), "unknown_type"),
+        (b"{\"type\":\"confirm\",\"qid\":7}\n".to_vec(), "bad_field"),
+        (b"{\"type\":\"rename\",\"from\":\"a\"}\n".to_vec(), "bad_field"),
+        (
+            format!(
+                "{}\n",
+                json!({"type":"reading","stream":"g","seq":1,"t_ms":0,"values":twenty_one})
+            )
+            .into_bytes(),
+            "wrong_channels",
+        ),
+        (
+            b"{\"type\":\"reading\",\"stream\":\"g\",\"seq\":1,\"t_ms\":-1,\"values\":[1]}\n".to_vec(),
+            "bad_value",
+        ),
+        (
+            b"{\"type\":\"reading\",\"stream\":\"g\",\"seq\":1,\"t_ms\":1e999,\"values\":[1]}\n".to_vec(),
+            "bad_json",
+        ),
+        (b"{\"type\":\"confirm\",\"qid\":\"q999\"}\n".to_vec(), "not_found"),
+        (
+            b"{\"type\":\"rename\",\"from\":\"nope\",\"to\":\"x\"}\n".to_vec(),
+            "not_found",
+        ),
+        (b"{\"type\":\"show\",\"gesture\":\"nope\"}\n".to_vec(), "not_found"),
+        (format!("{}\n", "x".repeat(100_000)).into_bytes(), "line_too_long"),
+        (b"GET / HTTP/1.1\r\n".to_vec(), "bad_json"),
+    ];
+    for (line, code) in cases {
+        c.send_raw(&line).await;
+        let m = c
+            .recv()
+            .await
+            .unwrap_or_else(|| panic!("no reply for {}", String::from_utf8_lossy(&line)));
+        assert_eq!(m["type"], "error", "{m}");
+        assert_eq!(
+            m["code"],
+            code,
+            "for {:?}: {m}",
+            String::from_utf8_lossy(&line[..line.len().min(60)])
+        );
+        assert_eq!(m["fatal"], false);
+        let pong = c.call(json!({"type":"ping"}), "p").await;
+        assert_eq!(pong["pong"], true);
+    }
+    // An empty or invalid label.
+    let readings = letter_stream("B", 3, 1, 0.0);
+    let t: Vec<f64> = readings.iter().map(|r| r.0).collect();
+    let v: Vec<Vec<f64>> = readings.iter().map(|r| r.1.clone()).collect();
+    let r = c.call(json!({"type":"gesture","t_ms":t,"values":v}), "g").await;
+    let qid = r["qid"].as_str().unwrap().to_string();
+    for label in ["", "has space", &"x".repeat(65)] {
+        let r = c.call(json!({"type":"new","qid":qid,"label":label}), "bad").await;
+        assert_eq!(r["code"], "bad_label", "{r}");
+    }
+    // The query is still open after the refusals.
+    let r = c.call(json!({"type":"new","qid":qid,"label":"B"}), "ok").await;
+    assert_eq!(r["type"], "ok", "{r}");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restart_keeps_the_bank() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(dir.path()).await;
+    let (mut c, _) = Client::connect(server.addr).await;
+    for (i, letter) in ["A", "B", "C"].iter().enumerate() {
+        let readings = letter_stream(letter, 5, i as u64, 0.0);
+        let t: Vec<f64> = readings.iter().map(|r| r.0).collect();
+        let v: Vec<Vec<f64>> = readings.iter().map(|r| r.1.clone()).collect();
+        let r = c.call(json!({"type":"gesture","t_ms":t,"values":v}), "g").await;
+        let qid = r["qid"].as_str().unwrap().to_string();
+        let r = c.call(json!({"type":"new","qid":qid,"label":letter}), "n").await;
+        assert_eq!(r["type"], "ok", "{r}");
+    }
+    let r = c
+        .call(
+            json!({"type":"bind","gesture":"B","action":{"command":"go","target":"127.0.0.1:9"}}),
+            "b",
+        )
+        .await;
+    assert_eq!(r["type"], "ok");
+    let r = c.call(json!({"type":"rename","from":"C","to":"see"}), "r").await;
+    assert_eq!(r["type"], "ok");
+    let before = server.stop().await;
+
+    let server = TestServer::start(dir.path()).await;
+    let (mut c, hello) = Client::connect(server.addr).await;
+    assert_eq!(hello["gestures"], 3);
+    let list = c.call(json!({"type":"list"}), "l").await;
+    let names: Vec<&str> = list["gestures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, vec!["A", "B", "see"]);
+    assert_eq!(list["gestures"][1]["action"]["command"], "go");
+    let after = server.stop().await;
+    assert_eq!(before.gestures(), after.gestures());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_does_not_read_is_dropped_and_others_keep_everything() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::new(dir.path().to_path_buf());
+    config.send_queue_bytes = 64 << 10;
+    let server = TestServer::start_with(config).await;
+    // The sleeper connects and never reads; the kernel buffers fill, then its queue.
+    let sleeper = tokio::net::TcpStream::connect(server.addr).await.unwrap();
+    let (mut watcher, _) = Client::connect(server.addr).await;
+    // The glove reads its replies on a task of its own, as a collector would.
+    let (glove_read, mut glove) = tokio::net::TcpStream::connect(server.addr).await.unwrap().into_split();
+    let drain = tokio::spawn(async move {
+        let mut lines = tokio::io::BufReader::new(glove_read).lines();
+        let mut n = 0u64;
+        while let Ok(Some(_)) = lines.next_line().await {
+            n += 1;
+        }
+        n
+    });
+    // Many small gestures, each answered by two pushes: far more than the kernel buffers
+    // between the server and the sleeper hold.
+    let v = vec![vec![0.5; 22], vec![0.6; 22]];
+    let n = 20_000;
+    let line = format!("{}\n", json!({"type":"gesture","stream":"s","t_ms":[0, 10],"values":v}));
+    let batch = line.repeat(20);
+    let mut last_seq = 0;
+    for _ in 0..n / 20 {
+        use tokio::io::AsyncWriteExt;
+        glove.write_all(batch.as_bytes()).await.unwrap();
+        // The watcher reads as fast as a live client would: it gets all 40 pushes in order.
+        let mut seen = 0;
+        while seen < 40 {
+            let m = watcher.recv().await.expect("the watcher keeps getting messages");
+            if m["type"] != "classified" && m["type"] != "query" {
+                continue;
+            }
+            let seq = m["seq"].as_u64().unwrap();
+            assert_eq!(seq, last_seq + 1, "a push went missing or out of order");
+            last_seq = seq;
+            seen += 1;
+        }
+    }
+    let stats = watcher.call(json!({"type":"stats"}), "s").await;
+    assert!(stats["slow_consumers"].as_u64().unwrap() >= 1, "{stats}");
+    drop(sleeper);
+    drop(glove);
+    server.stop().await;
+    assert!(
+        drain.await.unwrap() >= n as u64,
+        "the glove got a reply to every gesture"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_token_is_checked_in_hello() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::new(dir.path().to_path_buf());
+    config.token = Some("s3cret".into());
+    let server = TestServer::start_with(config).await;
+    let (mut c, hello) = Client::connect(server.addr).await;
+    assert_eq!(hello["auth_required"], true);
+    let r = c.call(json!({"type":"list"}), "x").await;
+    assert_eq!(r["code"], "unauthorized", "{r}");
+    assert_eq!(r["fatal"], true);
+    assert!(c.recv().await.is_none(), "closed after a fatal error");
+
+    let (mut c, _) = Client::connect(server.addr).await;
+    c.send(json!({"type":"hello","proto":1,"token":"wrong"})).await;
+    let r = c.recv_type("error").await;
+    assert_eq!(r["code"], "unauthorized");
+
+    let (mut c, _) = Client::connect(server.addr).await;
+    let r = c.call(json!({"type":"hello","proto":1,"token":"s3cret"}), "h").await;
+    assert_eq!(r["type"], "ok");
+    let r = c.call(json!({"type":"list"}), "l").await;
+    assert_eq!(r["type"], "ok");
+
+    let (mut c, _) = Client::connect(server.addr).await;
+    c.send(json!({"type":"hello","proto":2,"token":"s3cret"})).await;
+    let r = c.recv_type("error").await;
+    assert_eq!(r["code"], "unsupported_proto");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn too_many_connections_get_server_busy() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::new(dir.path().to_path_buf());
+    config.max_connections = 2;
+    let server = TestServer::start_with(config).await;
+    let (_a, _) = Client::connect(server.addr).await;
+    let (_b, _) = Client::connect(server.addr).await;
+    let s = tokio::net::TcpStream::connect(server.addr).await.unwrap();
+    let mut lines = tokio::io::BufReader::new(s).lines();
+    let line = tokio::time::timeout(Duration::from_secs(5), lines.next_line())
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    let m: Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(m["code"], "server_busy");
+    server.stop().await;
+}
