@@ -286,7 +286,12 @@ async fn connection(
     let mut authed = config.token.is_none();
     let mut buf = vec![0u8; 16 * 1024];
     let idle = config.idle_timeout.unwrap_or(Duration::from_secs(u64::MAX / 4));
-    let reply = |e: ProtoError, re| tx.send(Message::error(re, &e).encode().into());
+    // Errors found here go through the recognizer too, so that every reply keeps its
+    // request's place in line.
+    let reply = |e: ProtoError, re| Event::Reply {
+        client,
+        message: Message::error(re, &e),
+    };
     let close = 'conn: loop {
         tokio::select! {
             read = tokio::time::timeout(idle, reader.read(&mut buf)) => {
@@ -304,7 +309,7 @@ async fn connection(
                     let line = match frame {
                         Frame::TooLong => {
                             let e = ProtoError::new(ErrorCode::LineTooLong, format!("line longer than {} bytes; discarded", config.max_line));
-                            if !reply(e, None) { break 'conn Close::Killed; }
+                            if shared.events.send(reply(e, None)).await.is_err() { break 'conn Close::Eof; }
                             continue;
                         }
                         Frame::Line(l) => l,
@@ -315,7 +320,7 @@ async fn connection(
                     let envelope = match decode(&line) {
                         Ok(e) => e,
                         Err((re, e)) => {
-                            if !reply(e, re) { break 'conn Close::Killed; }
+                            if shared.events.send(reply(e, re)).await.is_err() { break 'conn Close::Eof; }
                             continue;
                         }
                     };
@@ -345,17 +350,19 @@ async fn connection(
             _ = stop.changed() => break Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping"), None),
         }
     };
+    if let Close::Fatal(e, re) = &close {
+        tracing::debug!(client, code = ?e.code, "closing");
+        let _ = shared.events.send(reply(e.clone(), re.clone())).await;
+    }
+    // The recognizer drops its sender on Disconnect, after every reply queued before it;
+    // the writer then drains the queue and closes.
     let _ = shared.events.send(Event::Disconnect { client }).await;
+    drop(tx);
     match close {
-        Close::Eof => {
-            drop(tx);
-            let _ = write_task.await;
-        }
-        Close::Fatal(e, re) => {
-            tracing::debug!(client, code = ?e.code, "closing");
-            let _ = tx.send(Message::error(re, &e).encode().into());
-            drop(tx);
-            let _ = write_task.await;
+        Close::Eof | Close::Fatal(..) => {
+            if tokio::time::timeout(config.write_timeout, write_task).await.is_err() {
+                tracing::debug!(client, "gave up flushing to a closing client");
+            }
         }
         Close::Killed => {
             // Its queue is full: it is not reading. Drop what is queued.

@@ -70,6 +70,14 @@ pub enum Event {
         /// The request.
         request: Request,
     },
+    /// A reply the connection made itself (a line that did not decode, say), sent through
+    /// here so that replies keep the order of the requests.
+    Reply {
+        /// To whom.
+        client: ClientId,
+        /// The message.
+        message: Message,
+    },
     /// Time passes: expire queries, retrain when idle.
     Tick,
     /// Write a final snapshot and stop.
@@ -311,6 +319,7 @@ impl Recognizer {
                     self.send(client, &msg);
                 }
             }
+            Event::Reply { client, message } => self.send(client, &message),
             Event::Tick => self.tick(),
             Event::Shutdown => {}
         }

@@ -1,0 +1,150 @@
+//! A server child process under a stream of new gestures, killed with SIGKILL at random
+//! moments: after every restart each acknowledged gesture is there, exactly once, and the
+//! bank loads. Rounds: GESTURED_CRASH_ROUNDS (default 6; tools/crash-loop.sh runs 200).
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::TcpStream;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::{json, Value};
+
+struct Server {
+    child: Child,
+    addr: String,
+}
+
+fn start(bank: &Path) -> Server {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--bank"])
+        .arg(bank)
+        .env("RUST_LOG", "warn")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("start gestured serve");
+    let stderr = child.stderr.take().unwrap();
+    let mut lines = BufReader::new(stderr).lines();
+    let addr = loop {
+        let line = lines.next().expect("server printed its address").unwrap();
+        if let Some(a) = line.strip_prefix("gestured: listening on ") {
+            break a.trim().to_string();
+        }
+        assert!(!line.contains("error"), "server failed to start: {line}");
+    };
+    // Keep draining stderr so the child never blocks on it.
+    std::thread::spawn(move || for _ in lines {});
+    Server { child, addr }
+}
+
+fn rpc(stream: &mut TcpStream, reader: &mut BufReader<TcpStream>, msg: Value, id: &str) -> Option<Value> {
+    let mut m = msg;
+    m["id"] = json!(id);
+    stream.write_all(format!("{m}\n").as_bytes()).ok()?;
+    loop {
+        let mut line = String::new();
+        if reader.read_line(&mut line).ok()? == 0 {
+            return None;
+        }
+        let v: Value = serde_json::from_str(&line).ok()?;
+        if v["re"] == id {
+            return Some(v);
+        }
+    }
+}
+
+/// A made-up gesture: from rest to a random hand shape and back.
+fn random_gesture(rng: &mut ChaCha8Rng) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let target: Vec<f64> = (0..22).map(|_| rng.gen_range(0.0..90.0)).collect();
+    let (mut t, mut v) = (Vec::new(), Vec::new());
+    for i in 0..120 {
+        let x = (i as f64 / 119.0 * std::f64::consts::PI).sin();
+        t.push(i as f64 * 10.0);
+        v.push(target.iter().map(|a| 10.0 + a * x).collect());
+    }
+    (t, v)
+}
+
+fn list(addr: &str) -> Vec<String> {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut r = BufReader::new(s.try_clone().unwrap());
+    let reply = rpc(&mut s, &mut r, json!({"type":"list"}), "list").expect("list");
+    reply["gestures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["name"].as_str().unwrap().to_string())
+        .collect()
+}
+
+#[test]
+fn sigkill_loses_nothing_acknowledged() {
+    let rounds: usize = std::env::var("GESTURED_CRASH_ROUNDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(6);
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut acked: Vec<String> = Vec::new();
+    let mut next = 0usize;
+    for round in 0..rounds {
+        let mut server = start(dir.path());
+        let names = list(&server.addr);
+        let mut sorted = names.clone();
+        sorted.sort();
+        sorted.dedup();
+        assert_eq!(sorted.len(), names.len(), "round {round}: a gesture is duplicated");
+        for a in &acked {
+            assert!(names.contains(a), "round {round}: acknowledged gesture {a} is missing");
+        }
+        // Teach gestures until a random moment, then kill without warning.
+        let kill_after = Duration::from_millis(rng.gen_range(50..400));
+        let addr = server.addr.clone();
+        let teach_seed = rng.gen::<u64>();
+        let first = next;
+        let teacher = std::thread::spawn(move || {
+            let mut rng = ChaCha8Rng::seed_from_u64(teach_seed);
+            let mut done = Vec::new();
+            let Ok(mut s) = TcpStream::connect(&addr) else {
+                return done;
+            };
+            s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+            let mut r = BufReader::new(s.try_clone().unwrap());
+            for i in first.. {
+                let (t, v) = random_gesture(&mut rng);
+                let Some(reply) = rpc(&mut s, &mut r, json!({"type":"gesture","t_ms":t,"values":v}), "g") else {
+                    break;
+                };
+                let Some(qid) = reply["qid"].as_str().map(String::from) else {
+                    continue;
+                };
+                let name = format!("g{i}");
+                match rpc(&mut s, &mut r, json!({"type":"new","qid":qid,"label":name}), "n") {
+                    Some(ok) if ok["type"] == "ok" => done.push(name),
+                    Some(other) => panic!("unexpected reply {other}"),
+                    None => break,
+                }
+            }
+            done
+        });
+        std::thread::sleep(kill_after);
+        server.child.kill().unwrap(); // SIGKILL
+        server.child.wait().unwrap();
+        let done = teacher.join().unwrap();
+        next += done.len() + 1000;
+        acked.extend(done);
+    }
+    let mut server = start(dir.path());
+    let names = list(&server.addr);
+    for a in &acked {
+        assert!(names.contains(a), "acknowledged gesture {a} is missing at the end");
+    }
+    server.child.kill().unwrap();
+    let _ = server.child.wait();
+    eprintln!("{rounds} kills, {} acknowledged gestures, all present", acked.len());
+    assert!(!acked.is_empty(), "the test taught nothing");
+}

@@ -1,0 +1,177 @@
+//! The bank on disk: torn and corrupted journals and snapshots behave as proto/PROTOCOL.md
+//! says (a torn tail is cut off, damage in the middle refuses to start, a damaged newest
+//! snapshot falls back to the one before).
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use gestured::core::bank::{Action, Bank, DecisionConfig, Example, Origin};
+use gestured::core::config::Preset;
+use gestured::core::hmm::Observations;
+use gestured::server::store::{Op, Store, StoreError};
+
+fn empty() -> Bank {
+    Bank::new(Preset::PaperB.config().model, DecisionConfig::default(), &[16], &[]).unwrap()
+}
+
+fn open(dir: &Path, every: usize) -> Result<(Store, Bank), StoreError> {
+    Store::open(dir, 42, every, empty, |_| {}).map(|(s, b, _)| (s, b))
+}
+
+/// Learns gesture `name` in `bank` and journals it.
+fn learn(store: &mut Store, bank: &mut Bank, name: &str, symbols: Vec<u16>) {
+    let example = Example {
+        symbols: Observations::single(symbols),
+        recording: None,
+        origin: Origin::Named,
+        added_ms: 0,
+    };
+    let (hmm, _, _) = bank.train_candidate(name, &example).unwrap();
+    let op = Op::Learn {
+        gesture: name.into(),
+        example: Box::new(example),
+        hmm: Box::new(hmm),
+    };
+    op.check(bank).unwrap();
+    store.append(&op).unwrap();
+    op.apply(bank).unwrap();
+}
+
+fn journal(dir: &Path) -> PathBuf {
+    let mut j: Vec<PathBuf> = fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("journal-"))
+        .collect();
+    j.sort();
+    j.pop().unwrap()
+}
+
+fn names(b: &Bank) -> Vec<String> {
+    b.gestures().iter().map(|g| g.name.clone()).collect()
+}
+
+/// A bank of three gestures, journaled (no snapshot yet).
+fn three(dir: &Path) -> Bank {
+    let (mut store, mut bank) = open(dir, 1000).unwrap();
+    learn(&mut store, &mut bank, "a", vec![0, 1, 2, 3, 4]);
+    learn(&mut store, &mut bank, "b", vec![5, 6, 7, 8]);
+    learn(&mut store, &mut bank, "c", vec![9, 10, 11, 12, 13]);
+    bank
+}
+
+#[test]
+fn a_journal_replays_to_the_same_bank() {
+    let dir = tempfile::tempdir().unwrap();
+    let bank = three(dir.path());
+    let (_, again) = open(dir.path(), 1000).unwrap();
+    assert_eq!(again.gestures(), bank.gestures());
+}
+
+#[test]
+fn a_torn_last_record_is_cut_off_at_every_byte() {
+    let dir = tempfile::tempdir().unwrap();
+    three(dir.path());
+    let path = journal(dir.path());
+    let full = fs::read(&path).unwrap();
+    // Find where the last record starts by replaying two gestures' worth.
+    let two = tempfile::tempdir().unwrap();
+    {
+        let (mut store, mut bank) = open(two.path(), 1000).unwrap();
+        learn(&mut store, &mut bank, "a", vec![0, 1, 2, 3, 4]);
+        learn(&mut store, &mut bank, "b", vec![5, 6, 7, 8]);
+    }
+    let start = fs::read(journal(two.path())).unwrap().len();
+    assert!(start < full.len());
+    for cut in start..full.len() {
+        let d = tempfile::tempdir().unwrap();
+        let j = d.path().join(path.file_name().unwrap());
+        fs::write(&j, &full[..cut]).unwrap();
+        let (_, bank) = open(d.path(), 1000).unwrap_or_else(|e| panic!("cut at {cut}: {e}"));
+        assert_eq!(names(&bank), vec!["a", "b"], "cut at {cut}");
+        assert_eq!(fs::metadata(&j).unwrap().len() as usize, start, "torn tail truncated");
+    }
+}
+
+#[test]
+fn damage_in_the_middle_refuses_to_start() {
+    let dir = tempfile::tempdir().unwrap();
+    three(dir.path());
+    let path = journal(dir.path());
+    let mut bytes = fs::read(&path).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x20;
+    fs::write(&path, &bytes).unwrap();
+    match open(dir.path(), 1000) {
+        Err(StoreError::Corrupt { offset, .. }) => assert!(offset > 0),
+        Err(e) => panic!("wrong error: {e}"),
+        Ok(_) => panic!("a damaged journal loaded"),
+    }
+}
+
+#[test]
+fn snapshots_keep_a_generation_to_fall_back_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut store, mut bank) = open(dir.path(), 2).unwrap();
+    let letters = ["a", "b", "c", "d", "e"];
+    for (i, name) in letters.iter().enumerate() {
+        learn(&mut store, &mut bank, name, vec![i as u16, i as u16 + 1, i as u16 + 2]);
+        if store.wants_snapshot() {
+            store.snapshot(&bank).unwrap();
+        }
+    }
+    let op = Op::SetAction {
+        gesture: "a".into(),
+        action: Some(Action {
+            command: "stop".into(),
+            target: None,
+        }),
+    };
+    store.append(&op).unwrap();
+    op.apply(&mut bank).unwrap();
+    assert_eq!(store.generation(), 2);
+    drop(store);
+    let (_, again) = open(dir.path(), 2).unwrap();
+    assert_eq!(again.gestures(), bank.gestures());
+    // Damage the newest snapshot: the one before, plus both journals, gives the same bank.
+    let newest = dir.path().join("snapshot-00000002.json");
+    let mut b = fs::read(&newest).unwrap();
+    b.truncate(b.len() / 2);
+    fs::write(&newest, b).unwrap();
+    let (_, fallback) = open(dir.path(), 2).unwrap();
+    assert_eq!(fallback.gestures(), bank.gestures());
+    // Only two generations are kept.
+    let snaps = fs::read_dir(dir.path())
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("snapshot-")
+        })
+        .count();
+    assert_eq!(snaps, 2);
+}
+
+#[test]
+fn another_codebook_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut store, mut bank) = open(dir.path(), 1).unwrap();
+    learn(&mut store, &mut bank, "a", vec![1, 2, 3]);
+    store.snapshot(&bank).unwrap();
+    let err = Store::open(dir.path(), 43, 1, empty, |_| {}).unwrap_err();
+    assert!(matches!(err, StoreError::OtherCodebook(..)), "{err}");
+}
+
+#[test]
+fn changes_that_would_not_apply_are_refused_before_they_are_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let bank = three(dir.path());
+    let bad = Op::Rename {
+        from: "a".into(),
+        to: "b".into(),
+    };
+    assert!(bad.check(&bank).is_err());
+    assert!(Op::Delete { gesture: "zz".into() }.check(&bank).is_err());
+}
