@@ -11,14 +11,20 @@
 //! - [`eval`]: the few-shot evaluation protocol and the DTW baseline.
 //! - [`protocol`]: the wire protocol's messages, decoding and line framing (no I/O).
 //! - [`server`]: the recognizer service over TCP, and the bank's durable store.
+//! - [`collector`]: the serial host's glove reader, streaming to the server.
+//! - [`emulator`]: a CyberGlove on a pseudo-terminal.
+//! - [`demo`]: all of it in one process, learning live.
 #![deny(missing_docs)]
 // The numeric kernels index several arrays with one state or time index; iterator chains
 // would hide the recurrences that the comments spell out.
 #![allow(clippy::needless_range_loop)]
 
 pub mod assets;
+pub mod collector;
 pub mod core;
 pub mod dataset;
+pub mod demo;
+pub mod emulator;
 pub mod eval;
 pub mod glove;
 pub mod protocol;

@@ -7,6 +7,21 @@ use gestured::glove::hand::SENSOR_NAMES;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// Keep a symlink at this path pointing at the pty (it survives unplugs).
+    #[arg(long)]
+    link: Option<PathBuf>,
+    /// Letters to perform, in order, e.g. A,B,C (any of A B C D E F G I K L M U W Y).
+    #[arg(long, value_delimiter = ',')]
+    script: Vec<String>,
+    /// Then perform this many random letters.
+    #[arg(long, default_value_t = 0)]
+    random: usize,
+    /// Stillness between letters, ms.
+    #[arg(long, default_value_t = 1000.0)]
+    pause_ms: f64,
+    /// Exit once the script is done and stdin is closed.
+    #[arg(long)]
+    exit_when_done: bool,
     /// Instead of emulating a glove, write a synthetic data set (CLASS__ID.csv, as in
     /// ../shared/data) of every letter to this folder, and exit.
     #[arg(long, value_name = "DIR")]
@@ -24,7 +39,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let Some(dir) = a.write_dataset else {
-        anyhow::bail!("the serial emulator is not built yet; use --write-dataset DIR");
+        return emulate(a);
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let channels: Vec<String> = SENSOR_NAMES.iter().map(|s| s.to_string()).collect();
@@ -54,4 +69,52 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         dir.display()
     );
     Ok(())
+}
+
+/// Commands on stdin, one JSON object per line: {"perform":"A"}, {"pause":500},
+/// {"unplug":2000}, {"garbage":[1,2,3]}.
+fn emulate(a: Args) -> anyhow::Result<()> {
+    use gestured::emulator::{self, Command, EmulatorConfig};
+    let config = EmulatorConfig {
+        link: a.link,
+        script: a.script,
+        random: a.random,
+        seed: a.seed,
+        pause_ms: a.pause_ms,
+        exit_when_done: a.exit_when_done,
+        ..EmulatorConfig::default()
+    };
+    let runtime = tokio::runtime::Runtime::new()?;
+    runtime.block_on(async move {
+        let (cmd_tx, cmd_rx) = tokio::sync::mpsc::channel(64);
+        let (out_tx, mut out_rx) = tokio::sync::mpsc::unbounded_channel::<String>();
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::stdin().lock().lines() {
+                let Ok(line) = line else { break };
+                if line.trim().is_empty() {
+                    continue;
+                }
+                match serde_json::from_str::<Command>(&line) {
+                    Ok(c) => {
+                        if cmd_tx.blocking_send(c).is_err() {
+                            break;
+                        }
+                    }
+                    Err(e) => eprintln!("gestured emulate: ignoring {line:?}: {e}"),
+                }
+            }
+        });
+        let printer = tokio::spawn(async move {
+            while let Some(line) = out_rx.recv().await {
+                println!("{line}");
+            }
+        });
+        tokio::select! {
+            r = emulator::run(config, cmd_rx, out_tx) => r?,
+            _ = super::shutdown_signal() => {}
+        }
+        printer.abort();
+        Ok(())
+    })
 }

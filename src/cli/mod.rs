@@ -1,6 +1,8 @@
 //! Command-line interface: flags and subcommands.
 
 mod codebook;
+mod collect;
+mod demo;
 mod emulate;
 mod eval;
 mod preset;
@@ -22,6 +24,9 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The whole system in one process, learning the 14 letters live: recognizer, emulated
+    /// glove, collector and an auto-labelling client.
+    Demo(demo::Args),
     /// Run the recognizer service: one JSON object per line over TCP.
     Serve(serve::Args),
     /// Build a codebook file by LBG from recordings (the offline half of the preprocessor).
@@ -30,19 +35,23 @@ enum Command {
     Eval(eval::Args),
     /// Print a preset configuration as JSON (a starting point for --config files).
     Config(preset::Args),
-    /// Emulate a CyberGlove performing the paper's 14 letters.
+    /// Emulate a CyberGlove on a pseudo-terminal, performing the paper's 14 letters.
     Emulate(emulate::Args),
+    /// Read a CyberGlove over RS-232 and stream its readings to the recognizer.
+    Collect(collect::Args),
 }
 
 /// Runs the chosen subcommand.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     init_logging(&cli.log_format);
     match cli.command {
+        Command::Demo(a) => demo::run(a),
         Command::Serve(a) => serve::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Codebook(a) => codebook::run(a),
         Command::Config(a) => preset::run(a),
         Command::Emulate(a) => emulate::run(a),
+        Command::Collect(a) => collect::run(a),
     }
 }
 

@@ -1,0 +1,79 @@
+//! `gestured collect`: stream a CyberGlove to the recognizer.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use gestured::collector::{self, CollectorConfig};
+use gestured::glove::protocol::Calibration;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Serial device of the glove (or the path `gestured emulate` prints).
+    #[arg(long)]
+    port: PathBuf,
+    /// Line speed.
+    #[arg(long, default_value_t = 115_200)]
+    baud: u32,
+    /// Recognizer address.
+    #[arg(long, default_value = "127.0.0.1:7878")]
+    server: String,
+    /// Stream name the readings carry.
+    #[arg(long, default_value = "glove-1")]
+    stream: String,
+    /// Samples per second asked of the glove.
+    #[arg(long, default_value_t = 100.0)]
+    rate: f64,
+    /// Poll with G at the rate instead of letting the glove stream.
+    #[arg(long)]
+    poll: bool,
+    /// Calibration file: {"gain":[…],"offset":[…]}, angle = gain·(raw − offset)
+    /// (default: 0.6°/count, 0° at count 40, for every sensor).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// Readings held while the recognizer is unreachable (the oldest are dropped, and
+    /// counted, beyond it).
+    #[arg(long, default_value_t = 60_000)]
+    buffer: usize,
+    /// Token for the recognizer's hello.
+    #[arg(long, env = "GESTURED_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// Also write every line sent (JSON lines) to this file, for `gestured replay` or nc.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Stop after sending this many readings (0: run until interrupted).
+    #[arg(long, default_value_t = 0)]
+    max_readings: u64,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let calibration = match &a.calibration {
+        None => None,
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            let c: Calibration =
+                serde_json::from_str(&text).with_context(|| format!("{} is not a calibration file", p.display()))?;
+            Some(c)
+        }
+    };
+    let mut config = CollectorConfig::new(a.port, a.server);
+    config.baud = a.baud;
+    config.stream = a.stream;
+    config.rate_hz = a.rate;
+    config.poll = a.poll;
+    config.calibration = calibration;
+    config.buffer = a.buffer.max(1);
+    config.token = a.token;
+    config.record = a.record;
+    config.max_readings = a.max_readings;
+    let runtime = tokio::runtime::Runtime::new()?;
+    runtime.block_on(async move {
+        tokio::select! {
+            stats = collector::run(config) => {
+                let stats = stats?;
+                eprintln!("gestured collect: {}", serde_json::to_string(&stats)?);
+                Ok(())
+            }
+            _ = super::shutdown_signal() => Ok(()),
+        }
+    })
+}

@@ -1,0 +1,414 @@
+//! `gestured collect`: the serial host's side (paper section 6, Figure 2). Reads a
+//! CyberGlove over RS-232 with tokio-serial, stamps each record when its terminator
+//! arrives (monotonic clock), converts it to joint angles and streams it to the recognizer,
+//! reconnecting to both with backoff and counting everything it could not send.
+//!
+//! Two tasks: the glove reader pushes readings into a bounded buffer; the sender drains it
+//! to the server. A reading leaves the buffer only once written to a live connection, and
+//! the last second of sent readings is resent after a reconnect (the server drops the
+//! duplicates by `seq`), so a dropped connection loses nothing within the buffer bound.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use serde_json::json;
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::net::TcpStream;
+use tokio::sync::Notify;
+use tokio::time::Instant;
+
+use crate::glove::protocol::{Calibration, Frame, RecordParser, STOP};
+
+/// Collector settings.
+#[derive(Clone, Debug)]
+pub struct CollectorConfig {
+    /// Serial device, e.g. /dev/ttyUSB0 (or an emulator's pty).
+    pub port: PathBuf,
+    /// Line speed.
+    pub baud: u32,
+    /// Recognizer address, host:port.
+    pub server: String,
+    /// Stream name.
+    pub stream: String,
+    /// Samples per second asked of the glove.
+    pub rate_hz: f64,
+    /// Poll with `G` at the rate instead of streaming with `S`.
+    pub poll: bool,
+    /// Raw bytes to angles; `None` for the default.
+    pub calibration: Option<Calibration>,
+    /// Readings held while the server is unreachable; older ones are dropped (and counted)
+    /// beyond it.
+    pub buffer: usize,
+    /// Token for the server's hello.
+    pub token: Option<String>,
+    /// Also write every line sent to this file (JSON lines).
+    pub record: Option<PathBuf>,
+    /// Stop after this many readings (0: never), for tests and scripts.
+    pub max_readings: u64,
+}
+
+impl CollectorConfig {
+    /// Defaults for a port and a server.
+    pub fn new(port: PathBuf, server: String) -> Self {
+        Self {
+            port,
+            baud: 115_200,
+            server,
+            stream: "glove-1".into(),
+            rate_hz: 100.0,
+            poll: false,
+            calibration: None,
+            buffer: 60_000,
+            token: None,
+            record: None,
+            max_readings: 0,
+        }
+    }
+}
+
+/// Counts that must add up: every reading taken is sent, still buffered, or dropped.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct CollectorStats {
+    /// Readings made from good records.
+    pub taken: u64,
+    /// Readings written to the server (first time).
+    pub sent: u64,
+    /// Readings dropped because the buffer was full.
+    pub dropped: u64,
+    /// Readings waiting in the buffer.
+    pub buffered: u64,
+    /// Truncated or garbled records skipped.
+    pub bad_records: u64,
+    /// Error records from the glove (sampling too fast, glove unplugged).
+    pub glove_errors: u64,
+    /// Times the serial port was (re)opened.
+    pub port_opens: u64,
+    /// Times the server connection was (re)made.
+    pub server_connects: u64,
+}
+
+struct Shared {
+    queue: Mutex<Queue>,
+    wake: Notify,
+}
+
+#[derive(Default)]
+struct Queue {
+    /// Readings not yet sent, oldest first, as lines.
+    pending: VecDeque<(u64, String)>,
+    /// Recently sent, for resending after a reconnect.
+    recent: VecDeque<(Instant, String)>,
+    stats: CollectorStats,
+    done: bool,
+}
+
+fn wall_ms() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64() * 1e3)
+}
+
+/// Runs the collector until `max_readings` (if set) have been sent, or forever. Returns the
+/// final counts.
+pub async fn run(config: CollectorConfig) -> anyhow::Result<CollectorStats> {
+    let shared = Arc::new(Shared {
+        queue: Mutex::new(Queue::default()),
+        wake: Notify::new(),
+    });
+    let reader = tokio::spawn(read_glove(config.clone(), Arc::clone(&shared)));
+    let sender = send_loop(&config, &shared).await;
+    reader.abort();
+    sender?;
+    let stats = shared.queue.lock().expect("queue").stats;
+    Ok(stats)
+}
+
+/// Opens the port as a glove needs it: 8N1, raw, no flow control.
+fn open_port(config: &CollectorConfig) -> tokio_serial::Result<tokio_serial::SerialStream> {
+    use tokio_serial::SerialPortBuilderExt;
+    tokio_serial::new(config.port.to_string_lossy(), config.baud)
+        .data_bits(tokio_serial::DataBits::Eight)
+        .parity(tokio_serial::Parity::None)
+        .stop_bits(tokio_serial::StopBits::One)
+        .flow_control(tokio_serial::FlowControl::None)
+        .timeout(Duration::from_millis(500))
+        .open_native_async()
+}
+
+/// Asks the glove for its sensor count (`?S`); 18 or 22.
+async fn query_sensors(port: &mut tokio_serial::SerialStream) -> anyhow::Result<usize> {
+    port.write_all(&[STOP]).await?;
+    tokio::time::sleep(Duration::from_millis(30)).await;
+    // Drop whatever was streaming before.
+    let mut junk = [0u8; 4096];
+    while let Ok(Ok(n)) = tokio::time::timeout(Duration::from_millis(30), port.read(&mut junk)).await {
+        if n == 0 {
+            break;
+        }
+    }
+    port.write_all(b"?S").await?;
+    let mut reply = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(2);
+    let mut byte = [0u8; 1];
+    while Instant::now() < deadline {
+        match tokio::time::timeout(Duration::from_millis(200), port.read(&mut byte)).await {
+            Ok(Ok(1)) => {
+                if byte[0] == 0 {
+                    if let [.., b'?', b'S', n] = reply[..] {
+                        return Ok(n as usize);
+                    }
+                    reply.clear();
+                } else {
+                    reply.push(byte[0]);
+                }
+            }
+            Ok(Ok(_)) => anyhow::bail!("the port closed"),
+            Ok(Err(e)) => return Err(e.into()),
+            Err(_) => {}
+        }
+    }
+    anyhow::bail!("no answer to ?S within 2 s: is a CyberGlove on this port?")
+}
+
+/// Sample period command: T w1 w2 with period = w1·w2 / 115200 s.
+fn period_command(rate_hz: f64) -> [u8; 5] {
+    let ticks = (115_200.0 / rate_hz.clamp(1.0, 1000.0)).round() as u32;
+    let (w1, w2) = if ticks <= u16::MAX as u32 {
+        (ticks as u16, 1u16)
+    } else {
+        ((ticks / 100) as u16, 100u16)
+    };
+    let a = w1.to_be_bytes();
+    let b = w2.to_be_bytes();
+    [b'T', a[0], a[1], b[0], b[1]]
+}
+
+async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
+    let clock = Instant::now();
+    let mut seq = 0u64;
+    let mut last_t = f64::NEG_INFINITY;
+    let mut backoff = Duration::from_millis(100);
+    let mut angles = Vec::new();
+    loop {
+        let mut port = match open_port(&config) {
+            Ok(p) => p,
+            Err(e) => {
+                tracing::warn!(port = %config.port.display(), cause = %e, "cannot open the glove's port; retrying");
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(Duration::from_secs(2));
+                continue;
+            }
+        };
+        shared.queue.lock().expect("queue").stats.port_opens += 1;
+        let sensors = match query_sensors(&mut port).await {
+            Ok(n) if n == 18 || n == 22 => n,
+            Ok(n) => {
+                tracing::warn!(sensors = n, "the glove reports an unusual sensor count; using it");
+                n.max(1)
+            }
+            Err(e) => {
+                tracing::warn!(port = %config.port.display(), cause = %e, "glove not answering; retrying");
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(Duration::from_secs(2));
+                continue;
+            }
+        };
+        backoff = Duration::from_millis(100);
+        let calibration = config
+            .calibration
+            .clone()
+            .unwrap_or_else(|| Calibration::default_for(sensors));
+        if let Err(e) = calibration.check(sensors) {
+            tracing::error!(cause = %e, "calibration does not fit this glove");
+            return;
+        }
+        let mut init = period_command(config.rate_hz).to_vec();
+        if !config.poll {
+            init.push(b'S');
+        }
+        if port.write_all(&init).await.is_err() {
+            continue;
+        }
+        tracing::info!(port = %config.port.display(), sensors, rate_hz = config.rate_hz, "glove streaming");
+        let mut parser = RecordParser::new(sensors, false, false);
+        let mut buf = [0u8; 4096];
+        let mut poll = tokio::time::interval(Duration::from_secs_f64(1.0 / config.rate_hz.clamp(1.0, 1000.0)));
+        let before = parser.stats();
+        let cause = loop {
+            tokio::select! {
+                read = port.read(&mut buf) => match read {
+                    Ok(0) => break "end of file".to_string(),
+                    Ok(n) => {
+                        // Stamped when the read returned: the terminator has just arrived. Records
+                        // that came in one read are kept in order, 10 µs apart.
+                        let now = clock.elapsed().as_secs_f64() * 1e3;
+                        let mut lines = Vec::new();
+                        parser.push(&buf[..n], |frame| {
+                            if let Frame::Record(r) = frame {
+                                calibration.angles(&r.values, &mut angles);
+                                seq += 1;
+                                let t_ms = now.max(last_t + 0.01);
+                                last_t = t_ms;
+                                let line = json!({"type":"reading","stream":config.stream,"seq":seq,"t_ms":t_ms,"values":angles}).to_string();
+                                lines.push((seq, line));
+                            }
+                        });
+                        enqueue(&config, &shared, lines, parser.stats().bad - before.bad, parser.stats().glove_errors - before.glove_errors);
+                    }
+                    Err(e) => break e.to_string(),
+                },
+                _ = poll.tick(), if config.poll => {
+                    if port.write_all(b"G").await.is_err() {
+                        break "write failed".to_string();
+                    }
+                }
+            }
+        };
+        tracing::warn!(port = %config.port.display(), %cause, "the glove went away (unplugged?); reopening");
+        tokio::time::sleep(backoff).await;
+    }
+}
+
+fn enqueue(config: &CollectorConfig, shared: &Shared, lines: Vec<(u64, String)>, bad_total: u64, errors_total: u64) {
+    let mut q = shared.queue.lock().expect("queue");
+    q.stats.bad_records = bad_total;
+    q.stats.glove_errors = errors_total;
+    for l in lines {
+        q.stats.taken += 1;
+        if q.pending.len() >= config.buffer {
+            q.pending.pop_front();
+            q.stats.dropped += 1;
+        }
+        q.pending.push_back(l);
+    }
+    q.stats.buffered = q.pending.len() as u64;
+    drop(q);
+    shared.wake.notify_one();
+}
+
+async fn send_loop(config: &CollectorConfig, shared: &Shared) -> anyhow::Result<()> {
+    let mut record = match &config.record {
+        Some(p) => Some(std::fs::File::create(p).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display()))?),
+        None => None,
+    };
+    let mut backoff = Duration::from_millis(100);
+    let mut warned = false;
+    loop {
+        let conn = match TcpStream::connect(&config.server).await {
+            Ok(c) => c,
+            Err(e) => {
+                if !warned {
+                    tracing::warn!(server = %config.server, cause = %e, "cannot reach the recognizer; buffering and retrying");
+                    warned = true;
+                }
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(Duration::from_secs(2));
+                continue;
+            }
+        };
+        warned = false;
+        backoff = Duration::from_millis(100);
+        let _ = conn.set_nodelay(true);
+        let (read, mut write) = conn.into_split();
+        // Read (and log) what the server says; notice when it goes away.
+        let closed = Arc::new(Notify::new());
+        let reader = {
+            let closed = Arc::clone(&closed);
+            tokio::spawn(async move {
+                let mut lines = BufReader::new(read).lines();
+                while let Ok(Some(line)) = lines.next_line().await {
+                    if line.contains("\"type\":\"error\"") {
+                        tracing::warn!(reply = %line, "the recognizer refused something");
+                    }
+                }
+                closed.notify_one();
+            })
+        };
+        let hello = json!({"type":"hello","proto":1,"role":"collector","name":config.stream,"token":config.token,"wall_ms":wall_ms()}).to_string();
+        let mut resend: Vec<String> = {
+            let mut q = shared.queue.lock().expect("queue");
+            q.stats.server_connects += 1;
+            q.recent.iter().map(|(_, l)| l.clone()).collect()
+        };
+        resend.insert(0, hello);
+        let mut ok = write_lines(&mut write, &resend, record.as_mut()).await;
+        tracing::info!(server = %config.server, resent = resend.len() - 1, "connected to the recognizer");
+        while ok {
+            let batch: Vec<(u64, String)> = {
+                let q = shared.queue.lock().expect("queue");
+                q.pending.iter().take(200).cloned().collect()
+            };
+            if batch.is_empty() {
+                tokio::select! {
+                    _ = shared.wake.notified() => continue,
+                    _ = closed.notified() => break,
+                }
+            }
+            let lines: Vec<String> = batch.iter().map(|(_, l)| l.clone()).collect();
+            ok = write_lines(&mut write, &lines, record.as_mut()).await;
+            if ok {
+                let done = {
+                    let mut q = shared.queue.lock().expect("queue");
+                    let now = Instant::now();
+                    for (seq, line) in batch {
+                        if q.pending.front().map(|(s, _)| *s) == Some(seq) {
+                            q.pending.pop_front();
+                            q.stats.sent += 1;
+                            q.recent.push_back((now, line));
+                        }
+                    }
+                    while q.recent.front().is_some_and(|(t, _)| now - *t > Duration::from_secs(1)) {
+                        q.recent.pop_front();
+                    }
+                    q.stats.buffered = q.pending.len() as u64;
+                    if config.max_readings > 0 && q.stats.sent >= config.max_readings {
+                        q.done = true;
+                    }
+                    q.done
+                };
+                if done {
+                    let _ = write.shutdown().await;
+                    let _ = tokio::time::timeout(Duration::from_secs(2), reader).await;
+                    return Ok(());
+                }
+            }
+        }
+        reader.abort();
+        tracing::warn!(server = %config.server, "lost the recognizer; buffering and reconnecting");
+    }
+}
+
+async fn write_lines(
+    write: &mut tokio::net::tcp::OwnedWriteHalf,
+    lines: &[String],
+    record: Option<&mut std::fs::File>,
+) -> bool {
+    let mut out = String::new();
+    for l in lines {
+        out.push_str(l);
+        out.push('\n');
+    }
+    if let Some(f) = record {
+        let _ = std::io::Write::write_all(f, out.as_bytes());
+    }
+    write.write_all(out.as_bytes()).await.is_ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn period_words_give_the_rate() {
+        let t = period_command(100.0);
+        let w1 = u16::from_be_bytes([t[1], t[2]]) as f64;
+        let w2 = u16::from_be_bytes([t[3], t[4]]) as f64;
+        assert!((w1 * w2 / 115_200.0 - 0.01).abs() < 1e-4);
+        let t = period_command(1.0);
+        let w1 = u16::from_be_bytes([t[1], t[2]]) as f64;
+        let w2 = u16::from_be_bytes([t[3], t[4]]) as f64;
+        assert!((w1 * w2 / 115_200.0 - 1.0).abs() < 1e-3);
+    }
+}

@@ -1,0 +1,245 @@
+//! `gestured demo`: the whole system in one process. The recognizer serves on a loopback
+//! port, an emulated CyberGlove performs the 14 letters on a pseudo-terminal, the collector
+//! reads it over tokio-serial and streams to the recognizer, and an auto-labelling client
+//! that knows what the glove performed answers every query over the same TCP protocol a
+//! person's client would use. The terminal shows the system learning.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::{json, Value};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::mpsc;
+
+use crate::collector::{self, CollectorConfig};
+use crate::core::config::Preset;
+use crate::emulator::{self, EmulatorConfig};
+use crate::glove::hand::LETTERS;
+use crate::server::{self, ServerConfig};
+
+/// Demo settings.
+#[derive(Clone, Debug)]
+pub struct DemoConfig {
+    /// Rounds of the 14 letters, each round in a new random order.
+    pub rounds: usize,
+    /// Seed of the order and of the performer.
+    pub seed: u64,
+    /// Stillness between letters, ms.
+    pub pause_ms: f64,
+    /// Where to keep the bank (a fresh temporary folder by default).
+    pub bank: Option<PathBuf>,
+}
+
+/// What the demo measured.
+#[derive(Clone, Debug, Default)]
+pub struct DemoReport {
+    /// Gestures classified.
+    pub gestures: usize,
+    /// Gestures of a letter already taught whose best guess was right.
+    pub correct: usize,
+    /// Gestures of a letter already taught.
+    pub known: usize,
+    /// Of those, over the last round.
+    pub last_round_correct: usize,
+    /// Gestures in the last round.
+    pub last_round_known: usize,
+    /// Queries the labeller answered.
+    pub answered: usize,
+}
+
+/// Runs the demo, printing to stdout as it goes.
+pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
+    let bank_dir = match &config.bank {
+        Some(p) => p.clone(),
+        None => std::env::temp_dir().join(format!("gestured-demo-{}", std::process::id())),
+    };
+    let fresh = config.bank.is_none();
+    let listener = TcpListener::bind("127.0.0.1:0").await?;
+    let addr = listener.local_addr()?;
+    let encoder = Arc::new(crate::assets::default_encoder());
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server_config = ServerConfig::new(bank_dir.clone());
+    let server = tokio::spawn(async move {
+        let model = Preset::Default.config();
+        server::run(listener, encoder, &model, server_config, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+
+    // The order the glove performs in: every letter once per round, shuffled.
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut script = Vec::new();
+    for _ in 0..config.rounds {
+        let mut round: Vec<String> = LETTERS.iter().map(|s| s.to_string()).collect();
+        round.shuffle(&mut rng);
+        script.extend(round);
+    }
+    let total = script.len();
+    let link = bank_dir.with_extension("pty");
+    let emu_config = EmulatorConfig {
+        link: Some(link.clone()),
+        script: script.clone(),
+        seed: config.seed,
+        pause_ms: config.pause_ms,
+        exit_when_done: false,
+        ..EmulatorConfig::default()
+    };
+    let (_cmd_tx, cmd_rx) = mpsc::channel(1);
+    let (events_tx, mut events_rx) = mpsc::unbounded_channel::<String>();
+    let emu = tokio::spawn(emulator::run(emu_config, cmd_rx, events_tx));
+    // Wait for the pty, then start the collector on it.
+    while !link.exists() {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let collector = tokio::spawn(collector::run(CollectorConfig::new(link.clone(), addr.to_string())));
+
+    println!(
+        "gestured demo: recognizer on {addr}, emulated CyberGlove on {}",
+        link.display()
+    );
+    println!(
+        "The glove performs {} rounds of the 14 letters; the labeller answers each query.\n",
+        config.rounds
+    );
+    println!(
+        "{:>3}  {:<6} {:<9} {:<6} {:>7}  {:<16} {:>8}  {:>9}  accuracy",
+        "#", "letter", "decision", "guess", "V", "answer", "examples", "update"
+    );
+
+    let stream = TcpStream::connect(addr).await?;
+    let (read, mut write) = stream.into_split();
+    let mut lines = BufReader::new(read).lines();
+    write
+        .write_all(b"{\"type\":\"subscribe\",\"topics\":[\"classified\",\"learned\"]}\n")
+        .await?;
+    let mut performed: VecDeque<String> = VecDeque::new();
+    let mut taught = std::collections::HashSet::new();
+    let mut report = DemoReport::default();
+    let mut n = 0usize;
+    let mut next_id = 0u64;
+    while report.gestures < total {
+        tokio::select! {
+            e = events_rx.recv() => {
+                let Some(e) = e else { break };
+                if let Ok(v) = serde_json::from_str::<Value>(&e) {
+                    if v["event"] == "perform" {
+                        performed.push_back(v["letter"].as_str().unwrap_or("?").to_string());
+                    }
+                }
+            }
+            line = lines.next_line() => {
+                let Some(line) = line? else { break };
+                let m: Value = serde_json::from_str(&line)?;
+                if m["type"] != "classified" {
+                    continue;
+                }
+                n += 1;
+                report.gestures += 1;
+                let truth = performed.pop_front().unwrap_or_else(|| "?".into());
+                let guess = m["gesture"].as_str().map(String::from);
+                let decision = m["decision"].as_str().unwrap_or("?").to_string();
+                let v = m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
+                let in_last_round = n > total.saturating_sub(LETTERS.len());
+                if taught.contains(&truth) {
+                    let right = guess.as_deref() == Some(truth.as_str());
+                    report.known += 1;
+                    report.correct += usize::from(right);
+                    if in_last_round {
+                        report.last_round_known += 1;
+                        report.last_round_correct += usize::from(right);
+                    }
+                }
+                let (answer, examples, update) = match m["qid"].as_str() {
+                    None => ("(acted)".to_string(), String::new(), String::new()),
+                    Some(qid) => {
+                        let (kind, msg) = if !taught.contains(&truth) {
+                            ("new", json!({"type":"new","qid":qid,"label":truth}))
+                        } else if guess.as_deref() == Some(truth.as_str()) {
+                            ("confirm", json!({"type":"confirm","qid":qid}))
+                        } else {
+                            ("correct", json!({"type":"correct","qid":qid,"label":truth}))
+                        };
+                        next_id += 1;
+                        let id = format!("a{next_id}");
+                        let mut msg = msg;
+                        msg["id"] = json!(id);
+                        write.write_all(format!("{msg}\n").as_bytes()).await?;
+                        // Wait for this answer's reply, skipping pushes.
+                        let reply = loop {
+                            let Some(l) = lines.next_line().await? else { anyhow::bail!("the recognizer went away") };
+                            let r: Value = serde_json::from_str(&l)?;
+                            if r["re"] == id.as_str() {
+                                break r;
+                            }
+                        };
+                        report.answered += 1;
+                        taught.insert(truth.clone());
+                        (
+                            format!("{kind} {truth}"),
+                            reply["examples"].to_string(),
+                            reply["train_ms"].as_f64().map_or(String::new(), |t| format!("{t:.2} ms")),
+                        )
+                    }
+                };
+                let accuracy = if report.known > 0 {
+                    format!("{:.0}% of {}", 100.0 * report.correct as f64 / report.known as f64, report.known)
+                } else {
+                    "-".into()
+                };
+                println!(
+                    "{n:>3}  {truth:<6} {decision:<9} {:<6} {v:>7}  {answer:<16} {examples:>8}  {update:>9}  {accuracy}",
+                    guess.unwrap_or_else(|| "-".into())
+                );
+            }
+            _ = tokio::time::sleep(Duration::from_secs(30)) => {
+                anyhow::bail!("nothing happened for 30 s: the glove, collector or recognizer is stuck");
+            }
+        }
+    }
+    let stats = {
+        write.write_all(b"{\"type\":\"stats\",\"id\":\"stats\"}\n").await?;
+        loop {
+            let Some(l) = lines.next_line().await? else {
+                break Value::Null;
+            };
+            let r: Value = serde_json::from_str(&l)?;
+            if r["re"] == "stats" {
+                break r;
+            }
+        }
+    };
+    collector.abort();
+    emu.abort();
+    let _ = collector.await;
+    let _ = emu.await;
+    let _ = stop_tx.send(());
+    let _ = server.await;
+    if fresh {
+        let _ = std::fs::remove_dir_all(&bank_dir);
+    }
+    let _ = std::fs::remove_file(&link);
+    println!();
+    println!(
+        "{} gestures; of those whose letter was already taught, {} of {} right ({:.1}%); last round: {} of {}.",
+        report.gestures,
+        report.correct,
+        report.known,
+        100.0 * report.correct as f64 / report.known.max(1) as f64,
+        report.last_round_correct,
+        report.last_round_known
+    );
+    println!(
+        "{} queries answered; readings {}; mean training time per update {:.2} ms.",
+        report.answered,
+        stats["readings"],
+        stats["train_ms_total"].as_f64().unwrap_or(0.0) / stats["learned"].as_f64().unwrap_or(1.0).max(1.0)
+    );
+    Ok(report)
+}
