@@ -235,7 +235,7 @@ async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
         let mut parser = RecordParser::new(sensors, false, false);
         let mut buf = [0u8; 4096];
         let mut poll = tokio::time::interval(Duration::from_secs_f64(1.0 / config.rate_hz.clamp(1.0, 1000.0)));
-        let before = parser.stats();
+        let mut counted = parser.stats();
         let cause = loop {
             tokio::select! {
                 read = port.read(&mut buf) => match read {
@@ -255,7 +255,9 @@ async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
                                 lines.push((seq, line));
                             }
                         });
-                        enqueue(&config, &shared, lines, parser.stats().bad - before.bad, parser.stats().glove_errors - before.glove_errors);
+                        let now_stats = parser.stats();
+                        enqueue(&config, &shared, lines, now_stats.bad - counted.bad, now_stats.glove_errors - counted.glove_errors);
+                        counted = now_stats;
                     }
                     Err(e) => break e.to_string(),
                 },
@@ -271,10 +273,12 @@ async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
     }
 }
 
-fn enqueue(config: &CollectorConfig, shared: &Shared, lines: Vec<(u64, String)>, bad_total: u64, errors_total: u64) {
+/// Buffers new readings (dropping the oldest beyond the bound) and adds the parser's new
+/// counts of bad and error records.
+fn enqueue(config: &CollectorConfig, shared: &Shared, lines: Vec<(u64, String)>, new_bad: u64, new_errors: u64) {
     let mut q = shared.queue.lock().expect("queue");
-    q.stats.bad_records = bad_total;
-    q.stats.glove_errors = errors_total;
+    q.stats.bad_records += new_bad;
+    q.stats.glove_errors += new_errors;
     for l in lines {
         q.stats.taken += 1;
         if q.pending.len() >= config.buffer {

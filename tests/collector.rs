@@ -1,0 +1,163 @@
+//! The collector against the emulated glove over a real pseudo-terminal (tokio-serial on
+//! both ends), streaming to a real TCP listener that plays the recognizer.
+
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use gestured::collector::{self, CollectorConfig};
+use gestured::emulator::{self, Command, EmulatorConfig};
+use serde_json::Value;
+use tokio::io::AsyncBufReadExt;
+use tokio::net::TcpListener;
+use tokio::sync::mpsc;
+
+/// Readings the sink received: (seq, t_ms, values).
+type Got = Arc<Mutex<Vec<(u64, f64, usize)>>>;
+
+/// A recognizer stand-in: accepts connections one after another and records readings. The
+/// first connection is dropped after `drop_after` readings (if set), to play a restart.
+async fn sink(drop_after: Option<usize>) -> (String, Got) {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let got: Got = Arc::default();
+    let g = Arc::clone(&got);
+    tokio::spawn(async move {
+        let mut first = true;
+        loop {
+            let Ok((conn, _)) = listener.accept().await else { return };
+            let mut lines = tokio::io::BufReader::new(conn).lines();
+            let mut n = 0;
+            while let Ok(Some(line)) = lines.next_line().await {
+                let v: Value = serde_json::from_str(&line).unwrap();
+                if v["type"] == "reading" {
+                    let values = v["values"].as_array().unwrap().len();
+                    g.lock()
+                        .unwrap()
+                        .push((v["seq"].as_u64().unwrap(), v["t_ms"].as_f64().unwrap(), values));
+                    n += 1;
+                    if first && drop_after == Some(n) {
+                        break; // the "server" goes away
+                    }
+                }
+            }
+            if first && drop_after.is_some() {
+                // Stay away a while, as a restarting server would.
+                first = false;
+                drop(lines);
+                tokio::time::sleep(Duration::from_millis(400)).await;
+            }
+        }
+    });
+    (addr, got)
+}
+
+fn link(dir: &tempfile::TempDir) -> PathBuf {
+    dir.path().join("glove")
+}
+
+async fn start_emulator(link: PathBuf, script: &[&str]) -> mpsc::Sender<Command> {
+    let (tx, rx) = mpsc::channel(8);
+    let (out, mut events) = mpsc::unbounded_channel();
+    let config = EmulatorConfig {
+        link: Some(link.clone()),
+        script: script.iter().map(|s| s.to_string()).collect(),
+        pause_ms: 300.0,
+        ..EmulatorConfig::default()
+    };
+    tokio::spawn(emulator::run(config, rx, out));
+    tokio::spawn(async move { while events.recv().await.is_some() {} });
+    while !link.exists() {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    tx
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn readings_arrive_complete_in_order_and_on_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let _emu = start_emulator(link(&dir), &["A", "L"]).await;
+    let (addr, got) = sink(None).await;
+    let mut config = CollectorConfig::new(link(&dir), addr);
+    config.max_readings = 300;
+    let stats = tokio::time::timeout(Duration::from_secs(20), collector::run(config))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(stats.sent, 300);
+    assert_eq!(stats.taken, stats.sent + stats.buffered + stats.dropped, "{stats:?}");
+    assert_eq!(stats.dropped, 0);
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let got = got.lock().unwrap().clone();
+    assert!(got.len() >= 300);
+    let seqs: Vec<u64> = got.iter().map(|r| r.0).collect();
+    assert_eq!(
+        seqs[..300],
+        (1..=300).collect::<Vec<_>>()[..],
+        "every reading, in order"
+    );
+    assert!(got.iter().all(|r| r.2 == 22), "22 joint angles each");
+    let times: Vec<f64> = got.iter().map(|r| r.1).collect();
+    assert!(times.windows(2).all(|w| w[1] > w[0]), "timestamps strictly increase");
+    let mean_dt = (times[299] - times[0]) / 299.0;
+    assert!((mean_dt - 10.0).abs() < 2.0, "mean period {mean_dt} ms for 100 Hz");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_and_an_unplugged_glove_are_survived() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = start_emulator(link(&dir), &[]).await;
+    let (addr, got) = sink(None).await;
+    let mut config = CollectorConfig::new(link(&dir), addr);
+    config.max_readings = 400;
+    let run = tokio::spawn(collector::run(config));
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    // A burst of garbage, a truncated record and an 'e g' error record.
+    let mut junk = vec![0x55u8; 50];
+    junk.extend_from_slice(&[0, b'S', 1, 2, 3, 0, b'S', 9, 9, b'e', b'g', 0]);
+    emu.send(Command::Garbage(junk)).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Pull the cable for half a second.
+    emu.send(Command::Unplug(500.0)).await.unwrap();
+    let stats = tokio::time::timeout(Duration::from_secs(30), run)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert!(stats.bad_records >= 2, "{stats:?}");
+    assert!(stats.glove_errors >= 1, "{stats:?}");
+    assert!(stats.port_opens >= 2, "reopened after the unplug: {stats:?}");
+    assert_eq!(stats.sent, 400);
+    let seqs: Vec<u64> = got.lock().unwrap().iter().map(|r| r.0).collect();
+    assert!(
+        seqs.windows(2).all(|w| w[1] == w[0] + 1),
+        "no reading lost between the collector and the sink"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_restart_loses_no_reading_within_the_buffer() {
+    let dir = tempfile::tempdir().unwrap();
+    let _emu = start_emulator(link(&dir), &["B"]).await;
+    let (addr, got) = sink(Some(100)).await;
+    let mut config = CollectorConfig::new(link(&dir), addr);
+    config.max_readings = 250;
+    let stats = tokio::time::timeout(Duration::from_secs(30), collector::run(config))
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(stats.server_connects >= 2, "{stats:?}");
+    assert_eq!(stats.dropped, 0);
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let mut seqs: Vec<u64> = got.lock().unwrap().iter().map(|r| r.0).collect();
+    // Resent readings arrive twice (the server drops them by seq); none is missing.
+    seqs.sort_unstable();
+    seqs.dedup();
+    let max = *seqs.last().unwrap();
+    assert!(max >= 250);
+    assert_eq!(
+        seqs,
+        (1..=max).collect::<Vec<_>>(),
+        "a reading was lost across the restart"
+    );
+}
