@@ -142,5 +142,50 @@ fn preprocessing(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, scoring, training, codebook, preprocessing);
+fn protocol(c: &mut Criterion) {
+    let values: Vec<f64> = (0..22).map(|i| 12.5 + i as f64 * 3.7).collect();
+    let line =
+        serde_json::json!({"type":"reading","stream":"glove-1","seq":17,"t_ms":1234.5,"values":values}).to_string();
+    c.bench_function("decode one 22-value reading line", |b| {
+        b.iter(|| black_box(gestured::protocol::decode(black_box(line.as_bytes())).unwrap()))
+    });
+}
+
+fn glove_records(c: &mut Criterion) {
+    use gestured::glove::protocol::{encode_record, Frame, Record, RecordParser};
+    let n = 10_000;
+    let bytes: Vec<u8> = (0..n)
+        .flat_map(|i| {
+            encode_record(&Record {
+                head: b'S',
+                values: (0..22).map(|s| ((i + s * 7) % 254 + 1) as u8).collect(),
+                timestamp: None,
+                status: None,
+            })
+        })
+        .collect();
+    let mut group = c.benchmark_group("cyberglove");
+    group.throughput(criterion::Throughput::Elements(n as u64));
+    group.bench_function("parse 10,000 22-sensor records", |b| {
+        b.iter(|| {
+            let mut p = RecordParser::new(22, false, false);
+            let mut records = 0;
+            p.push(black_box(&bytes), |f| {
+                records += usize::from(matches!(f, Frame::Record(_)))
+            });
+            assert_eq!(records, n);
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    scoring,
+    training,
+    codebook,
+    preprocessing,
+    protocol,
+    glove_records
+);
 criterion_main!(benches);

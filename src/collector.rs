@@ -45,6 +45,9 @@ pub struct CollectorConfig {
     pub token: Option<String>,
     /// Also write every line sent to this file (JSON lines).
     pub record: Option<PathBuf>,
+    /// Also cut the stream into gestures and write each as `unlabelled__STREAM-N.csv` here,
+    /// in the data-set layout (for `gestured codebook` and `gestured eval`).
+    pub csv: Option<PathBuf>,
     /// Stop after this many readings (0: never), for tests and scripts.
     pub max_readings: u64,
 }
@@ -63,6 +66,7 @@ impl CollectorConfig {
             buffer: 60_000,
             token: None,
             record: None,
+            csv: None,
             max_readings: 0,
         }
     }
@@ -233,6 +237,10 @@ async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
         }
         tracing::info!(port = %config.port.display(), sensors, rate_hz = config.rate_hz, "glove streaming");
         let mut parser = RecordParser::new(sensors, false, false);
+        let mut csv = config
+            .csv
+            .as_ref()
+            .map(|dir| CsvWriter::new(dir.clone(), &config.stream, sensors));
         let mut buf = [0u8; 4096];
         let mut poll = tokio::time::interval(Duration::from_secs_f64(1.0 / config.rate_hz.clamp(1.0, 1000.0)));
         let mut counted = parser.stats();
@@ -251,6 +259,9 @@ async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
                                 seq += 1;
                                 let t_ms = now.max(last_t + 0.01);
                                 last_t = t_ms;
+                                if let Some(w) = csv.as_mut() {
+                                    w.push(t_ms, &angles);
+                                }
                                 let line = json!({"type":"reading","stream":config.stream,"seq":seq,"t_ms":t_ms,"values":angles}).to_string();
                                 lines.push((seq, line));
                             }
@@ -270,6 +281,62 @@ async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
         };
         tracing::warn!(port = %config.port.display(), %cause, "the glove went away (unplugged?); reopening");
         tokio::time::sleep(backoff).await;
+    }
+}
+
+/// Cuts the collector's stream into gestures with the core segmenter and writes each one
+/// as a CSV take.
+struct CsvWriter {
+    dir: PathBuf,
+    stream: String,
+    channels: Vec<String>,
+    segmenter: crate::core::segment::Segmenter,
+    written: usize,
+}
+
+/// Typical spread of a joint angle, degrees, for segmenting before any codebook is known.
+const JOINT_SCALE_DEG: f64 = 10.0;
+
+impl CsvWriter {
+    fn new(dir: PathBuf, stream: &str, sensors: usize) -> Self {
+        let names = crate::glove::hand::SENSOR_NAMES;
+        let channels = (0..sensors)
+            .map(|i| {
+                if sensors == names.len() {
+                    names[i].to_string()
+                } else {
+                    format!("s{i}")
+                }
+            })
+            .collect();
+        if let Err(e) = std::fs::create_dir_all(&dir) {
+            tracing::warn!(dir = %dir.display(), cause = %e, "cannot create the CSV folder");
+        }
+        Self {
+            dir,
+            stream: stream.to_string(),
+            channels,
+            segmenter: crate::core::segment::Segmenter::new(Default::default(), &vec![JOINT_SCALE_DEG; sensors]),
+            written: 0,
+        }
+    }
+
+    fn push(&mut self, t_ms: f64, angles: &[f64]) {
+        let Some(seg) = self.segmenter.push(t_ms, angles) else {
+            return;
+        };
+        // Times from the gesture's first reading, as the data-set layout has them.
+        let t0 = seg.recording.times()[0];
+        let times = seg.recording.times().iter().map(|t| t - t0).collect();
+        let rec =
+            crate::core::recording::Recording::new(seg.recording.channels(), times, seg.recording.values().to_vec())
+                .expect("a shifted valid recording");
+        let id = format!("{}-{:05}", self.stream, self.written);
+        match crate::dataset::write_take(&self.dir, "unlabelled", &id, &self.channels, &rec) {
+            Ok(path) => tracing::info!(path = %path.display(), readings = rec.len(), "gesture written"),
+            Err(e) => tracing::warn!(cause = %e, "cannot write a gesture"),
+        }
+        self.written += 1;
     }
 }
 

@@ -161,3 +161,73 @@ async fn a_server_restart_loses_no_reading_within_the_buffer() {
         "a reading was lost across the restart"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn recordings_and_csv_takes_can_be_replayed_and_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let _emu = start_emulator(link(&dir), &["L", "Y"]).await;
+    let (addr, _) = sink(None).await;
+    let record = dir.path().join("session.jsonl");
+    let csv = dir.path().join("takes");
+    let mut config = CollectorConfig::new(link(&dir), addr);
+    config.max_readings = 450;
+    config.record = Some(record.clone());
+    config.csv = Some(csv.clone());
+    tokio::time::timeout(Duration::from_secs(20), collector::run(config))
+        .await
+        .unwrap()
+        .unwrap();
+    // The CSV folder is a data set in the shared layout.
+    let takes = gestured::dataset::load(&csv).expect("the written takes load");
+    assert!(!takes.takes.is_empty());
+    assert_eq!(takes.channels.len(), 22);
+    // The recording is the lines sent: it splits into gestures for the codebook tool, and
+    // replays into a real recognizer.
+    let text = std::fs::read_to_string(&record).unwrap();
+    assert!(text.lines().next().unwrap().contains("\"type\":\"hello\""));
+    assert!(!gestured::dataset::parse_jsonl(&text).unwrap().is_empty());
+    let bank = tempfile::tempdir().unwrap();
+    let server = {
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let encoder = std::sync::Arc::new(gestured::assets::default_encoder());
+        let config = gestured::server::ServerConfig::new(bank.path().to_path_buf());
+        let task = tokio::spawn(async move {
+            gestured::server::run(
+                listener,
+                encoder,
+                &gestured::core::config::Preset::Default.config(),
+                config,
+                async {
+                    let _ = stopped.await;
+                },
+            )
+            .await
+        });
+        (addr, stop, task)
+    };
+    let status = tokio::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["replay", "--speed", "0", "--server", &server.0.to_string()])
+        .arg(&record)
+        .status()
+        .await
+        .unwrap();
+    assert!(status.success());
+    // The recognizer saw every reading and cut the gestures out of them.
+    let conn = tokio::net::TcpStream::connect(server.0).await.unwrap();
+    let (r, mut w) = conn.into_split();
+    use tokio::io::AsyncWriteExt;
+    w.write_all(b"{\"type\":\"stats\",\"id\":\"s\"}\n").await.unwrap();
+    let mut lines = tokio::io::BufReader::new(r).lines();
+    let stats = loop {
+        let v: Value = serde_json::from_str(&lines.next_line().await.unwrap().unwrap()).unwrap();
+        if v["re"] == "s" {
+            break v;
+        }
+    };
+    assert_eq!(stats["readings"], 450, "{stats}");
+    assert!(stats["gestures"].as_u64().unwrap() >= 1, "{stats}");
+    let _ = server.1.send(());
+    server.2.await.unwrap().unwrap();
+}

@@ -40,6 +40,10 @@ pub struct Args {
     /// Also write every line sent (JSON lines) to this file, for `gestured replay` or nc.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Also cut the stream into gestures and write each as a CSV file here (the data-set
+    /// layout of ../shared/data, class "unlabelled"), for `gestured codebook` and `eval`.
+    #[arg(long, value_name = "DIR")]
+    csv: Option<PathBuf>,
     /// Stop after sending this many readings (0: run until interrupted).
     #[arg(long, default_value_t = 0)]
     max_readings: u64,
@@ -64,6 +68,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.buffer = a.buffer.max(1);
     config.token = a.token;
     config.record = a.record;
+    config.csv = a.csv;
     config.max_readings = a.max_readings;
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async move {

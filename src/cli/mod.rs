@@ -7,6 +7,7 @@ mod emulate;
 mod eval;
 mod preset;
 mod recordings;
+mod replay;
 mod serve;
 
 use clap::{Parser, Subcommand};
@@ -39,6 +40,8 @@ enum Command {
     Emulate(emulate::Args),
     /// Read a CyberGlove over RS-232 and stream its readings to the recognizer.
     Collect(collect::Args),
+    /// Send a recording made by `collect --record` to a recognizer.
+    Replay(replay::Args),
 }
 
 /// Runs the chosen subcommand.
@@ -52,6 +55,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Config(a) => preset::run(a),
         Command::Emulate(a) => emulate::run(a),
         Command::Collect(a) => collect::run(a),
+        Command::Replay(a) => replay::run(a),
     }
 }
 

@@ -350,6 +350,27 @@ pub struct Envelope {
 /// Decodes one line. On error, also returns the id if the line was JSON with one, so that
 /// the error can be matched to its request.
 pub fn decode(line: &[u8]) -> Result<Envelope, (Option<Value>, ProtoError)> {
+    decode_fast(line).map_or_else(|| decode_carefully(line), Ok)
+}
+
+/// The fast path for well-formed lines (readings above all): straight into the request
+/// type, without building a JSON tree first. `None` for anything it is not sure of; the
+/// careful path then finds the right error code.
+fn decode_fast(line: &[u8]) -> Option<Envelope> {
+    #[derive(Deserialize)]
+    struct WithId {
+        #[serde(default)]
+        id: Option<Value>,
+        #[serde(flatten)]
+        request: Request,
+    }
+    let WithId { id, request } = serde_json::from_slice::<WithId>(line).ok()?;
+    (id.as_ref().is_none_or(|v| v.is_string() || v.is_number()) && validate(&request).is_ok())
+        .then_some(Envelope { id, request })
+}
+
+/// Decodes a line step by step, so that whatever is wrong gets its own error code.
+fn decode_carefully(line: &[u8]) -> Result<Envelope, (Option<Value>, ProtoError)> {
     let text = std::str::from_utf8(line).map_err(|e| (None, ProtoError::new(ErrorCode::BadUtf8, e.to_string())))?;
     let mut value: Value =
         serde_json::from_str(text).map_err(|e| (None, ProtoError::new(ErrorCode::BadJson, e.to_string())))?;
@@ -675,6 +696,15 @@ mod tests {
             }
         ));
         decode(br#"{"type":"list"}"#).unwrap();
+    }
+
+    #[test]
+    fn well_formed_lines_take_the_fast_path() {
+        let reading = br#"{"type":"reading","stream":"g","seq":1,"t_ms":0,"values":[1,2],"id":"r"}"#;
+        assert!(decode_fast(reading).is_some());
+        assert!(decode_fast(br#"{"type":"ping","extra":1}"#).is_none());
+        assert!(decode_fast(br#"{"type":"ping","id":[1]}"#).is_none());
+        assert_eq!(decode_fast(reading), decode_carefully(reading).ok());
     }
 
     #[test]

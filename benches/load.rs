@@ -1,0 +1,197 @@
+//! Load driver for `gestured serve`: N simulated gloves streaming 22-channel readings at
+//! 100 Hz and M listening clients, against a server on loopback in this process. Reports
+//! readings ingested per second and the time from a gesture's end (the `end` line that
+//! closes it) to its `classified` push at each client, p50 and p99.
+//!
+//!     cargo bench --bench load -- [--gloves 200] [--clients 50] [--seconds 20]
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use gestured::core::config::Preset;
+use gestured::glove::hand::{Performer, LETTERS};
+use gestured::glove::synth::{perform, Sampling};
+use gestured::server::{self, ServerConfig};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::{json, Value};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::{TcpListener, TcpStream};
+
+fn arg(name: &str, default: u64) -> u64 {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+/// One performance of every letter, as readings (t relative, values).
+fn performances() -> Vec<(String, Vec<(f64, Vec<f64>)>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let who = Performer::random(&mut rng);
+    LETTERS
+        .iter()
+        .map(|l| {
+            let rec = perform(l, &who, Sampling::default(), &mut rng);
+            (l.to_string(), rec.readings().map(|(t, v)| (t, v.to_vec())).collect())
+        })
+        .collect()
+}
+
+async fn call(
+    w: &mut tokio::net::tcp::OwnedWriteHalf,
+    r: &mut tokio::io::Lines<BufReader<tokio::net::tcp::OwnedReadHalf>>,
+    mut m: Value,
+    id: &str,
+) -> Value {
+    m["id"] = json!(id);
+    w.write_all(format!("{m}\n").as_bytes()).await.unwrap();
+    loop {
+        let line = r.next_line().await.unwrap().unwrap();
+        let v: Value = serde_json::from_str(&line).unwrap();
+        if v["re"] == id {
+            return v;
+        }
+    }
+}
+
+fn main() {
+    let gloves = arg("--gloves", 200) as usize;
+    let clients = arg("--clients", 50) as usize;
+    let seconds = arg("--seconds", 20);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async move {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = ServerConfig::new(dir.path().to_path_buf());
+        config.recognizer.idle_retrain_after = Duration::from_secs(3600);
+        config.max_connections = gloves + clients + 16;
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let encoder = Arc::new(gestured::assets::default_encoder());
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(async move {
+            server::run(listener, encoder, &Preset::Default.config(), config, async {
+                let _ = stopped.await;
+            })
+            .await
+        });
+        // Teach the 14 letters, one example each.
+        let perf = Arc::new(performances());
+        {
+            let (r, mut w) = TcpStream::connect(addr).await.unwrap().into_split();
+            let mut r = BufReader::new(r).lines();
+            for (letter, readings) in perf.iter() {
+                let t: Vec<f64> = readings.iter().map(|x| x.0).collect();
+                let v: Vec<&Vec<f64>> = readings.iter().map(|x| &x.1).collect();
+                let g = call(&mut w, &mut r, json!({"type":"gesture","t_ms":t,"values":v}), "g").await;
+                if let Some(qid) = g["qid"].as_str() {
+                    call(&mut w, &mut r, json!({"type":"new","qid":qid,"label":letter}), "n").await;
+                }
+            }
+        }
+        // When each stream's last gesture ended, by stream.
+        let ends: Arc<Mutex<HashMap<String, Instant>>> = Arc::default();
+        let latencies: Arc<Mutex<Vec<f64>>> = Arc::default();
+        let mut listeners = Vec::new();
+        for _ in 0..clients {
+            let (ends, latencies) = (Arc::clone(&ends), Arc::clone(&latencies));
+            let s = TcpStream::connect(addr).await.unwrap();
+            listeners.push(tokio::spawn(async move {
+                let (r, mut w) = s.into_split();
+                w.write_all(b"{\"type\":\"subscribe\",\"topics\":[\"classified\"]}\n").await.unwrap();
+                let mut lines = BufReader::new(r).lines();
+                while let Ok(Some(line)) = lines.next_line().await {
+                    if !line.starts_with("{\"type\":\"classified\"") {
+                        continue;
+                    }
+                    let now = Instant::now();
+                    let v: Value = serde_json::from_str(&line).unwrap();
+                    let stream = v["stream"].as_str().unwrap_or("").to_string();
+                    if let Some(t) = ends.lock().unwrap().get(&stream) {
+                        latencies.lock().unwrap().push((now - *t).as_secs_f64() * 1e3);
+                    }
+                }
+            }));
+        }
+        let deadline = Instant::now() + Duration::from_secs(seconds);
+        let mut drivers = Vec::new();
+        for g in 0..gloves {
+            let (perf, ends) = (Arc::clone(&perf), Arc::clone(&ends));
+            drivers.push(tokio::spawn(async move {
+                let stream = format!("glove-{g}");
+                let s = TcpStream::connect(addr).await.unwrap();
+                let (r, mut w) = s.into_split();
+                // Drain replies and pushes.
+                tokio::spawn(async move {
+                    let mut lines = BufReader::new(r).lines();
+                    while let Ok(Some(_)) = lines.next_line().await {}
+                });
+                w.write_all(b"{\"type\":\"subscribe\",\"topics\":[]}\n").await.unwrap();
+                let mut seq = 0u64;
+                let mut tick = tokio::time::interval(Duration::from_millis(10));
+                tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+                let t0 = Instant::now();
+                let mut k = g;
+                while Instant::now() < deadline {
+                    let (_, readings) = &perf[k % perf.len()];
+                    k += 1;
+                    for (_, v) in readings {
+                        tick.tick().await;
+                        seq += 1;
+                        let t_ms = t0.elapsed().as_secs_f64() * 1e3;
+                        let line = format!("{}\n", json!({"type":"reading","stream":stream,"seq":seq,"t_ms":t_ms,"values":v}));
+                        if w.write_all(line.as_bytes()).await.is_err() {
+                            return seq;
+                        }
+                    }
+                    ends.lock().unwrap().insert(stream.clone(), Instant::now());
+                    let _ = w.write_all(format!("{{\"type\":\"end\",\"stream\":\"{stream}\"}}\n").as_bytes()).await;
+                }
+                seq
+            }));
+        }
+        let started = Instant::now();
+        let mut sent = 0u64;
+        for d in drivers {
+            sent += d.await.unwrap();
+        }
+        let elapsed = started.elapsed().as_secs_f64();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let stats = {
+            let (r, mut w) = TcpStream::connect(addr).await.unwrap().into_split();
+            let mut r = BufReader::new(r).lines();
+            call(&mut w, &mut r, json!({"type":"stats"}), "s").await
+        };
+        let mut lat = latencies.lock().unwrap().clone();
+        lat.sort_by(f64::total_cmp);
+        println!(
+            "{gloves} gloves at 100 Hz, {clients} listening clients, {elapsed:.1} s: sent {sent} readings, server ingested {} ({:.0}/s); {} gestures classified; latency end → classified at a client over {} deliveries: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+            stats["readings"],
+            stats["readings"].as_f64().unwrap_or(0.0) / elapsed,
+            stats["gestures"],
+            lat.len(),
+            percentile(&lat, 0.5),
+            percentile(&lat, 0.99),
+            lat.last().copied().unwrap_or(f64::NAN),
+        );
+        for l in listeners {
+            l.abort();
+        }
+        let _ = stop.send(());
+        let _ = server.await;
+    });
+}

@@ -1,0 +1,70 @@
+//! `gestured replay`: send a recording (JSON lines, as `collect --record` writes) to a
+//! recognizer, with its original timing or faster.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Context;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The recording.
+    file: PathBuf,
+    /// Recognizer address.
+    #[arg(long, default_value = "127.0.0.1:7878")]
+    server: String,
+    /// Playback speed: 1 is real time (from the readings' t_ms), 0 as fast as possible.
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
+    /// Print what the recognizer sends back.
+    #[arg(long)]
+    show: bool,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&a.file).with_context(|| format!("cannot read {}", a.file.display()))?;
+    let runtime = tokio::runtime::Runtime::new()?;
+    runtime.block_on(async move {
+        let conn = tokio::net::TcpStream::connect(&a.server)
+            .await
+            .with_context(|| format!("cannot reach the recognizer at {}", a.server))?;
+        let (read, mut write) = conn.into_split();
+        let show = a.show;
+        let printer = tokio::spawn(async move {
+            let mut lines = BufReader::new(read).lines();
+            while let Ok(Some(l)) = lines.next_line().await {
+                if show {
+                    println!("{l}");
+                }
+            }
+        });
+        let start = tokio::time::Instant::now();
+        let mut first_t: Option<f64> = None;
+        let mut sent = 0usize;
+        for (i, line) in text.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let v: serde_json::Value =
+                serde_json::from_str(line).with_context(|| format!("{}:{}: not JSON", a.file.display(), i + 1))?;
+            if a.speed > 0.0 {
+                if let Some(t) = v["t_ms"].as_f64() {
+                    let t0 = *first_t.get_or_insert(t);
+                    let due = start + Duration::from_secs_f64(((t - t0) / a.speed).max(0.0) / 1e3);
+                    tokio::time::sleep_until(due).await;
+                }
+            }
+            write.write_all(line.as_bytes()).await?;
+            write.write_all(b"\n").await?;
+            sent += 1;
+        }
+        // Let the recognizer finish the last gesture, then close.
+        write.write_all(b"{\"type\":\"ping\",\"id\":\"replay-done\"}\n").await?;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        write.shutdown().await?;
+        let _ = tokio::time::timeout(Duration::from_secs(2), printer).await;
+        eprintln!("gestured replay: sent {sent} lines to {}", a.server);
+        Ok(())
+    })
+}
