@@ -35,8 +35,11 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
-/// One performance of every letter, as readings (t relative, values).
-fn performances() -> Vec<(String, Vec<(f64, Vec<f64>)>)> {
+/// A letter and its readings: (t_ms from its start, joint angles).
+type Take = (String, Vec<(f64, Vec<f64>)>);
+
+/// One performance of every letter.
+fn performances() -> Vec<Take> {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let who = Performer::random(&mut rng);
     LETTERS
