@@ -11,6 +11,7 @@
 //! - [`eval`]: the few-shot evaluation protocol and the DTW baseline.
 //! - [`protocol`]: the wire protocol's messages, decoding and line framing (no I/O).
 //! - [`server`]: the recognizer service over TCP, and the bank's durable store.
+//! - [`client`]: the interactive labelling client.
 //! - [`collector`]: the serial host's glove reader, streaming to the server.
 //! - [`emulator`]: a CyberGlove on a pseudo-terminal.
 //! - [`demo`]: all of it in one process, learning live.
@@ -20,6 +21,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod assets;
+pub mod client;
 pub mod collector;
 pub mod core;
 pub mod dataset;

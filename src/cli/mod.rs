@@ -1,5 +1,6 @@
 //! Command-line interface: flags and subcommands.
 
+mod client;
 mod codebook;
 mod collect;
 mod demo;
@@ -42,6 +43,8 @@ enum Command {
     Collect(collect::Args),
     /// Send a recording made by `collect --record` to a recognizer.
     Replay(replay::Args),
+    /// The interactive labelling client: see classifications and queries, answer them.
+    Client(client::Args),
 }
 
 /// Runs the chosen subcommand.
@@ -56,6 +59,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Emulate(a) => emulate::run(a),
         Command::Collect(a) => collect::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::Client(a) => client::run(a),
     }
 }
 

@@ -32,9 +32,14 @@ impl TestServer {
         Self::start_with(ServerConfig::new(bank.to_path_buf())).await
     }
 
-    pub async fn start_with(mut config: ServerConfig) -> Self {
+    pub async fn start_with(config: ServerConfig) -> Self {
+        Self::start_on("127.0.0.1:0", config).await
+    }
+
+    /// On a given address (to restart on the same port).
+    pub async fn start_on(addr: &str, mut config: ServerConfig) -> Self {
         config.recognizer.idle_retrain_after = Duration::from_secs(3600);
-        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let listener = TcpListener::bind(addr).await.unwrap();
         let addr = listener.local_addr().unwrap();
         let (tx, rx) = oneshot::channel();
         let encoder = Arc::new(gestured::assets::default_encoder());

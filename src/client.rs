@@ -1,0 +1,350 @@
+//! `gestured client`: an interactive terminal client for the labelling loop. It shows each
+//! classification and query as it arrives and answers with a short line; it reconnects
+//! when the server goes away.
+//!
+//! The command language is parsed by [`parse`], which knows nothing of sockets.
+
+use std::time::Duration;
+
+use serde_json::{json, Value};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::TcpStream;
+
+/// The help text.
+pub const HELP: &str = "\
+answers to the latest query:
+  y | <enter>           confirm the guess
+  1..5                  pick candidate N
+  c NAME                correct: it was the known gesture NAME
+  n NAME [COMMAND...]   new gesture NAME, optionally with an action command
+the bank:
+  list                  all gestures
+  show NAME             one gesture and its examples
+  rename OLD NEW        rename a gesture
+  delete NAME           delete a gesture
+  bind NAME COMMAND...  bind an action (a command line sent to the robot endpoint)
+  unbind NAME           remove the action
+  retrain NAME          batch-retrain from random starts, keep it if better
+  stats | codebook | ping
+  {...}                 any JSON request, as is
+  help | quit";
+
+/// What the client knows of the latest query.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Latest {
+    /// Its id.
+    pub qid: Option<String>,
+    /// Its candidates, best first.
+    pub candidates: Vec<String>,
+    /// Whether it had a guess to confirm.
+    pub has_guess: bool,
+}
+
+/// What a typed line means.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Input {
+    /// Send this request.
+    Send(Value),
+    /// Print the help.
+    Help,
+    /// Leave.
+    Quit,
+}
+
+/// Parses one typed line against the latest query.
+pub fn parse(line: &str, latest: &Latest) -> Result<Input, String> {
+    let line = line.trim();
+    if line.starts_with('{') {
+        return serde_json::from_str(line)
+            .map(Input::Send)
+            .map_err(|e| format!("not JSON: {e}"));
+    }
+    let words: Vec<&str> = line.split_whitespace().collect();
+    let qid = || latest.qid.clone().ok_or_else(|| "no open query to answer".to_string());
+    let rest = |from: usize| words[from..].join(" ");
+    let need = |n: usize, usage: &str| {
+        if words.len() < n {
+            Err(format!("usage: {usage}"))
+        } else {
+            Ok(())
+        }
+    };
+    let request = match words.first().copied().unwrap_or("") {
+        "" | "y" | "yes" => {
+            if !latest.has_guess {
+                return Err("the query has no guess to confirm: answer with n NAME".into());
+            }
+            json!({"type":"confirm","qid":qid()?})
+        }
+        n if n.len() == 1 && n.as_bytes()[0].is_ascii_digit() => {
+            let i = n.parse::<usize>().unwrap_or(0);
+            let name = latest
+                .candidates
+                .get(i.wrapping_sub(1))
+                .ok_or_else(|| format!("no candidate {n}"))?;
+            json!({"type":"correct","qid":qid()?,"label":name})
+        }
+        "c" | "correct" => {
+            need(2, "c NAME")?;
+            json!({"type":"correct","qid":qid()?,"label":words[1]})
+        }
+        "n" | "new" => {
+            need(2, "n NAME [COMMAND...]")?;
+            let mut m = json!({"type":"new","qid":qid()?,"label":words[1]});
+            if words.len() > 2 {
+                m["action"] = json!({"command": rest(2)});
+            }
+            m
+        }
+        "list" | "l" => json!({"type":"list"}),
+        "show" => {
+            need(2, "show NAME")?;
+            json!({"type":"show","gesture":words[1]})
+        }
+        "rename" => {
+            need(3, "rename OLD NEW")?;
+            json!({"type":"rename","from":words[1],"to":words[2]})
+        }
+        "delete" => {
+            need(2, "delete NAME")?;
+            json!({"type":"delete","gesture":words[1]})
+        }
+        "bind" => {
+            need(3, "bind NAME COMMAND...")?;
+            json!({"type":"bind","gesture":words[1],"action":{"command":rest(2)}})
+        }
+        "unbind" => {
+            need(2, "unbind NAME")?;
+            json!({"type":"unbind","gesture":words[1]})
+        }
+        "retrain" => {
+            need(2, "retrain NAME")?;
+            json!({"type":"retrain","gesture":words[1]})
+        }
+        "stats" => json!({"type":"stats"}),
+        "codebook" => json!({"type":"codebook"}),
+        "ping" => json!({"type":"ping"}),
+        "help" | "h" | "?" => return Ok(Input::Help),
+        "quit" | "q" | "exit" => return Ok(Input::Quit),
+        other => return Err(format!("unknown command {other:?}; type help")),
+    };
+    Ok(Input::Send(request))
+}
+
+/// One line for a person, for a message from the server.
+pub fn render(m: &Value) -> String {
+    let cands = |m: &Value| -> String {
+        m["candidates"]
+            .as_array()
+            .map(|c| {
+                c.iter()
+                    .enumerate()
+                    .map(|(i, c)| {
+                        format!(
+                            "{}={} ({:.1})",
+                            i + 1,
+                            c["gesture"].as_str().unwrap_or("?"),
+                            c["log_likelihood"].as_f64().unwrap_or(f64::NAN)
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            })
+            .unwrap_or_default()
+    };
+    let v = |m: &Value| m["v"].as_f64().map_or("-".into(), |v| format!("{v:.2}"));
+    match m["type"].as_str().unwrap_or("") {
+        "classified" => format!(
+            "[{}] {} {} (V {}){}",
+            m["stream"].as_str().unwrap_or("?"),
+            m["decision"].as_str().unwrap_or("?"),
+            m["gesture"].as_str().unwrap_or("-"),
+            v(m),
+            if m["decision"] == "certain" {
+                String::new()
+            } else {
+                format!("  candidates: {}", cands(m))
+            }
+        ),
+        "query" => format!(
+            "? {} {}: {} — best guess {}. Answer: y (confirm), 1-5, c NAME, n NAME [command]",
+            m["qid"].as_str().unwrap_or("?"),
+            m["reason"].as_str().unwrap_or("?"),
+            m["stream"].as_str().unwrap_or("?"),
+            m["best"].as_str().unwrap_or("none")
+        ),
+        "learned" => format!(
+            "learned {} ({} examples{}, {:.2} ms)",
+            m["gesture"].as_str().unwrap_or("?"),
+            m["examples"],
+            if m["created"] == true { ", new" } else { "" },
+            m["train_ms"].as_f64().unwrap_or(0.0)
+        ),
+        "action" => format!(
+            "action {} -> {}",
+            m["gesture"].as_str().unwrap_or("?"),
+            m["action"]["command"].as_str().unwrap_or("")
+        ),
+        "bank" => format!(
+            "bank: {} {}{}",
+            m["event"].as_str().unwrap_or("?"),
+            m["gesture"].as_str().unwrap_or("?"),
+            m["to"].as_str().map(|t| format!(" -> {t}")).unwrap_or_default()
+        ),
+        "error" => format!(
+            "error {}: {}",
+            m["code"].as_str().unwrap_or("?"),
+            m["message"].as_str().unwrap_or("")
+        ),
+        "hello" => format!(
+            "connected to gestured {} ({} gestures, {} channels)",
+            m["version"].as_str().unwrap_or("?"),
+            m["gestures"],
+            m["channels"]
+        ),
+        "ok" => {
+            if let Some(g) = m["gestures"].as_array() {
+                if g.is_empty() {
+                    return "no gestures yet".into();
+                }
+                return g
+                    .iter()
+                    .map(|g| {
+                        format!(
+                            "  {:<16} {:>3} examples {:>3} states  {}",
+                            g["name"].as_str().unwrap_or("?"),
+                            g["examples"],
+                            g["states"],
+                            g["action"]["command"].as_str().unwrap_or("")
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join("\n");
+            }
+            let mut d = m.clone();
+            if let Some(o) = d.as_object_mut() {
+                o.remove("type");
+                o.remove("re");
+            }
+            format!("ok {d}")
+        }
+        _ => m.to_string(),
+    }
+}
+
+/// Runs the client on stdin and stdout until `quit` or end of input.
+pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
+    let mut stdin = BufReader::new(tokio::io::stdin()).lines();
+    let mut latest = Latest::default();
+    let mut backoff = Duration::from_millis(200);
+    'reconnect: loop {
+        let conn = match TcpStream::connect(&server).await {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("cannot reach gestured at {server} ({e}); retrying");
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+                continue;
+            }
+        };
+        backoff = Duration::from_millis(200);
+        let (read, mut write) = conn.into_split();
+        let mut lines = BufReader::new(read).lines();
+        if let Some(t) = &token {
+            let hello = json!({"type":"hello","proto":1,"role":"client","name":"gestured client","token":t});
+            write.write_all(format!("{hello}\n").as_bytes()).await?;
+        }
+        loop {
+            tokio::select! {
+                line = lines.next_line() => {
+                    let Ok(Some(line)) = line else {
+                        eprintln!("lost the server; reconnecting");
+                        latest = Latest::default();
+                        continue 'reconnect;
+                    };
+                    let Ok(m) = serde_json::from_str::<Value>(&line) else { continue };
+                    if m["type"] == "query" {
+                        latest = Latest {
+                            qid: m["qid"].as_str().map(String::from),
+                            candidates: m["candidates"].as_array().map(|c| c.iter().filter_map(|c| c["gesture"].as_str().map(String::from)).collect()).unwrap_or_default(),
+                            has_guess: m["best"].is_string(),
+                        };
+                    }
+                    if m["type"] == "learned" || (m["type"] == "ok" && m["stream"].is_string()) {
+                        // The latest query was answered (by us or someone else).
+                        if m["type"] == "ok" { latest = Latest::default(); }
+                    }
+                    println!("{}", render(&m));
+                }
+                input = stdin.next_line() => {
+                    let Ok(Some(input)) = input else { return Ok(()) };
+                    match parse(&input, &latest) {
+                        Ok(Input::Send(req)) => {
+                            if write.write_all(format!("{req}\n").as_bytes()).await.is_err() {
+                                eprintln!("lost the server; reconnecting");
+                                continue 'reconnect;
+                            }
+                        }
+                        Ok(Input::Help) => println!("{HELP}"),
+                        Ok(Input::Quit) => return Ok(()),
+                        Err(e) => println!("{e}"),
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn q() -> Latest {
+        Latest {
+            qid: Some("q3".into()),
+            candidates: vec!["A".into(), "B".into()],
+            has_guess: true,
+        }
+    }
+
+    fn send(line: &str, l: &Latest) -> Value {
+        match parse(line, l).unwrap() {
+            Input::Send(v) => v,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn answers_go_to_the_latest_query() {
+        assert_eq!(send("", &q()), json!({"type":"confirm","qid":"q3"}));
+        assert_eq!(send("y", &q()), json!({"type":"confirm","qid":"q3"}));
+        assert_eq!(send("2", &q()), json!({"type":"correct","qid":"q3","label":"B"}));
+        assert_eq!(send("c B", &q()), json!({"type":"correct","qid":"q3","label":"B"}));
+        assert_eq!(
+            send("n halt STOP arm 1", &q()),
+            json!({"type":"new","qid":"q3","label":"halt","action":{"command":"STOP arm 1"}})
+        );
+        assert!(parse("3", &q()).is_err());
+        assert!(parse("y", &Latest::default()).is_err());
+        assert!(parse("n", &q()).is_err());
+    }
+
+    #[test]
+    fn bank_commands() {
+        let none = Latest::default();
+        assert_eq!(send("rename a b", &none), json!({"type":"rename","from":"a","to":"b"}));
+        assert_eq!(
+            send("bind a go home", &none),
+            json!({"type":"bind","gesture":"a","action":{"command":"go home"}})
+        );
+        assert_eq!(send("{\"type\":\"ping\"}", &none), json!({"type":"ping"}));
+        assert_eq!(parse("quit", &none), Ok(Input::Quit));
+        assert!(parse("fly", &none).is_err());
+    }
+
+    #[test]
+    fn renders_queries_readably() {
+        let m = json!({"type":"query","qid":"q1","stream":"g","reason":"ambiguous","best":"A","candidates":[]});
+        assert!(render(&m).contains("q1 ambiguous"));
+    }
+}

@@ -1,0 +1,75 @@
+//! The interactive client as a person uses it: the real binary, typed lines on its stdin,
+//! against a real server that restarts under it.
+
+mod common;
+
+use std::process::Stdio;
+use std::time::Duration;
+
+use common::{letter_stream, Client, TestServer};
+use gestured::server::ServerConfig;
+use serde_json::json;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+
+async fn wait_for(lines: &mut tokio::io::Lines<BufReader<tokio::process::ChildStdout>>, what: &str) -> String {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(15);
+    loop {
+        let line = tokio::time::timeout_at(deadline, lines.next_line())
+            .await
+            .unwrap_or_else(|_| panic!("the client never printed {what:?}"))
+            .unwrap()
+            .unwrap_or_else(|| panic!("the client exited before printing {what:?}"));
+        if line.contains(what) {
+            return line;
+        }
+    }
+}
+
+async fn gesture(c: &mut Client, letter: &str, take: u64) {
+    let readings = letter_stream(letter, 1, take, 0.0);
+    let t: Vec<f64> = readings.iter().map(|r| r.0).collect();
+    let v: Vec<Vec<f64>> = readings.iter().map(|r| r.1.clone()).collect();
+    c.call(json!({"type":"gesture","stream":"glove-1","t_ms":t,"values":v}), "g").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn label_from_the_terminal_and_survive_a_restart() {
+    let bank = tempfile::tempdir().unwrap();
+    let server = TestServer::start(bank.path()).await;
+    let addr = server.addr;
+    let mut child = tokio::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["client", "--server", &addr.to_string()])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap()).lines();
+    wait_for(&mut out, "connected to gestured").await;
+
+    let (mut glove, _) = Client::connect(addr).await;
+    gesture(&mut glove, "L", 1).await;
+    wait_for(&mut out, "? q1 unknown").await;
+    stdin.write_all(b"n halt STOP\n").await.unwrap();
+    wait_for(&mut out, "learned halt (1 examples, new").await;
+    gesture(&mut glove, "L", 2).await;
+    wait_for(&mut out, "certain halt").await;
+    wait_for(&mut out, "action halt -> STOP").await;
+
+    // The server restarts on the same port; the client reconnects by itself.
+    drop(glove);
+    server.stop().await;
+    let server = TestServer::start_on(&addr.to_string(), ServerConfig::new(bank.path().to_path_buf())).await;
+    wait_for(&mut out, "connected to gestured").await;
+    stdin.write_all(b"list\n").await.unwrap();
+    let line = wait_for(&mut out, "halt").await;
+    assert!(line.contains("STOP"), "{line}");
+    stdin.write_all(b"rename halt stop\n").await.unwrap();
+    wait_for(&mut out, "bank: renamed halt -> stop").await;
+    stdin.write_all(b"quit\n").await.unwrap();
+    let status = tokio::time::timeout(Duration::from_secs(5), child.wait()).await.unwrap().unwrap();
+    assert!(status.success());
+    server.stop().await;
+}
