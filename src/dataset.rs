@@ -15,12 +15,12 @@ use crate::core::recording::Recording;
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     /// The folder or a file could not be read.
-    #[error("{path}: {source}")]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The path.
         path: PathBuf,
         /// The OS error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A file's contents are malformed.
     #[error("{path}:{line}: {message}")]
@@ -90,7 +90,7 @@ impl Dataset {
 pub fn load(dir: &Path) -> Result<Dataset, DatasetError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
-        move |source| DatasetError::Io { path, source }
+        move |error| DatasetError::Io { path, error }
     };
     let mut files: Vec<PathBuf> = fs::read_dir(dir)
         .map_err(io(dir))?
@@ -217,9 +217,9 @@ pub fn write_take(
         }
         text.push('\n');
     }
-    fs::write(&path, text).map_err(|source| DatasetError::Io {
+    fs::write(&path, text).map_err(|error| DatasetError::Io {
         path: path.clone(),
-        source,
+        error,
     })?;
     Ok(path)
 }

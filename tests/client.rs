@@ -29,7 +29,8 @@ async fn gesture(c: &mut Client, letter: &str, take: u64) {
     let readings = letter_stream(letter, 1, take, 0.0);
     let t: Vec<f64> = readings.iter().map(|r| r.0).collect();
     let v: Vec<Vec<f64>> = readings.iter().map(|r| r.1.clone()).collect();
-    c.call(json!({"type":"gesture","stream":"glove-1","t_ms":t,"values":v}), "g").await;
+    c.call(json!({"type":"gesture","stream":"glove-1","t_ms":t,"values":v}), "g")
+        .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -69,7 +70,10 @@ async fn label_from_the_terminal_and_survive_a_restart() {
     stdin.write_all(b"rename halt stop\n").await.unwrap();
     wait_for(&mut out, "bank: renamed halt -> stop").await;
     stdin.write_all(b"quit\n").await.unwrap();
-    let status = tokio::time::timeout(Duration::from_secs(5), child.wait()).await.unwrap().unwrap();
+    let status = tokio::time::timeout(Duration::from_secs(5), child.wait())
+        .await
+        .unwrap()
+        .unwrap();
     assert!(status.success());
     server.stop().await;
 }

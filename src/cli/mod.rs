@@ -10,12 +10,16 @@ mod preset;
 mod recordings;
 mod replay;
 mod serve;
+pub mod settings;
 
 use clap::{Parser, Subcommand};
 
 /// gestured: online, interactive learning of gestures with discrete HMMs.
+///
+/// `serve` and `collect` also take `--settings FILE.toml`, whose keys are their long flag
+/// names (flags on the command line win).
 #[derive(Debug, Parser)]
-#[command(name = "gestured", version, about, long_about = None)]
+#[command(name = "gestured", version, about)]
 pub struct Cli {
     /// Log format on stderr: text or json. Levels follow RUST_LOG (default: info).
     #[arg(long, global = true, default_value = "text", value_parser = ["text", "json"])]

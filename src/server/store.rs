@@ -28,12 +28,12 @@ use crate::core::hmm::DiscreteHmm;
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     /// A file could not be read, written or synced.
-    #[error("{path}: {source}")]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
         /// The OS error.
-        source: io::Error,
+        error: io::Error,
     },
     /// A journal is damaged before its end.
     #[error("{path}: damaged record at byte {offset} with good records after it; refusing to start (move the file away to start from the snapshot)")]
@@ -187,9 +187,9 @@ const HEADER: usize = 8;
 const MAX_RECORD: u32 = 64 << 20;
 
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {
-    move |source| StoreError::Io {
+    move |error| StoreError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     }
 }
 
