@@ -136,3 +136,22 @@ fn protocol_on_a_fixture_dtw_must_get_right() {
     let other = splits(&d, &Protocol { seed: 8, ..p }).unwrap();
     assert!(other.iter().zip(&s).any(|(a, b)| a.train != b.train));
 }
+
+#[test]
+fn the_learning_curve_improves_with_examples() {
+    let dir = tempfile::tempdir().unwrap();
+    write_fixture(dir.path(), 3, 8);
+    let d = load(dir.path()).unwrap();
+    let points = gestured::eval::curve::curve(&d, &Preset::Default.config(), 4, 4, 1).unwrap();
+    assert_eq!(points.len(), 4);
+    assert_eq!(points.iter().map(|p| p.examples).collect::<Vec<_>>(), vec![1, 2, 3, 4]);
+    assert!(
+        points.iter().all(|p| p.error_rate == 0.0 && p.batch_error_rate == 0.0),
+        "{points:?}"
+    );
+    assert!(points[3].mean_v < 0.0 && points[3].batch_mean_v < 0.0);
+    assert!(
+        gestured::eval::curve::curve(&d, &Preset::Default.config(), 8, 4, 1).is_err(),
+        "8 examples leave none to test"
+    );
+}

@@ -34,12 +34,20 @@ pub struct Args {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
+    /// Run the paper's experiment instead (section 7, Figure 3): one example per gesture,
+    /// then one more at a time up to this many, mean V and error on held-out takes after
+    /// each, for incremental and for batch training. Uses --preset (try paper-a, paper-b).
+    #[arg(long, value_name = "MAX_EXAMPLES")]
+    curve: Option<usize>,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let config = super::preset::load(&a.preset, a.config.as_ref())?;
     let data =
         gestured::dataset::load(&a.data).with_context(|| format!("cannot load data set {}", a.data.display()))?;
+    if let Some(max) = a.curve {
+        return curve(&a, &config, &data, max);
+    }
     let protocol = Protocol {
         ks: a.examples,
         test_per_class: a.test_per_class,
@@ -75,5 +83,43 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "time: {:.1} s total; codebooks {:.2} s, training {:.2} s, scoring {:.2} s (summed over splits)",
         t.total_s, t.codebook_s, t.train_s, t.score_s
     );
+    Ok(())
+}
+
+/// `--curve`: the paper's learning curve, as a table or JSON.
+fn curve(
+    a: &Args,
+    config: &gestured::core::config::Config,
+    data: &gestured::dataset::Dataset,
+    max: usize,
+) -> anyhow::Result<()> {
+    let points = gestured::eval::curve::curve(data, config, max.max(1), a.test_per_class, a.seed)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({"dataset": data.name, "preset": a.preset, "curve": points})
+        );
+        return Ok(());
+    }
+    println!(
+        "{} ({} classes), preset {}: mean V and error on held-out takes",
+        data.name,
+        data.classes().len(),
+        a.preset
+    );
+    println!(
+        "{:>8}  {:>10}  {:>8}  {:>10}  {:>8}",
+        "examples", "V (incr.)", "error", "V (batch)", "error"
+    );
+    for p in &points {
+        println!(
+            "{:>8}  {:>10.2}  {:>7.1}%  {:>10.2}  {:>7.1}%",
+            p.examples,
+            p.mean_v,
+            100.0 * p.error_rate,
+            p.batch_mean_v,
+            100.0 * p.batch_error_rate
+        );
+    }
     Ok(())
 }

@@ -521,12 +521,19 @@ impl Bank {
     /// current one.
     pub fn batch_candidate<R: rand::Rng>(&self, index: usize, rng: &mut R) -> Result<Option<DiscreteHmm>, BankError> {
         let g = &self.gestures[index];
-        let examples = g.observations();
-        let current = g.hmm.total_log_likelihood(&examples);
+        let current = g.hmm.total_log_likelihood(&g.observations());
+        let hmm = self.batch_model(index, rng)?;
+        Ok((hmm.total_log_likelihood(&g.observations()) > current).then_some(hmm))
+    }
+
+    /// A model for gesture `index` trained in batch on all its examples from the uniform
+    /// segmentation and random starts, whether or not it beats the current one.
+    pub fn batch_model<R: rand::Rng>(&self, index: usize, rng: &mut R) -> Result<DiscreteHmm, BankError> {
+        let g = &self.gestures[index];
         let (hmm, _) = self
             .model
-            .train_batch(&self.alphabet, g.hmm.n(), &examples, &self.kernels, rng)?;
-        Ok((hmm.total_log_likelihood(&examples) > current).then_some(hmm))
+            .train_batch(&self.alphabet, g.hmm.n(), &g.observations(), &self.kernels, rng)?;
+        Ok(hmm)
     }
 
     /// Retrains gesture `index` in batch from random starts (paper section 7) and keeps the

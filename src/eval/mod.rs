@@ -6,6 +6,7 @@
 //! rest are the test set. The codebook is fitted on that split's training takes only, and
 //! each gesture learns its k takes one at a time, as it would online.
 
+pub mod curve;
 pub mod dtw;
 
 use std::sync::Arc;

@@ -1,0 +1,122 @@
+//! The paper's own experiment (section 7, Figure 3): train each gesture with one example,
+//! test on up to 20 other examples of each, add examples one at a time, and follow the mean
+//! confidence V and the error rate as the number of examples grows, for incremental
+//! Baum-Welch (the online system) and for batch training from random starts.
+
+use std::sync::Arc;
+
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::EvalError;
+use crate::core::bank::{confidence, Bank, Example, Origin};
+use crate::core::config::Config;
+use crate::core::encoder::Encoder;
+use crate::core::hmm::Observations;
+use crate::core::recording::Recording;
+use crate::core::vq::LbgOptions;
+use crate::dataset::Dataset;
+
+/// One point of the curve.
+#[derive(Clone, Debug, Serialize)]
+pub struct CurvePoint {
+    /// Examples each gesture has seen.
+    pub examples: usize,
+    /// Mean V over the test takes, incremental training (V clamped to ±50).
+    pub mean_v: f64,
+    /// Error rate, incremental training.
+    pub error_rate: f64,
+    /// Mean V, batch training from random starts.
+    pub batch_mean_v: f64,
+    /// Error rate, batch training.
+    pub batch_error_rate: f64,
+}
+
+/// Runs the experiment: `max_examples` per class in order, `test_per_class` held-out takes.
+pub fn curve(
+    data: &Dataset,
+    config: &Config,
+    max_examples: usize,
+    test_per_class: usize,
+    seed: u64,
+) -> Result<Vec<CurvePoint>, EvalError> {
+    let err = |e: &dyn std::fmt::Display| EvalError::Pipeline(e.to_string());
+    let by_class = data.by_class();
+    if by_class.len() < 2 {
+        return Err(EvalError::TooFewClasses(data.name.clone()));
+    }
+    let classes = data.classes();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut train: Vec<Vec<usize>> = Vec::new();
+    let mut test: Vec<Vec<usize>> = Vec::new();
+    for (c, takes) in by_class.iter().enumerate() {
+        if takes.len() <= max_examples {
+            return Err(EvalError::TooFewTakes {
+                class: classes[c].clone(),
+                takes: takes.len(),
+                k: max_examples,
+            });
+        }
+        let mut t = takes.clone();
+        t.shuffle(&mut rng);
+        train.push(t[..max_examples].to_vec());
+        test.push(t[max_examples..].iter().take(test_per_class).copied().collect());
+    }
+    let rec = |i: usize| &data.takes[i].recording;
+    let codebook_takes: Vec<&Recording> = train.iter().flatten().map(|&i| rec(i)).collect();
+    let (encoder, _) =
+        Encoder::fit(&config.preprocess, &codebook_takes, &LbgOptions::default(), |_, _| {}).map_err(|e| err(&e))?;
+    let encoder = Arc::new(encoder);
+    let distances: Vec<&[f64]> = (0..encoder.streams().len())
+        .map(|s| encoder.codeword_distances(s))
+        .collect();
+    let mut bank =
+        Bank::new(config.model.clone(), config.decision, &encoder.alphabet(), &distances).map_err(|e| err(&e))?;
+    let tests: Vec<(usize, Observations)> = test
+        .iter()
+        .enumerate()
+        .flat_map(|(c, t)| t.iter().map(move |&i| (c, i)))
+        .map(|(c, i)| (c, encoder.encode(rec(i))))
+        .collect();
+    let score = |bank: &Bank| {
+        let (mut v_sum, mut wrong) = (0.0, 0usize);
+        for (c, o) in &tests {
+            let want = bank.find(&format!("c{c}")).expect("learned");
+            let lls = bank.log_likelihoods(o);
+            let v = confidence(&lls, want).clamp(-50.0, 50.0);
+            v_sum += v;
+            wrong += usize::from(v >= 0.0);
+        }
+        (v_sum / tests.len() as f64, wrong as f64 / tests.len() as f64)
+    };
+    let mut out = Vec::new();
+    for n in 0..max_examples {
+        for (c, t) in train.iter().enumerate() {
+            let ex = Example {
+                symbols: encoder.encode(rec(t[n])),
+                recording: None,
+                origin: Origin::Imported,
+                added_ms: 0,
+            };
+            bank.learn(&format!("c{c}"), ex).map_err(|e| err(&e))?;
+        }
+        let (mean_v, error_rate) = score(&bank);
+        let mut batch = bank.clone();
+        for i in 0..batch.len() {
+            let hmm = batch.batch_model(i, &mut rng).map_err(|e| err(&e))?;
+            let name = batch.gestures()[i].name.clone();
+            batch.replace_model(&name, hmm).map_err(|e| err(&e))?;
+        }
+        let (batch_mean_v, batch_error_rate) = score(&batch);
+        out.push(CurvePoint {
+            examples: n + 1,
+            mean_v,
+            error_rate,
+            batch_mean_v,
+            batch_error_rate,
+        });
+    }
+    Ok(out)
+}
