@@ -6,9 +6,8 @@ mod common;
 use std::process::Stdio;
 use std::time::Duration;
 
-use common::{letter_stream, Client, TestServer};
+use common::{gesture_request, letter_stream, Client, TestServer};
 use gestured::server::ServerConfig;
-use serde_json::json;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 
 async fn wait_for(lines: &mut tokio::io::Lines<BufReader<tokio::process::ChildStdout>>, what: &str) -> String {
@@ -26,10 +25,7 @@ async fn wait_for(lines: &mut tokio::io::Lines<BufReader<tokio::process::ChildSt
 }
 
 async fn gesture(c: &mut Client, letter: &str, take: u64) {
-    let readings = letter_stream(letter, 1, take, 0.0);
-    let t: Vec<f64> = readings.iter().map(|r| r.0).collect();
-    let v: Vec<Vec<f64>> = readings.iter().map(|r| r.1.clone()).collect();
-    c.call(json!({"type":"gesture","stream":"glove-1","t_ms":t,"values":v}), "g")
+    c.call(gesture_request("glove-1", &letter_stream(letter, 1, take, 0.0)), "g")
         .await;
 }
 

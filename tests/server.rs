@@ -5,7 +5,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{letter_stream, send_readings, Client, TestServer};
+use common::{gesture_request, letter_stream, send_readings, Client, TestServer};
 use gestured::server::ServerConfig;
 use serde_json::{json, Value};
 use tokio::io::AsyncBufReadExt;
@@ -167,10 +167,9 @@ async fn bad_input_gets_a_coded_error_and_the_connection_stays_open() {
         assert_eq!(pong["pong"], true);
     }
     // An empty or invalid label.
-    let readings = letter_stream("B", 3, 1, 0.0);
-    let t: Vec<f64> = readings.iter().map(|r| r.0).collect();
-    let v: Vec<Vec<f64>> = readings.iter().map(|r| r.1.clone()).collect();
-    let r = c.call(json!({"type":"gesture","t_ms":t,"values":v}), "g").await;
+    let r = c
+        .call(gesture_request("default", &letter_stream("B", 3, 1, 0.0)), "g")
+        .await;
     let qid = r["qid"].as_str().unwrap().to_string();
     for label in ["", "has space", &"x".repeat(65)] {
         let r = c.call(json!({"type":"new","qid":qid,"label":label}), "bad").await;
@@ -188,10 +187,12 @@ async fn a_restart_keeps_the_bank() {
     let server = TestServer::start(dir.path()).await;
     let (mut c, _) = Client::connect(server.addr).await;
     for (i, letter) in ["A", "B", "C"].iter().enumerate() {
-        let readings = letter_stream(letter, 5, i as u64, 0.0);
-        let t: Vec<f64> = readings.iter().map(|r| r.0).collect();
-        let v: Vec<Vec<f64>> = readings.iter().map(|r| r.1.clone()).collect();
-        let r = c.call(json!({"type":"gesture","t_ms":t,"values":v}), "g").await;
+        let r = c
+            .call(
+                gesture_request("default", &letter_stream(letter, 5, i as u64, 0.0)),
+                "g",
+            )
+            .await;
         let qid = r["qid"].as_str().unwrap().to_string();
         let r = c.call(json!({"type":"new","qid":qid,"label":letter}), "n").await;
         assert_eq!(r["type"], "ok", "{r}");

@@ -370,21 +370,8 @@ impl Bank {
         if o.is_empty() {
             return Err(BankError::BadExample("no symbols".into()));
         }
-        if o.streams() != self.alphabet.len() {
-            return Err(BankError::BadExample(format!(
-                "{} streams, bank has {}",
-                o.streams(),
-                self.alphabet.len()
-            )));
-        }
-        for t in 0..o.len() {
-            for (s, &sym) in o.step(t).iter().enumerate() {
-                if sym as usize >= self.alphabet[s] {
-                    return Err(BankError::BadExample(format!("symbol {sym} is outside the alphabet")));
-                }
-            }
-        }
-        Ok(())
+        o.check_alphabet(&self.alphabet)
+            .map_err(|e| BankError::BadExample(e.to_string()))
     }
 
     /// ln P(O | λ) of every gesture, in bank order.

@@ -74,6 +74,28 @@ impl Observations {
         &self.symbols[t * self.streams..(t + 1) * self.streams]
     }
 
+    /// Checks that the sequence has one stream per alphabet and only symbols within each.
+    pub fn check_alphabet(&self, alphabet: &[usize]) -> Result<(), HmmError> {
+        if self.streams != alphabet.len() {
+            return Err(HmmError::BadObservation(format!(
+                "{} streams, the alphabet has {}",
+                self.streams,
+                alphabet.len()
+            )));
+        }
+        for t in 0..self.len() {
+            for (s, &sym) in self.step(t).iter().enumerate() {
+                if sym as usize >= alphabet[s] {
+                    return Err(HmmError::BadObservation(format!(
+                        "symbol {sym} at t={t} is outside stream {s}'s alphabet of {}",
+                        alphabet[s]
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// All symbols, time-major.
     pub fn as_slice(&self) -> &[Symbol] {
         &self.symbols
@@ -497,24 +519,7 @@ impl DiscreteHmm {
 
     /// Checks that `o` has this model's streams and only symbols of its alphabets.
     pub fn check_observation(&self, o: &Observations) -> Result<(), HmmError> {
-        if o.streams() != self.symbols.len() {
-            return Err(HmmError::BadObservation(format!(
-                "{} streams, model has {}",
-                o.streams(),
-                self.symbols.len()
-            )));
-        }
-        for t in 0..o.len() {
-            for (s, &sym) in o.step(t).iter().enumerate() {
-                if sym as usize >= self.symbols[s] {
-                    return Err(HmmError::BadObservation(format!(
-                        "symbol {sym} at t={t} is outside stream {s}'s alphabet of {}",
-                        self.symbols[s]
-                    )));
-                }
-            }
-        }
-        Ok(())
+        o.check_alphabet(&self.symbols)
     }
 
     /// Emission probabilities b_j(o_t) of every state for the observation at one time step.

@@ -178,3 +178,10 @@ pub async fn send_readings(c: &mut Client, stream: &str, readings: &[(f64, Vec<f
     }
     seq
 }
+
+/// A `gesture` request carrying these readings.
+pub fn gesture_request(stream: &str, readings: &[(f64, Vec<f64>)]) -> Value {
+    let t: Vec<f64> = readings.iter().map(|r| r.0).collect();
+    let v: Vec<&Vec<f64>> = readings.iter().map(|r| &r.1).collect();
+    json!({"type":"gesture","stream":stream,"t_ms":t,"values":v})
+}
