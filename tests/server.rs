@@ -228,7 +228,7 @@ async fn a_restart_keeps_the_bank() {
 async fn a_client_that_does_not_read_is_dropped_and_others_keep_everything() {
     let dir = tempfile::tempdir().unwrap();
     let mut config = ServerConfig::new(dir.path().to_path_buf());
-    config.send_queue_bytes = 64 << 10;
+    config.send_queue_bytes = 256 << 10;
     let server = TestServer::start_with(config).await;
     // The sleeper connects and never reads; the kernel buffers fill, then its queue.
     let sleeper = tokio::net::TcpStream::connect(server.addr).await.unwrap();
@@ -249,6 +249,14 @@ async fn a_client_that_does_not_read_is_dropped_and_others_keep_everything() {
     let n = 20_000;
     let line = format!("{}\n", json!({"type":"gesture","stream":"s","t_ms":[0, 10],"values":v}));
     let batch = line.repeat(20);
+    {
+        // The glove wants its replies only, not every push (as a collector would).
+        use tokio::io::AsyncWriteExt;
+        glove
+            .write_all(b"{\"type\":\"subscribe\",\"topics\":[]}\n")
+            .await
+            .unwrap();
+    }
     let mut last_seq = 0;
     for _ in 0..n / 20 {
         use tokio::io::AsyncWriteExt;
