@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use gestured::eval::{evaluate, Protocol};
+use gestured::eval::Protocol;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -56,7 +56,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         dtw: !a.no_dtw,
         ..Protocol::default()
     };
-    let report = evaluate(&data, &config, &protocol)?;
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} splits, {elapsed}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(data.name.clone());
+    let report = gestured::eval::evaluate_with_progress(&data, &config, &protocol, |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
     if a.json {
         println!("{}", serde_json::to_string(&report)?);
         return Ok(());

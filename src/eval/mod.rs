@@ -279,9 +279,27 @@ pub struct Timing {
 
 /// Runs the whole protocol.
 pub fn evaluate(data: &Dataset, config: &Config, p: &Protocol) -> Result<Report, EvalError> {
+    evaluate_with_progress(data, config, p, |_, _| {})
+}
+
+/// [`evaluate`], calling `progress(done, total)` as each split finishes.
+pub fn evaluate_with_progress(
+    data: &Dataset,
+    config: &Config,
+    p: &Protocol,
+    progress: impl Fn(usize, usize) + Sync,
+) -> Result<Report, EvalError> {
     let start = Instant::now();
     let splits = splits(data, p)?;
-    let results = parallel_map(&splits, p.threads, |s| run_split(data, config, s, p.dtw))?;
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let results = parallel_map(&splits, p.threads, |s| {
+        let r = run_split(data, config, s, p.dtw);
+        progress(
+            done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
+            splits.len(),
+        );
+        r
+    })?;
     let mut out = Vec::new();
     for &k in &p.ks {
         let rs: Vec<&SplitResult> = results.iter().filter(|r| r.k == k).collect();
