@@ -6,22 +6,16 @@
 //! The glove side is minimal: it answers `?S` and then writes one 22-sensor record every
 //! 1/rate s, noting when each terminator was written.
 
+mod common;
+
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use common::{arg, percentile};
 use gestured::collector::{self, CollectorConfig};
 use gestured::glove::protocol::{encode_record, Record};
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt};
 use tokio_serial::SerialPort;
-
-fn arg(name: &str, default: u64) -> u64 {
-    let args: Vec<String> = std::env::args().collect();
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 fn main() {
     let records = arg("--records", 5000) as usize;
@@ -94,7 +88,7 @@ fn main() {
             .filter_map(|(seq, t)| written.get(*seq as usize - 1).map(|w| t.duration_since(*w).as_secs_f64() * 1e6))
             .collect();
         lat.sort_by(f64::total_cmp);
-        let p = |q: f64| lat[((lat.len() - 1) as f64 * q).round() as usize];
+        let p = |q: f64| percentile(&lat, q);
         println!(
             "{} records at {rate} Hz over a pty, {} delivered: terminator written -> line received on TCP: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs (dropped {})",
             records,

@@ -5,10 +5,13 @@
 //!
 //!     cargo bench --bench load -- [--gloves 200] [--clients 50] [--seconds 20]
 
+mod common;
+
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use common::{arg, percentile};
 use gestured::core::config::Preset;
 use gestured::glove::hand::{Performer, LETTERS};
 use gestured::glove::synth::{perform, Sampling};
@@ -18,22 +21,6 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{TcpListener, TcpStream};
-
-fn arg(name: &str, default: u64) -> u64 {
-    let args: Vec<String> = std::env::args().collect();
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
 
 /// A letter and its readings: (t_ms from its start, joint angles).
 type Take = (String, Vec<(f64, Vec<f64>)>);

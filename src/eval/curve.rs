@@ -5,7 +5,6 @@
 
 use std::sync::Arc;
 
-use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -43,27 +42,18 @@ pub fn curve(
     seed: u64,
 ) -> Result<Vec<CurvePoint>, EvalError> {
     let err = |e: &dyn std::fmt::Display| EvalError::Pipeline(e.to_string());
-    let by_class = data.by_class();
-    if by_class.len() < 2 {
-        return Err(EvalError::TooFewClasses(data.name.clone()));
-    }
-    let classes = data.classes();
+    // The protocol's own split for k = max_examples: examples are taught in that order.
+    let protocol = super::Protocol {
+        ks: vec![max_examples],
+        test_per_class,
+        repeats: 1,
+        seed,
+        dtw: false,
+        threads: 1,
+    };
+    let split = super::splits(data, &protocol)?.remove(0);
+    let (train, test) = (split.train, split.test);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut train: Vec<Vec<usize>> = Vec::new();
-    let mut test: Vec<Vec<usize>> = Vec::new();
-    for (c, takes) in by_class.iter().enumerate() {
-        if takes.len() <= max_examples {
-            return Err(EvalError::TooFewTakes {
-                class: classes[c].clone(),
-                takes: takes.len(),
-                k: max_examples,
-            });
-        }
-        let mut t = takes.clone();
-        t.shuffle(&mut rng);
-        train.push(t[..max_examples].to_vec());
-        test.push(t[max_examples..].iter().take(test_per_class).copied().collect());
-    }
     let rec = |i: usize| &data.takes[i].recording;
     let codebook_takes: Vec<&Recording> = train.iter().flatten().map(|&i| rec(i)).collect();
     let (encoder, _) =
