@@ -335,3 +335,76 @@ async fn too_many_connections_get_server_busy() {
     assert_eq!(m["code"], "server_busy");
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_connection_is_closed_after_the_idle_timeout() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::new(dir.path().to_path_buf());
+    config.idle_timeout = Some(Duration::from_millis(300));
+    let server = TestServer::start_with(config).await;
+    let (mut c, _) = Client::connect(server.addr).await;
+    let t0 = std::time::Instant::now();
+    let m = c.recv().await.expect("an error before the close");
+    assert_eq!(m["code"], "idle_timeout", "{m}");
+    assert_eq!(m["fatal"], true);
+    assert!(c.recv().await.is_none(), "closed");
+    assert!(t0.elapsed() >= Duration::from_millis(250));
+    // A connection that keeps talking stays.
+    let (mut c, _) = Client::connect(server.addr).await;
+    for _ in 0..5 {
+        tokio::time::sleep(Duration::from_millis(150)).await;
+        assert_eq!(c.call(json!({"type":"ping"}), "p").await["pong"], true);
+    }
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_time_is_used_for_batch_retraining() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::new(dir.path().to_path_buf());
+    config.recognizer.idle_retrain_after = Duration::from_millis(100);
+    // TestServer::start_with would push the idle retrain out of reach; start by hand.
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let encoder = std::sync::Arc::new(gestured::assets::default_encoder());
+    let task = tokio::spawn(async move {
+        gestured::server::run(
+            listener,
+            encoder,
+            &gestured::core::config::Preset::Default.config(),
+            config,
+            async {
+                let _ = stopped.await;
+            },
+        )
+        .await
+    });
+    let (mut c, _) = Client::connect(addr).await;
+    for take in 0..2 {
+        let r = c
+            .call(gesture_request("s", &letter_stream("W", 4, take, 0.0)), "g")
+            .await;
+        let qid = r["qid"].as_str().map(String::from);
+        let answer = match (take, qid) {
+            (0, Some(q)) => json!({"type":"new","qid":q,"label":"W"}),
+            (_, Some(q)) => json!({"type":"correct","qid":q,"label":"W"}),
+            (_, None) => continue,
+        };
+        assert_eq!(c.call(answer, "a").await["type"], "ok");
+    }
+    // Nothing arrives for a while: the server tries batch training on its own.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let stats = c.call(json!({"type":"stats"}), "s").await;
+    assert!(stats["retrain_attempts"].as_u64().unwrap() >= 1, "{stats}");
+    // Whatever it kept, the gesture is still recognised (a fresh connection sees only this
+    // gesture's push).
+    let (mut c2, _) = Client::connect(addr).await;
+    let r = c2
+        .call(gesture_request("s", &letter_stream("W", 4, 9, 0.0)), "g2")
+        .await;
+    let classified = c2.recv_type("classified").await;
+    assert_eq!(classified["gesture"], "W", "{classified} {r}");
+    let _ = stop.send(());
+    task.await.unwrap().unwrap();
+}

@@ -167,6 +167,8 @@ pub struct Stats {
     pub learned: u64,
     /// Batch retrains that kept a better model.
     pub retrained: u64,
+    /// Batch retrains tried (by request or while idle).
+    pub retrain_attempts: u64,
     /// Changes refused because storage failed.
     pub storage_errors: u64,
     /// Clients dropped for not reading.
@@ -768,6 +770,7 @@ impl Recognizer {
     }
 
     fn retrain(&mut self, index: usize) -> Result<bool, ProtoError> {
+        self.stats.retrain_attempts += 1;
         let name = self.bank.gestures()[index].name.clone();
         let t0 = Instant::now();
         let candidate = self.bank.batch_candidate(index, &mut self.rng).map_err(bank_err)?;
