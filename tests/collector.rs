@@ -1,6 +1,8 @@
 //! The collector against the emulated glove over a real pseudo-terminal (tokio-serial on
 //! both ends), streaming to a real TCP listener that plays the recognizer.
 
+mod common;
+
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -187,35 +189,16 @@ async fn recordings_and_csv_takes_can_be_replayed_and_read() {
     assert!(text.lines().next().unwrap().contains("\"type\":\"hello\""));
     assert!(!gestured::dataset::parse_jsonl(&text).unwrap().is_empty());
     let bank = tempfile::tempdir().unwrap();
-    let server = {
-        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let encoder = std::sync::Arc::new(gestured::assets::default_encoder());
-        let config = gestured::server::ServerConfig::new(bank.path().to_path_buf());
-        let task = tokio::spawn(async move {
-            gestured::server::run(
-                listener,
-                encoder,
-                &gestured::core::config::Preset::Default.config(),
-                config,
-                async {
-                    let _ = stopped.await;
-                },
-            )
-            .await
-        });
-        (addr, stop, task)
-    };
+    let server = common::TestServer::start(bank.path()).await;
     let status = tokio::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
-        .args(["replay", "--speed", "0", "--server", &server.0.to_string()])
+        .args(["replay", "--speed", "0", "--server", &server.addr.to_string()])
         .arg(&record)
         .status()
         .await
         .unwrap();
     assert!(status.success());
     // The recognizer saw every reading and cut the gestures out of them.
-    let conn = tokio::net::TcpStream::connect(server.0).await.unwrap();
+    let conn = tokio::net::TcpStream::connect(server.addr).await.unwrap();
     let (r, mut w) = conn.into_split();
     use tokio::io::AsyncWriteExt;
     w.write_all(b"{\"type\":\"stats\",\"id\":\"s\"}\n").await.unwrap();
@@ -228,6 +211,5 @@ async fn recordings_and_csv_takes_can_be_replayed_and_read() {
     };
     assert_eq!(stats["readings"], 450, "{stats}");
     assert!(stats["gestures"].as_u64().unwrap() >= 1, "{stats}");
-    let _ = server.1.send(());
-    server.2.await.unwrap().unwrap();
+    server.stop().await;
 }

@@ -363,23 +363,8 @@ async fn idle_time_is_used_for_batch_retraining() {
     let dir = tempfile::tempdir().unwrap();
     let mut config = ServerConfig::new(dir.path().to_path_buf());
     config.recognizer.idle_retrain_after = Duration::from_millis(100);
-    // TestServer::start_with would push the idle retrain out of reach; start by hand.
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let encoder = std::sync::Arc::new(gestured::assets::default_encoder());
-    let task = tokio::spawn(async move {
-        gestured::server::run(
-            listener,
-            encoder,
-            &gestured::core::config::Preset::Default.config(),
-            config,
-            async {
-                let _ = stopped.await;
-            },
-        )
-        .await
-    });
+    let server = TestServer::start_exact("127.0.0.1:0", config).await;
+    let addr = server.addr;
     let (mut c, _) = Client::connect(addr).await;
     for take in 0..2 {
         let r = c
@@ -405,6 +390,5 @@ async fn idle_time_is_used_for_batch_retraining() {
         .await;
     let classified = c2.recv_type("classified").await;
     assert_eq!(classified["gesture"], "W", "{classified} {r}");
-    let _ = stop.send(());
-    task.await.unwrap().unwrap();
+    server.stop().await;
 }

@@ -38,7 +38,13 @@ impl TestServer {
 
     /// On a given address (to restart on the same port).
     pub async fn start_on(addr: &str, mut config: ServerConfig) -> Self {
+        // Background retraining would make models change between a test's steps.
         config.recognizer.idle_retrain_after = Duration::from_secs(3600);
+        Self::start_exact(addr, config).await
+    }
+
+    /// With exactly this configuration (idle retraining as it says).
+    pub async fn start_exact(addr: &str, config: ServerConfig) -> Self {
         let listener = TcpListener::bind(addr).await.unwrap();
         let addr = listener.local_addr().unwrap();
         let (tx, rx) = oneshot::channel();
