@@ -34,12 +34,7 @@ fn paper_model() -> ModelConfig {
 fn bank_of(n: usize, rng: &mut ChaCha8Rng) -> Bank {
     let mut bank = Bank::new(paper_model(), DecisionConfig::default(), &[K], &[]).unwrap();
     for g in 0..n {
-        let ex = Example {
-            symbols: sequence(rng, 10),
-            recording: None,
-            origin: Origin::Imported,
-            added_ms: 0,
-        };
+        let ex = Example::new(sequence(rng, 10), None, Origin::Imported, 0);
         bank.learn(&format!("g{g}"), ex).unwrap();
     }
     bank
@@ -64,20 +59,10 @@ fn training(c: &mut Criterion) {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let mut bank = bank_of(1, &mut rng);
     for _ in 0..19 {
-        let ex = Example {
-            symbols: sequence(&mut rng, 10),
-            recording: None,
-            origin: Origin::Imported,
-            added_ms: 0,
-        };
+        let ex = Example::new(sequence(&mut rng, 10), None, Origin::Imported, 0);
         bank.learn("g0", ex).unwrap();
     }
-    let next = Example {
-        symbols: sequence(&mut rng, 10),
-        recording: None,
-        origin: Origin::Imported,
-        added_ms: 0,
-    };
+    let next = Example::new(sequence(&mut rng, 10), None, Origin::Imported, 0);
     c.bench_function("incremental update, 20th example, 10 symbols each", |b| {
         b.iter_batched(
             || bank.clone(),

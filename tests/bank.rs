@@ -11,12 +11,7 @@ fn bank() -> Bank {
 }
 
 fn example(symbols: &[u16]) -> Example {
-    Example {
-        symbols: Observations::single(symbols.to_vec()),
-        recording: None,
-        origin: Origin::Named,
-        added_ms: 1,
-    }
+    Example::new(Observations::single(symbols.to_vec()), None, Origin::Named, 1)
 }
 
 /// Three distinct "gestures" as symbol patterns, and a noisy performance of each.

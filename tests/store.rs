@@ -20,17 +20,11 @@ fn open(dir: &Path, every: usize) -> Result<(Store, Bank), StoreError> {
 
 /// Learns gesture `name` in `bank` and journals it.
 fn learn(store: &mut Store, bank: &mut Bank, name: &str, symbols: Vec<u16>) {
-    let example = Example {
-        symbols: Observations::single(symbols),
-        recording: None,
-        origin: Origin::Named,
-        added_ms: 0,
-    };
-    let (hmm, _, _) = bank.train_candidate(name, &example).unwrap();
+    let example = Example::new(Observations::single(symbols), None, Origin::Named, 0);
+    let update = bank.prepare_learn(name, example).unwrap();
     let op = Op::Learn {
         gesture: name.into(),
-        example: Box::new(example),
-        hmm: Box::new(hmm),
+        trained: Box::new(update.trained),
     };
     op.check(bank).unwrap();
     store.append(&op).unwrap();

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context};
+use gestured::core::bank::LearningConfig;
 use gestured::core::encoder::Encoder;
 use gestured::server::{self, ServerConfig};
 
@@ -52,6 +53,20 @@ pub struct Args {
     /// Also cut gestures where the hand speeds up sharply after slowing (scale units/s²).
     #[arg(long)]
     accel_threshold: Option<f64>,
+    /// Do not learn from certain recognitions, only from answered queries (clients can also
+    /// switch it per gesture or for the bank with auto_learn).
+    #[arg(long)]
+    no_auto_learn: bool,
+    /// Most examples a gesture keeps; past it the oldest auto-added one goes first.
+    #[arg(long, default_value_t = LearningConfig::default().max_examples)]
+    max_examples: usize,
+    /// Drift safeguard: drop a gesture's auto-added examples when they lower its user-given
+    /// examples' mean log-likelihood per symbol by more than this (nats).
+    #[arg(long, default_value_t = LearningConfig::default().drift_margin.unwrap_or(0.5))]
+    drift_margin: f64,
+    /// Turn the drift safeguard off.
+    #[arg(long)]
+    no_drift_guard: bool,
     /// Snapshot the bank after this many changes.
     #[arg(long, default_value_t = 100)]
     snapshot_every: usize,
@@ -87,6 +102,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.recognizer.query_ttl = Duration::from_secs(a.query_ttl_s.max(1));
     config.recognizer.segmenter.still_ms = a.still_ms;
     config.recognizer.segmenter.accel_threshold = a.accel_threshold;
+    config.recognizer.auto_learn = !a.no_auto_learn;
+    config.recognizer.learning = LearningConfig {
+        max_examples: a.max_examples.max(2),
+        drift_margin: (!a.no_drift_guard).then_some(a.drift_margin),
+    };
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     runtime.block_on(async move {
         let listener = tokio::net::TcpListener::bind(a.listen)

@@ -84,12 +84,7 @@ pub fn curve(
     let mut out = Vec::new();
     for n in 0..max_examples {
         for (c, t) in train.iter().enumerate() {
-            let ex = Example {
-                symbols: encoder.encode(rec(t[n])),
-                recording: None,
-                origin: Origin::Imported,
-                added_ms: 0,
-            };
+            let ex = Example::new(encoder.encode(rec(t[n])), None, Origin::Imported, 0);
             bank.learn(&format!("c{c}"), ex).map_err(|e| err(&e))?;
         }
         let (mean_v, error_rate) = score(&bank);

@@ -175,16 +175,8 @@ pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> R
     for round in 0..split.k {
         for (c, takes) in split.train.iter().enumerate() {
             let symbols = pre.encode(rec(takes[round]));
-            bank.learn(
-                &format!("c{c}"),
-                Example {
-                    symbols,
-                    recording: None,
-                    origin: Origin::Imported,
-                    added_ms: 0,
-                },
-            )
-            .map_err(|e| err(&e))?;
+            bank.learn(&format!("c{c}"), Example::new(symbols, None, Origin::Imported, 0))
+                .map_err(|e| err(&e))?;
         }
     }
     let train_s = t1.elapsed().as_secs_f64();

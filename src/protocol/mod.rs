@@ -7,7 +7,7 @@ pub mod framing;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::core::bank::{Action, Decision};
+use crate::core::bank::{Action, Decision, Origin};
 
 /// The protocol version this build speaks.
 pub const PROTO_VERSION: u32 = 1;
@@ -48,6 +48,8 @@ pub enum ErrorCode {
     AlreadyAnswered,
     /// The query expired before it was answered.
     QueryExpired,
+    /// Undo found no recognition left to undo.
+    NothingToUndo,
     /// The change could not be made durable; it was not made.
     StorageError,
     /// The line is longer than the limit; it was discarded.
@@ -267,6 +269,31 @@ pub enum Request {
         /// The gesture.
         gesture: String,
     },
+    /// The last recognition (or answer) was wrong: remove the example it added and restore
+    /// the model; with a label, teach the gesture to that one instead.
+    Undo {
+        /// Only that stream's last recognition; any stream's by default.
+        #[serde(default)]
+        stream: Option<String>,
+        /// The gesture it really was.
+        #[serde(default)]
+        label: Option<String>,
+    },
+    /// Removes one example (by the id `show` lists) and retrains the gesture.
+    RemoveExample {
+        /// The gesture.
+        gesture: String,
+        /// The example's id.
+        example: u64,
+    },
+    /// Switches learning from certain recognitions, for one gesture or the whole bank.
+    AutoLearn {
+        /// The gesture; the bank's switch when absent.
+        #[serde(default)]
+        gesture: Option<String>,
+        /// On or off.
+        on: bool,
+    },
     /// What the codebook is.
     Codebook {},
     /// Server counters.
@@ -307,6 +334,9 @@ impl Request {
             Request::Bind { .. } => "bind",
             Request::Unbind { .. } => "unbind",
             Request::Retrain { .. } => "retrain",
+            Request::Undo { .. } => "undo",
+            Request::RemoveExample { .. } => "remove_example",
+            Request::AutoLearn { .. } => "auto_learn",
             Request::Codebook {} => "codebook",
             Request::Stats {} => "stats",
             Request::Ping {} => "ping",
@@ -316,7 +346,7 @@ impl Request {
 }
 
 /// Every request type, for "unknown type" messages.
-pub const REQUEST_TYPES: [&str; 19] = [
+pub const REQUEST_TYPES: [&str; 22] = [
     "hello",
     "reading",
     "readings",
@@ -332,6 +362,9 @@ pub const REQUEST_TYPES: [&str; 19] = [
     "bind",
     "unbind",
     "retrain",
+    "undo",
+    "remove_example",
+    "auto_learn",
     "codebook",
     "stats",
     "ping",
@@ -600,6 +633,28 @@ pub enum Message {
         created: bool,
         /// Training time, ms.
         train_ms: f64,
+        /// Where the example came from: confirmed, corrected, named, or auto (a certain
+        /// recognition).
+        origin: Origin,
+        /// The example's id (for remove_example).
+        example: u64,
+        /// Stream the gesture came from.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        stream: Option<String>,
+    },
+    /// The drift safeguard fired: auto-added examples made the model explain the gesture's
+    /// user-given examples worse, so they were dropped and the model retrained without them.
+    Drift {
+        /// Push sequence number.
+        seq: u64,
+        /// The gesture.
+        gesture: String,
+        /// The user-given examples' mean ln-likelihood per symbol before.
+        reference: f64,
+        /// What it would have fallen to.
+        fit: f64,
+        /// Auto-added examples dropped.
+        dropped: usize,
     },
     /// A recognised gesture's action.
     Action {
@@ -632,7 +687,7 @@ impl Message {
         match self {
             Message::Classified { .. } => Some(Topic::Classified),
             Message::Query { .. } => Some(Topic::Query),
-            Message::Learned { .. } => Some(Topic::Learned),
+            Message::Learned { .. } | Message::Drift { .. } => Some(Topic::Learned),
             Message::Action { .. } => Some(Topic::Action),
             Message::Bank { .. } => Some(Topic::Bank),
             _ => None,

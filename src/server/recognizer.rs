@@ -11,9 +11,9 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
 use tokio::sync::{mpsc, Notify};
 
-use crate::core::bank::{Bank, BankError, Classification, Decision, Example, Origin};
+use crate::core::bank::{Bank, BankError, Classification, Decision, Example, LearningConfig, Origin, Revision};
 use crate::core::encoder::{Encoder, Preprocessor};
-use crate::core::hmm::Observations;
+use crate::core::hmm::{DiscreteHmm, Observations};
 use crate::core::recording::Recording;
 use crate::core::segment::{Segmenter, SegmenterConfig};
 use crate::protocol::{
@@ -103,6 +103,12 @@ pub struct RecognizerConfig {
     pub max_line: usize,
     /// Whether clients must say hello with a token first, for the hello.
     pub auth_required: bool,
+    /// Learn from certain recognitions (the bank and each gesture have switches too).
+    pub auto_learn: bool,
+    /// The example bound and the drift safeguard.
+    pub learning: LearningConfig,
+    /// Recognitions and answers remembered for undo.
+    pub undo_depth: usize,
 }
 
 impl Default for RecognizerConfig {
@@ -116,8 +122,32 @@ impl Default for RecognizerConfig {
             keep_recordings: true,
             max_line: crate::protocol::DEFAULT_MAX_LINE,
             auth_required: false,
+            auto_learn: true,
+            learning: LearningConfig::default(),
+            undo_depth: 64,
         }
     }
+}
+
+/// A recognition or answer that undo can take back.
+struct UndoEntry {
+    stream: String,
+    /// The gesture it was taken for.
+    gesture: String,
+    symbols: Observations,
+    recording: Recording,
+    /// What it changed, if it taught the gesture anything.
+    learned: Option<LearnedChange>,
+}
+
+/// What one learn changed, to put it back exactly.
+struct LearnedChange {
+    example: u64,
+    /// The gesture's model and drift reference before, and the examples the learn removed;
+    /// `None` if the learn created the gesture.
+    before: Option<(DiscreteHmm, Option<f64>, Vec<Example>)>,
+    /// The model it produced: if the gesture still has it, nothing changed it since.
+    after: DiscreteHmm,
 }
 
 struct StreamState {
@@ -165,6 +195,16 @@ pub struct Stats {
     pub expired: u64,
     /// Examples learned.
     pub learned: u64,
+    /// Of those, added automatically after a certain recognition.
+    pub auto_learned: u64,
+    /// Examples removed by the bound on examples per gesture.
+    pub evicted: u64,
+    /// Undos done.
+    pub undone: u64,
+    /// Times the drift safeguard dropped auto-added examples.
+    pub drift_resets: u64,
+    /// The last time it did: gesture, before, after, dropped.
+    pub last_drift: Option<Value>,
     /// Batch retrains that kept a better model.
     pub retrained: u64,
     /// Batch retrains tried (by request or while idle).
@@ -202,6 +242,7 @@ pub struct Recognizer {
     dirty: Vec<String>,
     rng: ChaCha8Rng,
     actions: Option<mpsc::Sender<ActionLine>>,
+    undo: VecDeque<UndoEntry>,
 }
 
 /// An action to forward to a robot endpoint.
@@ -250,6 +291,8 @@ impl Recognizer {
         store: Store,
         actions: Option<mpsc::Sender<ActionLine>>,
     ) -> Self {
+        let mut bank = bank;
+        bank.set_learning(config.learning);
         let dirty = bank.gestures().iter().map(|g| g.name.clone()).collect();
         Self {
             rng: ChaCha8Rng::seed_from_u64(config.seed),
@@ -270,6 +313,7 @@ impl Recognizer {
             last_reading: Instant::now(),
             dirty,
             actions,
+            undo: VecDeque::new(),
         }
     }
 
@@ -417,6 +461,9 @@ impl Recognizer {
                 })
                 .map(|_| {
                     self.rename_dirty(&from, &to);
+                    for e in self.undo.iter_mut().filter(|e| e.gesture == from) {
+                        e.gesture = to.clone();
+                    }
                     self.bank_push("renamed", &from, Some(to.clone()));
                     json!({ "gesture": to })
                 }),
@@ -426,6 +473,7 @@ impl Recognizer {
                 })
                 .map(|_| {
                     self.dirty.retain(|g| g != &gesture);
+                    self.undo.retain(|e| e.gesture != gesture);
                     self.bank_push("deleted", &gesture, None);
                     json!({ "gesture": gesture })
                 }),
@@ -453,6 +501,20 @@ impl Recognizer {
                     .retrain(i)
                     .map(|improved| json!({ "gesture": gesture, "improved": improved })),
             },
+            Request::Undo { stream, label } => self.undo(stream.as_deref(), label),
+            Request::RemoveExample { gesture, example } => self.remove_example(&gesture, example),
+            Request::AutoLearn { gesture, on } => self
+                .change(Op::SetAutoLearn {
+                    gesture: gesture.clone(),
+                    on,
+                })
+                .map(|_| {
+                    let effective = match &gesture {
+                        Some(g) => self.bank.find(g).is_some_and(|i| self.bank.learns_from_recognition(i)),
+                        None => self.bank.auto_learn(),
+                    } && self.config.auto_learn;
+                    json!({ "gesture": gesture, "on": on, "effective": effective })
+                }),
             Request::Codebook {} => Ok(self.codebook_info()),
             Request::Stats {} => Ok(self.stats_json()),
             Request::Ping {} => Ok(json!({ "pong": true })),
@@ -523,10 +585,11 @@ impl Recognizer {
         let names: Vec<CandidateMsg> = self.candidates(&c);
         let best = c.best().map(|i| self.bank.gestures()[i].name.clone());
         let v = c.v.is_finite().then_some(c.v);
-        let qid = match c.decision {
+        let n_symbols = symbols.len();
+        let (qid, certain) = match c.decision {
             Decision::Certain => {
                 self.stats.certain += 1;
-                None
+                (None, Some((recording, symbols)))
             }
             Decision::Ambiguous | Decision::Unknown => {
                 if c.decision == Decision::Ambiguous {
@@ -534,7 +597,7 @@ impl Recognizer {
                 } else {
                     self.stats.unknown += 1;
                 }
-                Some(self.open_query(stream, best.clone(), recording, symbols.clone()))
+                (Some(self.open_query(stream, best.clone(), recording, symbols)), None)
             }
         };
         let seq = self.next_seq();
@@ -544,35 +607,17 @@ impl Recognizer {
             gesture: best.clone(),
             v,
             decision: c.decision,
-            symbols: symbols.len(),
+            symbols: n_symbols,
             candidates: names.clone(),
             qid: qid.clone(),
         });
-        match &qid {
-            None => {
-                let g = &self.bank.gestures()[c.best().expect("certain needs a gesture")];
-                if let Some(action) = g.action.clone() {
-                    let gesture = g.name.clone();
-                    self.stats.actions += 1;
-                    if let Some(tx) = &self.actions {
-                        let line = ActionLine {
-                            target: action.target.clone(),
-                            line: action.command.clone(),
-                        };
-                        if tx.try_send(line).is_err() {
-                            tracing::warn!(%gesture, "action queue full; action not forwarded");
-                        }
-                    }
-                    let seq = self.next_seq();
-                    self.push(Message::Action {
-                        seq,
-                        gesture,
-                        action,
-                        stream: stream.to_string(),
-                    });
-                }
+        match (&qid, certain) {
+            (None, Some((recording, symbols))) => {
+                let index = c.best().expect("certain needs a gesture");
+                self.act(index, stream);
+                self.learn_recognised(index, stream, recording, symbols);
             }
-            Some(qid) => {
+            (Some(qid), _) => {
                 let seq = self.next_seq();
                 let reason = if c.decision == Decision::Unknown {
                     QueryReason::Unknown
@@ -589,8 +634,67 @@ impl Recognizer {
                     expires_s: self.config.query_ttl.as_secs_f64(),
                 });
             }
+            (None, None) => unreachable!("a gesture is either certain or asked about"),
         }
         qid
+    }
+
+    /// Performs gesture `index`'s action, if it has one.
+    fn act(&mut self, index: usize, stream: &str) {
+        let g = &self.bank.gestures()[index];
+        let Some(action) = g.action.clone() else { return };
+        let gesture = g.name.clone();
+        self.stats.actions += 1;
+        if let Some(tx) = &self.actions {
+            let line = ActionLine {
+                target: action.target.clone(),
+                line: action.command.clone(),
+            };
+            if tx.try_send(line).is_err() {
+                tracing::warn!(%gesture, "action queue full; action not forwarded");
+            }
+        }
+        let seq = self.next_seq();
+        self.push(Message::Action {
+            seq,
+            gesture,
+            action,
+            stream: stream.to_string(),
+        });
+    }
+
+    /// Paper section 3, step 3: a certain recognition becomes an example of the gesture,
+    /// unless the server, the bank or the gesture is set not to learn from recognitions.
+    /// Either way it is remembered for undo.
+    fn learn_recognised(&mut self, index: usize, stream: &str, recording: Recording, symbols: Observations) {
+        let name = self.bank.gestures()[index].name.clone();
+        let mut learned = None;
+        if self.config.auto_learn && self.bank.learns_from_recognition(index) {
+            let example = Example::new(
+                symbols.clone(),
+                self.config.keep_recordings.then(|| recording.clone()),
+                Origin::Auto,
+                now_ms(),
+            );
+            match self.learn(&name, example, stream) {
+                Ok((_, change)) => learned = change,
+                Err(e) => tracing::warn!(gesture = %name, cause = %e.message, "could not learn from a recognition"),
+            }
+        }
+        self.remember(UndoEntry {
+            stream: stream.to_string(),
+            gesture: name,
+            symbols,
+            recording,
+            learned,
+        });
+    }
+
+    fn remember(&mut self, entry: UndoEntry) {
+        self.undo.push_back(entry);
+        while self.undo.len() > self.config.undo_depth {
+            self.undo.pop_front();
+        }
     }
 
     fn candidates(&self, c: &Classification) -> Vec<CandidateMsg> {
@@ -699,13 +803,14 @@ impl Recognizer {
             }
         };
         crate::core::bank::check_name(&label).map_err(bank_err)?;
-        let example = Example {
-            symbols: q.symbols.clone(),
-            recording: self.config.keep_recordings.then(|| q.recording.clone()),
+        let example = Example::new(
+            q.symbols.clone(),
+            self.config.keep_recordings.then(|| q.recording.clone()),
             origin,
-            added_ms: now_ms(),
-        };
-        let detail = self.learn(&label, example)?;
+            now_ms(),
+        );
+        let stream = q.stream.clone();
+        let (mut detail, learned) = self.learn(&label, example, &stream)?;
         if let Some(action) = action {
             self.change(Op::SetAction {
                 gesture: label.clone(),
@@ -714,36 +819,193 @@ impl Recognizer {
         }
         let q = self.close_query(qid, Closed::Answered).expect("open query");
         self.stats.answered += 1;
-        let mut detail = detail;
+        self.remember(UndoEntry {
+            stream: q.stream.clone(),
+            gesture: label,
+            symbols: q.symbols,
+            recording: q.recording,
+            learned,
+        });
         detail["stream"] = Value::from(q.stream);
         Ok(detail)
     }
 
-    /// Trains, makes the change durable, applies it, and pushes `learned`.
-    fn learn(&mut self, label: &str, example: Example) -> Result<Value, ProtoError> {
+    /// Takes back the last recognition or answer (on `stream`, or on any): removes the
+    /// example it added and puts the gesture back as it was (exactly, if nothing changed it
+    /// since; otherwise retrained from the examples left). With `label`, the gesture is
+    /// taught to that gesture instead, as a correction.
+    fn undo(&mut self, stream: Option<&str>, label: Option<String>) -> Result<Value, ProtoError> {
+        if let Some(l) = &label {
+            if self.bank.find(l).is_none() {
+                return Err(proto_err(ErrorCode::NotFound, format!("no gesture named {l:?}")));
+            }
+        }
+        let Some(at) = self.undo.iter().rposition(|e| stream.is_none_or(|s| e.stream == s)) else {
+            return Err(proto_err(ErrorCode::NothingToUndo, "no recognition left to undo"));
+        };
+        let entry = self.undo.remove(at).expect("found");
+        let mut restored = "nothing";
+        let mut removed = None;
+        if let Some(change) = &entry.learned {
+            let op = self.undo_op(&entry.gesture, change);
+            if let Some((op, how)) = op.map_err(bank_err)? {
+                if let Err(e) = self.change(op) {
+                    self.undo.insert(at, entry);
+                    return Err(e);
+                }
+                restored = how;
+                removed = Some(change.example);
+                if how == "deleted" {
+                    self.dirty.retain(|g| g != &entry.gesture);
+                    self.undo.retain(|e| e.gesture != entry.gesture);
+                }
+            }
+        }
+        self.stats.undone += 1;
+        self.bank_push("undone", &entry.gesture, label.clone());
+        let mut detail = json!({
+            "gesture": entry.gesture,
+            "stream": entry.stream,
+            "removed": removed,
+            "restored": restored,
+        });
+        if let Some(label) = label {
+            let example = Example::new(
+                entry.symbols,
+                self.config.keep_recordings.then_some(entry.recording),
+                Origin::Corrected,
+                now_ms(),
+            );
+            let (learned, _) = self.learn(&label, example, &entry.stream)?;
+            detail["moved_to"] = learned;
+        }
+        Ok(detail)
+    }
+
+    /// The change that takes back `change` on `gesture`, and how: "exact", "retrained" or
+    /// "deleted". `None` if the example is gone already.
+    fn undo_op(&self, gesture: &str, change: &LearnedChange) -> Result<Option<(Op, &'static str)>, BankError> {
+        let Some(g) = self.bank.get(gesture) else {
+            return Ok(None);
+        };
+        if !g.examples.iter().any(|e| e.id == change.example) {
+            return Ok(None);
+        }
+        let gesture = gesture.to_string();
+        if g.examples.len() == 1 {
+            return Ok(Some((Op::Delete { gesture }, "deleted")));
+        }
+        match &change.before {
+            Some((hmm, reference, removed)) if g.hmm == change.after => {
+                let revision = Revision {
+                    remove: vec![change.example],
+                    add: removed.clone(),
+                    hmm: hmm.clone(),
+                    reference: *reference,
+                };
+                Ok(Some((
+                    Op::Revise {
+                        gesture,
+                        revision: Box::new(revision),
+                    },
+                    "exact",
+                )))
+            }
+            _ => {
+                let revision = self.bank.prepare_removal(&gesture, change.example)?;
+                Ok(Some((
+                    Op::Revise {
+                        gesture,
+                        revision: Box::new(revision),
+                    },
+                    "retrained",
+                )))
+            }
+        }
+    }
+
+    fn remove_example(&mut self, gesture: &str, id: u64) -> Result<Value, ProtoError> {
+        let revision = self.bank.prepare_removal(gesture, id).map_err(bank_err)?;
+        self.change(Op::Revise {
+            gesture: gesture.to_string(),
+            revision: Box::new(revision),
+        })?;
+        let examples = self.bank.get(gesture).map_or(0, |g| g.examples.len());
+        self.bank_push("example_removed", gesture, None);
+        Ok(json!({ "gesture": gesture, "removed": id, "examples": examples }))
+    }
+
+    /// Trains, makes the change durable, applies it, and pushes `learned` (or `drift`, when
+    /// the safeguard refused the example). Returns the reply's detail and what undo needs.
+    fn learn(
+        &mut self,
+        label: &str,
+        example: Example,
+        stream: &str,
+    ) -> Result<(Value, Option<LearnedChange>), ProtoError> {
         let t0 = Instant::now();
-        let (hmm, created, _) = self.bank.train_candidate(label, &example).map_err(bank_err)?;
+        let origin = example.origin;
+        let update = self.bank.prepare_learn(label, example).map_err(bank_err)?;
         let train_ms = t0.elapsed().as_secs_f64() * 1e3;
         self.stats.train_ms_total += train_ms;
+        let before = self.bank.get(label).map(|g| {
+            let removed = g
+                .examples
+                .iter()
+                .filter(|e| update.trained.removed.contains(&e.id))
+                .cloned()
+                .collect();
+            (g.hmm.clone(), g.reference, removed)
+        });
+        let example_id = update.trained.example.as_ref().map(|e| e.id);
+        let drift = update.trained.drift.clone();
+        let evicted = if drift.is_some() {
+            0
+        } else {
+            update.trained.removed.len()
+        };
+        let after = update.trained.hmm.clone();
         self.change(Op::Learn {
             gesture: label.to_string(),
-            example: Box::new(example),
-            hmm: Box::new(hmm),
+            trained: Box::new(update.trained),
         })?;
-        self.stats.learned += 1;
+        self.stats.evicted += evicted as u64;
         if !self.dirty.iter().any(|g| g == label) {
             self.dirty.push(label.to_string());
         }
         let examples = self.bank.get(label).map_or(0, |g| g.examples.len());
         let seq = self.next_seq();
+        if let Some(d) = drift {
+            self.stats.drift_resets += 1;
+            let report = json!({ "gesture": label, "reference": d.reference, "fit": d.fit, "dropped": d.dropped, "at_ms": now_ms() });
+            tracing::warn!(gesture = %label, reference = d.reference, fit = d.fit, dropped = d.dropped, "drift: retrained from user-given examples only");
+            self.stats.last_drift = Some(report.clone());
+            self.push(Message::Drift {
+                seq,
+                gesture: label.to_string(),
+                reference: d.reference,
+                fit: d.fit,
+                dropped: d.dropped,
+            });
+            return Ok((json!({ "gesture": label, "examples": examples, "drift": report }), None));
+        }
+        let example = example_id.expect("kept unless drift");
+        self.stats.learned += 1;
+        if origin == Origin::Auto {
+            self.stats.auto_learned += 1;
+        }
         self.push(Message::Learned {
             seq,
             gesture: label.to_string(),
             examples,
-            created,
+            created: update.created,
             train_ms,
+            origin,
+            example,
+            stream: Some(stream.to_string()),
         });
-        Ok(json!({ "gesture": label, "examples": examples, "created": created, "train_ms": train_ms }))
+        let detail = json!({ "gesture": label, "examples": examples, "created": update.created, "train_ms": train_ms, "example": example });
+        Ok((detail, Some(LearnedChange { example, before, after })))
     }
 
     /// Checks a change, journals it, then applies it: nothing is acknowledged that is not
@@ -852,6 +1114,7 @@ impl Recognizer {
             .map(|(i, e)| {
                 json!({
                     "index": i,
+                    "id": e.id,
                     "origin": e.origin,
                     "added_ms": e.added_ms,
                     "symbols": e.symbols.len(),
@@ -864,6 +1127,11 @@ impl Recognizer {
             "states": g.hmm.n(),
             "action": g.action,
             "self_score": g.self_score,
+            // Changes whenever the model does: lets a client see that undo restored it.
+            "model": format!("{:08x}", crc32fast::hash(&serde_json::to_vec(&g.hmm).expect("models serialise"))),
+            "auto_learn": g.auto_learn,
+            "user_fit": g.user_fit(),
+            "reference": g.reference,
             "examples": examples,
         }))
     }
@@ -897,6 +1165,9 @@ impl Recognizer {
         v["streams"] = json!(self.streams.len());
         v["bank_generation"] = json!(self.store.generation());
         v["storage_failed"] = json!(self.store.failed());
+        v["auto_learn"] = json!(self.config.auto_learn && self.bank.auto_learn());
+        v["max_examples"] = json!(self.bank.learning().max_examples);
+        v["drift_margin"] = json!(self.bank.learning().drift_margin);
         v
     }
 }

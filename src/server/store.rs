@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::core::bank::{Action, Bank, BankError, Example};
+use crate::core::bank::{Action, Bank, BankError, Revision, Trained};
 use crate::core::hmm::DiscreteHmm;
 
 /// Errors from the store.
@@ -63,14 +63,31 @@ pub enum StoreError {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "op", rename_all = "snake_case")]
 pub enum Op {
-    /// An example was added, with the model trained on it.
+    /// An example was added (or, by the drift safeguard, refused), with the model trained
+    /// for it and the examples it removed.
     Learn {
         /// The gesture.
         gesture: String,
-        /// The example.
-        example: Box<Example>,
-        /// Its model after training.
-        hmm: Box<DiscreteHmm>,
+        /// The change.
+        #[serde(flatten)]
+        trained: Box<Trained>,
+    },
+    /// Examples were removed or restored, with the model that goes with them (undo, or a
+    /// client removing an example).
+    Revise {
+        /// The gesture.
+        gesture: String,
+        /// The change.
+        #[serde(flatten)]
+        revision: Box<Revision>,
+    },
+    /// Learning from certain recognitions was switched, for the bank or one gesture.
+    SetAutoLearn {
+        /// The gesture; `None` for the bank's switch.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        gesture: Option<String>,
+        /// On or off.
+        on: bool,
     },
     /// A gesture was renamed.
     Rename {
@@ -117,11 +134,12 @@ impl Op {
             }
         };
         match self {
-            Op::Learn { gesture, example, hmm } => {
-                crate::core::bank::check_name(gesture)?;
-                bank.check_observation(&example.symbols)?;
-                same_alphabet(hmm)
-            }
+            Op::Learn { gesture, trained } => bank.check_trained(gesture, trained),
+            Op::Revise { gesture, revision } => bank.check_revision(gesture, revision),
+            Op::SetAutoLearn { gesture: None, .. } => Ok(()),
+            Op::SetAutoLearn {
+                gesture: Some(gesture), ..
+            } => exists(gesture),
             Op::Rename { from, to } => {
                 exists(from)?;
                 crate::core::bank::check_name(to)?;
@@ -141,7 +159,9 @@ impl Op {
     /// Applies the change to a bank.
     pub fn apply(self, bank: &mut Bank) -> Result<(), BankError> {
         match self {
-            Op::Learn { gesture, example, hmm } => bank.insert_trained(&gesture, *example, *hmm).map(|_| ()),
+            Op::Learn { gesture, trained } => bank.apply_trained(&gesture, *trained).map(|_| ()),
+            Op::Revise { gesture, revision } => bank.apply_revision(&gesture, *revision),
+            Op::SetAutoLearn { gesture, on } => bank.set_auto_learn(gesture.as_deref(), on),
             Op::Rename { from, to } => bank.rename(&from, &to),
             Op::Delete { gesture } => bank.delete(&gesture).map(|_| ()),
             Op::SetAction { gesture, action } => bank.set_action(&gesture, action),

@@ -7,6 +7,9 @@ use super::hmm::{DiscreteHmm, HmmError, Observations, TrainReport};
 use super::model::{Kernels, ModelConfig};
 use super::recording::Recording;
 
+mod learn;
+pub use learn::{Drift, LearningConfig, Revision, Trained, Update};
+
 /// Format tag of a bank file.
 pub const BANK_FORMAT: &str = "gestured-bank";
 /// Current version of the bank file format.
@@ -55,6 +58,14 @@ pub enum Origin {
     Imported,
 }
 
+impl Origin {
+    /// Whether a person vouched for the example (everything but [`Origin::Auto`]): these
+    /// are the ground truth the drift safeguard measures the model against.
+    pub fn is_user(self) -> bool {
+        self != Origin::Auto
+    }
+}
+
 /// What to do when a gesture is recognised: a command line for a target (a robot
 /// controller, say). The bank only stores it.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -69,6 +80,9 @@ pub struct Action {
 /// One example of a gesture.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Example {
+    /// Unique in its bank, increasing with time; 0 until the bank assigns one.
+    #[serde(default)]
+    pub id: u64,
     /// Its symbols under the bank's encoder.
     pub symbols: Observations,
     /// The raw readings, kept so that a new codebook can re-encode the example.
@@ -78,6 +92,23 @@ pub struct Example {
     pub origin: Origin,
     /// When it was added, in milliseconds since the Unix epoch (given by the caller).
     pub added_ms: u64,
+}
+
+impl Example {
+    /// An example without an id yet: the bank gives it one when it learns it.
+    pub fn new(symbols: Observations, recording: Option<Recording>, origin: Origin, added_ms: u64) -> Self {
+        Self {
+            id: 0,
+            symbols,
+            recording,
+            origin,
+            added_ms,
+        }
+    }
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// A gesture: its name, model, examples and action.
@@ -94,6 +125,13 @@ pub struct Gesture {
     pub action: Option<Action>,
     /// Lowest log-likelihood per symbol of its own examples: the yardstick for "unknown".
     pub self_score: f64,
+    /// Whether certain recognitions of it add examples (when the bank's switch is on too).
+    #[serde(default = "yes")]
+    pub auto_learn: bool,
+    /// Mean log-likelihood per symbol of its user-given examples when one was last added:
+    /// the drift safeguard's reference. `None` in banks written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<f64>,
 }
 
 impl Gesture {
@@ -108,6 +146,20 @@ impl Gesture {
     fn observations(&self) -> Vec<&Observations> {
         self.examples.iter().map(|e| &e.symbols).collect()
     }
+
+    /// Mean log-likelihood per symbol of its user-given examples under its model; `None`
+    /// when it has none.
+    pub fn user_fit(&self) -> Option<f64> {
+        mean_user_fit(&self.hmm, self.examples.iter())
+    }
+}
+
+fn mean_user_fit<'a>(hmm: &DiscreteHmm, examples: impl Iterator<Item = &'a Example>) -> Option<f64> {
+    let (sum, n) = examples
+        .filter(|e| e.origin.is_user())
+        .map(|e| per_symbol(hmm.log_likelihood(&e.symbols), e.symbols.len()))
+        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    (n > 0).then(|| sum / n as f64)
 }
 
 fn per_symbol(ll: f64, len: usize) -> f64 {
@@ -205,6 +257,10 @@ pub struct Learned {
     pub examples: usize,
     /// Baum-Welch's report.
     pub report: TrainReport,
+    /// Examples removed: evicted by the bound, or dropped by the drift safeguard.
+    pub removed: Vec<u64>,
+    /// Set when the drift safeguard fired (and the new example was not kept).
+    pub drift: Option<Drift>,
 }
 
 /// The bank of gesture models over one alphabet.
@@ -218,6 +274,12 @@ pub struct Bank {
     gestures: Vec<Gesture>,
     /// Emission smoothing kernels (derived from the encoder; not stored).
     kernels: Kernels,
+    /// Whether certain recognitions add examples at all (each gesture can opt out too).
+    auto_learn: bool,
+    /// The id the next example gets.
+    next_id: u64,
+    /// The example bound and the drift safeguard (a run-time setting; not stored).
+    learning: LearningConfig,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -228,6 +290,10 @@ struct BankFile {
     decision: DecisionConfig,
     alphabet: Vec<usize>,
     gestures: Vec<Gesture>,
+    #[serde(default = "yes")]
+    auto_learn: bool,
+    #[serde(default)]
+    next_id: u64,
 }
 
 impl From<Bank> for BankFile {
@@ -239,13 +305,15 @@ impl From<Bank> for BankFile {
             decision: b.decision,
             alphabet: b.alphabet,
             gestures: b.gestures,
+            auto_learn: b.auto_learn,
+            next_id: b.next_id,
         }
     }
 }
 
 impl TryFrom<BankFile> for Bank {
     type Error = BankError;
-    fn try_from(f: BankFile) -> Result<Self, BankError> {
+    fn try_from(mut f: BankFile) -> Result<Self, BankError> {
         if f.format != BANK_FORMAT {
             return Err(BankError::File(format!(
                 "format is {:?}, not {BANK_FORMAT:?}",
@@ -278,12 +346,35 @@ impl TryFrom<BankFile> for Bank {
                     .map_err(|err| BankError::File(format!("gesture {:?}: {err}", g.name)))?;
             }
         }
+        // Banks written before examples had ids get them now, in their stored order.
+        let mut next_id = f.next_id.max(1);
+        let mut ids = std::collections::HashSet::new();
+        for e in f.gestures.iter().flat_map(|g| &g.examples) {
+            if e.id != 0 && !ids.insert(e.id) {
+                return Err(BankError::File(format!("example id {} appears twice", e.id)));
+            }
+            next_id = next_id.max(e.id + 1);
+        }
+        for e in f.gestures.iter_mut().flat_map(|g| &mut g.examples) {
+            if e.id == 0 {
+                e.id = next_id;
+                next_id += 1;
+            }
+        }
+        for g in &mut f.gestures {
+            if g.reference.is_none() {
+                g.reference = g.user_fit();
+            }
+        }
         Ok(Bank {
             model: f.model,
             decision: f.decision,
             alphabet: f.alphabet,
             gestures: f.gestures,
             kernels: None,
+            auto_learn: f.auto_learn,
+            next_id,
+            learning: LearningConfig::default(),
         })
     }
 }
@@ -317,7 +408,43 @@ impl Bank {
             alphabet: alphabet.to_vec(),
             gestures: Vec::new(),
             kernels,
+            auto_learn: true,
+            next_id: 1,
+            learning: LearningConfig::default(),
         })
+    }
+
+    /// Sets the example bound and the drift safeguard.
+    pub fn set_learning(&mut self, learning: LearningConfig) {
+        self.learning = learning;
+    }
+
+    /// The example bound and the drift safeguard.
+    pub fn learning(&self) -> &LearningConfig {
+        &self.learning
+    }
+
+    /// Whether the bank's switch for learning from certain recognitions is on.
+    pub fn auto_learn(&self) -> bool {
+        self.auto_learn
+    }
+
+    /// Whether a certain recognition of gesture `index` should add an example: the bank's
+    /// switch and the gesture's are both on.
+    pub fn learns_from_recognition(&self, index: usize) -> bool {
+        self.auto_learn && self.gestures[index].auto_learn
+    }
+
+    /// Switches learning from certain recognitions, for the bank (`None`) or one gesture.
+    pub fn set_auto_learn(&mut self, gesture: Option<&str>, on: bool) -> Result<(), BankError> {
+        match gesture {
+            None => self.auto_learn = on,
+            Some(name) => {
+                let i = self.find(name).ok_or_else(|| BankError::NotFound(name.into()))?;
+                self.gestures[i].auto_learn = on;
+            }
+        }
+        Ok(())
     }
 
     /// Rebuilds the smoothing kernels after loading (they are derived from the encoder).
@@ -419,76 +546,6 @@ impl Bank {
             v,
             decision,
         }
-    }
-
-    /// Adds an example to gesture `name`, creating the gesture if it is new, and retrains
-    /// its model at once: a new gesture from uniform segmentation, a known one
-    /// incrementally from its current model (paper section 4).
-    pub fn learn(&mut self, name: &str, example: Example) -> Result<Learned, BankError> {
-        let (hmm, created, report) = self.train_candidate(name, &example)?;
-        let index = self.insert_trained(name, example, hmm)?;
-        Ok(Learned {
-            index,
-            created,
-            examples: self.gestures[index].examples.len(),
-            report,
-        })
-    }
-
-    /// Trains what `learn` would produce, without changing the bank: the new or updated
-    /// model, whether the gesture is new, and Baum-Welch's report. With
-    /// [`Self::insert_trained`] this lets a caller make a change durable before applying it.
-    pub fn train_candidate(
-        &self,
-        name: &str,
-        example: &Example,
-    ) -> Result<(DiscreteHmm, bool, TrainReport), BankError> {
-        check_name(name)?;
-        self.check_observation(&example.symbols)?;
-        match self.find(name) {
-            Some(index) => {
-                let g = &self.gestures[index];
-                let mut examples: Vec<&Observations> = g.examples.iter().map(|e| &e.symbols).collect();
-                examples.push(&example.symbols);
-                let mut hmm = g.hmm.clone();
-                let report = self.model.train_incremental(&mut hmm, &examples, &self.kernels)?;
-                Ok((hmm, false, report))
-            }
-            None => {
-                let (hmm, report) = self
-                    .model
-                    .train_new(&self.alphabet, &[&example.symbols], &self.kernels)?;
-                Ok((hmm, true, report))
-            }
-        }
-    }
-
-    /// Adds an example with the model trained for it (by [`Self::train_candidate`], or read
-    /// back from a journal), creating the gesture if it is new. Returns its index.
-    pub fn insert_trained(&mut self, name: &str, example: Example, hmm: DiscreteHmm) -> Result<usize, BankError> {
-        check_name(name)?;
-        self.check_observation(&example.symbols)?;
-        if hmm.symbols() != self.alphabet.as_slice() {
-            return Err(BankError::BadExample("model has another alphabet".into()));
-        }
-        let index = match self.find(name) {
-            Some(i) => i,
-            None => {
-                self.gestures.push(Gesture {
-                    name: name.to_string(),
-                    hmm: hmm.clone(),
-                    examples: Vec::new(),
-                    action: None,
-                    self_score: 0.0,
-                });
-                self.gestures.len() - 1
-            }
-        };
-        let g = &mut self.gestures[index];
-        g.examples.push(example);
-        g.hmm = hmm;
-        g.refresh_self_score();
-        Ok(index)
     }
 
     /// Replaces a gesture's model (after batch retraining, or from a journal).

@@ -1,0 +1,320 @@
+//! Learning: adding an example and retraining (paper section 4), the bound on examples per
+//! gesture, the drift safeguard for examples the bank added itself, and revising a
+//! gesture's examples (undo, removal).
+//!
+//! Every change is split in two: a pure `prepare_*` that trains and says what would change,
+//! and an `apply_*` that changes the bank with no training. The server journals the prepared
+//! change in between, so a replayed journal reproduces the bank exactly.
+
+use serde::{Deserialize, Serialize};
+
+use super::{check_name, mean_user_fit, Bank, BankError, Example, Gesture, Learned, Origin};
+use crate::core::hmm::{DiscreteHmm, Observations, TrainReport};
+
+/// The bound on examples per gesture and the drift safeguard.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LearningConfig {
+    /// Most examples a gesture keeps (at least 2), so that training time and memory stay bounded on a
+    /// bank taught for months. Past it, the oldest auto-added example goes first (the
+    /// least trusted); with none, the oldest after the one that named the gesture (so the
+    /// model follows how the user performs it now, anchored by its first example).
+    pub max_examples: usize,
+    /// Drift safeguard: when an auto-added example lowers the mean log-likelihood per
+    /// symbol of the gesture's user-given examples by more than this many nats below the
+    /// reference, the auto-added examples are dropped and the model retrained from the
+    /// user-given ones. `None`: off.
+    pub drift_margin: Option<f64>,
+}
+
+impl Default for LearningConfig {
+    fn default() -> Self {
+        Self {
+            max_examples: 40,
+            drift_margin: Some(0.5),
+        }
+    }
+}
+
+/// The drift safeguard fired: what it saw and what it did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Drift {
+    /// The user-given examples' mean log-likelihood per symbol before.
+    pub reference: f64,
+    /// What it would have become with the new example.
+    pub fit: f64,
+    /// Auto-added examples dropped (the new one included).
+    pub dropped: usize,
+}
+
+/// What learning changes in a gesture, as journaled and applied: no training needed to
+/// apply it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Trained {
+    /// The example to add, with its id; `None` when the drift safeguard refused it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub example: Option<Example>,
+    /// The gesture's model afterwards.
+    pub hmm: DiscreteHmm,
+    /// Ids of the examples it removes.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub removed: Vec<u64>,
+    /// Set when the drift safeguard fired.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drift: Option<Drift>,
+}
+
+/// A prepared change to one gesture: apply `trained` with [`Bank::apply_trained`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Update {
+    /// The change.
+    pub trained: Trained,
+    /// Whether the gesture is new.
+    pub created: bool,
+    /// Baum-Welch's report.
+    pub report: TrainReport,
+}
+
+impl Bank {
+    /// Adds an example to gesture `name`, creating the gesture if it is new, and retrains
+    /// its model at once: a new gesture from uniform segmentation, a known one
+    /// incrementally from its current model (paper section 4).
+    pub fn learn(&mut self, name: &str, example: Example) -> Result<Learned, BankError> {
+        let Update {
+            trained,
+            created,
+            report,
+        } = self.prepare_learn(name, example)?;
+        let (removed, drift) = (trained.removed.clone(), trained.drift.clone());
+        let index = self.apply_trained(name, trained)?;
+        Ok(Learned {
+            index,
+            created,
+            examples: self.gestures[index].examples.len(),
+            report,
+            removed,
+            drift,
+        })
+    }
+
+    /// Trains what [`Self::learn`] would produce, without changing the bank. The example
+    /// gets the bank's next id.
+    pub fn prepare_learn(&self, name: &str, mut example: Example) -> Result<Update, BankError> {
+        check_name(name)?;
+        self.check_observation(&example.symbols)?;
+        example.id = self.next_id;
+        let Some(index) = self.find(name) else {
+            let (hmm, report) = self
+                .model
+                .train_new(&self.alphabet, &[&example.symbols], &self.kernels)?;
+            return Ok(Update {
+                trained: Trained {
+                    example: Some(example),
+                    hmm,
+                    removed: Vec::new(),
+                    drift: None,
+                },
+                created: true,
+                report,
+            });
+        };
+        let g = &self.gestures[index];
+        let evicted = evictions(&g.examples, self.learning.max_examples);
+        let kept: Vec<&Example> = g
+            .examples
+            .iter()
+            .filter(|e| !evicted.contains(&e.id))
+            .chain(std::iter::once(&example))
+            .collect();
+        let mut hmm = g.hmm.clone();
+        let report = self.model.train_incremental(&mut hmm, &symbols(&kept), &self.kernels)?;
+        if let Some(drift) = self.drift(g, &example, &hmm, &kept) {
+            // Retrain from the user-given examples alone, and drop every auto-added one.
+            let users: Vec<&Example> = kept.iter().copied().filter(|e| e.origin.is_user()).collect();
+            let (hmm, report) = self.model.train_new(&self.alphabet, &symbols(&users), &self.kernels)?;
+            let removed = g
+                .examples
+                .iter()
+                .filter(|e| evicted.contains(&e.id) || !e.origin.is_user())
+                .map(|e| e.id)
+                .collect();
+            return Ok(Update {
+                trained: Trained {
+                    example: None,
+                    hmm,
+                    removed,
+                    drift: Some(drift),
+                },
+                created: false,
+                report,
+            });
+        }
+        Ok(Update {
+            trained: Trained {
+                example: Some(example),
+                hmm,
+                removed: evicted,
+                drift: None,
+            },
+            created: false,
+            report,
+        })
+    }
+
+    /// Whether adding `example` (trained into `hmm` over `kept`) trips the drift safeguard.
+    fn drift(&self, g: &Gesture, example: &Example, hmm: &DiscreteHmm, kept: &[&Example]) -> Option<Drift> {
+        let margin = self.learning.drift_margin?;
+        if example.origin.is_user() {
+            return None;
+        }
+        let reference = g.reference?;
+        let fit = mean_user_fit(hmm, kept.iter().copied())?;
+        (reference - fit > margin).then(|| Drift {
+            reference,
+            fit,
+            dropped: kept.iter().filter(|e| !e.origin.is_user()).count(),
+        })
+    }
+
+    /// Checks, without changing the bank, that a prepared change would apply.
+    pub fn check_trained(&self, name: &str, update: &Trained) -> Result<(), BankError> {
+        check_name(name)?;
+        if let Some(e) = &update.example {
+            self.check_observation(&e.symbols)?;
+        } else if self.find(name).is_none() {
+            return Err(BankError::NotFound(name.into()));
+        }
+        self.check_model(&update.hmm)
+    }
+
+    /// Applies a prepared change (from [`Self::prepare_learn`] or a journal), creating the
+    /// gesture if it is new. Returns its index.
+    pub fn apply_trained(&mut self, name: &str, update: Trained) -> Result<usize, BankError> {
+        self.check_trained(name, &update)?;
+        let index = match self.find(name) {
+            Some(i) => i,
+            None => {
+                self.gestures.push(Gesture {
+                    name: name.to_string(),
+                    hmm: update.hmm.clone(),
+                    examples: Vec::new(),
+                    action: None,
+                    self_score: 0.0,
+                    auto_learn: true,
+                    reference: None,
+                });
+                self.gestures.len() - 1
+            }
+        };
+        let user_given = update.example.as_ref().is_some_and(|e| e.origin.is_user()) || update.drift.is_some();
+        let g = &mut self.gestures[index];
+        g.examples.retain(|e| !update.removed.contains(&e.id));
+        if let Some(mut e) = update.example {
+            if e.id == 0 {
+                e.id = self.next_id;
+            }
+            self.next_id = self.next_id.max(e.id + 1);
+            g.examples.push(e);
+        }
+        g.hmm = update.hmm;
+        g.refresh_self_score();
+        // A user-given example (or a reset to the user-given ones) sets the reference that
+        // auto-added examples are measured against; auto-added ones leave it alone.
+        if user_given || g.reference.is_none() {
+            g.reference = g.user_fit();
+        }
+        Ok(index)
+    }
+
+    /// Prepares removing example `id` from gesture `name` and retraining it from the
+    /// examples left, from uniform segmentation (deterministic, so a journal replays it).
+    pub fn prepare_removal(&self, name: &str, id: u64) -> Result<Revision, BankError> {
+        let g = self.get(name).ok_or_else(|| BankError::NotFound(name.into()))?;
+        if !g.examples.iter().any(|e| e.id == id) {
+            return Err(BankError::BadExample(format!("{name:?} has no example {id}")));
+        }
+        let left: Vec<&Example> = g.examples.iter().filter(|e| e.id != id).collect();
+        if left.is_empty() {
+            return Err(BankError::BadExample(format!(
+                "example {id} is {name:?}'s only one; delete the gesture instead"
+            )));
+        }
+        let (hmm, _) = self.model.train_new(&self.alphabet, &symbols(&left), &self.kernels)?;
+        Ok(Revision {
+            remove: vec![id],
+            add: Vec::new(),
+            reference: mean_user_fit(&hmm, left.iter().copied()),
+            hmm,
+        })
+    }
+
+    /// Checks that a revision would apply to gesture `name`.
+    pub fn check_revision(&self, name: &str, r: &Revision) -> Result<(), BankError> {
+        let g = self.get(name).ok_or_else(|| BankError::NotFound(name.into()))?;
+        self.check_model(&r.hmm)?;
+        for e in &r.add {
+            self.check_observation(&e.symbols)?;
+            if e.id == 0 || self.gestures.iter().flat_map(|g| &g.examples).any(|x| x.id == e.id) {
+                return Err(BankError::BadExample(format!("example id {} is taken", e.id)));
+            }
+        }
+        let left = g.examples.iter().filter(|e| !r.remove.contains(&e.id)).count() + r.add.len();
+        if left == 0 {
+            return Err(BankError::BadExample(format!("{name:?} would have no examples")));
+        }
+        Ok(())
+    }
+
+    /// Applies a revision: removes and restores examples (keeping them oldest first) and
+    /// sets the model and reference it carries.
+    pub fn apply_revision(&mut self, name: &str, r: Revision) -> Result<(), BankError> {
+        self.check_revision(name, &r)?;
+        let i = self.find(name).expect("checked");
+        let g = &mut self.gestures[i];
+        g.examples.retain(|e| !r.remove.contains(&e.id));
+        for e in r.add {
+            self.next_id = self.next_id.max(e.id + 1);
+            g.examples.push(e);
+        }
+        g.examples.sort_by_key(|e| e.id);
+        g.hmm = r.hmm;
+        g.reference = r.reference;
+        g.refresh_self_score();
+        Ok(())
+    }
+
+    fn check_model(&self, hmm: &DiscreteHmm) -> Result<(), BankError> {
+        if hmm.symbols() == self.alphabet.as_slice() {
+            Ok(())
+        } else {
+            Err(BankError::BadExample("model has another alphabet".into()))
+        }
+    }
+}
+
+/// A change to one gesture's examples with the model that goes with it: how undo and
+/// removal are journaled and applied.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Revision {
+    /// Ids of examples to remove.
+    pub remove: Vec<u64>,
+    /// Examples to put back (with their ids).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub add: Vec<Example>,
+    /// The model afterwards.
+    pub hmm: DiscreteHmm,
+    /// The drift reference afterwards.
+    pub reference: Option<f64>,
+}
+
+fn symbols<'a>(examples: &[&'a Example]) -> Vec<&'a Observations> {
+    examples.iter().map(|e| &e.symbols).collect()
+}
+
+/// Ids to evict from `examples` so that one more fits within `max`.
+fn evictions(examples: &[Example], max: usize) -> Vec<u64> {
+    let excess = (examples.len() + 1).saturating_sub(max.max(2));
+    let autos = examples.iter().filter(|e| e.origin == Origin::Auto);
+    let users = examples.iter().skip(1).filter(|e| e.origin.is_user());
+    autos.chain(users).take(excess).map(|e| e.id).collect()
+}

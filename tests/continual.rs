@@ -1,0 +1,189 @@
+//! Learning from certain recognitions, undo, example removal and the switches, over real
+//! TCP against a server on a port-0 listener, as a labelling client uses them.
+
+mod common;
+
+use common::{letter_stream, send_readings, Client, TestServer};
+use serde_json::{json, Value};
+
+/// Streams one take of `letter` on "glove-1" and returns the classified push and the next seq.
+async fn perform(glove: &mut Client, user: &mut Client, letter: &str, take: u64, seq: u64) -> (Value, u64) {
+    // Readings come at about 100 Hz, so this is after the last one sent.
+    let t0 = seq as f64 * 20.0 + 5_000.0;
+    let seq = send_readings(glove, "glove-1", &letter_stream(letter, 1, take, t0), seq).await;
+    (user.recv_type("classified").await, seq)
+}
+
+/// Teaches `letter` as `name` from one take; returns the next seq.
+async fn teach(glove: &mut Client, user: &mut Client, letter: &str, name: &str, take: u64, seq: u64) -> u64 {
+    let (classified, seq) = perform(glove, user, letter, take, seq).await;
+    let qid = classified["qid"]
+        .as_str()
+        .expect("a query for a new gesture")
+        .to_string();
+    let r = user.call(json!({"type":"new","qid":qid,"label":name}), "n").await;
+    assert_eq!(r["type"], "ok", "{r}");
+    assert_eq!(user.recv_type("learned").await["origin"], "named");
+    seq
+}
+
+/// A fresh server with "halt" (the letter L) and "go" (Y) taught from one take each.
+struct Taught {
+    dir: tempfile::TempDir,
+    server: TestServer,
+    glove: Client,
+    user: Client,
+    seq: u64,
+}
+
+async fn two_gestures() -> Taught {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(dir.path()).await;
+    let (mut glove, _) = Client::connect(server.addr).await;
+    let (mut user, _) = Client::connect(server.addr).await;
+    let seq = teach(&mut glove, &mut user, "L", "halt", 10, 0).await;
+    let seq = teach(&mut glove, &mut user, "Y", "go", 20, seq).await;
+    Taught {
+        dir,
+        server,
+        glove,
+        user,
+        seq,
+    }
+}
+
+async fn show(c: &mut Client, name: &str) -> Value {
+    let r = c.call(json!({"type":"show","gesture":name}), "s").await;
+    assert_eq!(r["type"], "ok", "{r}");
+    r
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_certain_recognition_adds_an_example_that_survives_a_restart_and_undo_restores_the_model() {
+    let Taught {
+        dir,
+        server,
+        mut glove,
+        mut user,
+        seq,
+    } = two_gestures().await;
+    let before = show(&mut user, "halt").await;
+    assert_eq!(before["examples"].as_array().unwrap().len(), 1);
+
+    let (classified, seq) = perform(&mut glove, &mut user, "L", 11, seq).await;
+    assert_eq!(classified["decision"], "certain", "{classified}");
+    let learned = user.recv_type("learned").await;
+    assert_eq!(learned["origin"], "auto", "{learned}");
+    assert_eq!(learned["gesture"], "halt");
+    assert_eq!(learned["examples"], 2);
+    let after = show(&mut user, "halt").await;
+    assert_eq!(after["examples"][1]["origin"], "auto");
+    assert_eq!(after["examples"][1]["id"], learned["example"]);
+    assert_ne!(after["model"], before["model"]);
+
+    // A restart keeps the auto-added example, its origin and id, and the model.
+    server.stop().await;
+    let server = TestServer::start(dir.path()).await;
+    let (mut user, _) = Client::connect(server.addr).await;
+    let (mut glove, _) = Client::connect(server.addr).await;
+    let restarted = show(&mut user, "halt").await;
+    assert_eq!(restarted["examples"], after["examples"]);
+    assert_eq!(restarted["model"], after["model"]);
+
+    // After the restart, another certain recognition; undo takes it back exactly.
+    let (classified, _) = perform(&mut glove, &mut user, "L", 12, seq).await;
+    assert_eq!(classified["decision"], "certain", "{classified}");
+    user.recv_type("learned").await;
+    let r = user.call(json!({"type":"undo","stream":"glove-1"}), "u").await;
+    assert_eq!(r["type"], "ok", "{r}");
+    assert_eq!(r["restored"], "exact", "{r}");
+    assert_eq!(show(&mut user, "halt").await["model"], after["model"]);
+    assert_eq!(show(&mut user, "halt").await["examples"], after["examples"]);
+    // The undo log does not survive a restart: nothing older is left to undo.
+    let r = user.call(json!({"type":"undo"}), "u2").await;
+    assert_eq!(r["code"], "nothing_to_undo", "{r}");
+    server.stop().await;
+
+    // And the undo was durable.
+    let server = TestServer::start(dir.path()).await;
+    let (mut user, _) = Client::connect(server.addr).await;
+    assert_eq!(show(&mut user, "halt").await["model"], after["model"]);
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn undo_with_a_label_moves_the_example_and_examples_can_be_removed() {
+    let Taught {
+        dir: _dir,
+        server,
+        mut glove,
+        mut user,
+        seq,
+    } = two_gestures().await;
+    let halt = show(&mut user, "halt").await;
+    let (classified, _) = perform(&mut glove, &mut user, "L", 11, seq).await;
+    assert_eq!(classified["gesture"], "halt", "{classified}");
+    // The user says it was really "go".
+    let r = user.call(json!({"type":"undo","label":"go"}), "u").await;
+    assert_eq!(r["type"], "ok", "{r}");
+    assert_eq!(r["moved_to"]["gesture"], "go", "{r}");
+    assert_eq!(show(&mut user, "halt").await["model"], halt["model"]);
+    let go = show(&mut user, "go").await;
+    let examples = go["examples"].as_array().unwrap();
+    assert_eq!(examples.len(), 2);
+    assert_eq!(examples[1]["origin"], "corrected");
+    // Remove it again by id; the last example cannot be removed.
+    let id = examples[1]["id"].clone();
+    let r = user
+        .call(json!({"type":"remove_example","gesture":"go","example":id}), "r")
+        .await;
+    assert_eq!(r["examples"], 1, "{r}");
+    let first = examples[0]["id"].clone();
+    let r = user
+        .call(json!({"type":"remove_example","gesture":"go","example":first}), "r2")
+        .await;
+    assert_eq!(r["code"], "bad_value", "{r}");
+    let r = user
+        .call(json!({"type":"remove_example","gesture":"go","example":999}), "r3")
+        .await;
+    assert_eq!(r["code"], "bad_value", "{r}");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn auto_learning_can_be_switched_off_per_gesture_and_for_the_bank() {
+    let Taught {
+        dir: _dir,
+        server,
+        mut glove,
+        mut user,
+        seq,
+    } = two_gestures().await;
+    let r = user
+        .call(json!({"type":"auto_learn","gesture":"halt","on":false}), "a")
+        .await;
+    assert_eq!(r["effective"], false, "{r}");
+    let (classified, seq) = perform(&mut glove, &mut user, "L", 11, seq).await;
+    assert_eq!(classified["decision"], "certain", "{classified}");
+    assert_eq!(show(&mut user, "halt").await["examples"].as_array().unwrap().len(), 1);
+    assert_eq!(show(&mut user, "halt").await["auto_learn"], false);
+    // "go" still learns, until the bank's switch is off.
+    perform(&mut glove, &mut user, "Y", 21, seq).await;
+    assert_eq!(user.recv_type("learned").await["gesture"], "go");
+    let r = user.call(json!({"type":"auto_learn","on":false}), "b").await;
+    assert_eq!(r["type"], "ok", "{r}");
+    let stats = user.call(json!({"type":"stats"}), "st").await;
+    assert_eq!(stats["auto_learn"], false);
+    assert_eq!(stats["auto_learned"], 1);
+    // Undo takes back the newest first: go's auto-added example, then the recognition of
+    // halt, which added nothing and so changes nothing.
+    let r = user.call(json!({"type":"undo"}), "u").await;
+    assert_eq!((&r["gesture"], &r["restored"]), (&json!("go"), &json!("exact")), "{r}");
+    let r = user.call(json!({"type":"undo"}), "u2").await;
+    assert_eq!(
+        (&r["gesture"], &r["restored"]),
+        (&json!("halt"), &json!("nothing")),
+        "{r}"
+    );
+    server.stop().await;
+}
