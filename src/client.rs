@@ -25,6 +25,10 @@ the bank:
   bind NAME COMMAND...  bind an action (a command line sent to the robot endpoint)
   unbind NAME           remove the action
   retrain NAME          batch-retrain from random starts, keep it if better
+learning from recognitions:
+  undo [NAME]           the last recognition was wrong (it was NAME): take it back
+  forget NAME ID        remove example ID (from show) of gesture NAME
+  auto on|off [NAME]    learn from certain recognitions, for the bank or gesture NAME
   stats | codebook | ping
   {...}                 any JSON request, as is
   help | quit";
@@ -121,6 +125,29 @@ pub fn parse(line: &str, latest: &Latest) -> Result<Input, String> {
             need(2, "retrain NAME")?;
             json!({"type":"retrain","gesture":words[1]})
         }
+        "undo" | "u" => match words.get(1) {
+            Some(label) => json!({"type":"undo","label":label}),
+            None => json!({"type":"undo"}),
+        },
+        "forget" => {
+            need(3, "forget NAME ID")?;
+            let id: u64 = words[2]
+                .parse()
+                .map_err(|_| format!("{:?} is not an example id", words[2]))?;
+            json!({"type":"remove_example","gesture":words[1],"example":id})
+        }
+        "auto" => {
+            need(2, "auto on|off [NAME]")?;
+            let on = match words[1] {
+                "on" => true,
+                "off" => false,
+                other => return Err(format!("auto {other:?}: say on or off")),
+            };
+            match words.get(2) {
+                Some(name) => json!({"type":"auto_learn","gesture":name,"on":on}),
+                None => json!({"type":"auto_learn","on":on}),
+            }
+        }
         "stats" => json!({"type":"stats"}),
         "codebook" => json!({"type":"codebook"}),
         "ping" => json!({"type":"ping"}),
@@ -174,11 +201,21 @@ pub fn render(m: &Value) -> String {
             m["best"].as_str().unwrap_or("none")
         ),
         "learned" => format!(
-            "learned {} ({} examples{}, {:.2} ms)",
+            "learned {} ({} examples{}, {:.2} ms, example {} {}){}",
             m["gesture"].as_str().unwrap_or("?"),
             m["examples"],
             if m["created"] == true { ", new" } else { "" },
-            m["train_ms"].as_f64().unwrap_or(0.0)
+            m["train_ms"].as_f64().unwrap_or(0.0),
+            m["example"],
+            m["origin"].as_str().unwrap_or("?"),
+            if m["origin"] == "auto" { " — wrong? type undo [NAME]" } else { "" }
+        ),
+        "drift" => format!(
+            "drift: {} dropped {} auto-added examples (user examples' fit {:.2} -> {:.2} nats/symbol); retrained from the user's",
+            m["gesture"].as_str().unwrap_or("?"),
+            m["dropped"],
+            m["reference"].as_f64().unwrap_or(f64::NAN),
+            m["fit"].as_f64().unwrap_or(f64::NAN)
         ),
         "action" => format!(
             "action {} -> {}",
@@ -338,6 +375,19 @@ mod tests {
             json!({"type":"bind","gesture":"a","action":{"command":"go home"}})
         );
         assert_eq!(send("{\"type\":\"ping\"}", &none), json!({"type":"ping"}));
+        assert_eq!(send("undo", &none), json!({"type":"undo"}));
+        assert_eq!(send("undo go", &none), json!({"type":"undo","label":"go"}));
+        assert_eq!(
+            send("forget go 7", &none),
+            json!({"type":"remove_example","gesture":"go","example":7})
+        );
+        assert!(parse("forget go seven", &none).is_err());
+        assert_eq!(send("auto off", &none), json!({"type":"auto_learn","on":false}));
+        assert_eq!(
+            send("auto on go", &none),
+            json!({"type":"auto_learn","gesture":"go","on":true})
+        );
+        assert!(parse("auto maybe", &none).is_err());
         assert_eq!(parse("quit", &none), Ok(Input::Quit));
         assert!(parse("fly", &none).is_err());
     }
