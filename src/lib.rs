@@ -29,5 +29,6 @@ pub mod demo;
 pub mod emulator;
 pub mod eval;
 pub mod glove;
+pub mod plot;
 pub mod protocol;
 pub mod server;

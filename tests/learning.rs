@@ -74,6 +74,7 @@ fn the_bound_holds_and_drops_the_oldest_auto_added_example_first() {
     let mut b = bank(LearningConfig {
         max_examples: 5,
         drift_margin: None,
+        ..LearningConfig::default()
     });
     b.learn("up", example(&UP, Origin::Named)).unwrap();
     b.learn("up", example(&noisy(&UP, &mut rng), Origin::Confirmed))
@@ -111,6 +112,7 @@ fn the_drift_safeguard_fires_on_wrong_examples_and_not_on_right_ones() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let learning = LearningConfig {
         max_examples: 100,
+        readmit_margin: None,
         ..LearningConfig::default()
     };
     // Clean: many right recognitions added automatically never trip it.
@@ -149,6 +151,33 @@ fn the_drift_safeguard_fires_on_wrong_examples_and_not_on_right_ones() {
     let g = drifting.get("up").unwrap();
     assert!(g.examples.iter().all(|e| e.origin.is_user()));
     assert_eq!(g.examples.len(), 2);
+    // Re-admission keeps the auto-added examples that fit the user's own and drops the
+    // wrong ones.
+    let mut readmitting = clean.clone();
+    readmitting.set_learning(LearningConfig {
+        readmit_margin: Some(1.0),
+        ..learning
+    });
+    let mut fired = false;
+    for _ in 0..40 {
+        if readmitting
+            .learn("up", example(&noisy(&DOWN, &mut rng), Origin::Auto))
+            .unwrap()
+            .drift
+            .is_some()
+        {
+            fired = true;
+            break;
+        }
+    }
+    assert!(fired);
+    let kept = &readmitting.get("up").unwrap().examples;
+    let autos: Vec<&Example> = kept.iter().filter(|e| e.origin == Origin::Auto).collect();
+    assert!(autos.len() >= 25, "most of the 30 right ones stay: {}", autos.len());
+    assert!(
+        autos.iter().all(|e| e.symbols.as_slice()[0] < 5),
+        "no performance of down stays in up"
+    );
     // Without the safeguard the same examples are all kept.
     let mut unguarded = clean.clone();
     unguarded.set_learning(LearningConfig {

@@ -39,6 +39,10 @@ pub struct Args {
     /// each, for incremental and for batch training. Uses --preset (try paper-a, paper-b).
     #[arg(long, value_name = "MAX_EXAMPLES")]
     curve: Option<usize>,
+    /// Write the splits, encoded by each split's own codebook, with gestured's accuracy and
+    /// fit and score times on each, as JSON for tools/peer (single-stream presets only).
+    #[arg(long, value_name = "FILE")]
+    export_splits: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -56,6 +60,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         dtw: !a.no_dtw,
         ..Protocol::default()
     };
+    if let Some(path) = &a.export_splits {
+        let doc = gestured::eval::peers::export_splits(&data, &config, &protocol)?;
+        std::fs::write(path, serde_json::to_string(&doc)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!(
+            "wrote {} splits to {}",
+            doc["splits"].as_array().map_or(0, Vec::len),
+            path.display()
+        );
+        return Ok(());
+    }
     let bar = indicatif::ProgressBar::new(0).with_style(
         indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} splits, {elapsed}")
             .expect("a valid template")

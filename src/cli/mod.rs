@@ -3,9 +3,11 @@
 mod client;
 mod codebook;
 mod collect;
+mod continual;
 mod demo;
 mod emulate;
 mod eval;
+mod peers;
 mod preset;
 mod recordings;
 mod replay;
@@ -39,6 +41,11 @@ enum Command {
     Codebook(codebook::Args),
     /// Run the few-shot evaluation protocol on a recorded data set, beside 1-NN DTW.
     Eval(eval::Args),
+    /// Leave a bank learning from its own recognitions on a recorded data set, some of them
+    /// wrong, and follow its accuracy with and without the drift safeguard.
+    Continual(continual::Args),
+    /// Time gestured's HMM on the peers' fixed workload (../shared/peers), for tools/peer.
+    Peers(peers::Args),
     /// Print a preset configuration as JSON (a starting point for --config files).
     Config(preset::Args),
     /// Emulate a CyberGlove on a pseudo-terminal, performing the paper's 14 letters.
@@ -58,6 +65,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Demo(a) => demo::run(a),
         Command::Serve(a) => serve::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Continual(a) => continual::run(a),
+        Command::Peers(a) => peers::run(a),
         Command::Codebook(a) => codebook::run(a),
         Command::Config(a) => preset::run(a),
         Command::Emulate(a) => emulate::run(a),

@@ -106,6 +106,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.recognizer.learning = LearningConfig {
         max_examples: a.max_examples.max(2),
         drift_margin: (!a.no_drift_guard).then_some(a.drift_margin),
+        ..LearningConfig::default()
     };
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     runtime.block_on(async move {

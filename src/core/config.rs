@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::bank::DecisionConfig;
+use super::bank::{DecisionConfig, LearningConfig};
 use super::dsp::Feature;
 use super::features::{Normalization, PreprocessConfig, StreamSpec};
 use super::hmm::TrainOptions;
@@ -17,6 +17,9 @@ pub struct Config {
     pub model: ModelConfig,
     /// Scores to decisions.
     pub decision: DecisionConfig,
+    /// The bound on examples per gesture and the drift safeguard.
+    #[serde(default)]
+    pub learning: LearningConfig,
 }
 
 /// The named configurations.
@@ -95,6 +98,7 @@ fn paper(symbols: usize, rate: f64, window: usize) -> Config {
             restarts: 5,
         },
         decision: DecisionConfig::default(),
+        learning: LearningConfig::default(),
     }
 }
 
@@ -137,6 +141,7 @@ fn default_config() -> Config {
             restarts: 3,
         },
         decision: DecisionConfig::default(),
+        learning: LearningConfig::default(),
     }
 }
 

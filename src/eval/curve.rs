@@ -3,8 +3,6 @@
 //! confidence V and the error rate as the number of examples grows, for incremental
 //! Baum-Welch (the online system) and for batch training from random starts.
 
-use std::sync::Arc;
-
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -12,10 +10,8 @@ use serde::Serialize;
 use super::EvalError;
 use crate::core::bank::{confidence, Bank, Example, Origin};
 use crate::core::config::Config;
-use crate::core::encoder::Encoder;
 use crate::core::hmm::Observations;
 use crate::core::recording::Recording;
-use crate::core::vq::LbgOptions;
 use crate::dataset::Dataset;
 
 /// One point of the curve.
@@ -56,14 +52,7 @@ pub fn curve(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let rec = |i: usize| &data.takes[i].recording;
     let codebook_takes: Vec<&Recording> = train.iter().flatten().map(|&i| rec(i)).collect();
-    let (encoder, _) =
-        Encoder::fit(&config.preprocess, &codebook_takes, &LbgOptions::default(), |_, _| {}).map_err(|e| err(&e))?;
-    let encoder = Arc::new(encoder);
-    let distances: Vec<&[f64]> = (0..encoder.streams().len())
-        .map(|s| encoder.codeword_distances(s))
-        .collect();
-    let mut bank =
-        Bank::new(config.model.clone(), config.decision, &encoder.alphabet(), &distances).map_err(|e| err(&e))?;
+    let (encoder, mut bank) = super::fit_encoder_and_bank(config, &codebook_takes)?;
     let tests: Vec<(usize, Observations)> = test
         .iter()
         .enumerate()

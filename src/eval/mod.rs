@@ -6,8 +6,10 @@
 //! rest are the test set. The codebook is fitted on that split's training takes only, and
 //! each gesture learns its k takes one at a time, as it would online.
 
+pub mod continual;
 pub mod curve;
 pub mod dtw;
+pub mod peers;
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -154,21 +156,31 @@ pub struct SplitResult {
     pub score_s: f64,
 }
 
-/// Runs gestured (and DTW) on one split.
-pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> Result<SplitResult, EvalError> {
-    let err = |e: &dyn std::fmt::Display| EvalError::Pipeline(e.to_string());
-    let rec = |i: usize| &data.takes[i].recording;
-    let train: Vec<&Recording> = split.train.iter().flatten().map(|&i| rec(i)).collect();
-    let t0 = Instant::now();
+pub(crate) fn pipeline_err(e: &dyn std::fmt::Display) -> EvalError {
+    EvalError::Pipeline(e.to_string())
+}
+
+/// A codebook fitted on `train` and an empty bank over it, as `config` says.
+pub fn fit_encoder_and_bank(config: &Config, train: &[&Recording]) -> Result<(Arc<Encoder>, Bank), EvalError> {
     let (encoder, _) =
-        Encoder::fit(&config.preprocess, &train, &LbgOptions::default(), |_, _| {}).map_err(|e| err(&e))?;
-    let encoder = Arc::new(encoder);
-    let codebook_s = t0.elapsed().as_secs_f64();
+        Encoder::fit(&config.preprocess, train, &LbgOptions::default(), |_, _| {}).map_err(|e| pipeline_err(&e))?;
     let distances: Vec<&[f64]> = (0..encoder.streams().len())
         .map(|s| encoder.codeword_distances(s))
         .collect();
-    let mut bank =
-        Bank::new(config.model.clone(), config.decision, &encoder.alphabet(), &distances).map_err(|e| err(&e))?;
+    let mut bank = Bank::new(config.model.clone(), config.decision, &encoder.alphabet(), &distances)
+        .map_err(|e| pipeline_err(&e))?;
+    bank.set_learning(config.learning);
+    Ok((Arc::new(encoder), bank))
+}
+
+/// Runs gestured (and DTW) on one split.
+pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> Result<SplitResult, EvalError> {
+    let err = |e: &dyn std::fmt::Display| pipeline_err(e);
+    let rec = |i: usize| &data.takes[i].recording;
+    let train: Vec<&Recording> = split.train.iter().flatten().map(|&i| rec(i)).collect();
+    let t0 = Instant::now();
+    let (encoder, mut bank) = fit_encoder_and_bank(config, &train)?;
+    let codebook_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let mut pre = encoder.preprocessor();
     // Learn one example at a time, round robin over classes, as a user would teach them.

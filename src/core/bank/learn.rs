@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{check_name, mean_user_fit, Bank, BankError, Example, Gesture, Learned, Origin};
+use super::{check_name, mean_user_fit, per_symbol, Bank, BankError, Example, Gesture, Learned, Origin};
 use crate::core::hmm::{DiscreteHmm, Observations, TrainReport};
 
 /// The bound on examples per gesture and the drift safeguard.
@@ -25,6 +25,10 @@ pub struct LearningConfig {
     /// reference, the auto-added examples are dropped and the model retrained from the
     /// user-given ones. `None`: off.
     pub drift_margin: Option<f64>,
+    /// When the safeguard fires, auto-added examples that the model retrained from the
+    /// user-given ones explains within this many nats per symbol of the worst user-given
+    /// example are kept; `None`: all are dropped.
+    pub readmit_margin: Option<f64>,
 }
 
 impl Default for LearningConfig {
@@ -32,6 +36,7 @@ impl Default for LearningConfig {
         Self {
             max_examples: 40,
             drift_margin: Some(0.5),
+            readmit_margin: Some(1.0),
         }
     }
 }
@@ -128,19 +133,38 @@ impl Bank {
             .collect();
         let mut hmm = g.hmm.clone();
         let report = self.model.train_incremental(&mut hmm, &symbols(&kept), &self.kernels)?;
-        if let Some(drift) = self.drift(g, &example, &hmm, &kept) {
-            // Retrain from the user-given examples alone, and drop every auto-added one.
+        if let Some(mut drift) = self.drift(g, &example, &hmm, &kept) {
+            // Retrain from the user-given examples alone; then take back the auto-added ones
+            // that this model explains about as well as the user's own (if so configured),
+            // and drop the rest.
             let users: Vec<&Example> = kept.iter().copied().filter(|e| e.origin.is_user()).collect();
-            let (hmm, report) = self.model.train_new(&self.alphabet, &symbols(&users), &self.kernels)?;
+            let (mut hmm, mut report) = self.model.train_new(&self.alphabet, &symbols(&users), &self.kernels)?;
+            let readmitted: Vec<&Example> = match self.learning.readmit_margin {
+                None => Vec::new(),
+                Some(margin) => {
+                    let fit = |e: &Example| per_symbol(hmm.log_likelihood(&e.symbols), e.symbols.len());
+                    let floor = users.iter().map(|e| fit(e)).fold(f64::INFINITY, f64::min) - margin;
+                    kept.iter()
+                        .copied()
+                        .filter(|e| !e.origin.is_user() && fit(e) >= floor)
+                        .collect()
+                }
+            };
+            if !readmitted.is_empty() {
+                let all: Vec<&Example> = users.iter().chain(&readmitted).copied().collect();
+                report = self.model.train_incremental(&mut hmm, &symbols(&all), &self.kernels)?;
+            }
+            let keep = |e: &Example| e.origin.is_user() || readmitted.iter().any(|r| r.id == e.id);
             let removed = g
                 .examples
                 .iter()
-                .filter(|e| evicted.contains(&e.id) || !e.origin.is_user())
+                .filter(|e| evicted.contains(&e.id) || !keep(e))
                 .map(|e| e.id)
                 .collect();
+            drift.dropped = kept.iter().filter(|e| !keep(e)).count();
             return Ok(Update {
                 trained: Trained {
-                    example: None,
+                    example: keep(&example).then_some(example),
                     hmm,
                     removed,
                     drift: Some(drift),
