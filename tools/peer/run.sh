@@ -29,7 +29,7 @@ export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
-echo "## The peers' workload ($shared/peers)"
+echo "## The peers' workload (../shared/peers)"
 (cd "$work" && "$py" "$shared/peers/gen_workload.py" workload.txt >/dev/null)
 $pin "$gestured" peers --workload "$work/workload.txt" --json >"$work/ours.json"
 $pin "$py" "$here/hmm_peer.py" workload "$work/workload.txt" >"$work/theirs.json"
