@@ -131,7 +131,7 @@ fn the_drift_safeguard_fires_on_wrong_examples_and_not_on_right_ones() {
     // user's own examples; the safeguard drops them and retrains from the user's.
     let mut drifting = clean.clone();
     let mut fired = None;
-    for i in 0..40 {
+    for i in 0..100 {
         let learned = drifting
             .learn("up", example(&noisy(&DOWN, &mut rng), Origin::Auto))
             .unwrap();
@@ -159,7 +159,7 @@ fn the_drift_safeguard_fires_on_wrong_examples_and_not_on_right_ones() {
         ..learning
     });
     let mut fired = false;
-    for _ in 0..40 {
+    for _ in 0..100 {
         if readmitting
             .learn("up", example(&noisy(&DOWN, &mut rng), Origin::Auto))
             .unwrap()

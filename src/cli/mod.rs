@@ -13,6 +13,7 @@ mod recordings;
 mod replay;
 mod serve;
 pub mod settings;
+mod tune;
 
 use clap::{Parser, Subcommand};
 
@@ -46,6 +47,9 @@ enum Command {
     Continual(continual::Args),
     /// Time gestured's HMM on the peers' fixed workload (../shared/peers), for tools/peer.
     Peers(peers::Args),
+    /// Search the preprocessing parameters by the few-shot protocol on a recorded data set
+    /// and write the best configuration (for serve and eval --config).
+    Tune(tune::Args),
     /// Print a preset configuration as JSON (a starting point for --config files).
     Config(preset::Args),
     /// Emulate a CyberGlove on a pseudo-terminal, performing the paper's 14 letters.
@@ -67,6 +71,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Continual(a) => continual::run(a),
         Command::Peers(a) => peers::run(a),
+        Command::Tune(a) => tune::run(a),
         Command::Codebook(a) => codebook::run(a),
         Command::Config(a) => preset::run(a),
         Command::Emulate(a) => emulate::run(a),

@@ -62,7 +62,7 @@ pub struct Args {
     max_examples: usize,
     /// Drift safeguard: drop a gesture's auto-added examples when they lower its user-given
     /// examples' mean log-likelihood per symbol by more than this (nats).
-    #[arg(long, default_value_t = LearningConfig::default().drift_margin.unwrap_or(0.5))]
+    #[arg(long, default_value_t = LearningConfig::default().drift_margin.unwrap_or(1.0))]
     drift_margin: f64,
     /// Turn the drift safeguard off.
     #[arg(long)]

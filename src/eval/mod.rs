@@ -10,6 +10,7 @@ pub mod continual;
 pub mod curve;
 pub mod dtw;
 pub mod peers;
+pub mod tune;
 
 use std::sync::Arc;
 use std::time::Instant;

@@ -20,10 +20,10 @@ pub struct LearningConfig {
     /// least trusted); with none, the oldest after the one that named the gesture (so the
     /// model follows how the user performs it now, anchored by its first example).
     pub max_examples: usize,
-    /// Drift safeguard: when an auto-added example lowers the mean log-likelihood per
-    /// symbol of the gesture's user-given examples by more than this many nats below the
-    /// reference, the auto-added examples are dropped and the model retrained from the
-    /// user-given ones. `None`: off.
+    /// Drift safeguard: when the gesture's model, with an auto-added example, explains its
+    /// user-given examples worse than a model of those alone does (the reference: mean
+    /// log-likelihood per symbol) by more than this many nats, the auto-added examples are
+    /// dropped and the model retrained from the user-given ones. `None`: off.
     pub drift_margin: Option<f64>,
     /// When the safeguard fires, auto-added examples that the model retrained from the
     /// user-given ones explains within this many nats per symbol of the worst user-given
@@ -35,7 +35,7 @@ impl Default for LearningConfig {
     fn default() -> Self {
         Self {
             max_examples: 40,
-            drift_margin: Some(0.5),
+            drift_margin: Some(1.0),
             readmit_margin: Some(1.0),
         }
     }
@@ -67,6 +67,9 @@ pub struct Trained {
     /// Set when the drift safeguard fired.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drift: Option<Drift>,
+    /// The gesture's new drift reference; `None`: unchanged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<f64>,
 }
 
 /// A prepared change to one gesture: apply `trained` with [`Bank::apply_trained`].
@@ -112,12 +115,14 @@ impl Bank {
             let (hmm, report) = self
                 .model
                 .train_new(&self.alphabet, &[&example.symbols], &self.kernels)?;
+            let reference = mean_user_fit(&hmm, std::iter::once(&example));
             return Ok(Update {
                 trained: Trained {
                     example: Some(example),
                     hmm,
                     removed: Vec::new(),
                     drift: None,
+                    reference,
                 },
                 created: true,
                 report,
@@ -162,27 +167,47 @@ impl Bank {
                 .map(|e| e.id)
                 .collect();
             drift.dropped = kept.iter().filter(|e| !keep(e)).count();
+            let reference = self.user_reference(&users)?;
             return Ok(Update {
                 trained: Trained {
                     example: keep(&example).then_some(example),
                     hmm,
                     removed,
                     drift: Some(drift),
+                    reference,
                 },
                 created: false,
                 report,
             });
         }
+        // A user-given example moves the reference; an auto-added one is measured against it.
+        let reference = if example.origin.is_user() {
+            self.user_reference(&kept)?
+        } else {
+            None
+        };
         Ok(Update {
             trained: Trained {
                 example: Some(example),
                 hmm,
                 removed: evicted,
                 drift: None,
+                reference,
             },
             created: false,
             report,
         })
+    }
+
+    /// The drift reference of a gesture with these examples: how well a model trained on
+    /// its user-given examples alone explains them (mean ln-likelihood per symbol).
+    fn user_reference(&self, examples: &[&Example]) -> Result<Option<f64>, BankError> {
+        let users: Vec<&Example> = examples.iter().copied().filter(|e| e.origin.is_user()).collect();
+        if users.is_empty() {
+            return Ok(None);
+        }
+        let (hmm, _) = self.model.train_new(&self.alphabet, &symbols(&users), &self.kernels)?;
+        Ok(mean_user_fit(&hmm, users.into_iter()))
     }
 
     /// Whether adding `example` (trained into `hmm` over `kept`) trips the drift safeguard.
@@ -230,7 +255,6 @@ impl Bank {
                 self.gestures.len() - 1
             }
         };
-        let user_given = update.example.as_ref().is_some_and(|e| e.origin.is_user()) || update.drift.is_some();
         let g = &mut self.gestures[index];
         g.examples.retain(|e| !update.removed.contains(&e.id));
         if let Some(mut e) = update.example {
@@ -242,9 +266,9 @@ impl Bank {
         }
         g.hmm = update.hmm;
         g.refresh_self_score();
-        // A user-given example (or a reset to the user-given ones) sets the reference that
-        // auto-added examples are measured against; auto-added ones leave it alone.
-        if user_given || g.reference.is_none() {
+        if update.reference.is_some() {
+            g.reference = update.reference;
+        } else if g.reference.is_none() {
             g.reference = g.user_fit();
         }
         Ok(index)
@@ -267,7 +291,7 @@ impl Bank {
         Ok(Revision {
             remove: vec![id],
             add: Vec::new(),
-            reference: mean_user_fit(&hmm, left.iter().copied()),
+            reference: self.user_reference(&left)?,
             hmm,
         })
     }

@@ -128,8 +128,9 @@ pub struct Gesture {
     /// Whether certain recognitions of it add examples (when the bank's switch is on too).
     #[serde(default = "yes")]
     pub auto_learn: bool,
-    /// Mean log-likelihood per symbol of its user-given examples when one was last added:
-    /// the drift safeguard's reference. `None` in banks written before it existed.
+    /// The drift safeguard's reference: the mean log-likelihood per symbol of its
+    /// user-given examples under a model trained on them alone, as of the last one added.
+    /// `None` in banks written before it existed (then: their fit under the current model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reference: Option<f64>,
 }
