@@ -43,6 +43,9 @@ pub struct Args {
     /// fit and score times on each, as JSON for tools/peer (single-stream presets only).
     #[arg(long, value_name = "FILE")]
     export_splits: Option<PathBuf>,
+    /// With --curve: also draw mean V against examples seen (.svg or .png; repeatable).
+    #[arg(long, value_name = "FILE")]
+    plot: Vec<PathBuf>,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -119,6 +122,22 @@ fn curve(
     max: usize,
 ) -> anyhow::Result<()> {
     let points = gestured::eval::curve::curve(data, config, max.max(1), a.test_per_class, a.seed)?;
+    for path in &a.plot {
+        let line = |name: &str, v: &dyn Fn(&gestured::eval::curve::CurvePoint) -> f64| gestured::plot::Series {
+            name: name.to_string(),
+            points: points.iter().map(|p| (p.examples as f64, v(p))).collect(),
+        };
+        let series = [
+            line("incremental Baum-Welch", &|p| p.mean_v),
+            line("batch, random starts", &|p| p.batch_mean_v),
+        ];
+        let title = format!(
+            "{}, preset {}: mean V of held-out takes (lower is surer)",
+            data.name, a.preset
+        );
+        gestured::plot::lines(path, &title, "examples per gesture", "mean V", &series)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     if a.json {
         println!(
             "{}",
