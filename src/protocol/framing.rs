@@ -33,7 +33,8 @@ impl LineFramer {
         }
     }
 
-    /// Bytes held, waiting for a newline. Never more than `max_line` plus one read.
+    /// Bytes held, waiting for a newline. Never more than `max_line` + 1 (room for a
+    /// trailing `\r`) plus one read.
     pub fn buffered(&self) -> usize {
         self.buf.len()
     }
