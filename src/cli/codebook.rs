@@ -53,13 +53,33 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         refs.len(),
         refs[0].channels()
     );
+    // One LBG stage per doubling, from 1 codeword to the stream's size.
+    let stages: u64 = config
+        .preprocess
+        .streams
+        .iter()
+        .map(|s| u64::from(s.codebook_size.max(1).next_power_of_two().trailing_zeros()) + 1)
+        .sum();
+    let bar = indicatif::ProgressBar::new(stages).with_style(
+        indicatif::ProgressStyle::with_template("LBG [{bar:30}] {pos}/{len} stages, {elapsed}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
     let (encoder, report) = Encoder::fit(&config.preprocess, &refs, &LbgOptions::default(), |stream, stage| {
-        eprintln!(
+        let line = format!(
             "stream {stream}: {:>4} codewords, distortion {:.5} ({} Lloyd iterations)",
             stage.size, stage.distortion, stage.iterations
         );
+        // On a terminal the stages print above the bar; elsewhere the bar is hidden.
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+        bar.inc(1);
     })
     .context("codebook training failed")?;
+    bar.finish_and_clear();
     let json = serde_json::to_string_pretty(&encoder)?;
     std::fs::write(&a.output, json + "\n").with_context(|| format!("cannot write {}", a.output.display()))?;
     eprintln!(
