@@ -62,6 +62,7 @@ fuzz_target!(|data: &[u8]| {
             Err((_, e)) => assert!(!e.message.is_empty(), "every error says what went wrong"),
         }
     }
+    r.learn_pending();
     r.handle(Event::Tick);
     r.handle(Event::Disconnect { client: 1 });
 });

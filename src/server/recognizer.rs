@@ -131,6 +131,8 @@ impl Default for RecognizerConfig {
 
 /// A recognition or answer that undo can take back.
 struct UndoEntry {
+    /// Ties it to its example while that waits in the queue of examples to learn.
+    ticket: u64,
     stream: String,
     /// The gesture it was taken for.
     gesture: String,
@@ -139,6 +141,19 @@ struct UndoEntry {
     /// What it changed, if it taught the gesture anything.
     learned: Option<LearnedChange>,
 }
+
+/// An example from a certain recognition, waiting to be learned until the recognizer has
+/// nothing else to do: classification never waits for training.
+struct PendingAuto {
+    ticket: u64,
+    gesture: String,
+    stream: String,
+    example: Example,
+}
+
+/// At most this many recognitions wait to be learned; past it the oldest is skipped (and
+/// counted): under sustained overload the bank keeps classifying and learns what it can.
+const MAX_PENDING_AUTO: usize = 256;
 
 /// What one learn changed, to put it back exactly.
 struct LearnedChange {
@@ -197,6 +212,8 @@ pub struct Stats {
     pub learned: u64,
     /// Of those, added automatically after a certain recognition.
     pub auto_learned: u64,
+    /// Certain recognitions not learned because too many waited (the recognizer was busy).
+    pub auto_skipped: u64,
     /// Examples removed by the bound on examples per gesture.
     pub evicted: u64,
     /// Undos done.
@@ -243,6 +260,10 @@ pub struct Recognizer {
     rng: ChaCha8Rng,
     actions: Option<mpsc::Sender<ActionLine>>,
     undo: VecDeque<UndoEntry>,
+    pending: VecDeque<PendingAuto>,
+    next_ticket: u64,
+    /// Start of the current second and the time spent learning from recognitions in it.
+    budget_window: (Instant, Duration),
 }
 
 /// An action to forward to a robot endpoint.
@@ -314,17 +335,37 @@ impl Recognizer {
             dirty,
             actions,
             undo: VecDeque::new(),
+            pending: VecDeque::new(),
+            next_ticket: 1,
+            budget_window: (Instant::now(), Duration::ZERO),
         }
     }
 
     /// Runs until `Shutdown` arrives or every sender is gone, then writes a snapshot.
     pub fn run(mut self, mut events: mpsc::Receiver<Event>) -> Bank {
-        while let Some(event) = events.blocking_recv() {
+        loop {
+            let event = match events.try_recv() {
+                Ok(event) => event,
+                Err(mpsc::error::TryRecvError::Empty) => {
+                    // Nothing waiting: learn from a recognition, then look again; but give
+                    // learning at most a quarter of the time, so that a busy server keeps
+                    // up with its readings (ticks wake it to go on).
+                    if self.learning_budget_left() && self.learn_one_pending() {
+                        continue;
+                    }
+                    match events.blocking_recv() {
+                        Some(event) => event,
+                        None => break,
+                    }
+                }
+                Err(mpsc::error::TryRecvError::Disconnected) => break,
+            };
             if matches!(event, Event::Shutdown) {
                 break;
             }
             self.handle(event);
         }
+        self.learn_pending();
         if let Err(e) = self.store.snapshot(&self.bank) {
             tracing::error!(cause = %e, "final snapshot failed; the journal still holds every change");
         }
@@ -357,6 +398,14 @@ impl Recognizer {
                 self.clients.remove(&client);
             }
             Event::Request { client, id, request } => {
+                // Learning from recognitions waits only behind readings: any other request
+                // sees (and classifies with) every recognition before it learned.
+                if !matches!(
+                    request,
+                    Request::Reading { .. } | Request::Readings { .. } | Request::End { .. }
+                ) {
+                    self.learn_pending();
+                }
                 if let Some(reply) = self.request(client, id.clone(), request) {
                     let msg = match reply {
                         Ok(detail) => Message::ok(id, detail),
@@ -464,6 +513,9 @@ impl Recognizer {
                     for e in self.undo.iter_mut().filter(|e| e.gesture == from) {
                         e.gesture = to.clone();
                     }
+                    for p in self.pending.iter_mut().filter(|p| p.gesture == from) {
+                        p.gesture = to.clone();
+                    }
                     self.bank_push("renamed", &from, Some(to.clone()));
                     json!({ "gesture": to })
                 }),
@@ -474,6 +526,7 @@ impl Recognizer {
                 .map(|_| {
                     self.dirty.retain(|g| g != &gesture);
                     self.undo.retain(|e| e.gesture != gesture);
+                    self.pending.retain(|p| p.gesture != gesture);
                     self.bank_push("deleted", &gesture, None);
                     json!({ "gesture": gesture })
                 }),
@@ -668,7 +721,8 @@ impl Recognizer {
     /// Either way it is remembered for undo.
     fn learn_recognised(&mut self, index: usize, stream: &str, recording: Recording, symbols: Observations) {
         let name = self.bank.gestures()[index].name.clone();
-        let mut learned = None;
+        let ticket = self.next_ticket;
+        self.next_ticket += 1;
         if self.config.auto_learn && self.bank.learns_from_recognition(index) {
             let example = Example::new(
                 symbols.clone(),
@@ -676,18 +730,66 @@ impl Recognizer {
                 Origin::Auto,
                 now_ms(),
             );
-            match self.learn(&name, example, stream) {
-                Ok((_, change)) => learned = change,
-                Err(e) => tracing::warn!(gesture = %name, cause = %e.message, "could not learn from a recognition"),
+            if self.pending.len() >= MAX_PENDING_AUTO {
+                self.pending.pop_front();
+                self.stats.auto_skipped += 1;
             }
+            self.pending.push_back(PendingAuto {
+                ticket,
+                gesture: name.clone(),
+                stream: stream.to_string(),
+                example,
+            });
         }
         self.remember(UndoEntry {
+            ticket,
             stream: stream.to_string(),
             gesture: name,
             symbols,
             recording,
-            learned,
+            learned: None,
         });
+    }
+
+    /// Learns every recognition waiting to be learned (the run loop does this whenever no
+    /// event waits; callers driving [`Self::handle`] themselves call it).
+    pub fn learn_pending(&mut self) {
+        while self.learn_one_pending() {}
+    }
+
+    /// Whether learning from recognitions has used less than a quarter of the last second.
+    fn learning_budget_left(&mut self) -> bool {
+        let now = Instant::now();
+        if now.duration_since(self.budget_window.0) >= Duration::from_secs(1) {
+            self.budget_window = (now, Duration::ZERO);
+        }
+        self.budget_window.1 < Duration::from_millis(250)
+    }
+
+    /// Learns the oldest waiting recognition; whether there was one.
+    fn learn_one_pending(&mut self) -> bool {
+        let Some(p) = self.pending.pop_front() else {
+            return false;
+        };
+        let t0 = Instant::now();
+        let still_learns = self
+            .bank
+            .find(&p.gesture)
+            .is_some_and(|i| self.config.auto_learn && self.bank.learns_from_recognition(i));
+        if still_learns {
+            match self.learn(&p.gesture, p.example, &p.stream) {
+                Ok((_, change)) => {
+                    if let Some(e) = self.undo.iter_mut().find(|e| e.ticket == p.ticket) {
+                        e.learned = change;
+                    }
+                }
+                Err(e) => {
+                    tracing::warn!(gesture = %p.gesture, cause = %e.message, "could not learn from a recognition")
+                }
+            }
+        }
+        self.budget_window.1 += t0.elapsed();
+        true
     }
 
     fn remember(&mut self, entry: UndoEntry) {
@@ -819,7 +921,10 @@ impl Recognizer {
         }
         let q = self.close_query(qid, Closed::Answered).expect("open query");
         self.stats.answered += 1;
+        let ticket = self.next_ticket;
+        self.next_ticket += 1;
         self.remember(UndoEntry {
+            ticket,
             stream: q.stream.clone(),
             gesture: label,
             symbols: q.symbols,
@@ -846,6 +951,11 @@ impl Recognizer {
         let entry = self.undo.remove(at).expect("found");
         let mut restored = "nothing";
         let mut removed = None;
+        if let Some(i) = self.pending.iter().position(|p| p.ticket == entry.ticket) {
+            // Not learned yet: it never will be.
+            self.pending.remove(i);
+            restored = "cancelled";
+        }
         if let Some(change) = &entry.learned {
             let op = self.undo_op(&entry.gesture, change);
             if let Some((op, how)) = op.map_err(bank_err)? {

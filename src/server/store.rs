@@ -199,6 +199,12 @@ pub struct Store {
     journal: File,
     since_snapshot: usize,
     snapshot_every: usize,
+    /// Bytes in the current journal, and in the last snapshot: a snapshot is written only
+    /// once the journal has grown to the snapshot's size, so that a bank whose examples
+    /// carry their raw readings (megabytes) is not rewritten every few changes. Writes stay
+    /// within twice the journal's, and a restart replays at most a snapshot's worth.
+    journal_bytes: u64,
+    snapshot_bytes: u64,
     failed: Option<String>,
 }
 
@@ -316,14 +322,14 @@ impl Store {
                     if s.codebook != codebook {
                         return Err(StoreError::OtherCodebook(dir.to_path_buf(), s.codebook, codebook));
                     }
-                    loaded = Some((g, s.bank));
+                    loaded = Some((g, s.bank, fs::metadata(&path).map_or(0, |m| m.len())));
                     break;
                 }
                 Err(e) => report.bad_snapshots.push(format!("{}: {e}", path.display())),
             }
         }
-        let (start, mut bank) = match loaded {
-            Some((g, bank)) => (g, bank),
+        let (start, mut bank, snapshot_bytes) = match loaded {
+            Some((g, bank, bytes)) => (g, bank, bytes),
             None => {
                 // With no readable snapshot, a journal that starts later than generation 0
                 // cannot be replayed onto an empty bank.
@@ -333,7 +339,7 @@ impl Store {
                         message: format!("no snapshot reads ({bad})"),
                     });
                 }
-                (0, empty())
+                (0, empty(), 0)
             }
         };
         attach(&mut bank);
@@ -381,6 +387,7 @@ impl Store {
             .open(&path)
             .map_err(io_err(&path))?;
         sync_dir(dir)?;
+        let journal_bytes = journal.metadata().map_or(0, |m| m.len());
         let store = Store {
             dir: dir.to_path_buf(),
             generation: last,
@@ -388,6 +395,8 @@ impl Store {
             journal,
             since_snapshot: report.replayed,
             snapshot_every: snapshot_every.max(1),
+            journal_bytes,
+            snapshot_bytes,
             failed: None,
         };
         Ok((store, bank, report))
@@ -422,12 +431,14 @@ impl Store {
             return Err(io_err(&path)(e));
         }
         self.since_snapshot += 1;
+        self.journal_bytes += record.len() as u64;
         Ok(())
     }
 
-    /// Whether enough changes have accumulated for a new snapshot.
+    /// Whether enough changes have accumulated for a new snapshot: `snapshot_every` of them,
+    /// and a journal as large as the last snapshot.
     pub fn wants_snapshot(&self) -> bool {
-        self.since_snapshot >= self.snapshot_every && self.failed.is_none()
+        self.since_snapshot >= self.snapshot_every && self.journal_bytes >= self.snapshot_bytes && self.failed.is_none()
     }
 
     /// Writes `bank` as the next generation's snapshot, starts its journal, and removes all
@@ -463,6 +474,8 @@ impl Store {
         self.journal = journal;
         self.generation = next;
         self.since_snapshot = 0;
+        self.journal_bytes = 0;
+        self.snapshot_bytes = body.len() as u64;
         for g in generations(&self.dir, "snapshot-")?
             .into_iter()
             .filter(|&g| g + 1 < next)
