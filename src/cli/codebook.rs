@@ -17,12 +17,8 @@ pub struct Args {
     /// seed 1): this is how the embedded default codebook is made.
     #[arg(long)]
     emulated: bool,
-    /// Configuration preset whose preprocessing to use.
-    #[arg(long, default_value = "default")]
-    preset: String,
-    /// A configuration file (JSON, as printed by `gestured config`); overrides --preset.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    configuration: super::preset::Choice,
     /// Codewords of the first stream's codebook (default: the configuration's).
     #[arg(long)]
     size: Option<usize>,
@@ -32,7 +28,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let mut config = super::preset::load(&a.preset, a.config.as_ref())?;
+    let mut config = a.configuration.load()?;
     if let Some(size) = a.size {
         config.preprocess.streams[0].codebook_size = size;
     }

@@ -26,12 +26,8 @@ pub struct Args {
     /// Seed of the shuffles and of the wrong recognitions.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Configuration preset: default, absolute, paper (= paper-b), paper-a.
-    #[arg(long, default_value = "default")]
-    preset: String,
-    /// A configuration file (JSON, as printed by `gestured config`); overrides --preset.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    configuration: super::preset::Choice,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -41,7 +37,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let config = super::preset::load(&a.preset, a.config.as_ref())?;
+    let config = a.configuration.load()?;
     let data =
         gestured::dataset::load(&a.data).with_context(|| format!("cannot load data set {}", a.data.display()))?;
     let options = Options {

@@ -22,12 +22,8 @@ pub struct Args {
     /// Seed of the splits.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Configuration preset: default, absolute, paper (= paper-b), paper-a.
-    #[arg(long, default_value = "default")]
-    preset: String,
-    /// A configuration file (JSON, as printed by `gestured config`); overrides --preset.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    configuration: super::preset::Choice,
     /// Skip the DTW baseline.
     #[arg(long)]
     no_dtw: bool,
@@ -49,7 +45,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let config = super::preset::load(&a.preset, a.config.as_ref())?;
+    let config = a.configuration.load()?;
     let data =
         gestured::dataset::load(&a.data).with_context(|| format!("cannot load data set {}", a.data.display()))?;
     if let Some(max) = a.curve {
@@ -133,7 +129,7 @@ fn curve(
         ];
         let title = format!(
             "{}, preset {}: mean V of held-out takes (lower is surer)",
-            data.name, a.preset
+            data.name, a.configuration.preset
         );
         gestured::plot::lines(path, &title, "examples per gesture", "mean V", &series)
             .with_context(|| format!("cannot write {}", path.display()))?;
@@ -141,7 +137,7 @@ fn curve(
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"dataset": data.name, "preset": a.preset, "curve": points})
+            serde_json::json!({"dataset": data.name, "preset": a.configuration.preset, "curve": points})
         );
         return Ok(());
     }
@@ -149,7 +145,7 @@ fn curve(
         "{} ({} classes), preset {}: mean V and error on held-out takes",
         data.name,
         data.classes().len(),
-        a.preset
+        a.configuration.preset
     );
     println!(
         "{:>8}  {:>10}  {:>8}  {:>10}  {:>8}",

@@ -18,6 +18,25 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--preset` and `--config`, for every command that takes a configuration.
+#[derive(Debug, clap::Args)]
+pub struct Choice {
+    /// Configuration preset: default, absolute, paper (= paper-b), paper-a.
+    #[arg(long, default_value = "default")]
+    pub preset: String,
+    /// A configuration file (JSON, as printed by `gestured config` or written by `gestured
+    /// tune`); overrides --preset.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+impl Choice {
+    /// The configuration chosen.
+    pub fn load(&self) -> anyhow::Result<Config> {
+        load(&self.preset, self.config.as_ref())
+    }
+}
+
 /// The configuration from a JSON file if given, else from a preset.
 pub fn load(preset: &str, file: Option<&PathBuf>) -> anyhow::Result<Config> {
     if let Some(path) = file {

@@ -19,12 +19,8 @@ pub struct Args {
     /// 22-sensor CyberGlove).
     #[arg(long)]
     codebook: Option<PathBuf>,
-    /// Model and decision preset: default, absolute, paper.
-    #[arg(long, default_value = "default")]
-    preset: String,
-    /// A configuration file (JSON, as printed by `gestured config`); overrides --preset.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    configuration: super::preset::Choice,
     /// Directory of the gesture bank (default: $XDG_DATA_HOME/gestured/bank or
     /// ~/.local/share/gestured/bank).
     #[arg(long)]
@@ -90,7 +86,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             a.listen
         );
     }
-    let model = super::preset::load(&a.preset, a.config.as_ref())?;
+    let model = a.configuration.load()?;
     let encoder = Arc::new(load_encoder(a.codebook.as_ref())?);
     let mut config = ServerConfig::new(a.bank.unwrap_or_else(server::default_bank_dir));
     config.token = a.token.filter(|t| !t.is_empty());

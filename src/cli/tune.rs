@@ -17,12 +17,8 @@ pub struct Args {
     /// parameters not named keep the base's value. Default: that example (32 combinations).
     #[arg(long)]
     grid: Option<String>,
-    /// The base configuration preset.
-    #[arg(long, default_value = "default")]
-    preset: String,
-    /// A base configuration file (JSON, as `gestured config` prints); overrides --preset.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    configuration: super::preset::Choice,
     /// Training takes per class, comma-separated: a combination scores the mean accuracy.
     #[arg(long, value_delimiter = ',', default_value = "2,4")]
     examples: Vec<usize>,
@@ -45,7 +41,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let base = super::preset::load(&a.preset, a.config.as_ref())?;
+    let base = a.configuration.load()?;
     let grid = match &a.grid {
         Some(spec) => Grid::parse(spec).map_err(|e| anyhow::anyhow!("--grid: {e}"))?,
         None => Grid::around_default(),
