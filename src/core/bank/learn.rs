@@ -181,10 +181,13 @@ impl Bank {
             });
         }
         // A user-given example moves the reference; an auto-added one is measured against it.
-        let reference = if example.origin.is_user() {
-            self.user_reference(&kept)?
-        } else {
+        let reference = if !example.origin.is_user() {
             None
+        } else if kept.iter().all(|e| e.origin.is_user()) {
+            // The model just trained is a model of the user-given examples alone.
+            mean_user_fit(&hmm, kept.iter().copied())
+        } else {
+            self.user_reference(&kept)?
         };
         Ok(Update {
             trained: Trained {
