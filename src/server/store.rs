@@ -126,13 +126,6 @@ impl Op {
                 .map(|_| ())
                 .ok_or_else(|| BankError::NotFound(name.into()))
         };
-        let same_alphabet = |hmm: &DiscreteHmm| {
-            if hmm.symbols() == bank.alphabet() {
-                Ok(())
-            } else {
-                Err(BankError::BadExample("model has another alphabet".into()))
-            }
-        };
         match self {
             Op::Learn { gesture, trained } => bank.check_trained(gesture, trained),
             Op::Revise { gesture, revision } => bank.check_revision(gesture, revision),
@@ -151,7 +144,7 @@ impl Op {
             Op::Delete { gesture } | Op::SetAction { gesture, .. } => exists(gesture),
             Op::ReplaceModel { gesture, hmm } => {
                 exists(gesture)?;
-                same_alphabet(hmm)
+                bank.check_model(hmm)
             }
         }
     }

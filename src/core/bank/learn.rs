@@ -167,7 +167,8 @@ impl Bank {
                 .map(|e| e.id)
                 .collect();
             drift.dropped = kept.iter().filter(|e| !keep(e)).count();
-            let reference = self.user_reference(&users)?;
+            let trained_on: Vec<&Example> = users.iter().chain(&readmitted).copied().collect();
+            let reference = self.reference_for(&hmm, &trained_on)?;
             return Ok(Update {
                 trained: Trained {
                     example: keep(&example).then_some(example),
@@ -181,13 +182,10 @@ impl Bank {
             });
         }
         // A user-given example moves the reference; an auto-added one is measured against it.
-        let reference = if !example.origin.is_user() {
-            None
-        } else if kept.iter().all(|e| e.origin.is_user()) {
-            // The model just trained is a model of the user-given examples alone.
-            mean_user_fit(&hmm, kept.iter().copied())
+        let reference = if example.origin.is_user() {
+            self.reference_for(&hmm, &kept)?
         } else {
-            self.user_reference(&kept)?
+            None
         };
         Ok(Update {
             trained: Trained {
@@ -202,9 +200,14 @@ impl Bank {
         })
     }
 
-    /// The drift reference of a gesture with these examples: how well a model trained on
-    /// its user-given examples alone explains them (mean ln-likelihood per symbol).
-    fn user_reference(&self, examples: &[&Example]) -> Result<Option<f64>, BankError> {
+    /// The drift reference of a gesture with these examples, whose model `hmm` was just
+    /// trained on them: how well a model of the user-given examples alone explains them
+    /// (mean ln-likelihood per symbol). When every example is user-given, `hmm` is that
+    /// model; otherwise one is trained.
+    fn reference_for(&self, hmm: &DiscreteHmm, examples: &[&Example]) -> Result<Option<f64>, BankError> {
+        if examples.iter().all(|e| e.origin.is_user()) {
+            return Ok(mean_user_fit(hmm, examples.iter().copied()));
+        }
         let users: Vec<&Example> = examples.iter().copied().filter(|e| e.origin.is_user()).collect();
         if users.is_empty() {
             return Ok(None);
@@ -294,7 +297,7 @@ impl Bank {
         Ok(Revision {
             remove: vec![id],
             add: Vec::new(),
-            reference: self.user_reference(&left)?,
+            reference: self.reference_for(&hmm, &left)?,
             hmm,
         })
     }
@@ -334,7 +337,8 @@ impl Bank {
         Ok(())
     }
 
-    fn check_model(&self, hmm: &DiscreteHmm) -> Result<(), BankError> {
+    /// Checks that a model is over the bank's alphabet.
+    pub(crate) fn check_model(&self, hmm: &DiscreteHmm) -> Result<(), BankError> {
         if hmm.symbols() == self.alphabet.as_slice() {
             Ok(())
         } else {

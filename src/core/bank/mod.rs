@@ -552,9 +552,7 @@ impl Bank {
     /// Replaces a gesture's model (after batch retraining, or from a journal).
     pub fn replace_model(&mut self, name: &str, hmm: DiscreteHmm) -> Result<(), BankError> {
         let i = self.find(name).ok_or_else(|| BankError::NotFound(name.into()))?;
-        if hmm.symbols() != self.alphabet.as_slice() {
-            return Err(BankError::BadExample("model has another alphabet".into()));
-        }
+        self.check_model(&hmm)?;
         let g = &mut self.gestures[i];
         g.hmm = hmm;
         g.refresh_self_score();
