@@ -3,7 +3,11 @@
 //! readings ingested per second and the time from a gesture's end (the `end` line that
 //! closes it) to its `classified` push at each client, p50 and p99.
 //!
+//! Each glove starts at a random moment in its first second, as independent people would;
+//! `--lockstep 1` starts them all at once, so that gestures end together in bursts.
+//!
 //!     cargo bench --bench load -- [--gloves 200] [--clients 50] [--seconds 20]
+//!                                 [--auto-learn 1] [--lockstep 0]
 
 mod common;
 
@@ -16,7 +20,7 @@ use gestured::core::config::Preset;
 use gestured::glove::hand::{Performer, LETTERS};
 use gestured::glove::synth::{perform, Sampling};
 use gestured::server::{self, ServerConfig};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -55,10 +59,18 @@ async fn call(
     }
 }
 
+/// The string value of `"key":"..."` in a JSON line the server wrote (no escapes in it).
+fn field<'a>(line: &'a str, key: &str) -> Option<&'a str> {
+    let at = line.find(&format!("\"{key}\":\""))? + key.len() + 4;
+    line[at..].split('"').next()
+}
+
 fn main() {
     let gloves = arg("--gloves", 200) as usize;
     let clients = arg("--clients", 50) as usize;
     let seconds = arg("--seconds", 20);
+    let auto_learn = arg("--auto-learn", 1) != 0;
+    let lockstep = arg("--lockstep", 0) != 0;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -69,6 +81,7 @@ fn main() {
         let mut config = ServerConfig::new(dir.path().to_path_buf());
         config.recognizer.idle_retrain_after = Duration::from_secs(3600);
         config.max_connections = gloves + clients + 16;
+        config.recognizer.auto_learn = auto_learn;
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let encoder = Arc::new(gestured::assets::default_encoder());
@@ -104,24 +117,30 @@ fn main() {
                 let (r, mut w) = s.into_split();
                 w.write_all(b"{\"type\":\"subscribe\",\"topics\":[\"classified\"]}\n").await.unwrap();
                 let mut lines = BufReader::new(r).lines();
+                // The end each stream's last latency was measured from: a gesture the
+                // segmenter closed on stillness before its `end` line is not timed.
+                let mut timed: HashMap<String, Instant> = HashMap::new();
                 while let Ok(Some(line)) = lines.next_line().await {
                     if !line.starts_with("{\"type\":\"classified\"") {
                         continue;
                     }
                     let now = Instant::now();
-                    let v: Value = serde_json::from_str(&line).unwrap();
-                    let stream = v["stream"].as_str().unwrap_or("").to_string();
-                    if let Some(t) = ends.lock().unwrap().get(&stream) {
-                        latencies.lock().unwrap().push((now - *t).as_secs_f64() * 1e3);
+                    let Some(stream) = field(&line, "stream") else { continue };
+                    let Some(&end) = ends.lock().unwrap().get(stream) else { continue };
+                    if timed.insert(stream.to_string(), end) != Some(end) {
+                        latencies.lock().unwrap().push((now - end).as_secs_f64() * 1e3);
                     }
                 }
             }));
         }
         let deadline = Instant::now() + Duration::from_secs(seconds);
         let mut drivers = Vec::new();
+        let mut starts = ChaCha8Rng::seed_from_u64(5);
         for g in 0..gloves {
             let (perf, ends) = (Arc::clone(&perf), Arc::clone(&ends));
+            let delay = if lockstep { 0 } else { starts.gen_range(0..1000u64) };
             drivers.push(tokio::spawn(async move {
+                tokio::time::sleep(Duration::from_millis(delay)).await;
                 let stream = format!("glove-{g}");
                 let s = TcpStream::connect(addr).await.unwrap();
                 let (r, mut w) = s.into_split();
@@ -169,7 +188,8 @@ fn main() {
         let mut lat = latencies.lock().unwrap().clone();
         lat.sort_by(f64::total_cmp);
         println!(
-            "{gloves} gloves at 100 Hz, {clients} listening clients, {elapsed:.1} s: sent {sent} readings, server ingested {} ({:.0}/s); {} gestures classified; latency end → classified at a client over {} deliveries: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+            "{gloves} gloves at 100 Hz{}, {clients} listening clients, {elapsed:.1} s: sent {sent} readings, server ingested {} ({:.0}/s); {} gestures classified; latency end → classified at a client over {} deliveries: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+            if lockstep { " in lockstep" } else { "" },
             stats["readings"],
             stats["readings"].as_f64().unwrap_or(0.0) / elapsed,
             stats["gestures"],
@@ -177,6 +197,10 @@ fn main() {
             percentile(&lat, 0.5),
             percentile(&lat, 0.99),
             lat.last().copied().unwrap_or(f64::NAN),
+        );
+        println!(
+            "learned from recognitions {}, skipped {}",
+            stats["auto_learned"], stats["auto_skipped"]
         );
         for l in listeners {
             l.abort();

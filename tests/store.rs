@@ -149,6 +149,33 @@ fn snapshots_keep_a_generation_to_fall_back_on() {
 }
 
 #[test]
+fn snapshots_written_in_the_background_lose_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut store, mut bank) = open(dir.path(), 2).unwrap();
+    for i in 0..12u16 {
+        learn(&mut store, &mut bank, &format!("g{i}"), vec![i, i + 1, i + 2]);
+        if store.wants_snapshot() {
+            store.snapshot_in_background(bank.clone()).unwrap();
+        }
+    }
+    assert!(store.generation() >= 2, "snapshots were started");
+    drop(store);
+    let (_, again) = open(dir.path(), 2).unwrap();
+    assert_eq!(again.gestures(), bank.gestures());
+    // A crash before the newest snapshot reached the disk leaves the journal it started and
+    // the generation before: the same bank loads.
+    let mut snaps: Vec<PathBuf> = fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("snapshot-"))
+        .collect();
+    snaps.sort();
+    fs::remove_file(snaps.pop().unwrap()).unwrap();
+    let (_, before_snapshot) = open(dir.path(), 2).unwrap();
+    assert_eq!(before_snapshot.gestures(), bank.gestures());
+}
+
+#[test]
 fn another_codebook_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let (mut store, mut bank) = open(dir.path(), 1).unwrap();

@@ -3,13 +3,16 @@
 //! - [`run`] accepts connections (bounded by a semaphore) until `shutdown` resolves.
 //! - Each connection has a reader task (framing, decoding, auth, forwarding requests) and
 //!   a writer task (draining the client's bounded outbound queue).
-//! - One [`recognizer::Recognizer`] thread owns the bank and does all training and fsync.
-//! - [`store`] keeps the bank durable; [`actions`] forwards actions to a robot endpoint.
+//! - One [`recognizer::Recognizer`] thread owns the bank and does all fsync and the training
+//!   that a reply waits for; learning from recognitions runs on a trainer thread beside it.
+//! - [`store`] keeps the bank durable (snapshots written on a thread of their own); [`actions`] forwards actions to a robot endpoint.
 
 pub mod actions;
 pub mod outbox;
+mod priority;
 pub mod recognizer;
 pub mod store;
+mod trainer;
 
 use std::future::Future;
 use std::net::SocketAddr;
@@ -172,7 +175,10 @@ pub async fn run(
     let recognizer = opened.recognizer;
     let thread = std::thread::Builder::new()
         .name("recognizer".into())
-        .spawn(move || recognizer.run(rx))
+        .spawn({
+            let waker = events.downgrade();
+            move || recognizer.run(rx, waker)
+        })
         .context("cannot start the recognizer thread")?;
     let ticker = {
         let events = events.clone();

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
 use tokio::sync::{mpsc, Notify};
 
-use crate::core::bank::{Bank, BankError, Classification, Decision, Example, LearningConfig, Origin, Revision};
+use crate::core::bank::{Bank, BankError, Classification, Decision, Example, LearningConfig, Origin, Revision, Update};
 use crate::core::encoder::{Encoder, Preprocessor};
 use crate::core::hmm::{DiscreteHmm, Observations};
 use crate::core::recording::Recording;
@@ -21,6 +21,7 @@ use crate::protocol::{
 };
 
 use super::store::{Op, Store, StoreError};
+use super::trainer::{Done, Job, Trainer};
 
 /// A connection's number.
 pub type ClientId = u64;
@@ -80,6 +81,8 @@ pub enum Event {
     },
     /// Time passes: expire queries, retrain when idle.
     Tick,
+    /// The trainer thread finished a job.
+    Trained,
     /// Write a final snapshot and stop.
     Shutdown,
 }
@@ -142,8 +145,9 @@ struct UndoEntry {
     learned: Option<LearnedChange>,
 }
 
-/// An example from a certain recognition, waiting to be learned until the recognizer has
-/// nothing else to do: classification never waits for training.
+/// An example from a certain recognition, waiting to be learned by the trainer thread (or,
+/// without one, when the recognizer has nothing else to do): classification never waits
+/// for training.
 struct PendingAuto {
     ticket: u64,
     gesture: String,
@@ -154,6 +158,14 @@ struct PendingAuto {
 /// At most this many recognitions wait to be learned; past it the oldest is skipped (and
 /// counted): under sustained overload the bank keeps classifying and learns what it can.
 const MAX_PENDING_AUTO: usize = 256;
+
+/// What a training job carries back: the example's undo ticket and stream, and the bank's
+/// version it was trained against.
+struct JobTag {
+    ticket: u64,
+    stream: String,
+    version: u64,
+}
 
 /// What one learn changed, to put it back exactly.
 struct LearnedChange {
@@ -262,8 +274,11 @@ pub struct Recognizer {
     undo: VecDeque<UndoEntry>,
     pending: VecDeque<PendingAuto>,
     next_ticket: u64,
-    /// Start of the current second and the time spent learning from recognitions in it.
-    budget_window: (Instant, Duration),
+    /// Trains examples from recognitions off this thread; set by [`Self::run`].
+    trainer: Option<Trainer<JobTag>>,
+    /// Counts the changes to the bank, so that a model trained on a copy is applied only
+    /// to the bank it was trained from.
+    version: u64,
 }
 
 /// An action to forward to a robot endpoint.
@@ -274,6 +289,9 @@ pub struct ActionLine {
     /// The line to send, without newline.
     pub line: String,
 }
+
+/// What learning one example gives: the reply's detail, and what undo needs to put it back.
+type LearnResult = Result<(Value, Option<LearnedChange>), ProtoError>;
 
 const CLOSED_MEMORY: usize = 1024;
 const MAX_CANDIDATES: usize = 5;
@@ -337,20 +355,34 @@ impl Recognizer {
             undo: VecDeque::new(),
             pending: VecDeque::new(),
             next_ticket: 1,
-            budget_window: (Instant::now(), Duration::ZERO),
+            trainer: None,
+            version: 0,
         }
     }
 
     /// Runs until `Shutdown` arrives or every sender is gone, then writes a snapshot.
-    pub fn run(mut self, mut events: mpsc::Receiver<Event>) -> Bank {
+    /// `waker` lets the trainer thread wake it when a job is done.
+    pub fn run(mut self, mut events: mpsc::Receiver<Event>, waker: mpsc::WeakSender<Event>) -> Bank {
+        let wake = move || {
+            if let Some(tx) = waker.upgrade() {
+                // A full queue needs no wake-up: the loop looks for results between events.
+                let _ = tx.try_send(Event::Trained);
+            }
+        };
+        match Trainer::spawn(wake) {
+            Ok(t) => self.trainer = Some(t),
+            Err(e) => tracing::warn!(cause = %e, "no training thread; learning from recognitions when idle"),
+        }
         loop {
+            if let Some(done) = self.trainer.as_mut().and_then(Trainer::try_done) {
+                self.finish_job(done);
+            }
+            self.start_job();
             let event = match events.try_recv() {
                 Ok(event) => event,
                 Err(mpsc::error::TryRecvError::Empty) => {
-                    // Nothing waiting: learn from a recognition, then look again; but give
-                    // learning at most a quarter of the time, so that a busy server keeps
-                    // up with its readings (ticks wake it to go on).
-                    if self.learning_budget_left() && self.learn_one_pending() {
+                    // Nothing waiting and no trainer: learn from a recognition, then look again.
+                    if self.trainer.is_none() && self.learn_one_pending() {
                         continue;
                     }
                     match events.blocking_recv() {
@@ -416,7 +448,7 @@ impl Recognizer {
             }
             Event::Reply { client, message } => self.send(client, &message),
             Event::Tick => self.tick(),
-            Event::Shutdown => {}
+            Event::Trained | Event::Shutdown => {}
         }
     }
 
@@ -751,45 +783,107 @@ impl Recognizer {
         });
     }
 
-    /// Learns every recognition waiting to be learned (the run loop does this whenever no
-    /// event waits; callers driving [`Self::handle`] themselves call it).
+    /// Learns every recognition waiting to be learned, the one the trainer is working on
+    /// first (the run loop hands them to the trainer; callers driving [`Self::handle`]
+    /// themselves call this).
     pub fn learn_pending(&mut self) {
+        if let Some(done) = self.trainer.as_mut().and_then(Trainer::wait) {
+            self.finish_job(done);
+        }
         while self.learn_one_pending() {}
     }
 
-    /// Whether learning from recognitions has used less than a quarter of the last second.
-    fn learning_budget_left(&mut self) -> bool {
-        let now = Instant::now();
-        if now.duration_since(self.budget_window.0) >= Duration::from_secs(1) {
-            self.budget_window = (now, Duration::ZERO);
-        }
-        self.budget_window.1 < Duration::from_millis(250)
+    /// Whether gesture `name` takes examples from its recognitions.
+    fn learns_from_recognition(&self, name: &str) -> bool {
+        self.config.auto_learn
+            && self
+                .bank
+                .find(name)
+                .is_some_and(|i| self.bank.learns_from_recognition(i))
     }
 
-    /// Learns the oldest waiting recognition; whether there was one.
-    fn learn_one_pending(&mut self) -> bool {
-        let Some(p) = self.pending.pop_front() else {
-            return false;
-        };
-        let t0 = Instant::now();
-        let still_learns = self
-            .bank
-            .find(&p.gesture)
-            .is_some_and(|i| self.config.auto_learn && self.bank.learns_from_recognition(i));
-        if still_learns {
-            match self.learn(&p.gesture, p.example, &p.stream) {
-                Ok((_, change)) => {
-                    if let Some(e) = self.undo.iter_mut().find(|e| e.ticket == p.ticket) {
-                        e.learned = change;
-                    }
-                }
-                Err(e) => {
-                    tracing::warn!(gesture = %p.gesture, cause = %e.message, "could not learn from a recognition")
-                }
+    /// The oldest waiting recognition whose gesture still learns from recognitions.
+    fn next_pending(&mut self) -> Option<PendingAuto> {
+        while let Some(p) = self.pending.pop_front() {
+            if self.learns_from_recognition(&p.gesture) {
+                return Some(p);
             }
         }
-        self.budget_window.1 += t0.elapsed();
+        None
+    }
+
+    /// Learns the oldest waiting recognition here; whether there was one.
+    fn learn_one_pending(&mut self) -> bool {
+        let Some(p) = self.next_pending() else {
+            return false;
+        };
+        let result = self.learn(&p.gesture, p.example, &p.stream);
+        self.learned_recognition(&p.gesture, p.ticket, result);
         true
+    }
+
+    /// Hands the oldest waiting recognition to the trainer, if it is idle.
+    fn start_job(&mut self) {
+        if !self.trainer.as_ref().is_some_and(Trainer::idle) {
+            return;
+        }
+        let Some(p) = self.next_pending() else { return };
+        let job = Job {
+            bank: self.bank.detached(&p.gesture),
+            gesture: p.gesture,
+            example: p.example,
+            tag: JobTag {
+                ticket: p.ticket,
+                stream: p.stream,
+                version: self.version,
+            },
+        };
+        if let Err(job) = self.trainer.as_mut().expect("checked").submit(job) {
+            tracing::error!("the training thread is gone; learning from recognitions here");
+            self.trainer = None;
+            self.pending.push_front(PendingAuto {
+                ticket: job.tag.ticket,
+                gesture: job.gesture,
+                stream: job.tag.stream,
+                example: job.example,
+            });
+        }
+    }
+
+    /// Journals and applies what the trainer made, if the bank is still the one it trained
+    /// from; otherwise the example waits to be trained again.
+    fn finish_job(&mut self, done: Done<JobTag>) {
+        let JobTag {
+            ticket,
+            stream,
+            version,
+        } = done.tag;
+        if version != self.version {
+            self.pending.push_front(PendingAuto {
+                ticket,
+                gesture: done.gesture,
+                stream,
+                example: done.example,
+            });
+            return;
+        }
+        let result = done
+            .update
+            .map_err(bank_err)
+            .and_then(|update| self.commit_learn(&done.gesture, update, Origin::Auto, &stream, done.train_ms));
+        self.learned_recognition(&done.gesture, ticket, result);
+    }
+
+    /// Records what learning recognition `ticket` changed, for undo.
+    fn learned_recognition(&mut self, gesture: &str, ticket: u64, result: LearnResult) {
+        match result {
+            Ok((_, change)) => {
+                if let Some(e) = self.undo.iter_mut().find(|e| e.ticket == ticket) {
+                    e.learned = change;
+                }
+            }
+            Err(e) => tracing::warn!(%gesture, cause = %e.message, "could not learn from a recognition"),
+        }
     }
 
     fn remember(&mut self, entry: UndoEntry) {
@@ -1047,16 +1141,22 @@ impl Recognizer {
 
     /// Trains, makes the change durable, applies it, and pushes `learned` (or `drift`, when
     /// the safeguard refused the example). Returns the reply's detail and what undo needs.
-    fn learn(
-        &mut self,
-        label: &str,
-        example: Example,
-        stream: &str,
-    ) -> Result<(Value, Option<LearnedChange>), ProtoError> {
+    fn learn(&mut self, label: &str, example: Example, stream: &str) -> LearnResult {
         let t0 = Instant::now();
         let origin = example.origin;
         let update = self.bank.prepare_learn(label, example).map_err(bank_err)?;
-        let train_ms = t0.elapsed().as_secs_f64() * 1e3;
+        self.commit_learn(label, update, origin, stream, t0.elapsed().as_secs_f64() * 1e3)
+    }
+
+    /// Journals and applies a prepared learn, and tells the clients.
+    fn commit_learn(
+        &mut self,
+        label: &str,
+        update: Update,
+        origin: Origin,
+        stream: &str,
+        train_ms: f64,
+    ) -> LearnResult {
         self.stats.train_ms_total += train_ms;
         let before = self.bank.get(label).map(|g| {
             let removed = g
@@ -1127,6 +1227,7 @@ impl Recognizer {
             tracing::error!(cause = %e, "could not make a change durable");
             return Err(store_err(e));
         }
+        self.version += 1;
         if let Err(e) = op.apply(&mut self.bank) {
             // check() accepted it, so this is a bug; the journal and the bank now disagree
             // until restart, when the journal wins.
@@ -1134,8 +1235,8 @@ impl Recognizer {
             return Err(proto_err(ErrorCode::Internal, e.to_string()));
         }
         if self.store.wants_snapshot() {
-            if let Err(e) = self.store.snapshot(&self.bank) {
-                tracing::error!(cause = %e, "snapshot failed; the journal still holds every change");
+            if let Err(e) = self.store.snapshot_in_background(self.bank.clone()) {
+                tracing::error!(cause = %e, "could not start a snapshot; the journal still holds every change");
             }
         }
         Ok(())
@@ -1228,7 +1329,7 @@ impl Recognizer {
                     "origin": e.origin,
                     "added_ms": e.added_ms,
                     "symbols": e.symbols.len(),
-                    "readings": e.recording.as_ref().map(Recording::len),
+                    "readings": e.recording.as_deref().map(Recording::len),
                 })
             })
             .collect();

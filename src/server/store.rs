@@ -163,11 +163,18 @@ impl Op {
     }
 }
 
-#[derive(Serialize, Deserialize)]
+#[derive(Deserialize)]
 struct Snapshot {
-    generation: u64,
     codebook: u64,
     bank: Bank,
+}
+
+/// A snapshot file as written, borrowing the bank (its generation is in its name too).
+#[derive(Serialize)]
+struct SnapshotRef<'a> {
+    generation: u64,
+    codebook: u64,
+    bank: &'a Bank,
 }
 
 /// What loading found.
@@ -199,6 +206,8 @@ pub struct Store {
     journal_bytes: u64,
     snapshot_bytes: u64,
     failed: Option<String>,
+    /// A snapshot being written in the background: its size when done.
+    writing: Option<std::thread::JoinHandle<Result<u64, StoreError>>>,
 }
 
 const HEADER: usize = 8;
@@ -391,6 +400,7 @@ impl Store {
             journal_bytes,
             snapshot_bytes,
             failed: None,
+            writing: None,
         };
         Ok((store, bank, report))
     }
@@ -429,34 +439,67 @@ impl Store {
     }
 
     /// Whether enough changes have accumulated for a new snapshot: `snapshot_every` of them,
-    /// and a journal as large as the last snapshot.
-    pub fn wants_snapshot(&self) -> bool {
-        self.since_snapshot >= self.snapshot_every && self.journal_bytes >= self.snapshot_bytes && self.failed.is_none()
+    /// and a journal as large as the last snapshot; never while one is being written.
+    pub fn wants_snapshot(&mut self) -> bool {
+        self.reap_snapshot(false);
+        self.writing.is_none()
+            && self.since_snapshot >= self.snapshot_every
+            && self.journal_bytes >= self.snapshot_bytes
+            && self.failed.is_none()
     }
 
-    /// Writes `bank` as the next generation's snapshot, starts its journal, and removes all
-    /// but the previous generation.
+    /// Writes `bank` as the next generation's snapshot, starts its journal, and removes the
+    /// generations before the previous one. Waits for a snapshot being written first.
     pub fn snapshot(&mut self, bank: &Bank) -> Result<(), StoreError> {
+        self.reap_snapshot(true);
+        let next = self.rotate()?;
+        let bytes = write_snapshot(&self.dir, next, self.codebook, bank)?;
+        self.snapshot_bytes = bytes;
+        Ok(())
+    }
+
+    /// Like [`Self::snapshot`], but serialises and writes on a thread of its own, so that
+    /// the caller goes on: a bank that keeps its examples' readings is megabytes, some 100 ms
+    /// to write. Changes go to the new generation's journal at once; until the snapshot is
+    /// on disk, loading replays the previous generation's journal and then this one, which
+    /// gives the same bank. Does nothing while an earlier snapshot is still being written.
+    pub fn snapshot_in_background(&mut self, bank: Bank) -> Result<(), StoreError> {
+        self.reap_snapshot(false);
+        if self.writing.is_some() {
+            return Ok(());
+        }
+        let next = self.rotate()?;
+        let (dir, codebook) = (self.dir.clone(), self.codebook);
+        let thread = std::thread::Builder::new()
+            .name("snapshot".into())
+            .spawn(move || {
+                super::priority::lower_this_thread();
+                write_snapshot(&dir, next, codebook, &bank)
+            })
+            .map_err(io_err(&self.dir))?;
+        self.writing = Some(thread);
+        Ok(())
+    }
+
+    /// Collects a background snapshot that has finished (or, with `wait`, waits for it).
+    fn reap_snapshot(&mut self, wait: bool) {
+        let Some(thread) = self.writing.take_if(|t| wait || t.is_finished()) else {
+            return;
+        };
+        match thread.join() {
+            Ok(Ok(bytes)) => self.snapshot_bytes = bytes,
+            // The journals still hold every change: the next snapshot tries again.
+            Ok(Err(e)) => tracing::error!(cause = %e, "snapshot failed; the journal still holds every change"),
+            Err(_) => tracing::error!("the snapshot thread panicked; the journal still holds every change"),
+        }
+    }
+
+    /// Starts the next generation's journal and makes it the one appended to.
+    fn rotate(&mut self) -> Result<u64, StoreError> {
         if let Some(f) = &self.failed {
             return Err(StoreError::Failed(f.clone()));
         }
         let next = self.generation + 1;
-        let path = snapshot_path(&self.dir, next);
-        let tmp = path.with_extension("json.tmp");
-        let body = serde_json::to_vec(&Snapshot {
-            generation: next,
-            codebook: self.codebook,
-            bank: bank.clone(),
-        })
-        .expect("banks serialise");
-        let written = File::create(&tmp)
-            .and_then(|mut f| f.write_all(&body).and_then(|_| f.sync_all()))
-            .and_then(|_| fs::rename(&tmp, &path));
-        if let Err(e) = written {
-            let _ = fs::remove_file(&tmp);
-            return Err(io_err(&path)(e));
-        }
-        sync_dir(&self.dir)?;
         let jpath = journal_path(&self.dir, next);
         let journal = OpenOptions::new()
             .create(true)
@@ -468,21 +511,47 @@ impl Store {
         self.generation = next;
         self.since_snapshot = 0;
         self.journal_bytes = 0;
-        self.snapshot_bytes = body.len() as u64;
-        for g in generations(&self.dir, "snapshot-")?
-            .into_iter()
-            .filter(|&g| g + 1 < next)
-        {
-            let _ = fs::remove_file(snapshot_path(&self.dir, g));
-        }
-        for g in generations(&self.dir, "journal-")?
-            .into_iter()
-            .filter(|&g| g + 1 < next)
-        {
-            let _ = fs::remove_file(journal_path(&self.dir, g));
-        }
-        Ok(())
+        Ok(next)
     }
+}
+
+impl Drop for Store {
+    fn drop(&mut self) {
+        // A snapshot being written finishes before the directory is let go.
+        self.reap_snapshot(true);
+    }
+}
+
+/// Writes generation `g`'s snapshot (to a temporary file, fsynced, renamed, directory
+/// fsynced), then removes what it makes unneeded: every generation before the newest older
+/// snapshot, which stays to fall back on. Returns the snapshot's size.
+fn write_snapshot(dir: &Path, g: u64, codebook: u64, bank: &Bank) -> Result<u64, StoreError> {
+    let path = snapshot_path(dir, g);
+    let tmp = path.with_extension("json.tmp");
+    let body = serde_json::to_vec(&SnapshotRef {
+        generation: g,
+        codebook,
+        bank,
+    })
+    .expect("banks serialise");
+    let written = File::create(&tmp)
+        .and_then(|mut f| f.write_all(&body).and_then(|_| f.sync_all()))
+        .and_then(|_| fs::rename(&tmp, &path));
+    if let Err(e) = written {
+        let _ = fs::remove_file(&tmp);
+        return Err(io_err(&path)(e));
+    }
+    sync_dir(dir)?;
+    let fallback = generations(dir, "snapshot-")?.into_iter().filter(|&s| s < g).max();
+    if let Some(keep) = fallback {
+        for s in generations(dir, "snapshot-")?.into_iter().filter(|&s| s < keep) {
+            let _ = fs::remove_file(snapshot_path(dir, s));
+        }
+        for j in generations(dir, "journal-")?.into_iter().filter(|&j| j < keep) {
+            let _ = fs::remove_file(journal_path(dir, j));
+        }
+    }
+    Ok(body.len() as u64)
 }
 
 /// A 64-bit FNV-1a fingerprint of bytes (of a codebook file, say).

@@ -105,6 +105,23 @@ impl Bank {
         })
     }
 
+    /// A bank holding only gesture `name` (if it has one), with this bank's settings and
+    /// next example id: [`Self::prepare_learn`] on it gives what it would give on this bank,
+    /// so training can run on another thread while this bank keeps classifying. Cheap: the
+    /// examples' recordings are shared.
+    pub fn detached(&self, name: &str) -> Bank {
+        Bank {
+            model: self.model.clone(),
+            decision: self.decision,
+            alphabet: self.alphabet.clone(),
+            gestures: self.get(name).cloned().into_iter().collect(),
+            kernels: self.kernels.clone(),
+            auto_learn: self.auto_learn,
+            next_id: self.next_id,
+            learning: self.learning,
+        }
+    }
+
     /// Trains what [`Self::learn`] would produce, without changing the bank. The example
     /// gets the bank's next id.
     pub fn prepare_learn(&self, name: &str, mut example: Example) -> Result<Update, BankError> {

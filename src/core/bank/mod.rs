@@ -1,6 +1,8 @@
 //! The bank of gesture models (paper section 3): per gesture a name, its HMM, its examples
 //! and an optional action; scoring, the confidence V, and the decision to act or to ask.
 
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
 
 use super::hmm::{DiscreteHmm, HmmError, Observations, TrainReport};
@@ -85,9 +87,11 @@ pub struct Example {
     pub id: u64,
     /// Its symbols under the bank's encoder.
     pub symbols: Observations,
-    /// The raw readings, kept so that a new codebook can re-encode the example.
+    /// The raw readings, kept so that a new codebook can re-encode the example (shared:
+    /// they are the bulk of a bank, and copies of a bank are taken to train and to write
+    /// snapshots off the recognizer's thread).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub recording: Option<Recording>,
+    pub recording: Option<Arc<Recording>>,
     /// Where it came from.
     pub origin: Origin,
     /// When it was added, in milliseconds since the Unix epoch (given by the caller).
@@ -100,7 +104,7 @@ impl Example {
         Self {
             id: 0,
             symbols,
-            recording,
+            recording: recording.map(Arc::new),
             origin,
             added_ms,
         }
