@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use gestured::core::bank::{Action, Bank, DecisionConfig, Example, Origin};
 use gestured::core::config::Preset;
 use gestured::core::hmm::Observations;
-use gestured::server::store::{Op, Store, StoreError};
+use gestured::server::store::{encode_record, Durability, Op, Store, StoreError};
 
 fn empty() -> Bank {
     Bank::new(Preset::PaperB.config().model, DecisionConfig::default(), &[16], &[]).unwrap()
@@ -173,6 +173,26 @@ fn snapshots_written_in_the_background_lose_nothing() {
     fs::remove_file(snaps.pop().unwrap()).unwrap();
     let (_, before_snapshot) = open(dir.path(), 2).unwrap();
     assert_eq!(before_snapshot.gestures(), bank.gestures());
+}
+
+#[test]
+fn changes_synced_later_are_in_the_journal_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut store, mut bank) = open(dir.path(), 1000).unwrap();
+    for (i, name) in ["a", "b", "c"].iter().enumerate() {
+        let i = i as u16;
+        let example = Example::new(Observations::single(vec![i, i + 1, i + 2]), None, Origin::Auto, 0);
+        let op = Op::Learn {
+            gesture: name.to_string(),
+            trained: Box::new(bank.prepare_learn(name, example).unwrap().trained),
+        };
+        store.append_record(&encode_record(&op), Durability::Soon).unwrap();
+        op.apply(&mut bank).unwrap();
+    }
+    // Another process reading now (as after a SIGKILL) finds them all.
+    let again = Store::open(dir.path(), 42, 1000, empty, |_| {}).unwrap().1;
+    assert_eq!(again.gestures(), bank.gestures());
+    drop(store);
 }
 
 #[test]

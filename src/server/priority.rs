@@ -1,14 +1,16 @@
 //! Background work (training from recognitions, writing snapshots) runs at the lowest CPU
 //! priority, so that on a busy machine it takes only what readings and replies leave over.
 
-/// Gives the calling thread the lowest scheduling priority (nice 19; Linux keeps nice
-/// values per thread). Elsewhere, or if refused, the thread keeps its priority.
+/// Puts the calling thread in Linux's SCHED_IDLE class: it runs when nothing else wants the
+/// core, and a woken thread of normal priority preempts it at once (a nice value alone
+/// still lets it hold a core for a time slice). Elsewhere, or if refused, it keeps its
+/// priority.
 pub fn lower_this_thread() {
     #[cfg(target_os = "linux")]
-    // SAFETY: gettid and setpriority take no pointers and only change this thread's nice value.
+    // SAFETY: `param` outlives the call; pid 0 is the calling thread.
     unsafe {
-        let tid = libc::gettid();
-        if libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 19) != 0 {
+        let param = libc::sched_param { sched_priority: 0 };
+        if libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) != 0 {
             tracing::debug!("could not lower a background thread's priority");
         }
     }

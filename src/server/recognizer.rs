@@ -20,7 +20,7 @@ use crate::protocol::{
     CandidateMsg, ErrorCode, GestureSummary, Message, ProtoError, QueryReason, ReadingItem, Request, Role, Topic,
 };
 
-use super::store::{Op, Store, StoreError};
+use super::store::{encode_record, Durability, Op, Store, StoreError};
 use super::trainer::{Done, Job, Trainer};
 
 /// A connection's number.
@@ -867,10 +867,9 @@ impl Recognizer {
             });
             return;
         }
-        let result = done
-            .update
-            .map_err(bank_err)
-            .and_then(|update| self.commit_learn(&done.gesture, update, Origin::Auto, &stream, done.train_ms));
+        let result = done.update.map_err(bank_err).and_then(|update| {
+            self.commit_learn(&done.gesture, update, done.record, Origin::Auto, &stream, done.train_ms)
+        });
         self.learned_recognition(&done.gesture, ticket, result);
     }
 
@@ -1145,7 +1144,7 @@ impl Recognizer {
         let t0 = Instant::now();
         let origin = example.origin;
         let update = self.bank.prepare_learn(label, example).map_err(bank_err)?;
-        self.commit_learn(label, update, origin, stream, t0.elapsed().as_secs_f64() * 1e3)
+        self.commit_learn(label, update, None, origin, stream, t0.elapsed().as_secs_f64() * 1e3)
     }
 
     /// Journals and applies a prepared learn, and tells the clients.
@@ -1153,6 +1152,7 @@ impl Recognizer {
         &mut self,
         label: &str,
         update: Update,
+        record: Option<Vec<u8>>,
         origin: Origin,
         stream: &str,
         train_ms: f64,
@@ -1175,10 +1175,19 @@ impl Recognizer {
             update.trained.removed.len()
         };
         let after = update.trained.hmm.clone();
-        self.change(Op::Learn {
+        let op = Op::Learn {
             gesture: label.to_string(),
             trained: Box::new(update.trained),
-        })?;
+        };
+        let record = record.unwrap_or_else(|| encode_record(&op));
+        // An example learned from a recognition is acknowledged to nobody: it need not
+        // wait for the disk.
+        let durability = if origin == Origin::Auto {
+            Durability::Soon
+        } else {
+            Durability::Now
+        };
+        self.change_recorded(op, &record, durability)?;
         self.stats.evicted += evicted as u64;
         if !self.dirty.iter().any(|g| g == label) {
             self.dirty.push(label.to_string());
@@ -1221,8 +1230,14 @@ impl Recognizer {
     /// Checks a change, journals it, then applies it: nothing is acknowledged that is not
     /// on disk, and nothing is journaled that would not apply.
     fn change(&mut self, op: Op) -> Result<(), ProtoError> {
+        let record = encode_record(&op);
+        self.change_recorded(op, &record, Durability::Now)
+    }
+
+    /// [`Self::change`] with the op's journal record already made (by the trainer).
+    fn change_recorded(&mut self, op: Op, record: &[u8], durability: Durability) -> Result<(), ProtoError> {
         op.check(&self.bank).map_err(bank_err)?;
-        if let Err(e) = self.store.append(&op) {
+        if let Err(e) = self.store.append_record(record, durability) {
             self.stats.storage_errors += 1;
             tracing::error!(cause = %e, "could not make a change durable");
             return Err(store_err(e));

@@ -1,5 +1,6 @@
 //! The bank on disk: snapshots plus a journal of every change since, each change fsynced
-//! before it is acknowledged.
+//! before it is acknowledged (changes nobody waits on are fsynced a moment later by a
+//! thread of the store's; see [`Durability`]).
 //!
 //! ```text
 //! DIR/snapshot-GGGGGGGG.json   the bank as of generation G (written to .tmp, fsynced,
@@ -18,6 +19,7 @@
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Read, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{mpsc, Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
@@ -196,7 +198,9 @@ pub struct Store {
     dir: PathBuf,
     generation: u64,
     codebook: u64,
-    journal: File,
+    journal: Arc<File>,
+    /// Fsyncs records appended with [`Durability::Soon`].
+    syncer: Syncer,
     since_snapshot: usize,
     snapshot_every: usize,
     /// Bytes in the current journal, and in the last snapshot: a snapshot is written only
@@ -394,7 +398,8 @@ impl Store {
             dir: dir.to_path_buf(),
             generation: last,
             codebook,
-            journal,
+            journal: Arc::new(journal),
+            syncer: Syncer::spawn().map_err(io_err(dir))?,
             since_snapshot: report.replayed,
             snapshot_every: snapshot_every.max(1),
             journal_bytes,
@@ -415,20 +420,32 @@ impl Store {
         self.generation
     }
 
-    /// Whether an earlier write failed.
-    pub fn failed(&self) -> Option<&str> {
-        self.failed.as_deref()
+    /// Why an earlier write or fsync failed, if one did.
+    pub fn failed(&self) -> Option<String> {
+        self.failed.clone().or_else(|| self.syncer.failed())
     }
 
     /// Appends a change and fsyncs it. Only after this returns `Ok` may the change be
     /// applied and acknowledged.
     pub fn append(&mut self, op: &Op) -> Result<(), StoreError> {
-        if let Some(f) = &self.failed {
-            return Err(StoreError::Failed(f.clone()));
+        self.append_record(&encode_record(op), Durability::Now)
+    }
+
+    /// Appends a record made by [`encode_record`]; with [`Durability::Now`], fsynced
+    /// before it returns.
+    pub fn append_record(&mut self, record: &[u8], durability: Durability) -> Result<(), StoreError> {
+        if let Some(f) = self.failed() {
+            return Err(StoreError::Failed(f));
         }
-        let record = encode_record(op);
         let path = journal_path(&self.dir, self.generation);
-        let result = self.journal.write_all(&record).and_then(|_| self.journal.sync_data());
+        let mut journal = &*self.journal;
+        let result = journal.write_all(record).and_then(|_| match durability {
+            Durability::Now => journal.sync_data(),
+            Durability::Soon => {
+                self.syncer.sync(&self.journal);
+                Ok(())
+            }
+        });
         if let Err(e) = result {
             self.failed = Some(e.to_string());
             return Err(io_err(&path)(e));
@@ -445,7 +462,7 @@ impl Store {
         self.writing.is_none()
             && self.since_snapshot >= self.snapshot_every
             && self.journal_bytes >= self.snapshot_bytes
-            && self.failed.is_none()
+            && self.failed().is_none()
     }
 
     /// Writes `bank` as the next generation's snapshot, starts its journal, and removes the
@@ -496,8 +513,13 @@ impl Store {
 
     /// Starts the next generation's journal and makes it the one appended to.
     fn rotate(&mut self) -> Result<u64, StoreError> {
-        if let Some(f) = &self.failed {
-            return Err(StoreError::Failed(f.clone()));
+        if let Some(f) = self.failed() {
+            return Err(StoreError::Failed(f));
+        }
+        // What this journal holds is on disk before the next one takes changes.
+        if let Err(e) = self.journal.sync_data() {
+            self.failed = Some(e.to_string());
+            return Err(io_err(&journal_path(&self.dir, self.generation))(e));
         }
         let next = self.generation + 1;
         let jpath = journal_path(&self.dir, next);
@@ -507,7 +529,7 @@ impl Store {
             .open(&jpath)
             .map_err(io_err(&jpath))?;
         sync_dir(&self.dir)?;
-        self.journal = journal;
+        self.journal = Arc::new(journal);
         self.generation = next;
         self.since_snapshot = 0;
         self.journal_bytes = 0;
@@ -519,6 +541,82 @@ impl Drop for Store {
     fn drop(&mut self) {
         // A snapshot being written finishes before the directory is let go.
         self.reap_snapshot(true);
+    }
+}
+
+/// How soon an appended change must be on disk.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Durability {
+    /// Before the append returns: the change is about to be acknowledged.
+    Now,
+    /// Within a moment, fsynced by a thread of the store's (and by the next `Now` append,
+    /// which covers every record before it): for changes nobody is waiting on, such as an
+    /// example learned from a recognition. A killed process loses none of them (they are
+    /// written); a power cut can lose the last few.
+    Soon,
+}
+
+/// The thread that fsyncs journals after [`Durability::Soon`] appends, many appends to one
+/// fsync when they come faster than the disk syncs.
+#[derive(Debug)]
+struct Syncer {
+    files: Option<mpsc::Sender<Arc<File>>>,
+    failed: Arc<Mutex<Option<String>>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Syncer {
+    fn spawn() -> io::Result<Self> {
+        let (files, rx) = mpsc::channel::<Arc<File>>();
+        let failed: Arc<Mutex<Option<String>>> = Arc::default();
+        let report = Arc::clone(&failed);
+        let thread = std::thread::Builder::new().name("journal-sync".into()).spawn(move || {
+            while let Ok(mut file) = rx.recv() {
+                // Take every request queued meanwhile: one fsync covers them all.
+                for next in rx.try_iter() {
+                    if !Arc::ptr_eq(&next, &file) {
+                        sync_or_report(&file, &report);
+                    }
+                    file = next;
+                }
+                sync_or_report(&file, &report);
+            }
+        })?;
+        Ok(Self {
+            files: Some(files),
+            failed,
+            thread: Some(thread),
+        })
+    }
+
+    /// Asks for `file` to be fsynced.
+    fn sync(&self, file: &Arc<File>) {
+        if let Some(tx) = &self.files {
+            let _ = tx.send(Arc::clone(file));
+        }
+    }
+
+    fn failed(&self) -> Option<String> {
+        self.failed.lock().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+}
+
+fn sync_or_report(file: &File, failed: &Mutex<Option<String>>) {
+    if let Err(e) = file.sync_data() {
+        tracing::error!(cause = %e, "journal fsync failed; changes are refused from now on");
+        failed
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get_or_insert(e.to_string());
+    }
+}
+
+impl Drop for Syncer {
+    fn drop(&mut self) {
+        self.files = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
     }
 }
 

@@ -4,13 +4,15 @@
 //!
 //! The trainer works on a copy of one gesture ([`Bank::detached`]) and hands back the
 //! prepared change; the recognizer journals and applies it only if its bank has not changed
-//! since the copy was taken, and otherwise trains the example again. One job at a time, so
+//! since the copy was taken, and otherwise trains the example again. It encodes the change's
+//! journal record too, so the recognizer only writes it. One job at a time, so
 //! examples are learned in the order they were recognised.
 
 use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::Instant;
 
+use super::store::{encode_record, Op};
 use crate::core::bank::{Bank, BankError, Example, Update};
 
 /// An example to train into a copy of its gesture.
@@ -33,6 +35,8 @@ pub struct Done<T> {
     pub example: Example,
     /// The change to apply, or why there is none.
     pub update: Result<Update, BankError>,
+    /// Its journal record (`Op::Learn`), encoded here rather than on the recognizer's thread.
+    pub record: Option<Vec<u8>>,
     /// How long training took.
     pub train_ms: f64,
     /// The job's tag.
@@ -58,7 +62,14 @@ impl<T: Send + 'static> Trainer<T> {
             for job in inbox {
                 let t0 = Instant::now();
                 let update = job.bank.prepare_learn(&job.gesture, job.example.clone());
+                let record = update.as_ref().ok().map(|u| {
+                    encode_record(&Op::Learn {
+                        gesture: job.gesture.clone(),
+                        trained: Box::new(u.trained.clone()),
+                    })
+                });
                 let done = Done {
+                    record,
                     gesture: job.gesture,
                     example: job.example,
                     update,
