@@ -1,5 +1,6 @@
 //! Load driver for `gestured serve`: N simulated gloves streaming 22-channel readings at
-//! 100 Hz and M listening clients, against a server on loopback in this process. Reports
+//! 100 Hz and M listening clients, against a `gestured serve` child process on loopback
+//! (default settings, a fresh bank). Reports
 //! readings ingested per second and the time from a gesture's end (the `end` line that
 //! closes it) to its `classified` push at each client, p50 and p99.
 //!
@@ -7,7 +8,7 @@
 //! `--lockstep 1` starts them all at once, so that gestures end together in bursts.
 //!
 //!     cargo bench --bench load -- [--gloves 200] [--clients 50] [--seconds 20]
-//!                                 [--auto-learn 1] [--lockstep 0]
+//!                                 [--auto-learn 1] [--learn-cpu-pct P] [--lockstep 0]
 
 mod common;
 
@@ -15,16 +16,14 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::{arg, percentile};
-use gestured::core::config::Preset;
+use common::{arg, cpu_seconds, percentile, ServerChild};
 use gestured::glove::hand::{Performer, LETTERS};
 use gestured::glove::synth::{perform, Sampling};
-use gestured::server::{self, ServerConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::TcpStream;
 
 /// A letter and its readings: (t_ms from its start, joint angles).
 type Take = (String, Vec<(f64, Vec<f64>)>);
@@ -76,22 +75,20 @@ fn main() {
         .enable_all()
         .build()
         .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let max_connections = (gloves + clients + 16).to_string();
+    let mut flags = vec!["--max-connections", &max_connections];
+    let learn_cpu = (arg("--learn-cpu-pct", 0) as f64 / 100.0).to_string();
+    if learn_cpu != "0" {
+        flags.extend(["--learn-cpu", &learn_cpu]);
+    }
+    if !auto_learn {
+        flags.push("--no-auto-learn");
+    }
+    let server = ServerChild::start(dir.path(), &flags);
+    let pid = server.pid();
+    let addr: std::net::SocketAddr = server.addr.parse().unwrap();
     rt.block_on(async move {
-        let dir = tempfile::tempdir().unwrap();
-        let mut config = ServerConfig::new(dir.path().to_path_buf());
-        config.recognizer.idle_retrain_after = Duration::from_secs(3600);
-        config.max_connections = gloves + clients + 16;
-        config.recognizer.auto_learn = auto_learn;
-        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        let encoder = Arc::new(gestured::assets::default_encoder());
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let server = tokio::spawn(async move {
-            server::run(listener, encoder, &Preset::Default.config(), config, async {
-                let _ = stopped.await;
-            })
-            .await
-        });
         // Teach the 14 letters, one example each.
         let perf = Arc::new(performances());
         {
@@ -174,11 +171,13 @@ fn main() {
             }));
         }
         let started = Instant::now();
+        let cpu_before = cpu_seconds(pid);
         let mut sent = 0u64;
         for d in drivers {
             sent += d.await.unwrap();
         }
         let elapsed = started.elapsed().as_secs_f64();
+        let server_cpu = (cpu_seconds(pid) - cpu_before) / elapsed;
         tokio::time::sleep(Duration::from_millis(500)).await;
         let stats = {
             let (r, mut w) = TcpStream::connect(addr).await.unwrap().into_split();
@@ -199,13 +198,14 @@ fn main() {
             lat.last().copied().unwrap_or(f64::NAN),
         );
         println!(
-            "learned from recognitions {}, skipped {}",
-            stats["auto_learned"], stats["auto_skipped"]
+            "server CPU {:.0}% of one core; learned from recognitions {}, skipped {}",
+            server_cpu * 100.0,
+            stats["auto_learned"],
+            stats["auto_skipped"]
         );
         for l in listeners {
             l.abort();
         }
-        let _ = stop.send(());
-        let _ = server.await;
     });
+    drop(server);
 }

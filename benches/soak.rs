@@ -9,12 +9,10 @@
 mod common;
 
 use std::collections::HashMap;
-use std::io::BufRead;
-use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::arg;
+use common::{arg, footprint, ServerChild};
 use gestured::glove::hand::{Performer, LETTERS};
 use gestured::glove::synth::{perform, Sampling};
 use rand::{Rng, SeedableRng};
@@ -24,18 +22,6 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
 type Readings = Vec<(f64, Vec<f64>)>;
-
-fn footprint(pid: u32) -> (f64, usize) {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    let kb: f64 = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.split_whitespace().next())
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(f64::NAN);
-    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count());
-    (kb / 1024.0, fds)
-}
 
 /// Performances of every letter by a few performers: (letter, readings from t = 0).
 fn pool() -> Vec<(String, Readings)> {
@@ -142,23 +128,8 @@ fn main() {
     let gloves = arg("--gloves", 20);
     let labellers = arg("--labellers", 3);
     let dir = tempfile::tempdir().unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gestured"))
-        .args(["serve", "--listen", "127.0.0.1:0", "--snapshot-every", "50", "--bank"])
-        .arg(dir.path())
-        .env("RUST_LOG", "error")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("start gestured serve");
-    let pid = child.id();
-    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
-    let addr = loop {
-        let line = lines.next().expect("the server printed its address").unwrap();
-        if let Some(a) = line.strip_prefix("gestured: listening on ") {
-            break a.trim().to_string();
-        }
-    };
-    std::thread::spawn(move || for _ in lines {});
+    let server = ServerChild::start(dir.path(), &["--snapshot-every", "50"]);
+    let (pid, addr) = (server.pid(), server.addr.clone());
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -209,8 +180,7 @@ fn main() {
         }
         samples
     });
-    let _ = child.kill();
-    let _ = child.wait();
+    drop(server);
     // Warm-up: the bank fills to its bound on examples first; compare the second half.
     let half = &samples[samples.len() / 2..];
     let (first, last) = (half.first().unwrap(), half.last().unwrap());

@@ -8,6 +8,7 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use gestured::core::bank::LearningConfig;
 use gestured::core::encoder::Encoder;
+use gestured::server::recognizer::RecognizerConfig;
 use gestured::server::{self, ServerConfig};
 
 #[derive(Debug, clap::Args)]
@@ -53,6 +54,10 @@ pub struct Args {
     /// switch it per gesture or for the bank with auto_learn).
     #[arg(long)]
     no_auto_learn: bool,
+    /// Most of one core that learning from certain recognitions may use (0.05-1): the rest
+    /// stays for readings and replies when the machine is busy.
+    #[arg(long, default_value_t = RecognizerConfig::default().learn_cpu)]
+    learn_cpu: f64,
     /// Most examples a gesture keeps; past it the oldest auto-added one goes first.
     #[arg(long, default_value_t = LearningConfig::default().max_examples)]
     max_examples: usize,
@@ -99,6 +104,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.recognizer.segmenter.still_ms = a.still_ms;
     config.recognizer.segmenter.accel_threshold = a.accel_threshold;
     config.recognizer.auto_learn = !a.no_auto_learn;
+    config.recognizer.learn_cpu = a.learn_cpu.clamp(0.05, 1.0);
     config.recognizer.learning = LearningConfig {
         max_examples: a.max_examples.max(2),
         drift_margin: (!a.no_drift_guard).then_some(a.drift_margin),

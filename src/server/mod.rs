@@ -378,12 +378,17 @@ async fn connection(
     }
 }
 
+/// Most bytes of queued lines written in one go.
+const WRITE_BATCH: usize = 64 * 1024;
+
 async fn write_loop(mut writer: tokio::net::tcp::OwnedWriteHalf, mut rx: outbox::Inbox, timeout: Duration) {
-    while let Some(line) = rx.recv().await {
-        match tokio::time::timeout(timeout, writer.write_all(line.as_bytes())).await {
-            Ok(Ok(())) => rx.written(&line),
+    let mut batch = Vec::with_capacity(WRITE_BATCH);
+    while rx.recv_batch(&mut batch, WRITE_BATCH).await {
+        match tokio::time::timeout(timeout, writer.write_all(&batch)).await {
+            Ok(Ok(())) => rx.written(batch.len()),
             _ => return,
         }
+        batch.clear();
     }
     let _ = writer.shutdown().await;
 }

@@ -60,9 +60,26 @@ impl Inbox {
         self.rx.recv().await
     }
 
-    /// Marks a line as written, freeing its bytes.
-    pub fn written(&self, line: &str) {
-        self.queued.fetch_sub(line.len(), Ordering::AcqRel);
+    /// Moves every line queued now (after at least one, waiting for it) into `batch`, up to
+    /// `max` bytes unless the first line alone is longer: one write for a burst of pushes.
+    /// `false` once every sender is gone and the queue is empty.
+    pub async fn recv_batch(&mut self, batch: &mut Vec<u8>, max: usize) -> bool {
+        let Some(first) = self.rx.recv().await else {
+            return false;
+        };
+        batch.extend_from_slice(first.as_bytes());
+        while batch.len() < max {
+            match self.rx.try_recv() {
+                Ok(line) => batch.extend_from_slice(line.as_bytes()),
+                Err(_) => break,
+            }
+        }
+        true
+    }
+
+    /// Marks `bytes` of queued lines as written, freeing them.
+    pub fn written(&self, bytes: usize) {
+        self.queued.fetch_sub(bytes, Ordering::AcqRel);
     }
 }
 
@@ -77,8 +94,24 @@ mod tests {
         assert!(out.send("12345".into()));
         assert!(!out.send("1".into()), "over the limit");
         let line = inbox.recv().await.unwrap();
-        inbox.written(&line);
+        inbox.written(line.len());
         assert!(out.send("1".into()));
         assert_eq!(out.queued(), 6);
+    }
+
+    #[tokio::test]
+    async fn a_batch_takes_what_is_queued_up_to_its_size() {
+        let (out, mut inbox) = outbox(100);
+        for line in ["ab\n", "cd\n", "ef\n"] {
+            assert!(out.send(line.into()));
+        }
+        let mut batch = Vec::new();
+        assert!(inbox.recv_batch(&mut batch, 5).await);
+        assert_eq!(batch, b"ab\ncd\n", "stops once past 5 bytes");
+        batch.clear();
+        assert!(inbox.recv_batch(&mut batch, 5).await);
+        assert_eq!(batch, b"ef\n");
+        drop(out);
+        assert!(!inbox.recv_batch(&mut batch, 5).await, "closed and empty");
     }
 }

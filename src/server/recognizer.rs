@@ -108,6 +108,10 @@ pub struct RecognizerConfig {
     pub auth_required: bool,
     /// Learn from certain recognitions (the bank and each gesture have switches too).
     pub auto_learn: bool,
+    /// Most of one core the trainer thread may use (0-1]. On a machine with no core to
+    /// spare, training at full speed even at the lowest priority slows classification
+    /// (cache, memory and the scheduler are shared); measured in BENCHMARKS.md.
+    pub learn_cpu: f64,
     /// The example bound and the drift safeguard.
     pub learning: LearningConfig,
     /// Recognitions and answers remembered for undo.
@@ -126,6 +130,7 @@ impl Default for RecognizerConfig {
             max_line: crate::protocol::DEFAULT_MAX_LINE,
             auth_required: false,
             auto_learn: true,
+            learn_cpu: 0.25,
             learning: LearningConfig::default(),
             undo_depth: 64,
         }
@@ -369,7 +374,7 @@ impl Recognizer {
                 let _ = tx.try_send(Event::Trained);
             }
         };
-        match Trainer::spawn(wake) {
+        match Trainer::spawn(self.config.learn_cpu, wake) {
             Ok(t) => self.trainer = Some(t),
             Err(e) => tracing::warn!(cause = %e, "no training thread; learning from recognitions when idle"),
         }

@@ -48,13 +48,16 @@ pub struct Trainer<T> {
     jobs: Option<mpsc::Sender<Job<T>>>,
     done: mpsc::Receiver<Done<T>>,
     busy: bool,
+    /// Most of one core it may use, and when it may start the next job to stay within it.
+    share: f64,
+    rested_at: Instant,
     thread: Option<JoinHandle<()>>,
 }
 
 impl<T: Send + 'static> Trainer<T> {
-    /// Starts the thread; `wake` is called after each job, so that a caller waiting for
-    /// something else looks at the result.
-    pub fn spawn(wake: impl Fn() + Send + 'static) -> std::io::Result<Self> {
+    /// Starts the thread, to use at most `share` of one core; `wake` is called after each
+    /// job, so that a caller waiting for something else looks at the result.
+    pub fn spawn(share: f64, wake: impl Fn() + Send + 'static) -> std::io::Result<Self> {
         let (jobs, inbox) = mpsc::channel::<Job<T>>();
         let (outbox, done) = mpsc::channel();
         let thread = std::thread::Builder::new().name("trainer".into()).spawn(move || {
@@ -86,13 +89,16 @@ impl<T: Send + 'static> Trainer<T> {
             jobs: Some(jobs),
             done,
             busy: false,
+            share: share.clamp(0.01, 1.0),
+            rested_at: Instant::now(),
             thread: Some(thread),
         })
     }
 
-    /// Whether it can take a job.
+    /// Whether it can take a job: none running, and it has rested long enough after the
+    /// last one to keep within its share of the core.
     pub fn idle(&self) -> bool {
-        !self.busy
+        !self.busy && Instant::now() >= self.rested_at
     }
 
     /// Starts a job; gives it back if the thread is gone.
@@ -110,10 +116,7 @@ impl<T: Send + 'static> Trainer<T> {
             return None;
         }
         match self.done.try_recv() {
-            Ok(d) => {
-                self.busy = false;
-                Some(d)
-            }
+            Ok(d) => Some(self.finished(d)),
             Err(mpsc::TryRecvError::Empty) => None,
             Err(mpsc::TryRecvError::Disconnected) => self.lost(),
         }
@@ -125,12 +128,16 @@ impl<T: Send + 'static> Trainer<T> {
             return None;
         }
         match self.done.recv() {
-            Ok(d) => {
-                self.busy = false;
-                Some(d)
-            }
+            Ok(d) => Some(self.finished(d)),
             Err(_) => self.lost(),
         }
+    }
+
+    fn finished(&mut self, d: Done<T>) -> Done<T> {
+        self.busy = false;
+        let rest = d.train_ms * (1.0 / self.share - 1.0);
+        self.rested_at = Instant::now() + std::time::Duration::from_secs_f64(rest / 1e3);
+        d
     }
 
     fn lost(&mut self) -> Option<Done<T>> {
@@ -170,7 +177,7 @@ mod tests {
         let expected = bank.prepare_learn("a", new.clone()).unwrap();
 
         let (woke_tx, woke) = mpsc::channel();
-        let mut trainer = Trainer::spawn(move || woke_tx.send(()).unwrap()).unwrap();
+        let mut trainer = Trainer::spawn(1.0, move || woke_tx.send(()).unwrap()).unwrap();
         assert!(trainer.idle());
         let job = Job {
             gesture: "a".into(),
