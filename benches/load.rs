@@ -191,7 +191,7 @@ fn main() {
             if lockstep { " in lockstep" } else { "" },
             stats["readings"],
             stats["readings"].as_f64().unwrap_or(0.0) / elapsed,
-            stats["gestures"],
+            stats["gestures"].as_u64().unwrap_or(0).saturating_sub(perf.len() as u64),
             lat.len(),
             percentile(&lat, 0.5),
             percentile(&lat, 0.99),

@@ -14,6 +14,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use serde_json::json;
+
+use crate::protocol::reading_line;
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 use tokio::sync::Notify;
@@ -262,7 +264,7 @@ async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
                                 if let Some(w) = csv.as_mut() {
                                     w.push(t_ms, &angles);
                                 }
-                                let line = json!({"type":"reading","stream":config.stream,"seq":seq,"t_ms":t_ms,"values":angles}).to_string();
+                                let line = reading_line(&config.stream, seq, t_ms, &angles);
                                 lines.push((seq, line));
                             }
                         });

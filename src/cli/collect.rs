@@ -70,7 +70,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.record = a.record;
     config.csv = a.csv;
     config.max_readings = a.max_readings;
-    let runtime = tokio::runtime::Runtime::new()?;
+    // One glove and one server: a single thread has all the work, and a reading handed
+    // from the serial task to the socket task wakes no other thread.
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     runtime.block_on(async move {
         tokio::select! {
             stats = collector::run(config) => {

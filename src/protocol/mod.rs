@@ -380,6 +380,26 @@ pub struct Envelope {
     pub request: Request,
 }
 
+/// A `reading` line as a collector sends it (no newline), encoded from borrowed fields
+/// rather than through a [`Request`]: it is made for every sample a glove takes.
+pub fn reading_line(stream: &str, seq: u64, t_ms: f64, values: &[f64]) -> String {
+    #[derive(Serialize)]
+    #[serde(tag = "type", rename = "reading")]
+    struct Line<'a> {
+        stream: &'a str,
+        seq: u64,
+        t_ms: f64,
+        values: &'a [f64],
+    }
+    serde_json::to_string(&Line {
+        stream,
+        seq,
+        t_ms,
+        values,
+    })
+    .expect("readings serialise")
+}
+
 /// Decodes one line. On error, also returns the id if the line was JSON with one, so that
 /// the error can be matched to its request.
 pub fn decode(line: &[u8]) -> Result<Envelope, (Option<Value>, ProtoError)> {
@@ -729,6 +749,25 @@ impl Message {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_reading_line_decodes_to_its_request() {
+        let line = reading_line("glove-1", 17, 1234.5, &[1.0, -2.25]);
+        assert_eq!(
+            line,
+            r#"{"type":"reading","stream":"glove-1","seq":17,"t_ms":1234.5,"values":[1.0,-2.25]}"#
+        );
+        let e = decode(line.as_bytes()).unwrap();
+        assert_eq!(
+            e.request,
+            Request::Reading {
+                stream: "glove-1".into(),
+                seq: 17,
+                t_ms: 1234.5,
+                values: vec![1.0, -2.25],
+            }
+        );
+    }
 
     fn code(line: &str) -> ErrorCode {
         decode(line.as_bytes()).unwrap_err().1.code
