@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 use common::{arg, cpu_seconds, percentile, ServerChild};
 use gestured::glove::hand::{Performer, LETTERS};
 use gestured::glove::synth::{perform, Sampling};
+use gestured::protocol::reading_line;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
@@ -159,7 +160,10 @@ fn main() {
                         tick.tick().await;
                         seq += 1;
                         let t_ms = t0.elapsed().as_secs_f64() * 1e3;
-                        let line = format!("{}\n", json!({"type":"reading","stream":stream,"seq":seq,"t_ms":t_ms,"values":v}));
+                        // As the collector makes it, so that the driver takes little of the CPU
+                        // it shares with the server.
+                        let mut line = reading_line(&stream, seq, t_ms, v);
+                        line.push('\n');
                         if w.write_all(line.as_bytes()).await.is_err() {
                             return seq;
                         }
@@ -171,13 +175,14 @@ fn main() {
             }));
         }
         let started = Instant::now();
-        let cpu_before = cpu_seconds(pid);
+        let cpu_before = (cpu_seconds(pid), cpu_seconds(std::process::id()));
         let mut sent = 0u64;
         for d in drivers {
             sent += d.await.unwrap();
         }
         let elapsed = started.elapsed().as_secs_f64();
-        let server_cpu = (cpu_seconds(pid) - cpu_before) / elapsed;
+        let server_cpu = (cpu_seconds(pid) - cpu_before.0) / elapsed;
+        let driver_cpu = (cpu_seconds(std::process::id()) - cpu_before.1) / elapsed;
         tokio::time::sleep(Duration::from_millis(500)).await;
         let stats = {
             let (r, mut w) = TcpStream::connect(addr).await.unwrap().into_split();
@@ -198,8 +203,9 @@ fn main() {
             lat.last().copied().unwrap_or(f64::NAN),
         );
         println!(
-            "server CPU {:.0}% of one core; learned from recognitions {}, skipped {}",
+            "CPU: server {:.0}%, driver {:.0}% of one core; learned from recognitions {}, skipped {}",
             server_cpu * 100.0,
+            driver_cpu * 100.0,
             stats["auto_learned"],
             stats["auto_skipped"]
         );
