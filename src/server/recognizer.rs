@@ -435,11 +435,20 @@ impl Recognizer {
                 self.clients.remove(&client);
             }
             Event::Request { client, id, request } => {
-                // Learning from recognitions waits only behind readings: any other request
-                // sees (and classifies with) every recognition before it learned.
+                // A request whose answer involves the bank's models or examples sees (and
+                // classifies with) every recognition before it learned. Readings, and the
+                // requests that read no model, do not wait: under load the queue of
+                // recognitions to learn can hold seconds of training.
                 if !matches!(
                     request,
-                    Request::Reading { .. } | Request::Readings { .. } | Request::End { .. }
+                    Request::Reading { .. }
+                        | Request::Readings { .. }
+                        | Request::End { .. }
+                        | Request::Hello { .. }
+                        | Request::Ping {}
+                        | Request::Stats {}
+                        | Request::Codebook {}
+                        | Request::Subscribe { .. }
                 ) {
                     self.learn_pending();
                 }
