@@ -20,7 +20,10 @@ type Got = Arc<Mutex<Vec<(u64, f64, usize)>>>;
 /// A recognizer stand-in: accepts connections one after another and records readings. The
 /// first connection is dropped after `drop_after` readings (if set), to play a restart.
 async fn sink(drop_after: Option<usize>) -> (String, Got) {
-    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    sink_on(TcpListener::bind("127.0.0.1:0").await.unwrap(), drop_after)
+}
+
+fn sink_on(listener: TcpListener, drop_after: Option<usize>) -> (String, Got) {
     let addr = listener.local_addr().unwrap().to_string();
     let got: Got = Arc::default();
     let g = Arc::clone(&got);
@@ -162,6 +165,35 @@ async fn a_server_restart_loses_no_reading_within_the_buffer() {
         (1..=max).collect::<Vec<_>>(),
         "a reading was lost across the restart"
     );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn readings_past_the_buffer_are_dropped_oldest_first_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let _emu = start_emulator(link(&dir), &["C", "D"]).await;
+    // A port with no server behind it yet.
+    let addr = TcpListener::bind("127.0.0.1:0").await.unwrap().local_addr().unwrap();
+    let mut config = CollectorConfig::new(link(&dir), addr.to_string());
+    config.buffer = 50;
+    config.max_readings = 150;
+    let run = tokio::spawn(collector::run(config));
+    // About 100 readings are taken while nobody listens: half of them cannot be kept.
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    let (_, got) = sink_on(TcpListener::bind(addr).await.unwrap(), None);
+    let stats = tokio::time::timeout(Duration::from_secs(30), run)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert!(stats.dropped > 0, "{stats:?}");
+    assert_eq!(stats.taken, stats.sent + stats.buffered + stats.dropped, "{stats:?}");
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let seqs: Vec<u64> = got.lock().unwrap().iter().map(|r| r.0).collect();
+    // What was dropped is the oldest: the server gets an unbroken run of the newest.
+    let first = seqs[0];
+    assert_eq!(first, stats.dropped + 1, "the oldest went first: {stats:?}");
+    assert_eq!(seqs, (first..first + seqs.len() as u64).collect::<Vec<_>>());
+    assert_eq!(seqs.len() as u64, stats.sent, "every reading sent arrived once");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
