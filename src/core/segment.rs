@@ -89,6 +89,8 @@ pub struct Segmenter {
     /// Recent readings: (time, raw values, smoothed values), oldest first, spanning at
     /// least the speed window.
     history: VecDeque<(f64, Vec<f64>, Vec<f64>)>,
+    /// Buffers of readings dropped from `history`, reused so that a reading allocates nothing.
+    spare: Vec<(Vec<f64>, Vec<f64>)>,
     /// The slowest moment (time, speed) since the hand last moved above the threshold,
     /// while a gesture is under way: where an acceleration cut would fall.
     dip: Option<(f64, f64)>,
@@ -113,6 +115,7 @@ impl Segmenter {
             config,
             inv_scale: scale.iter().map(|s| 1.0 / s).collect(),
             history: VecDeque::new(),
+            spare: Vec::new(),
             dip: None,
             current: None,
             moving_len: 0,
@@ -151,11 +154,9 @@ impl Segmenter {
         } else {
             1.0
         };
-        let smooth: Vec<f64> = values
-            .iter()
-            .zip(last_smooth)
-            .map(|(v, s)| s + alpha * (v - s))
-            .collect();
+        let (mut raw, mut smooth) = self.spare.pop().unwrap_or_default();
+        smooth.clear();
+        smooth.extend(values.iter().zip(last_smooth).map(|(v, s)| s + alpha * (v - s)));
         // Speed across the window: against the newest reading at least a window old.
         let window_start = t_ms - self.config.speed_window_ms;
         let base = self
@@ -240,12 +241,15 @@ impl Segmenter {
             self.moving_len = rec.len();
             self.last_moving_t = t_ms;
         }
-        self.history.push_back((t_ms, values.to_vec(), smooth));
+        raw.clear();
+        raw.extend_from_slice(values);
+        self.history.push_back((t_ms, raw, smooth));
         // Keep just enough history for the window (and never more than MAX_HISTORY).
         while self.history.len() > MAX_HISTORY
             || (self.history.len() > 2 && self.history[1].0 <= t_ms - self.config.speed_window_ms)
         {
-            self.history.pop_front();
+            let (_, raw, smooth) = self.history.pop_front().expect("checked len");
+            self.spare.push((raw, smooth));
         }
         finished
     }

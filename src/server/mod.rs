@@ -291,7 +291,14 @@ async fn connection(
     let mut framer = LineFramer::new(config.max_line);
     let mut authed = config.token.is_none();
     let mut buf = vec![0u8; 16 * 1024];
-    let idle = config.idle_timeout.unwrap_or(Duration::from_secs(u64::MAX / 4));
+    // One idle timer and one kill listener for the connection's life, not one per read: at
+    // a reading every 10 ms from each glove, per-read timers were 7% of the server's CPU.
+    let idle = config.idle_timeout.unwrap_or(Duration::MAX);
+    let mut last_read = tokio::time::Instant::now();
+    let idle_timer = tokio::time::sleep(idle);
+    tokio::pin!(idle_timer);
+    let killed = kill.notified();
+    tokio::pin!(killed);
     // Errors found here go through the recognizer too, so that every reply keeps its
     // request's place in line.
     let reply = |e: ProtoError, re| Event::Reply {
@@ -300,15 +307,15 @@ async fn connection(
     };
     let close = 'conn: loop {
         tokio::select! {
-            read = tokio::time::timeout(idle, reader.read(&mut buf)) => {
+            read = reader.read(&mut buf) => {
+                last_read = tokio::time::Instant::now();
                 let n = match read {
-                    Err(_) => break Close::Fatal(ProtoError::new(ErrorCode::IdleTimeout, format!("nothing received for {} s", idle.as_secs())), None),
-                    Ok(Err(e)) => {
+                    Err(e) => {
                         tracing::debug!(client, cause = %e, "read failed");
                         break Close::Eof;
                     }
-                    Ok(Ok(0)) => break Close::Eof,
-                    Ok(Ok(n)) => n,
+                    Ok(0) => break Close::Eof,
+                    Ok(n) => n,
                 };
                 framer.push(&buf[..n]);
                 while let Some(frame) = framer.next_frame() {
@@ -352,7 +359,14 @@ async fn connection(
                     }
                 }
             }
-            _ = kill.notified() => break Close::Killed,
+            _ = &mut idle_timer, if config.idle_timeout.is_some() => {
+                // It fires once per idle period; reads since then move it on.
+                match last_read.checked_add(idle) {
+                    Some(at) if at > tokio::time::Instant::now() => idle_timer.as_mut().reset(at),
+                    _ => break Close::Fatal(ProtoError::new(ErrorCode::IdleTimeout, format!("nothing received for {} s", idle.as_secs())), None),
+                }
+            }
+            _ = &mut killed => break Close::Killed,
             _ = stop.changed() => break Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping"), None),
         }
     };
