@@ -10,6 +10,7 @@ use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::process::{Child, Command, Stdio};
 
+use common::proc::footprint;
 use common::{gesture_request, letter_stream, Client};
 use serde_json::{json, Value};
 use tokio::io::AsyncWriteExt;
@@ -55,19 +56,6 @@ fn start(bank: &std::path::Path) -> Server {
     };
     std::thread::spawn(move || for _ in lines {});
     Server { child, addr }
-}
-
-/// (resident set in MB, open file descriptors) of a process.
-fn footprint(pid: u32) -> (f64, usize) {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
-    let kb: f64 = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.split_whitespace().next())
-        .and_then(|v| v.parse().ok())
-        .unwrap();
-    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).unwrap().count();
-    (kb / 1024.0, fds)
 }
 
 async fn authed(addr: SocketAddr) -> Client {

@@ -1,6 +1,8 @@
 //! Helpers for tests that talk to a real server over real sockets.
 #![allow(dead_code)]
 
+pub mod proc;
+
 use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::Arc;
