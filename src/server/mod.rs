@@ -291,14 +291,16 @@ async fn connection(
     let mut framer = LineFramer::new(config.max_line);
     let mut authed = config.token.is_none();
     let mut buf = vec![0u8; 16 * 1024];
-    // One idle timer and one kill listener for the connection's life, not one per read: at
-    // a reading every 10 ms from each glove, per-read timers were 7% of the server's CPU.
+    // One idle timer and one kill and stop listener for the connection's life, not one per
+    // read: at a reading every 10 ms from each glove, per-read ones were 7% of the CPU.
     let idle = config.idle_timeout.unwrap_or(Duration::MAX);
     let mut last_read = tokio::time::Instant::now();
     let idle_timer = tokio::time::sleep(idle);
     tokio::pin!(idle_timer);
     let killed = kill.notified();
     tokio::pin!(killed);
+    let stopping = stop.changed();
+    tokio::pin!(stopping);
     // Errors found here go through the recognizer too, so that every reply keeps its
     // request's place in line.
     let reply = |e: ProtoError, re| Event::Reply {
@@ -367,7 +369,7 @@ async fn connection(
                 }
             }
             _ = &mut killed => break Close::Killed,
-            _ = stop.changed() => break Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping"), None),
+            _ = &mut stopping => break Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping"), None),
         }
     };
     if let Close::Fatal(e, re) = &close {
