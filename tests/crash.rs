@@ -2,42 +2,20 @@
 //! moments: after every restart each acknowledged gesture is there, exactly once, and the
 //! bank loads. Rounds: GESTURED_CRASH_ROUNDS (default 6; tools/crash-loop.sh runs 200).
 
+mod common;
+
 use std::io::{BufRead, BufReader, Write};
 use std::net::TcpStream;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+use common::child::ServerChild;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
 
-struct Server {
-    child: Child,
-    addr: String,
-}
-
-fn start(bank: &Path) -> Server {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gestured"))
-        .args(["serve", "--listen", "127.0.0.1:0", "--bank"])
-        .arg(bank)
-        .env("RUST_LOG", "warn")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("start gestured serve");
-    let stderr = child.stderr.take().unwrap();
-    let mut lines = BufReader::new(stderr).lines();
-    let addr = loop {
-        let line = lines.next().expect("server printed its address").unwrap();
-        if let Some(a) = line.strip_prefix("gestured: listening on ") {
-            break a.trim().to_string();
-        }
-        assert!(!line.contains("error"), "server failed to start: {line}");
-    };
-    // Keep draining stderr so the child never blocks on it.
-    std::thread::spawn(move || for _ in lines {});
-    Server { child, addr }
+fn start(bank: &Path) -> ServerChild {
+    ServerChild::start(bank, &[])
 }
 
 fn rpc(stream: &mut TcpStream, reader: &mut BufReader<TcpStream>, msg: Value, id: &str) -> Option<Value> {

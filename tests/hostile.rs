@@ -6,10 +6,9 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
-use std::process::{Child, Command, Stdio};
 
+use common::child::ServerChild;
 use common::proc::footprint;
 use common::{gesture_request, letter_stream, Client};
 use serde_json::{json, Value};
@@ -17,45 +16,8 @@ use tokio::io::AsyncWriteExt;
 
 const TOKEN: &str = "hostile-test-token";
 
-struct Server {
-    child: Child,
-    addr: SocketAddr,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn start(bank: &std::path::Path) -> Server {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gestured"))
-        .args([
-            "serve",
-            "--listen",
-            "127.0.0.1:0",
-            "--max-connections",
-            "1200",
-            "--token",
-            TOKEN,
-        ])
-        .arg("--bank")
-        .arg(bank)
-        .env("RUST_LOG", "error")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("start gestured serve");
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let addr = loop {
-        let line = lines.next().expect("the server printed its address").unwrap();
-        if let Some(a) = line.strip_prefix("gestured: listening on ") {
-            break a.trim().parse().unwrap();
-        }
-    };
-    std::thread::spawn(move || for _ in lines {});
-    Server { child, addr }
+fn start(bank: &std::path::Path) -> ServerChild {
+    ServerChild::start(bank, &["--max-connections", "1200", "--token", TOKEN])
 }
 
 async fn authed(addr: SocketAddr) -> Client {
@@ -74,12 +36,12 @@ async fn hostile_clients_leave_memory_bounded_and_the_others_served_in_order() {
     let dir = tempfile::tempdir().unwrap();
     let server = start(dir.path());
     let pid = server.child.id();
-    let mut user = authed(server.addr).await;
+    let mut user = authed(server.socket_addr()).await;
     let (rss0, fds0) = footprint(pid);
     println!("at start: {rss0:.1} MB resident, {fds0} open files");
 
     // 1. A 100 MB line with no newline: one line_too_long, nothing buffered, then service.
-    let mut big = authed(server.addr).await;
+    let mut big = authed(server.socket_addr()).await;
     let chunk = vec![b'x'; 1 << 20];
     for _ in 0..100 {
         big.send_raw(&chunk).await;
@@ -97,7 +59,7 @@ async fn hostile_clients_leave_memory_bounded_and_the_others_served_in_order() {
     );
 
     // 2. 500 hellos with wrong tokens, 50 at a time: each refused and closed.
-    let addr = server.addr;
+    let addr = server.socket_addr();
     for _ in 0..10 {
         let batch: Vec<_> = (0..50)
             .map(|i| {

@@ -1,6 +1,7 @@
 //! Helpers for tests that talk to a real server over real sockets.
 #![allow(dead_code)]
 
+pub mod child;
 pub mod proc;
 
 use std::net::SocketAddr;
