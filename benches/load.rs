@@ -79,8 +79,9 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let max_connections = (gloves + clients + 16).to_string();
     let mut flags = vec!["--max-connections", &max_connections];
-    let learn_cpu = (arg("--learn-cpu-pct", 0) as f64 / 100.0).to_string();
-    if learn_cpu != "0" {
+    let learn_cpu_pct = arg("--learn-cpu-pct", 0);
+    let learn_cpu = (learn_cpu_pct as f64 / 100.0).to_string();
+    if learn_cpu_pct > 0 {
         flags.extend(["--learn-cpu", &learn_cpu]);
     }
     if !auto_learn {

@@ -855,32 +855,28 @@ impl Recognizer {
         if let Err(job) = self.trainer.as_mut().expect("checked").submit(job) {
             tracing::error!("the training thread is gone; learning from recognitions here");
             self.trainer = None;
-            self.pending.push_front(PendingAuto {
-                ticket: job.tag.ticket,
-                gesture: job.gesture,
-                stream: job.tag.stream,
-                example: job.example,
-            });
+            self.requeue(job.tag, job.gesture, job.example);
         }
+    }
+
+    /// Puts a recognition handed to the trainer back at the head of the queue.
+    fn requeue(&mut self, tag: JobTag, gesture: String, example: Example) {
+        self.pending.push_front(PendingAuto {
+            ticket: tag.ticket,
+            gesture,
+            stream: tag.stream,
+            example,
+        });
     }
 
     /// Journals and applies what the trainer made, if the bank is still the one it trained
     /// from; otherwise the example waits to be trained again.
     fn finish_job(&mut self, done: Done<JobTag>) {
-        let JobTag {
-            ticket,
-            stream,
-            version,
-        } = done.tag;
-        if version != self.version {
-            self.pending.push_front(PendingAuto {
-                ticket,
-                gesture: done.gesture,
-                stream,
-                example: done.example,
-            });
+        if done.tag.version != self.version {
+            self.requeue(done.tag, done.gesture, done.example);
             return;
         }
+        let JobTag { ticket, stream, .. } = done.tag;
         let result = done.update.map_err(bank_err).and_then(|update| {
             self.commit_learn(&done.gesture, update, done.record, Origin::Auto, &stream, done.train_ms)
         });
