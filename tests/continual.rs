@@ -168,7 +168,17 @@ async fn auto_learning_can_be_switched_off_per_gesture_and_for_the_bank() {
     assert_eq!(show(&mut user, "halt").await["examples"].as_array().unwrap().len(), 1);
     assert_eq!(show(&mut user, "halt").await["auto_learn"], false);
     // "go" still learns, until the bank's switch is off.
-    perform(&mut glove, &mut user, "Y", 21, seq).await;
+    // One example is not always enough for certainty (a few percent of takes are asked
+    // about); the switch is what is tested here, so perform until one is certain.
+    let mut seq = seq;
+    for take in 21.. {
+        let (classified, next) = perform(&mut glove, &mut user, "Y", take, seq).await;
+        seq = next;
+        if classified["decision"] == "certain" {
+            break;
+        }
+        assert!(take < 26, "no certain recognition of go in 5 takes: {classified}");
+    }
     assert_eq!(user.recv_type("learned").await["gesture"], "go");
     let r = user.call(json!({"type":"auto_learn","on":false}), "b").await;
     assert_eq!(r["type"], "ok", "{r}");

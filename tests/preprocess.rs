@@ -1,5 +1,6 @@
 //! The preprocessor as a data filter: resampling against an independent batch reference,
-//! and streaming symbols equal to whole-recording symbols however the input is chunked.
+//! streaming symbols equal to whole-recording symbols however the input is chunked, and
+//! what each normalisation ignores.
 #![allow(clippy::needless_range_loop)]
 
 use std::sync::Arc;
@@ -144,10 +145,66 @@ fn config() -> PreprocessConfig {
 }
 
 fn trained_encoder() -> Arc<Encoder> {
+    encoder_with(Normalization::Start)
+}
+
+fn encoder_with(normalization: Normalization) -> Arc<Encoder> {
     let train: Vec<Recording> = (0..6).map(|s| recording(100 + s, 50, 4)).collect();
     let refs: Vec<&Recording> = train.iter().collect();
-    let (e, _) = Encoder::fit(&config(), &refs, &LbgOptions::default(), |_, _| {}).expect("fit");
+    let config = PreprocessConfig {
+        normalization,
+        ..config()
+    };
+    let (e, _) = Encoder::fit(&config, &refs, &LbgOptions::default(), |_, _| {}).expect("fit");
     Arc::new(e)
+}
+
+/// `rec` with every value mapped by `f`.
+fn mapped(rec: &Recording, f: impl Fn(f64) -> f64) -> Recording {
+    Recording::new(
+        rec.channels(),
+        rec.times().to_vec(),
+        rec.values().iter().map(|&v| f(v)).collect(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn take_normalisation_ignores_offset_and_size_but_does_not_amplify_small_moves() {
+    let encoder = encoder_with(Normalization::Take);
+    let rec = recording(9, 60, 4);
+    // Channels span about their fitted scale, so made three or six times larger, and
+    // moved, they are divided back to the same frames.
+    let big = encoder.encode(&mapped(&rec, |v| 3.0 * v + 7.0));
+    let bigger = encoder.encode(&mapped(&rec, |v| 6.0 * v - 2.0));
+    assert_eq!(big, bigger);
+    // A hundred times smaller is below the floor: it stays small, so it looks different.
+    let tiny = encoder.encode(&mapped(&rec, |v| 0.01 * v));
+    assert_ne!(tiny, big);
+    let still = encoder.encode(&mapped(&rec, |_| 4.0));
+    assert_eq!(
+        tiny, still,
+        "a move far below the channel's scale is about as good as none"
+    );
+}
+
+#[test]
+fn take_normalisation_streams_the_same_symbols_at_the_end() {
+    let encoder = encoder_with(Normalization::Take);
+    let rec = recording(5, 70, 4);
+    let whole = encoder.encode(&rec);
+    let mut p = encoder.preprocessor();
+    let _ = p.encode(&recording(6, 30, 4));
+    let mut streamed = Vec::new();
+    for (t, v) in rec.readings() {
+        p.push(t, v, |s| streamed.extend_from_slice(s));
+    }
+    assert!(
+        streamed.is_empty(),
+        "nothing is known of the gesture's spread before it ends"
+    );
+    p.finish(|s| streamed.extend_from_slice(s));
+    assert_eq!(streamed.as_slice(), whole.as_slice());
 }
 
 #[test]

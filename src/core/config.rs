@@ -34,7 +34,7 @@ pub enum Preset {
     Default,
     /// The default for sensors whose absolute level carries meaning (accelerometers, whose
     /// level is the direction of gravity): channels centred on the training mean, not on
-    /// the gesture's first reading, with stronger smoothing early on.
+    /// the gesture's own, with stronger smoothing early on.
     Absolute,
 }
 
@@ -108,15 +108,15 @@ fn default_config() -> Config {
             resample_hz: 30.0,
             window: 2,
             hop: 1,
-            normalization: Normalization::Start,
+            normalization: Normalization::Take,
             streams: vec![
                 StreamSpec {
                     features: vec![Feature::Mean],
-                    codebook_size: 64,
+                    codebook_size: 32,
                 },
                 StreamSpec {
                     features: vec![Feature::Slope],
-                    codebook_size: 32,
+                    codebook_size: 64,
                 },
             ],
         },
@@ -140,7 +140,16 @@ fn default_config() -> Config {
             },
             restarts: 3,
         },
-        decision: DecisionConfig::default(),
+        // Gestures normalised over the whole take fit their own examples more tightly than
+        // start-centred ones did, so the unknown margin is narrower (measured on the
+        // emulated glove, 10 of 14 letters taught, one or two takes each: at 1.7 nats, 6%
+        // of taught letters at k = 1 and 0.2% at k = 2 are asked about, 0.2-0.4% of
+        // untaught ones are taken for a taught one; at 2.0, 3% / 0% and 6-9%;
+        // `cargo bench --bench unknown_margin`).
+        decision: DecisionConfig {
+            unknown_margin: 1.7,
+            ..DecisionConfig::default()
+        },
         learning: LearningConfig::default(),
     }
 }
@@ -148,6 +157,7 @@ fn default_config() -> Config {
 fn absolute() -> Config {
     let mut c = default_config();
     c.preprocess.normalization = Normalization::Global;
+    c.preprocess.streams[0].codebook_size = 64;
     c.preprocess.streams[1].codebook_size = 64;
     c.model.train.max_iterations = 8;
     c.model.smoothing = Smoothing {

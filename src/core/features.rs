@@ -23,7 +23,19 @@ pub enum Normalization {
     /// Subtract nothing (the paper): a joint angle's size then survives the power
     /// spectrum, whose DC bin is the window mean squared.
     None,
+    /// Normalise each channel over the whole gesture (its resampled frames): subtract the
+    /// gesture's mean, and divide by its spread where that is larger than the fitted
+    /// scale. A large or a small performance of the same move then looks the same, while
+    /// a channel that barely moves is not blown up into noise (1-NN DTW's per-take
+    /// z-normalisation does that). It needs the whole gesture, so windows are emitted when
+    /// the gesture ends, not as it arrives.
+    Take,
 }
+
+/// The floor of a channel's spread under [`Normalization::Take`], in units of the
+/// channel's fitted scale (measured: 0.3 and 0.6 lose on NATOPS, which has channels
+/// that barely move, and gain nothing elsewhere).
+pub const TAKE_SPREAD_FLOOR: f64 = 1.0;
 
 /// One symbol stream: which features feed its codebook, and the codebook's size.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -104,6 +116,8 @@ pub struct FeatureStream {
     inv_scale: Vec<f64>,
     /// First reading of the gesture, for [`Normalization::Start`].
     start: Option<Vec<f64>>,
+    /// (frames, C) the gesture's resampled frames so far, for [`Normalization::Take`].
+    take: Vec<f64>,
     normalized: Vec<f64>,
     resampler: Resampler,
     windows: Windower,
@@ -145,6 +159,7 @@ impl FeatureStream {
             offset: offset.to_vec(),
             inv_scale: scale.iter().map(|s| 1.0 / s).collect(),
             start: None,
+            take: Vec::new(),
             normalized: vec![0.0; channels],
             resampler: Resampler::new(config.resample_hz, channels),
             windows: Windower {
@@ -179,24 +194,54 @@ impl FeatureStream {
     pub fn push(&mut self, t_ms: f64, values: &[f64], mut emit: impl FnMut(&[f64])) {
         assert_eq!(values.len(), self.channels, "wrong channel count");
         let offset: &[f64] = match self.normalization {
-            Normalization::Global | Normalization::None => &self.offset,
+            Normalization::Global | Normalization::None | Normalization::Take => &self.offset,
             Normalization::Start => self.start.get_or_insert_with(|| values.to_vec()),
         };
         for (((n, v), o), s) in self.normalized.iter_mut().zip(values).zip(offset).zip(&self.inv_scale) {
             *n = (v - o) * s;
         }
-        let windows = &mut self.windows;
-        self.resampler
-            .push(t_ms, &self.normalized, |frame| windows.push_frame(frame, &mut emit));
+        let (windows, take) = (&mut self.windows, &mut self.take);
+        if self.normalization == Normalization::Take {
+            self.resampler
+                .push(t_ms, &self.normalized, |frame| take.extend_from_slice(frame));
+        } else {
+            self.resampler
+                .push(t_ms, &self.normalized, |frame| windows.push_frame(frame, &mut emit));
+        }
     }
 
     /// Ends the gesture and gets ready for the next. A gesture shorter than one window is
     /// padded with its last frame, so that every gesture gives at least one vector.
     pub fn finish(&mut self, mut emit: impl FnMut(&[f64])) {
-        let windows = &mut self.windows;
-        self.resampler.finish(|frame| windows.push_frame(frame, &mut emit));
+        let (windows, take) = (&mut self.windows, &mut self.take);
+        if self.normalization == Normalization::Take {
+            self.resampler.finish(|frame| take.extend_from_slice(frame));
+            z_normalize(take, self.channels);
+            take.chunks_exact(self.channels)
+                .for_each(|frame| windows.push_frame(frame, &mut emit));
+            take.clear();
+        } else {
+            self.resampler.finish(|frame| windows.push_frame(frame, &mut emit));
+        }
         windows.finish(&mut emit);
         self.start = None;
+    }
+}
+
+/// Normalises each channel of (frames, C) `frames` in place: centred on its mean and
+/// divided by its spread floored at [`TAKE_SPREAD_FLOOR`].
+fn z_normalize(frames: &mut [f64], channels: usize) {
+    let n = (frames.len() / channels).max(1) as f64;
+    for c in 0..channels {
+        let column = || frames.iter().skip(c).step_by(channels);
+        let mean = column().sum::<f64>() / n;
+        let var = column().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+        let inv = 1.0 / var.max(TAKE_SPREAD_FLOOR * TAKE_SPREAD_FLOOR).sqrt();
+        frames
+            .iter_mut()
+            .skip(c)
+            .step_by(channels)
+            .for_each(|x| *x = (*x - mean) * inv);
     }
 }
 

@@ -190,12 +190,12 @@ mod tests {
         // hop 4 > window 2 is skipped: 2 rates x 1 hop.
         assert_eq!(c.len(), 2);
         assert_eq!(c[1].config.preprocess.resample_hz, 20.0);
-        assert_eq!(c[0].key, "rate=10 window=2 hop=1 codebook=64 states=2.5");
+        assert_eq!(c[0].key, "rate=10 window=2 hop=1 codebook=32 states=2.5");
         let c = Grid::parse("codebook=128")
             .unwrap()
             .candidates(&Preset::Default.config());
         let sizes: Vec<usize> = c[0].config.preprocess.streams.iter().map(|s| s.codebook_size).collect();
-        assert_eq!(sizes, [128, 64], "the second stream keeps its ratio");
+        assert_eq!(sizes, [128, 256], "the second stream keeps its ratio");
         assert_eq!(Grid::around_default().candidates(&Preset::Default.config()).len(), 32);
         assert!(Grid::parse("rate=fast").is_err());
         assert!(Grid::parse("speed=1").is_err());
