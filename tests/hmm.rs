@@ -45,8 +45,8 @@ fn forward_matches_hand_computation() {
     assert!((lp - 0.0064f64.ln()).abs() < 1e-12);
 }
 
-/// Sum over every state path of P(path, O), and the best path's probability.
-fn brute_force(m: &DiscreteHmm, o: &Observations) -> (f64, f64) {
+/// Calls `visit(path, P(path, O))` for every state path.
+fn for_each_path(m: &DiscreteHmm, o: &Observations, mut visit: impl FnMut(&[usize], f64)) {
     let n = m.n();
     let t_len = o.len();
     let end = |i: usize| {
@@ -57,7 +57,6 @@ fn brute_force(m: &DiscreteHmm, o: &Observations) -> (f64, f64) {
             gestured::core::hmm::END_PENALTY
         }
     };
-    let (mut total, mut best) = (0.0, 0.0f64);
     let mut path = vec![0usize; t_len];
     loop {
         let mut p = m.pi(path[0]);
@@ -70,13 +69,12 @@ fn brute_force(m: &DiscreteHmm, o: &Observations) -> (f64, f64) {
             }
         }
         p *= end(path[t_len - 1]);
-        total += p;
-        best = best.max(p);
+        visit(&path, p);
         // Next path in lexicographic order.
         let mut i = t_len;
         loop {
             if i == 0 {
-                return (total, best);
+                return;
             }
             i -= 1;
             path[i] += 1;
@@ -86,6 +84,40 @@ fn brute_force(m: &DiscreteHmm, o: &Observations) -> (f64, f64) {
             path[i] = 0;
         }
     }
+}
+
+/// Sum over every state path of P(path, O), and the best path's probability.
+fn brute_force(m: &DiscreteHmm, o: &Observations) -> (f64, f64) {
+    let (mut total, mut best) = (0.0, 0.0f64);
+    for_each_path(m, o, |_, p| {
+        total += p;
+        best = best.max(p);
+    });
+    (total, best)
+}
+
+/// One Baum-Welch re-estimation by brute force: expected transition and emission counts
+/// as sums over every state path weighted by its posterior, summed over the sequences.
+/// Returns (N, N) transition counts and, per stream, (N, K) emission counts.
+fn brute_force_counts(m: &DiscreteHmm, seqs: &[&Observations]) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let n = m.n();
+    let mut trans = vec![0.0; n * n];
+    let mut emit: Vec<Vec<f64>> = m.symbols().iter().map(|&k| vec![0.0; n * k]).collect();
+    for o in seqs {
+        let (total, _) = brute_force(m, o);
+        for_each_path(m, o, |path, p| {
+            let w = p / total;
+            for t in 0..path.len() {
+                if t > 0 {
+                    trans[path[t - 1] * n + path[t]] += w;
+                }
+                for (s, &sym) in o.step(t).iter().enumerate() {
+                    emit[s][path[t] * m.symbols()[s] + sym as usize] += w;
+                }
+            }
+        });
+    }
+    (trans, emit)
 }
 
 fn random_model(seed: u64, states: usize, jump: usize, end_states: usize, alphabet: &[usize]) -> DiscreteHmm {
@@ -127,6 +159,44 @@ proptest! {
         let (path, lp) = m.viterbi(&o);
         prop_assert!((lp - best.ln()).abs() < 1e-9);
         prop_assert_eq!(path.len(), len);
+    }
+
+    #[test]
+    fn one_baum_welch_step_equals_brute_force_expected_counts(
+        seed in any::<u64>(),
+        states in 2usize..=4,
+        end_states in 0usize..=2,
+        two_streams in any::<bool>(),
+    ) {
+        let alphabet: Vec<usize> = if two_streams { vec![3, 2] } else { vec![4] };
+        let m = random_model(seed, states, 2, end_states, &alphabet);
+        let seqs: Vec<Observations> = (0..2).map(|i| random_sequence(seed.wrapping_add(i), 4 + i as usize, &alphabet)).collect();
+        let refs: Vec<&Observations> = seqs.iter().collect();
+        let (trans, emit) = brute_force_counts(&m, &refs);
+        let mut trained = m.clone();
+        let opts = TrainOptions { max_iterations: 1, tolerance: f64::NEG_INFINITY, emission_prior: 0.0 };
+        trained.baum_welch(&refs, &opts).expect("train");
+        let n = m.n();
+        for i in 0..n {
+            let row = &trans[i * n..(i + 1) * n];
+            let sum: f64 = row.iter().sum();
+            // Rows with (next to) no expected visits keep their old values by design.
+            if sum > 1e-6 {
+                for (j, count) in row.iter().enumerate() {
+                    prop_assert!((trained.a(i, j) - count / sum).abs() < 1e-9, "a[{}][{}]", i, j);
+                }
+            }
+            for (s, counts) in emit.iter().enumerate() {
+                let k = alphabet[s];
+                let row = &counts[i * k..(i + 1) * k];
+                let sum: f64 = row.iter().sum();
+                if sum > 1e-6 {
+                    for (sym, count) in row.iter().enumerate() {
+                        prop_assert!((trained.b(s, i, sym) - count / sum).abs() < 1e-9, "b{}[{}][{}]", s, i, sym);
+                    }
+                }
+            }
+        }
     }
 
     #[test]

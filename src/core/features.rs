@@ -2,7 +2,9 @@
 //! vector out per analysis window (paper Figure 1 [c]-[f]).
 //!
 //! reading → per-channel normalisation → cubic resampling → ring of the last W frames →
-//! every `hop` frames, the window's features.
+//! every `hop` frames, the window's features. Under [`Normalization::Take`] the resampled
+//! frames wait for the gesture's end, are normalised over the whole gesture, and only then
+//! go through the windows.
 
 use serde::{Deserialize, Serialize};
 

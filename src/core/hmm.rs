@@ -785,6 +785,8 @@ struct Accumulator {
     e: Vec<f64>,
     /// (T) scale factors.
     c: Vec<f64>,
+    /// (T) Σ_i alpha_t(i) beta_t(i), the posteriors' normaliser at each step.
+    norm: Vec<f64>,
 }
 
 impl Accumulator {
@@ -799,6 +801,7 @@ impl Accumulator {
             beta: Vec::new(),
             e: Vec::new(),
             c: Vec::new(),
+            norm: Vec::new(),
         }
     }
 
@@ -870,13 +873,21 @@ impl Accumulator {
             normalize(cur);
         }
         // gamma_t(i) ∝ alpha_t(i) beta_t(i); xi_t(i,j) ∝ alpha_t(i) a_ij e_{t+1}(j) beta_{t+1}(j).
+        // The xi normaliser needs no pass of its own: since alpha_{t+1}(j) c_{t+1} =
+        // Σ_i alpha_t(i) a_ij e_{t+1}(j), it is c_{t+1} Σ_j alpha_{t+1}(j) beta_{t+1}(j).
+        self.norm.clear();
         for t in 0..t_len {
             let al = &self.alpha[t * n..(t + 1) * n];
             let be = &self.beta[t * n..(t + 1) * n];
-            let norm: f64 = al.iter().zip(be).map(|(a, b)| a * b).sum();
+            self.norm.push(al.iter().zip(be).map(|(a, b)| a * b).sum());
+        }
+        for t in 0..t_len {
+            let norm = self.norm[t];
             if norm <= 0.0 || !norm.is_finite() {
                 continue;
             }
+            let al = &self.alpha[t * n..(t + 1) * n];
+            let be = &self.beta[t * n..(t + 1) * n];
             let inv = 1.0 / norm;
             for i in 0..n {
                 let g = al[i] * be[i] * inv;
@@ -892,23 +903,18 @@ impl Accumulator {
                 }
             }
             if t + 1 < t_len {
-                let e = &self.e[(t + 1) * n..(t + 2) * n];
-                let be_next = &self.beta[(t + 1) * n..(t + 2) * n];
-                let mut total = 0.0;
-                for i in 0..n {
-                    let hi = (i + jump).min(n - 1);
-                    for j in i..=hi {
-                        total += al[i] * m.a[i * n + j] * e[j] * be_next[j];
-                    }
-                }
+                let total = self.c[t + 1] * self.norm[t + 1];
                 if total <= 0.0 || !total.is_finite() {
                     continue;
                 }
                 let w = 1.0 / total;
+                let e = &self.e[(t + 1) * n..(t + 2) * n];
+                let be_next = &self.beta[(t + 1) * n..(t + 2) * n];
                 for i in 0..n {
                     let hi = (i + jump).min(n - 1);
+                    let ai = al[i] * w;
                     for j in i..=hi {
-                        self.trans[i * n + j] += al[i] * m.a[i * n + j] * e[j] * be_next[j] * w;
+                        self.trans[i * n + j] += ai * m.a[i * n + j] * e[j] * be_next[j];
                     }
                 }
             }
