@@ -118,7 +118,8 @@ pub struct FeatureStream {
     inv_scale: Vec<f64>,
     /// First reading of the gesture, for [`Normalization::Start`].
     start: Option<Vec<f64>>,
-    /// (frames, C) the gesture's resampled frames so far, for [`Normalization::Take`].
+    /// (frames, C) the gesture's resampled frames so far, for [`Normalization::Take`]: as
+    /// long as the gesture, which the segmenter bounds.
     take: Vec<f64>,
     normalized: Vec<f64>,
     resampler: Resampler,
@@ -218,7 +219,7 @@ impl FeatureStream {
         let (windows, take) = (&mut self.windows, &mut self.take);
         if self.normalization == Normalization::Take {
             self.resampler.finish(|frame| take.extend_from_slice(frame));
-            z_normalize(take, self.channels);
+            normalize_over_gesture(take, self.channels);
             take.chunks_exact(self.channels)
                 .for_each(|frame| windows.push_frame(frame, &mut emit));
             take.clear();
@@ -232,7 +233,7 @@ impl FeatureStream {
 
 /// Normalises each channel of (frames, C) `frames` in place: centred on its mean and
 /// divided by its spread floored at [`TAKE_SPREAD_FLOOR`].
-fn z_normalize(frames: &mut [f64], channels: usize) {
+fn normalize_over_gesture(frames: &mut [f64], channels: usize) {
     let n = (frames.len() / channels).max(1) as f64;
     for c in 0..channels {
         let column = || frames.iter().skip(c).step_by(channels);
