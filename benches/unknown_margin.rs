@@ -16,9 +16,8 @@ use gestured::core::hmm::Observations;
 
 mod common;
 
-/// Per tested take: the best gesture's log-likelihood per symbol minus the worst of its
-/// own examples' (what the margin is compared with), and whether the take's letter was
-/// taught.
+/// Per tested take, the best gesture's fit gap (`Gesture::fit_gap`, what the bank
+/// compares with the margin), split by whether the take's letter was taught.
 struct Probe {
     taught: Vec<f64>,
     untaught: Vec<f64>,
@@ -40,7 +39,12 @@ fn probe(encoder: &Encoder, takes: &[(String, Observations)], letters: &[String]
             .expect("the default model config is valid");
         let is_taught = |c: usize| (c + round) % 4 != 0;
         let mut used = Vec::new();
-        for (_, letter) in letters.iter().enumerate().filter(|&(c, _)| is_taught(c)) {
+        for letter in letters
+            .iter()
+            .enumerate()
+            .filter(|&(c, _)| is_taught(c))
+            .map(|(_, l)| l)
+        {
             let of_letter: Vec<usize> = (0..takes.len()).filter(|&i| &takes[i].0 == letter).collect();
             for i in 0..k {
                 let t = of_letter[(round * 7 + i) % of_letter.len()];
@@ -49,13 +53,18 @@ fn probe(encoder: &Encoder, takes: &[(String, Observations)], letters: &[String]
                 used.push(t);
             }
         }
-        for (_, (letter, o)) in takes.iter().enumerate().filter(|(t, _)| !used.contains(t)) {
+        for (letter, o) in takes
+            .iter()
+            .enumerate()
+            .filter(|(t, _)| !used.contains(t))
+            .map(|(_, x)| x)
+        {
             let lls = bank.log_likelihoods(o);
             let best = (0..lls.len())
                 .max_by(|&a, &b| lls[a].total_cmp(&lls[b]))
                 .expect("a taught gesture");
             let g = &bank.gestures()[best];
-            let margin = lls[best] / o.len() as f64 - g.self_score;
+            let margin = g.fit_gap(lls[best], o.len());
             let c = letters.iter().position(|l| l == letter).expect("a known letter");
             if !is_taught(c) {
                 out.untaught.push(margin);

@@ -177,7 +177,7 @@ async fn auto_learning_can_be_switched_off_per_gesture_and_for_the_bank() {
         if classified["decision"] == "certain" {
             break;
         }
-        assert!(take < 26, "no certain recognition of go in 5 takes: {classified}");
+        assert!(take < 25, "no certain recognition of go in 5 takes: {classified}");
     }
     assert_eq!(user.recv_type("learned").await["gesture"], "go");
     let r = user.call(json!({"type":"auto_learn","on":false}), "b").await;

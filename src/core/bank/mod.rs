@@ -140,6 +140,13 @@ pub struct Gesture {
 }
 
 impl Gesture {
+    /// How far an observation of `len` symbols with this log-likelihood under the
+    /// gesture's model fits above (+) or below (-) the worst of its own examples, in nats
+    /// per symbol. Below minus the unknown margin, the bank says unknown.
+    pub fn fit_gap(&self, log_likelihood: f64, len: usize) -> f64 {
+        per_symbol(log_likelihood, len) - self.self_score
+    }
+
     fn refresh_self_score(&mut self) {
         self.self_score = self
             .examples
@@ -539,7 +546,7 @@ impl Bank {
         };
         let v = confidence(&lls, best.index);
         let gesture = &self.gestures[best.index];
-        let decision = if per_symbol(best.log_likelihood, o.len()) < gesture.self_score - self.decision.unknown_margin {
+        let decision = if gesture.fit_gap(best.log_likelihood, o.len()) < -self.decision.unknown_margin {
             Decision::Unknown
         } else if v > self.decision.certain_v {
             Decision::Ambiguous
