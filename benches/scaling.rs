@@ -30,14 +30,12 @@ fn main() {
         .collect();
     let mean_len = takes.iter().map(|(_, o)| o.len()).sum::<usize>() as f64 / takes.len() as f64;
     println!(
-        "{} takes, {mean_len:.1} symbols each on average (2 streams)",
-        takes.len()
+        "{} takes, {mean_len:.1} symbols each on average ({} streams)",
+        takes.len(),
+        encoder.streams().len()
     );
-    let distances: Vec<&[f64]> = (0..encoder.streams().len())
-        .map(|s| encoder.codeword_distances(s))
-        .collect();
     let empty = || {
-        let mut b = Bank::new(config.model.clone(), config.decision, &encoder.alphabet(), &distances).unwrap();
+        let mut b = Bank::for_encoder(config.model.clone(), config.decision, &encoder).unwrap();
         b.set_learning(LearningConfig {
             max_examples: 200,
             ..LearningConfig::default()

@@ -26,16 +26,13 @@ struct Probe {
 
 fn probe(encoder: &Encoder, takes: &[(String, Observations)], letters: &[String], k: usize) -> Probe {
     let config = Preset::Default.config();
-    let distances: Vec<&[f64]> = (0..encoder.streams().len())
-        .map(|s| encoder.codeword_distances(s))
-        .collect();
     let mut out = Probe {
         taught: Vec::new(),
         untaught: Vec::new(),
         wrong: 0,
     };
     for round in 0..4 {
-        let mut bank = Bank::new(config.model.clone(), config.decision, &encoder.alphabet(), &distances)
+        let mut bank = Bank::for_encoder(config.model.clone(), config.decision, encoder)
             .expect("the default model config is valid");
         let is_taught = |c: usize| (c + round) % 4 != 0;
         let mut used = Vec::new();
@@ -64,7 +61,7 @@ fn probe(encoder: &Encoder, takes: &[(String, Observations)], letters: &[String]
                 .max_by(|&a, &b| lls[a].total_cmp(&lls[b]))
                 .expect("a taught gesture");
             let g = &bank.gestures()[best];
-            let margin = g.fit_gap(lls[best], o.len());
+            let margin = g.fit_gap(o, bank.fit_streams());
             let c = letters.iter().position(|l| l == letter).expect("a known letter");
             if !is_taught(c) {
                 out.untaught.push(margin);
@@ -96,7 +93,7 @@ fn main() {
     let mut letters: Vec<String> = takes.iter().map(|(l, _)| l.clone()).collect();
     letters.sort();
     letters.dedup();
-    let margins = [1.5, 1.6, 1.7, 1.8, 1.9, 2.0, 2.5];
+    let margins = [1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8, 2.0, 2.5];
     println!("unknown margin (nats per symbol) against: taught takes asked about | untaught takes accepted");
     for k in [1, 2] {
         let mut p = probe(&encoder, &takes, &letters, k);

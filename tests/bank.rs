@@ -140,3 +140,51 @@ fn batch_retraining_keeps_only_a_better_model() {
     assert!(after >= before);
     assert_eq!(kept, after > before);
 }
+
+#[test]
+fn the_unknown_test_listens_to_the_joint_codebooks_only() {
+    use gestured::core::encoder::Encoder;
+    use gestured::core::recording::Recording;
+    use gestured::core::vq::LbgOptions;
+    // The default's one-channel codebooks do not judge the fit; its joint ones do.
+    let wave = |phase: f64| {
+        let t: Vec<f64> = (0..60).map(|i| i as f64 * 20.0).collect();
+        let v = (0..60)
+            .flat_map(|i| {
+                let x = i as f64 / 10.0 + phase;
+                [x.sin() * 30.0, x.cos() * 20.0, (2.0 * x).sin() * 10.0]
+            })
+            .collect();
+        Recording::new(3, t, v).unwrap()
+    };
+    let train: Vec<Recording> = (0..8).map(|i| wave(i as f64 * 0.8)).collect();
+    let refs: Vec<&Recording> = train.iter().collect();
+    let config = Preset::Default.config();
+    let (encoder, _) = Encoder::fit(&config.preprocess, &refs, &LbgOptions::default(), |_, _| {}).unwrap();
+    // 3 mean + 3 slope one-channel streams, then the joint slope and mean.
+    assert_eq!(encoder.streams().len(), 8);
+    assert_eq!(encoder.fit_streams(), [6, 7]);
+    let mut b = Bank::for_encoder(config.model, config.decision, &encoder).unwrap();
+    let encoder = std::sync::Arc::new(encoder);
+    let o = encoder.encode(&train[0]);
+    b.learn("a", Example::new(o.clone(), None, Origin::Named, 1)).unwrap();
+    let g = &b.gestures()[0];
+    // The gap is measured on the joint streams' marginal model, and its own example fits
+    // with no gap at all.
+    assert!(g.fit_gap(&o, b.fit_streams()).abs() < 1e-9);
+    let marginal = g.hmm.marginal(&[6, 7]).log_likelihood(&o.select(&[6, 7]));
+    assert!((g.self_score - marginal / o.len() as f64).abs() < 1e-9);
+    // The bank file keeps the streams, and refuses ones its alphabet does not have.
+    let json = serde_json::to_value(&b).unwrap();
+    assert_eq!(json["fit_streams"], serde_json::json!([6, 7]));
+    let back: Bank = serde_json::from_value(json.clone()).unwrap();
+    assert_eq!(back.fit_streams(), b.fit_streams());
+    for bad in [serde_json::json!([6, 8]), serde_json::json!([7, 6])] {
+        let mut v = json.clone();
+        v["fit_streams"] = bad;
+        assert!(serde_json::from_value::<Bank>(v)
+            .unwrap_err()
+            .to_string()
+            .contains("fit streams"));
+    }
+}

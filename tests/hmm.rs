@@ -253,6 +253,30 @@ fn no_underflow_on_long_sequences() {
 }
 
 #[test]
+fn no_underflow_within_one_step_of_many_streams() {
+    // 120 streams of 1,000 symbols under uniform emissions: one step's emission product is
+    // 1e-360, below f64's range, yet every algorithm must give the exact likelihood
+    // T * S * ln(1/1000) whatever path it takes (all paths emit alike).
+    let alphabet = vec![1000usize; 120];
+    let topology = Topology {
+        states: 4,
+        max_jump: 2,
+        end_states: 0,
+    };
+    let m = DiscreteHmm::uniform(topology, &alphabet).unwrap();
+    let o = random_sequence(3, 30, &alphabet);
+    let exact = 30.0 * 120.0 * (1.0f64 / 1000.0).ln();
+    let ll = m.log_likelihood(&o);
+    assert!((ll - exact).abs() < 1e-6 * exact.abs(), "ll = {ll}, exact {exact}");
+    let (_, lp) = m.viterbi(&o);
+    assert!(lp.is_finite() && lp <= ll + 1e-6, "viterbi {lp}");
+    let mut m2 = m.clone();
+    let r = m2.baum_welch(&[&o], &TrainOptions::default()).unwrap();
+    assert!(r.log_likelihood.is_finite() && r.log_likelihood >= ll - 1e-6);
+    assert!(m2.log_likelihood(&o).is_finite());
+}
+
+#[test]
 fn one_example_with_prior_gives_finite_likelihood_to_unseen_symbols() {
     let topology = Topology {
         states: 3,
@@ -337,4 +361,27 @@ fn batch_restarts_do_not_all_start_alike() {
     let a = DiscreteHmm::random(t, &[16], &mut rng).unwrap();
     let b = DiscreteHmm::random(t, &[16], &mut rng).unwrap();
     assert_ne!(a, b);
+}
+
+#[test]
+fn a_marginal_sums_out_the_dropped_streams() {
+    // Three streams, the middle one uniform over 5 symbols: summing it out of every path
+    // divides each path's probability by 5^T, so the full likelihood is the marginal's
+    // plus T ln(1/5), whatever the other streams and the path.
+    let alphabet = [6usize, 5, 4];
+    let mut v = serde_json::to_value(random_model(11, 6, 2, 2, &alphabet)).unwrap();
+    for row in v["b"][1].as_array_mut().unwrap() {
+        *row = serde_json::json!([0.2, 0.2, 0.2, 0.2, 0.2]);
+    }
+    let m: DiscreteHmm = serde_json::from_value(v.clone()).unwrap();
+    let o = random_sequence(11, 40, &alphabet);
+    let marginal = m.marginal(&[0, 2]);
+    let kept = o.select(&[0, 2]);
+    assert_eq!(kept.streams(), 2);
+    assert_eq!(kept.step(7), [o.step(7)[0], o.step(7)[2]]);
+    let expected = m.log_likelihood(&o) - 40.0 * (0.2f64).ln();
+    assert!((marginal.log_likelihood(&kept) - expected).abs() < 1e-9);
+    // And it is exactly the model with those emission matrices only.
+    v["b"] = serde_json::json!([v["b"][0].clone(), v["b"][2].clone()]);
+    assert_eq!(marginal, serde_json::from_value::<DiscreteHmm>(v).unwrap());
 }

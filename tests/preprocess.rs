@@ -135,10 +135,14 @@ fn config() -> PreprocessConfig {
             StreamSpec {
                 features: vec![Feature::Mean, Feature::Spectrum],
                 codebook_size: 8,
+                channels_per_codebook: None,
+                judges_fit: true,
             },
             StreamSpec {
                 features: vec![Feature::Slope],
                 codebook_size: 4,
+                channels_per_codebook: None,
+                judges_fit: true,
             },
         ],
     }
@@ -281,4 +285,66 @@ fn presets_are_valid() {
         c.preprocess.check().unwrap();
         c.model.check().unwrap();
     }
+}
+
+#[test]
+fn channel_groups_feed_their_own_codebooks() {
+    // Window 4: Mean is 1 value per channel, Spectrum 3; three channels.
+    let mut c = config();
+    c.streams[0].channels_per_codebook = Some(2);
+    c.streams[1].judges_fit = false;
+    // Block 0 = Mean (0..3) then Spectrum (3..12, 3 bins per channel); block 1 = Slope (12..15).
+    assert_eq!(
+        c.codebook_inputs(3),
+        vec![vec![0, 1, 3, 4, 5, 6, 7, 8], vec![2, 9, 10, 11], vec![12, 13, 14],]
+    );
+    let train: Vec<Recording> = (0..6).map(|s| recording(100 + s, 50, 3)).collect();
+    let refs: Vec<&Recording> = train.iter().collect();
+    let (encoder, _) = Encoder::fit(&c, &refs, &LbgOptions::default(), |_, _| {}).unwrap();
+    let dims: Vec<usize> = encoder.streams().iter().map(|s| s.codebook.dim()).collect();
+    assert_eq!(dims, [8, 4, 3]);
+    assert_eq!(encoder.alphabet(), [8, 8, 4]);
+    assert_eq!(encoder.fit_streams(), [0, 1], "the slope stream does not judge the fit");
+    // Saved and loaded, the groups are derived again from the config.
+    let back: Encoder = serde_json::from_str(&serde_json::to_string(&encoder).unwrap()).unwrap();
+    let encoder = Arc::new(encoder);
+    assert_eq!(Arc::new(back).encode(&train[0]), encoder.encode(&train[0]));
+    // A config in which no stream judges the fit is refused.
+    c.streams[0].judges_fit = false;
+    assert!(c.check().is_err());
+}
+
+#[test]
+fn one_channel_codebooks_quantise_each_channel_alone() {
+    // Under one-channel codebooks, changing one channel of a recording changes only the
+    // symbols of that channel's stream.
+    let mut c = config();
+    c.streams = vec![StreamSpec {
+        features: vec![Feature::Mean],
+        codebook_size: 4,
+        channels_per_codebook: Some(1),
+        judges_fit: true,
+    }];
+    let train: Vec<Recording> = (0..6).map(|s| recording(200 + s, 50, 3)).collect();
+    let refs: Vec<&Recording> = train.iter().collect();
+    let encoder = Arc::new(Encoder::fit(&c, &refs, &LbgOptions::default(), |_, _| {}).unwrap().0);
+    let original = &train[0];
+    let changed = Recording::new(
+        3,
+        original.readings().map(|(t, _)| t).collect(),
+        original
+            .values()
+            .chunks(3)
+            .enumerate()
+            .flat_map(|(i, v)| [v[0], v[1] + (i as f64 * 0.7).sin() * 50.0, v[2]])
+            .collect(),
+    )
+    .unwrap();
+    let (a, b) = (encoder.encode(original), encoder.encode(&changed));
+    assert_eq!(a.len(), b.len());
+    let stream =
+        |o: &gestured::core::hmm::Observations, s: usize| (0..o.len()).map(|t| o.step(t)[s]).collect::<Vec<_>>();
+    assert_eq!(stream(&a, 0), stream(&b, 0));
+    assert_eq!(stream(&a, 2), stream(&b, 2));
+    assert_ne!(stream(&a, 1), stream(&b, 1));
 }

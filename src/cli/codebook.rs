@@ -49,11 +49,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         refs.len(),
         refs[0].channels()
     );
-    // One LBG stage per doubling, from 1 codeword to the stream's size.
+    // One LBG stage per doubling, from 1 codeword to each codebook's size.
     let stages: u64 = config
         .preprocess
-        .streams
-        .iter()
+        .codebook_specs(refs[0].channels())
+        .into_iter()
         .map(|s| u64::from(s.codebook_size.max(1).next_power_of_two().trailing_zeros()) + 1)
         .sum();
     let bar = indicatif::ProgressBar::new(stages).with_style(

@@ -13,8 +13,9 @@ pub struct Args {
     /// Data-set folder (CLASS__ID.csv files), e.g. ../shared/data/NATOPS.
     #[arg(long)]
     data: PathBuf,
-    /// What to try, e.g. "rate=20,30 window=2,4 hop=1,2 codebook=32,64 states=2.5,4";
-    /// parameters not named keep the base's value. Default: that example (32 combinations).
+    /// What to try, e.g. "rate=20,30 window=2,4 hop=1,2 codebook=0.5,1 states=2.5,4"
+    /// (codebook: a factor on every codebook's size); parameters not named keep the base's
+    /// value. Default: that example (32 combinations).
     #[arg(long)]
     grid: Option<String>,
     #[command(flatten)]

@@ -87,6 +87,8 @@ fn paper(symbols: usize, rate: f64, window: usize) -> Config {
             streams: vec![StreamSpec {
                 features: vec![Feature::Spectrum],
                 codebook_size: symbols,
+                channels_per_codebook: None,
+                judges_fit: true,
             }],
         },
         model: ModelConfig {
@@ -109,14 +111,35 @@ fn default_config() -> Config {
             window: 2,
             hop: 1,
             normalization: Normalization::Take,
+            // Each channel's level and slope through a small codebook of its own, and the
+            // slope and level of all channels together (the direction of the move, and
+            // the posture): per-channel codebooks resolve each channel finely with few
+            // parameters per state, which one or two examples can fill; the joint ones
+            // judge whether a take is a known gesture at all (README.md, "Accuracy").
             streams: vec![
                 StreamSpec {
                     features: vec![Feature::Mean],
-                    codebook_size: 32,
+                    codebook_size: 6,
+                    channels_per_codebook: Some(1),
+                    judges_fit: false,
+                },
+                StreamSpec {
+                    features: vec![Feature::Slope],
+                    codebook_size: 6,
+                    channels_per_codebook: Some(1),
+                    judges_fit: false,
                 },
                 StreamSpec {
                     features: vec![Feature::Slope],
                     codebook_size: 64,
+                    channels_per_codebook: None,
+                    judges_fit: true,
+                },
+                StreamSpec {
+                    features: vec![Feature::Mean],
+                    codebook_size: 32,
+                    channels_per_codebook: None,
+                    judges_fit: true,
                 },
             ],
         },
@@ -140,14 +163,13 @@ fn default_config() -> Config {
             },
             restarts: 3,
         },
-        // Gestures normalised over the whole take fit their own examples more tightly than
-        // start-centred ones did, so the unknown margin is narrower (measured on the
-        // emulated glove, 10 of 14 letters taught, one or two takes each: at 1.7 nats, 6%
-        // of taught letters at k = 1 and 0.2% at k = 2 are asked about, 0.2-0.4% of
-        // untaught ones are taken for a taught one; at 2.0, 3% / 0% and 6-9%;
-        // `cargo bench --bench unknown_margin`).
+        // The unknown test listens to the joint codebooks only (`judges_fit`). Measured
+        // on the emulated glove, 10 of 14 letters taught one or two takes each: at 1.5
+        // nats, 7% of taught letters at k = 1 and 0.4% at k = 2 are asked about, 0-0.4%
+        // of untaught ones are taken for a taught one; at 1.7, 4% / 0% and 2-5%
+        // (`cargo bench --bench unknown_margin`).
         decision: DecisionConfig {
-            unknown_margin: 1.7,
+            unknown_margin: 1.5,
             ..DecisionConfig::default()
         },
         learning: LearningConfig::default(),
@@ -157,8 +179,20 @@ fn default_config() -> Config {
 fn absolute() -> Config {
     let mut c = default_config();
     c.preprocess.normalization = Normalization::Global;
-    c.preprocess.streams[0].codebook_size = 64;
-    c.preprocess.streams[1].codebook_size = 64;
+    c.preprocess.streams = vec![
+        StreamSpec {
+            features: vec![Feature::Mean],
+            codebook_size: 64,
+            channels_per_codebook: None,
+            judges_fit: true,
+        },
+        StreamSpec {
+            features: vec![Feature::Slope],
+            codebook_size: 64,
+            channels_per_codebook: None,
+            judges_fit: true,
+        },
+    ];
     c.model.train.max_iterations = 8;
     c.model.smoothing = Smoothing {
         weight: 1.0,

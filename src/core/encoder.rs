@@ -62,6 +62,8 @@ pub struct Encoder {
     /// (C) channel scales.
     scale: Vec<f64>,
     streams: Vec<StreamCoder>,
+    /// Per stream, the window-feature positions its codebook quantises (derived).
+    inputs: Vec<Vec<usize>>,
     /// Per stream, (K, K) squared distances between codewords (derived, not stored).
     distances: Vec<Vec<f64>>,
 }
@@ -133,14 +135,15 @@ impl Encoder {
         if offset.iter().chain(&scale).any(|x| !x.is_finite()) || scale.iter().any(|&s| s <= 0.0) {
             return bad("channel scales must be finite and positive".into());
         }
-        if streams.len() != config.streams.len() {
+        let inputs = config.codebook_inputs(channels);
+        if streams.len() != inputs.len() {
             return bad(format!(
-                "{} codebooks for {} streams",
+                "{} codebooks where the config makes {}",
                 streams.len(),
-                config.streams.len()
+                inputs.len()
             ));
         }
-        for (i, (coder, dim)) in streams.iter().zip(config.stream_dims(channels)).enumerate() {
+        for (i, (coder, dim)) in streams.iter().zip(inputs.iter().map(Vec::len)).enumerate() {
             coder.scaler.check(dim)?;
             if coder.codebook.dim() != dim {
                 return bad(format!(
@@ -156,6 +159,7 @@ impl Encoder {
             offset,
             scale,
             streams,
+            inputs,
             distances,
         })
     }
@@ -180,14 +184,12 @@ impl Encoder {
             )));
         }
         let (offset, scale) = channel_stats(config.normalization, recordings, channels);
-        let dims = config.stream_dims(channels);
+        let inputs = config.codebook_inputs(channels);
         let mut features = FeatureStream::new(config, &offset, &scale);
-        let mut per_stream: Vec<Vec<f64>> = vec![Vec::new(); dims.len()];
+        let mut per_stream: Vec<Vec<f64>> = vec![Vec::new(); inputs.len()];
         let mut collect = |v: &[f64]| {
-            let mut at = 0;
-            for (d, out) in dims.iter().zip(per_stream.iter_mut()) {
-                out.extend_from_slice(&v[at..at + d]);
-                at += d;
+            for (idx, out) in inputs.iter().zip(per_stream.iter_mut()) {
+                out.extend(idx.iter().map(|&i| v[i]));
             }
         };
         for r in recordings {
@@ -196,15 +198,17 @@ impl Encoder {
             }
             features.finish(&mut collect);
         }
-        let vectors = per_stream[0].len() / dims[0];
+        let vectors = per_stream[0].len() / inputs[0].len();
+        let sizes = config
+            .codebook_specs(channels)
+            .into_iter()
+            .map(|spec| spec.codebook_size);
         let mut streams = Vec::new();
-        for (i, ((mut data, &dim), spec)) in per_stream.into_iter().zip(&dims).zip(&config.streams).enumerate() {
+        for (i, ((mut data, idx), size)) in per_stream.into_iter().zip(&inputs).zip(sizes).enumerate() {
+            let dim = idx.len();
             let scaler = Scaler::fit(&data, dim)?;
             data.chunks_exact_mut(dim).for_each(|v| scaler.apply(v));
-            let opts = LbgOptions {
-                size: spec.codebook_size,
-                ..*lbg
-            };
+            let opts = LbgOptions { size, ..*lbg };
             let (codebook, stages) = train_lbg(&data, dim, &opts, |s| progress(i, s))?;
             streams.push(StreamCoder {
                 scaler,
@@ -246,6 +250,20 @@ impl Encoder {
         &self.distances[stream]
     }
 
+    /// [`Self::codeword_distances`] of every stream.
+    pub fn all_codeword_distances(&self) -> Vec<&[f64]> {
+        self.distances.iter().map(Vec::as_slice).collect()
+    }
+
+    /// The streams whose spec judges the fit, or none when all do.
+    pub fn fit_streams(&self) -> Vec<usize> {
+        let specs = self.config.codebook_specs(self.channels);
+        if specs.iter().all(|s| s.judges_fit) {
+            return Vec::new();
+        }
+        (0..specs.len()).filter(|&i| specs[i].judges_fit).collect()
+    }
+
     /// A streaming preprocessor.
     pub fn preprocessor(self: &Arc<Self>) -> Preprocessor {
         Preprocessor {
@@ -266,14 +284,11 @@ impl Encoder {
     }
 
     fn quantize(&self, features: &[f64], scratch: &mut Vec<f64>, step: &mut [Symbol]) {
-        let mut at = 0;
-        for (coder, sym) in self.streams.iter().zip(step.iter_mut()) {
-            let dim = coder.codebook.dim();
+        for ((coder, idx), sym) in self.streams.iter().zip(&self.inputs).zip(step.iter_mut()) {
             scratch.clear();
-            scratch.extend_from_slice(&features[at..at + dim]);
+            scratch.extend(idx.iter().map(|&i| features[i]));
             coder.scaler.apply(scratch);
             *sym = coder.codebook.quantize(scratch).0;
-            at += dim;
         }
     }
 }

@@ -46,6 +46,23 @@ pub struct StreamSpec {
     pub features: Vec<Feature>,
     /// Codewords K in this stream's codebook.
     pub codebook_size: usize,
+    /// Channels per codebook: `None` quantises all channels together; `Some(g)` splits
+    /// them into groups of g consecutive channels (the last may be smaller), each with a
+    /// codebook of its own and a symbol stream of its own (paper section 8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub channels_per_codebook: Option<usize>,
+    /// Whether this stream's fit counts in the unknown decision (at least one stream's
+    /// must; see [`crate::core::bank::FitStreams`]).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub judges_fit: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 /// Preprocessing parameters (the ones the paper tuned, and a few it did not have).
@@ -84,9 +101,15 @@ impl PreprocessConfig {
         if self.streams.is_empty() {
             return bad("no symbol streams".into());
         }
+        if !self.streams.iter().any(|s| s.judges_fit) {
+            return bad("no stream judges the fit (judges_fit)".into());
+        }
         for (i, s) in self.streams.iter().enumerate() {
             if s.features.is_empty() {
                 return bad(format!("stream {i} has no features"));
+            }
+            if s.channels_per_codebook == Some(0) {
+                return bad(format!("stream {i} has groups of 0 channels"));
             }
             if !(1..=super::vq::MAX_CODEBOOK).contains(&s.codebook_size) {
                 return bad(format!(
@@ -98,12 +121,46 @@ impl PreprocessConfig {
         Ok(())
     }
 
-    /// Feature values per window of each stream, for `channels` channels.
-    pub fn stream_dims(&self, channels: usize) -> Vec<usize> {
+    /// Channels per codebook of a stream spec, for `channels` channels.
+    fn group(spec: &StreamSpec, channels: usize) -> usize {
+        spec.channels_per_codebook.unwrap_or(channels).clamp(1, channels)
+    }
+
+    /// Per codebook, in order, the stream spec it comes from.
+    pub fn codebook_specs(&self, channels: usize) -> Vec<&StreamSpec> {
         self.streams
             .iter()
-            .map(|s| s.features.iter().map(|f| f.width(self.window) * channels).sum())
+            .flat_map(|s| std::iter::repeat_n(s, channels.div_ceil(Self::group(s, channels))))
             .collect()
+    }
+
+    /// For each codebook, the positions in a window's feature vector that feed it. The
+    /// vector holds the streams' blocks in order; a block holds its features in order,
+    /// each as `width` values per channel, channel by channel.
+    pub fn codebook_inputs(&self, channels: usize) -> Vec<Vec<usize>> {
+        let mut inputs = Vec::new();
+        let mut block = 0;
+        for s in &self.streams {
+            let group = Self::group(s, channels);
+            for first in (0..channels).step_by(group) {
+                let mut at = block;
+                let mut idx = Vec::new();
+                for f in &s.features {
+                    let w = f.width(self.window);
+                    for ch in first..(first + group).min(channels) {
+                        idx.extend(at + ch * w..at + (ch + 1) * w);
+                    }
+                    at += w * channels;
+                }
+                inputs.push(idx);
+            }
+            block += s
+                .features
+                .iter()
+                .map(|f| f.width(self.window) * channels)
+                .sum::<usize>();
+        }
+        inputs
     }
 }
 

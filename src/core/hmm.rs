@@ -49,6 +49,26 @@ impl Observations {
         Ok(Self { streams, symbols })
     }
 
+    /// The same steps with only some of the streams, in the order given.
+    ///
+    /// # Panics
+    /// If `streams` is empty or names a stream the sequence does not have.
+    pub fn select(&self, streams: &[usize]) -> Observations {
+        assert!(
+            !streams.is_empty() && streams.iter().all(|&s| s < self.streams),
+            "bad streams"
+        );
+        let symbols = self
+            .symbols
+            .chunks_exact(self.streams)
+            .flat_map(|step| streams.iter().map(|&s| step[s]))
+            .collect();
+        Observations {
+            streams: streams.len(),
+            symbols,
+        }
+    }
+
     /// A single-stream sequence.
     pub fn single(symbols: Vec<Symbol>) -> Self {
         Self { streams: 1, symbols }
@@ -298,6 +318,11 @@ const MAX_BAND: usize = 4;
 /// Forward-pass state is rescaled when its sum falls below this, keeping it inside f64's range.
 const RESCALE_BELOW: f64 = 1e-100;
 
+/// Streams multiplied between checks of an emission product against [`RESCALE_BELOW`]:
+/// 4 probabilities of at least 1e-50 each cannot take a product from 1e-100 past f64's
+/// least normal value (1e-308); a smoothed or prior-floored model has none smaller.
+const RESCALE_STREAMS: usize = 4;
+
 impl DiscreteHmm {
     /// A model with uniform allowed transitions, starting in state 0, and uniform emissions.
     pub fn uniform(topology: Topology, symbols: &[usize]) -> Result<Self, HmmError> {
@@ -517,32 +542,60 @@ impl DiscreteHmm {
         Ok(())
     }
 
+    /// The model of some of its streams alone: the same states and transitions, the other
+    /// streams' emissions summed out (exact, as streams are independent given the state).
+    ///
+    /// # Panics
+    /// If `streams` is empty or names a stream the model does not have.
+    pub fn marginal(&self, streams: &[usize]) -> DiscreteHmm {
+        assert!(!streams.is_empty(), "no streams kept");
+        DiscreteHmm {
+            symbols: streams.iter().map(|&s| self.symbols[s]).collect(),
+            b: streams.iter().map(|&s| self.b[s].clone()).collect(),
+            ..self.clone()
+        }
+    }
+
     /// Checks that `o` has this model's streams and only symbols of its alphabets.
     pub fn check_observation(&self, o: &Observations) -> Result<(), HmmError> {
         o.check_alphabet(&self.symbols)
     }
 
-    /// Emission probabilities b_j(o_t) of every state for the observation at one time step.
+    /// Emission probabilities b_j(o_t) of every state for the observation at one time step,
+    /// as `out` · e^offset; returns the offset. The product of many streams' probabilities
+    /// can leave f64's range within one step (a hundred streams at 1e-3 each), so every
+    /// [`RESCALE_STREAMS`] streams a product that has fallen below [`RESCALE_BELOW`] is
+    /// scaled back up and the scale returned; with few streams the offset is always 0.
     #[inline]
-    fn emissions(&self, step: &[Symbol], out: &mut [f64]) {
+    fn emissions(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
         let n = self.n();
         let out = &mut out[..n];
         out.copy_from_slice(&self.b[0][step[0] as usize * n..][..n]);
+        let mut offset = 0.0;
         for (s, &sym) in step.iter().enumerate().skip(1) {
             let col = &self.b[s][sym as usize * n..][..n];
             out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
+            if s % RESCALE_STREAMS == 0 {
+                let max = out.iter().copied().fold(0.0, f64::max);
+                if max > 0.0 && max < RESCALE_BELOW {
+                    out.iter_mut().for_each(|x| *x /= max);
+                    offset += max.ln();
+                }
+            }
         }
+        offset
     }
 
-    /// b_j(o_t) for every state: a column of B for one stream, else their product in `buf`.
+    /// b_j(o_t) for every state, as [`Self::emissions`] gives them: a column of B for one
+    /// stream, else their product in `buf`.
     #[inline]
-    fn emissions_at<'a>(&'a self, step: &[Symbol], buf: &'a mut [f64; MAX_STATES]) -> &'a [f64] {
+    fn emissions_at<'a>(&'a self, step: &[Symbol], buf: &'a mut [f64; MAX_STATES]) -> (&'a [f64], f64) {
         let n = self.n();
         if let [sym] = step {
-            return &self.b[0][*sym as usize * n..][..n];
+            return (&self.b[0][*sym as usize * n..][..n], 0.0);
         }
-        self.emissions(step, buf);
-        &buf[..n]
+        let offset = self.emissions(step, buf);
+        (&buf[..n], offset)
     }
 
     /// ln P(O | λ) by the forward algorithm, rescaled lazily so that it never underflows.
@@ -582,11 +635,10 @@ impl DiscreteHmm {
         // alpha[jump + i] holds state i; the first `jump` entries stay zero as padding.
         let mut alpha = [0.0f64; MAX_STATES + MAX_BAND];
         let mut e = [0.0f64; MAX_STATES];
-        let e0 = self.emissions_at(o.step(0), &mut e);
+        let (e0, mut log_scale) = self.emissions_at(o.step(0), &mut e);
         for j in 0..n {
             alpha[jump + j] = self.pi[j] * e0[j];
         }
-        let mut log_scale = 0.0;
         let mut sum: f64 = alpha[jump..jump + n].iter().sum();
         for t in 1..o.len() {
             if sum < RESCALE_BELOW {
@@ -596,7 +648,8 @@ impl DiscreteHmm {
                 alpha[jump..jump + n].iter_mut().for_each(|x| *x /= sum);
                 log_scale += sum.ln();
             }
-            let et = self.emissions_at(o.step(t), &mut e);
+            let (et, offset) = self.emissions_at(o.step(t), &mut e);
+            log_scale += offset;
             sum = 0.0;
             // Descending j updates alpha in place: state j reads only states j-jump..=j.
             for j in (0..n).rev() {
@@ -624,11 +677,10 @@ impl DiscreteHmm {
         let jump = self.topology.max_jump;
         let mut alpha = [0.0f64; MAX_STATES];
         let mut e = [0.0f64; MAX_STATES];
-        self.emissions(o.step(0), &mut e);
+        let mut log_scale = self.emissions(o.step(0), &mut e);
         for j in 0..n {
             alpha[j] = self.pi[j] * e[j];
         }
-        let mut log_scale = 0.0;
         for t in 1..o.len() {
             let sum: f64 = alpha[..n].iter().sum();
             if sum <= 0.0 {
@@ -636,7 +688,7 @@ impl DiscreteHmm {
             }
             alpha[..n].iter_mut().for_each(|x| *x /= sum);
             log_scale += sum.ln();
-            self.emissions(o.step(t), &mut e);
+            log_scale += self.emissions(o.step(t), &mut e);
             for j in (0..n).rev() {
                 let s: f64 = (j.saturating_sub(jump)..=j).map(|i| alpha[i] * self.a[i * n + j]).sum();
                 alpha[j] = s * e[j];
@@ -660,13 +712,13 @@ impl DiscreteHmm {
         let mut e = [0.0f64; MAX_STATES];
         let mut delta = vec![f64::NEG_INFINITY; n];
         let mut back = vec![0usize; t_len * n];
-        self.emissions(o.step(0), &mut e);
+        let offset = self.emissions(o.step(0), &mut e);
         for j in 0..n {
-            delta[j] = ln(self.pi[j]) + ln(e[j]);
+            delta[j] = ln(self.pi[j]) + ln(e[j]) + offset;
         }
         let mut next = vec![f64::NEG_INFINITY; n];
         for t in 1..t_len {
-            self.emissions(o.step(t), &mut e);
+            let offset = self.emissions(o.step(t), &mut e);
             for j in 0..n {
                 let (mut best, mut arg) = (f64::NEG_INFINITY, j);
                 for i in j.saturating_sub(self.topology.max_jump)..=j {
@@ -676,7 +728,7 @@ impl DiscreteHmm {
                         arg = i;
                     }
                 }
-                next[j] = best + ln(e[j]);
+                next[j] = best + ln(e[j]) + offset;
                 back[t * n + j] = arg;
             }
             std::mem::swap(&mut delta, &mut next);
@@ -822,11 +874,13 @@ impl Accumulator {
         self.beta.resize(t_len * n, 0.0);
         self.e.resize(t_len * n, 0.0);
         self.c.resize(t_len, 0.0);
+        // A step's emission scale is common to all states, so it cancels from the
+        // posteriors and only the log-likelihood needs it.
+        let mut log_p = 0.0;
         for t in 0..t_len {
-            m.emissions(o.step(t), &mut self.e[t * n..(t + 1) * n]);
+            log_p += m.emissions(o.step(t), &mut self.e[t * n..(t + 1) * n]);
         }
         // Forward, normalised to sum 1 at each step.
-        let mut log_p = 0.0;
         for t in 0..t_len {
             let (done, rest) = self.alpha.split_at_mut(t * n);
             let cur = &mut rest[..n];

@@ -165,11 +165,7 @@ pub(crate) fn pipeline_err(e: &dyn std::fmt::Display) -> EvalError {
 pub fn fit_encoder_and_bank(config: &Config, train: &[&Recording]) -> Result<(Arc<Encoder>, Bank), EvalError> {
     let (encoder, _) =
         Encoder::fit(&config.preprocess, train, &LbgOptions::default(), |_, _| {}).map_err(|e| pipeline_err(&e))?;
-    let distances: Vec<&[f64]> = (0..encoder.streams().len())
-        .map(|s| encoder.codeword_distances(s))
-        .collect();
-    let mut bank = Bank::new(config.model.clone(), config.decision, &encoder.alphabet(), &distances)
-        .map_err(|e| pipeline_err(&e))?;
+    let mut bank = Bank::for_encoder(config.model.clone(), config.decision, &encoder).map_err(|e| pipeline_err(&e))?;
     bank.set_learning(config.learning);
     Ok((Arc::new(encoder), bank))
 }

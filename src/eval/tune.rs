@@ -21,8 +21,8 @@ pub struct Grid {
     pub window: Vec<usize>,
     /// Hops, frames.
     pub hop: Vec<usize>,
-    /// Size of the first stream's codebook (the others keep their ratio to it).
-    pub codebook: Vec<usize>,
+    /// Factor on every codebook's size (1 keeps the base configuration's sizes).
+    pub codebook: Vec<f64>,
     /// Frames per state of a new model (or the number of states, for a fixed rule).
     pub states: Vec<f64>,
 }
@@ -34,12 +34,12 @@ impl Grid {
             rate: vec![20.0, 30.0],
             window: vec![2, 4],
             hop: vec![1, 2],
-            codebook: vec![32, 64],
+            codebook: vec![0.5, 1.0],
             states: vec![2.5, 4.0],
         }
     }
 
-    /// Parses `rate=20,30 window=2,4 hop=1 codebook=32,64 states=2.5,4` (spaces or `;`
+    /// Parses `rate=20,30 window=2,4 hop=1 codebook=0.5,1 states=2.5,4` (spaces or `;`
     /// between parameters); parameters not named keep the base configuration's value.
     pub fn parse(spec: &str) -> Result<Self, String> {
         let mut g = Grid::default();
@@ -73,7 +73,7 @@ impl Grid {
                 "rate" => g.rate = floats()?,
                 "window" => g.window = ints()?,
                 "hop" => g.hop = ints()?,
-                "codebook" => g.codebook = ints()?,
+                "codebook" => g.codebook = floats()?,
                 "states" => g.states = floats()?,
                 other => {
                     return Err(format!(
@@ -95,7 +95,6 @@ impl Grid {
             StateRule::Fixed { states } => states as f64,
             StateRule::PerFrames { frames_per_state, .. } => frames_per_state,
         };
-        let first_size = p.streams.first().map_or(64, |s| s.codebook_size);
         let mut out = Vec::new();
         for &rate in &or(&self.rate, p.resample_hz) {
             for &window in &or_n(&self.window, p.window) {
@@ -103,15 +102,15 @@ impl Grid {
                     if hop > window {
                         continue;
                     }
-                    for &codebook in &or_n(&self.codebook, first_size) {
+                    for &codebook in &or(&self.codebook, 1.0) {
                         for &states in &or(&self.states, base_states) {
                             let mut c = base.clone();
                             c.preprocess.resample_hz = rate;
                             c.preprocess.window = window;
                             c.preprocess.hop = hop;
                             for s in &mut c.preprocess.streams {
-                                let scaled = s.codebook_size as f64 * codebook as f64 / first_size as f64;
-                                s.codebook_size = (scaled.round() as usize).max(2);
+                                let scaled = (s.codebook_size as f64 * codebook).round() as usize;
+                                s.codebook_size = scaled.clamp(2, crate::core::vq::MAX_CODEBOOK);
                             }
                             match &mut c.model.states {
                                 StateRule::Fixed { states: n } => *n = (states.round() as usize).max(1),
@@ -190,12 +189,17 @@ mod tests {
         // hop 4 > window 2 is skipped: 2 rates x 1 hop.
         assert_eq!(c.len(), 2);
         assert_eq!(c[1].config.preprocess.resample_hz, 20.0);
-        assert_eq!(c[0].key, "rate=10 window=2 hop=1 codebook=32 states=2.5");
-        let c = Grid::parse("codebook=128")
-            .unwrap()
-            .candidates(&Preset::Default.config());
+        assert_eq!(c[0].key, "rate=10 window=2 hop=1 codebook=1 states=2.5");
+        let c = Grid::parse("codebook=2").unwrap().candidates(&Preset::Default.config());
         let sizes: Vec<usize> = c[0].config.preprocess.streams.iter().map(|s| s.codebook_size).collect();
-        assert_eq!(sizes, [128, 256], "the second stream keeps its ratio");
+        let base: Vec<usize> = Preset::Default
+            .config()
+            .preprocess
+            .streams
+            .iter()
+            .map(|s| s.codebook_size * 2)
+            .collect();
+        assert_eq!(sizes, base, "every codebook doubles");
         assert_eq!(Grid::around_default().candidates(&Preset::Default.config()).len(), 32);
         assert!(Grid::parse("rate=fast").is_err());
         assert!(Grid::parse("speed=1").is_err());

@@ -126,16 +126,12 @@ pub fn open(
     actions: Option<mpsc::Sender<recognizer::ActionLine>>,
 ) -> anyhow::Result<Opened> {
     let fingerprint = store::fingerprint(&serde_json::to_vec(&*encoder).expect("encoders serialise"));
-    let distances: Vec<&[f64]> = (0..encoder.streams().len())
-        .map(|s| encoder.codeword_distances(s))
-        .collect();
-    let alphabet = encoder.alphabet();
     let (store, bank, report) = Store::open(
         &config.bank_dir,
         fingerprint,
         config.snapshot_every,
-        || Bank::new(model.model.clone(), model.decision, &alphabet, &distances).expect("checked config"),
-        |b| b.attach_distances(&distances),
+        || Bank::for_encoder(model.model.clone(), model.decision, &encoder).expect("checked config"),
+        |b| b.attach_distances(&encoder.all_codeword_distances()),
     )
     .with_context(|| format!("cannot open the bank in {}", config.bank_dir.display()))?;
     let mut rconfig = config.recognizer.clone();

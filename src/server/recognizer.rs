@@ -1366,7 +1366,7 @@ impl Recognizer {
             // Changes whenever the model does: lets a client see that undo restored it.
             "model": format!("{:08x}", crc32fast::hash(&serde_json::to_vec(&g.hmm).expect("models serialise"))),
             "auto_learn": g.auto_learn,
-            "user_fit": g.user_fit(),
+            "user_fit": g.user_fit(self.bank.fit_streams()),
             "reference": g.reference,
             "examples": examples,
         }))
@@ -1378,8 +1378,8 @@ impl Recognizer {
             .encoder
             .streams()
             .iter()
-            .zip(&c.streams)
-            .map(|(s, spec)| json!({ "features": spec.features, "size": s.codebook.len(), "dim": s.codebook.dim(), "distortion": s.distortion() }))
+            .zip(c.codebook_specs(self.encoder.channels()))
+            .map(|(s, spec)| json!({ "features": spec.features, "size": s.codebook.len(), "dim": s.codebook.dim(), "distortion": s.distortion(), "judges_fit": spec.judges_fit }))
             .collect();
         json!({
             "channels": self.encoder.channels(),

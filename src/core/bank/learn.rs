@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{check_name, mean_user_fit, per_symbol, Bank, BankError, Example, Gesture, Learned, Origin};
+use super::{check_name, mean_user_fit, Bank, BankError, Example, Gesture, Learned, Origin};
 use crate::core::hmm::{DiscreteHmm, Observations, TrainReport};
 
 /// The bound on examples per gesture and the drift safeguard.
@@ -114,6 +114,7 @@ impl Bank {
             model: self.model.clone(),
             decision: self.decision,
             alphabet: self.alphabet.clone(),
+            fit_streams: self.fit_streams.clone(),
             gestures: self.get(name).cloned().into_iter().collect(),
             kernels: self.kernels.clone(),
             auto_learn: self.auto_learn,
@@ -132,7 +133,7 @@ impl Bank {
             let (hmm, report) = self
                 .model
                 .train_new(&self.alphabet, &[&example.symbols], &self.kernels)?;
-            let reference = mean_user_fit(&hmm, std::iter::once(&example));
+            let reference = mean_user_fit(&hmm, std::iter::once(&example), &self.fit_streams);
             return Ok(Update {
                 trained: Trained {
                     example: Some(example),
@@ -164,7 +165,7 @@ impl Bank {
             let readmitted: Vec<&Example> = match self.learning.readmit_margin {
                 None => Vec::new(),
                 Some(margin) => {
-                    let fit = |e: &Example| per_symbol(hmm.log_likelihood(&e.symbols), e.symbols.len());
+                    let fit = |e: &Example| self.fit_streams.fit(&hmm, &e.symbols);
                     let floor = users.iter().map(|e| fit(e)).fold(f64::INFINITY, f64::min) - margin;
                     kept.iter()
                         .copied()
@@ -223,14 +224,14 @@ impl Bank {
     /// model; otherwise one is trained.
     fn reference_for(&self, hmm: &DiscreteHmm, examples: &[&Example]) -> Result<Option<f64>, BankError> {
         if examples.iter().all(|e| e.origin.is_user()) {
-            return Ok(mean_user_fit(hmm, examples.iter().copied()));
+            return Ok(mean_user_fit(hmm, examples.iter().copied(), &self.fit_streams));
         }
         let users: Vec<&Example> = examples.iter().copied().filter(|e| e.origin.is_user()).collect();
         if users.is_empty() {
             return Ok(None);
         }
         let (hmm, _) = self.model.train_new(&self.alphabet, &symbols(&users), &self.kernels)?;
-        Ok(mean_user_fit(&hmm, users.into_iter()))
+        Ok(mean_user_fit(&hmm, users.into_iter(), &self.fit_streams))
     }
 
     /// Whether adding `example` (trained into `hmm` over `kept`) trips the drift safeguard.
@@ -240,7 +241,7 @@ impl Bank {
             return None;
         }
         let reference = g.reference?;
-        let fit = mean_user_fit(hmm, kept.iter().copied())?;
+        let fit = mean_user_fit(hmm, kept.iter().copied(), &self.fit_streams)?;
         (reference - fit > margin).then(|| Drift {
             reference,
             fit,
@@ -288,11 +289,11 @@ impl Bank {
             g.examples.push(e);
         }
         g.hmm = update.hmm;
-        g.refresh_self_score();
+        g.refresh_self_score(&self.fit_streams);
         if update.reference.is_some() {
             g.reference = update.reference;
         } else if g.reference.is_none() {
-            g.reference = g.user_fit();
+            g.reference = g.user_fit(&self.fit_streams);
         }
         Ok(index)
     }
@@ -350,7 +351,7 @@ impl Bank {
         g.examples.sort_by_key(|e| e.id);
         g.hmm = r.hmm;
         g.reference = r.reference;
-        g.refresh_self_score();
+        g.refresh_self_score(&self.fit_streams);
         Ok(())
     }
 

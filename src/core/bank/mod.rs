@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::encoder::Encoder;
 use super::hmm::{DiscreteHmm, HmmError, Observations, TrainReport};
 use super::model::{Kernels, ModelConfig};
 use super::recording::Recording;
@@ -139,19 +140,65 @@ pub struct Gesture {
     pub reference: Option<f64>,
 }
 
-impl Gesture {
-    /// How far an observation of `len` symbols with this log-likelihood under the
-    /// gesture's model fits above (+) or below (-) the worst of its own examples, in nats
-    /// per symbol. Below minus the unknown margin, the bank says unknown.
-    pub fn fit_gap(&self, log_likelihood: f64, len: usize) -> f64 {
-        per_symbol(log_likelihood, len) - self.self_score
+/// The symbol streams whose fit decides "unknown" (all of them when empty). Codebooks of
+/// one channel each rank gestures well but say little about whether a take is one of the
+/// known gestures at all: every new take, taught or not, lands in other cells of some
+/// channels. Codebooks of all channels together do tell (README.md, "Unknown gestures").
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct FitStreams(Vec<usize>);
+
+impl FitStreams {
+    /// The streams an encoder marks as judging the fit.
+    pub fn of(encoder: &Encoder) -> Self {
+        Self(encoder.fit_streams())
     }
 
-    fn refresh_self_score(&mut self) {
+    /// Whether every stream counts.
+    pub fn is_all(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// ln P(O | λ) over these streams alone.
+    pub fn log_likelihood(&self, hmm: &DiscreteHmm, o: &Observations) -> f64 {
+        if self.0.is_empty() {
+            hmm.log_likelihood(o)
+        } else {
+            hmm.marginal(&self.0).log_likelihood(&o.select(&self.0))
+        }
+    }
+
+    /// How well `hmm` explains `o` over these streams: ln P(O | λ) per symbol. Every fit
+    /// the bank compares (the unknown test, the drift safeguard) is this one.
+    pub fn fit(&self, hmm: &DiscreteHmm, o: &Observations) -> f64 {
+        per_symbol(self.log_likelihood(hmm, o), o.len())
+    }
+
+    fn check(&self, streams: usize) -> Result<(), BankError> {
+        let increasing = self.0.windows(2).all(|w| w[0] < w[1]);
+        if !increasing || self.0.last().is_some_and(|&s| s >= streams) {
+            return Err(BankError::File(format!(
+                "fit streams {:?} are not distinct streams below {streams}",
+                self.0
+            )));
+        }
+        Ok(())
+    }
+}
+
+impl Gesture {
+    /// How far `o` fits this gesture's model above (+) or below (-) the worst of its own
+    /// examples, in nats per symbol over the fit streams. Below minus the unknown margin,
+    /// the bank says unknown.
+    pub fn fit_gap(&self, o: &Observations, streams: &FitStreams) -> f64 {
+        streams.fit(&self.hmm, o) - self.self_score
+    }
+
+    fn refresh_self_score(&mut self, streams: &FitStreams) {
         self.self_score = self
             .examples
             .iter()
-            .map(|e| per_symbol(self.hmm.log_likelihood(&e.symbols), e.symbols.len()))
+            .map(|e| streams.fit(&self.hmm, &e.symbols))
             .fold(f64::INFINITY, f64::min);
     }
 
@@ -161,15 +208,19 @@ impl Gesture {
 
     /// Mean log-likelihood per symbol of its user-given examples under its model; `None`
     /// when it has none.
-    pub fn user_fit(&self) -> Option<f64> {
-        mean_user_fit(&self.hmm, self.examples.iter())
+    pub fn user_fit(&self, streams: &FitStreams) -> Option<f64> {
+        mean_user_fit(&self.hmm, self.examples.iter(), streams)
     }
 }
 
-fn mean_user_fit<'a>(hmm: &DiscreteHmm, examples: impl Iterator<Item = &'a Example>) -> Option<f64> {
+fn mean_user_fit<'a>(
+    hmm: &DiscreteHmm,
+    examples: impl Iterator<Item = &'a Example>,
+    streams: &FitStreams,
+) -> Option<f64> {
     let (sum, n) = examples
         .filter(|e| e.origin.is_user())
-        .map(|e| per_symbol(hmm.log_likelihood(&e.symbols), e.symbols.len()))
+        .map(|e| streams.fit(hmm, &e.symbols))
         .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     (n > 0).then(|| sum / n as f64)
 }
@@ -283,6 +334,8 @@ pub struct Bank {
     decision: DecisionConfig,
     /// Alphabet size of each stream.
     alphabet: Vec<usize>,
+    /// The streams the unknown decision's fit test uses.
+    fit_streams: FitStreams,
     gestures: Vec<Gesture>,
     /// Emission smoothing kernels (derived from the encoder; not stored).
     kernels: Kernels,
@@ -301,6 +354,8 @@ struct BankFile {
     model: ModelConfig,
     decision: DecisionConfig,
     alphabet: Vec<usize>,
+    #[serde(default, skip_serializing_if = "FitStreams::is_all")]
+    fit_streams: FitStreams,
     gestures: Vec<Gesture>,
     #[serde(default = "yes")]
     auto_learn: bool,
@@ -316,6 +371,7 @@ impl From<Bank> for BankFile {
             model: b.model,
             decision: b.decision,
             alphabet: b.alphabet,
+            fit_streams: b.fit_streams,
             gestures: b.gestures,
             auto_learn: b.auto_learn,
             next_id: b.next_id,
@@ -339,6 +395,7 @@ impl TryFrom<BankFile> for Bank {
             )));
         }
         f.model.check()?;
+        f.fit_streams.check(f.alphabet.len())?;
         let mut seen = std::collections::HashSet::new();
         for g in &f.gestures {
             check_name(&g.name)?;
@@ -375,13 +432,14 @@ impl TryFrom<BankFile> for Bank {
         }
         for g in &mut f.gestures {
             if g.reference.is_none() {
-                g.reference = g.user_fit();
+                g.reference = g.user_fit(&f.fit_streams);
             }
         }
         Ok(Bank {
             model: f.model,
             decision: f.decision,
             alphabet: f.alphabet,
+            fit_streams: f.fit_streams,
             gestures: f.gestures,
             kernels: None,
             auto_learn: f.auto_learn,
@@ -418,12 +476,26 @@ impl Bank {
             model,
             decision,
             alphabet: alphabet.to_vec(),
+            fit_streams: FitStreams::default(),
             gestures: Vec::new(),
             kernels,
             auto_learn: true,
             next_id: 1,
             learning: LearningConfig::default(),
         })
+    }
+
+    /// An empty bank for an encoder's symbols: its alphabet, its codeword distances for
+    /// smoothing, and the streams it marks as judging the fit.
+    pub fn for_encoder(model: ModelConfig, decision: DecisionConfig, encoder: &Encoder) -> Result<Self, BankError> {
+        let mut bank = Self::new(model, decision, &encoder.alphabet(), &encoder.all_codeword_distances())?;
+        bank.fit_streams = FitStreams::of(encoder);
+        Ok(bank)
+    }
+
+    /// The streams the unknown decision's fit test uses.
+    pub fn fit_streams(&self) -> &FitStreams {
+        &self.fit_streams
     }
 
     /// Sets the example bound and the drift safeguard.
@@ -546,7 +618,7 @@ impl Bank {
         };
         let v = confidence(&lls, best.index);
         let gesture = &self.gestures[best.index];
-        let decision = if gesture.fit_gap(best.log_likelihood, o.len()) < -self.decision.unknown_margin {
+        let decision = if gesture.fit_gap(o, &self.fit_streams) < -self.decision.unknown_margin {
             Decision::Unknown
         } else if v > self.decision.certain_v {
             Decision::Ambiguous
@@ -566,7 +638,7 @@ impl Bank {
         self.check_model(&hmm)?;
         let g = &mut self.gestures[i];
         g.hmm = hmm;
-        g.refresh_self_score();
+        g.refresh_self_score(&self.fit_streams);
         Ok(())
     }
 
@@ -597,7 +669,7 @@ impl Bank {
             Some(hmm) => {
                 let g = &mut self.gestures[index];
                 g.hmm = hmm;
-                g.refresh_self_score();
+                g.refresh_self_score(&self.fit_streams);
                 Ok(true)
             }
             None => Ok(false),
