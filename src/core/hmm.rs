@@ -550,9 +550,13 @@ impl DiscreteHmm {
     pub fn marginal(&self, streams: &[usize]) -> DiscreteHmm {
         assert!(!streams.is_empty(), "no streams kept");
         DiscreteHmm {
+            topology: self.topology,
             symbols: streams.iter().map(|&s| self.symbols[s]).collect(),
+            a: self.a.clone(),
+            pi: self.pi.clone(),
             b: streams.iter().map(|&s| self.b[s].clone()).collect(),
-            ..self.clone()
+            end: self.end.clone(),
+            band: self.band.clone(),
         }
     }
 
