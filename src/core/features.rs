@@ -53,16 +53,8 @@ pub struct StreamSpec {
     pub channels_per_codebook: Option<usize>,
     /// Whether this stream's fit counts in the unknown decision (at least one stream's
     /// must; see [`crate::core::bank::FitStreams`]).
-    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    #[serde(default = "super::yes", skip_serializing_if = "super::is_true")]
     pub judges_fit: bool,
-}
-
-fn yes() -> bool {
-    true
-}
-
-fn is_true(b: &bool) -> bool {
-    *b
 }
 
 /// Preprocessing parameters (the ones the paper tuned, and a few it did not have).

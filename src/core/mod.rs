@@ -22,3 +22,13 @@ pub mod recording;
 pub mod resample;
 pub mod segment;
 pub mod vq;
+
+/// Serde default of a flag that was on before files stored it.
+pub(crate) fn yes() -> bool {
+    true
+}
+
+/// Serde's skip test for a flag that is on (the default).
+pub(crate) fn is_true(b: &bool) -> bool {
+    *b
+}

@@ -165,7 +165,8 @@ impl Bank {
             let readmitted: Vec<&Example> = match self.learning.readmit_margin {
                 None => Vec::new(),
                 Some(margin) => {
-                    let fit = |e: &Example| self.fit_streams.fit(&hmm, &e.symbols);
+                    let model = self.fit_streams.model(&hmm);
+                    let fit = |e: &Example| model.fit(&e.symbols);
                     let floor = users.iter().map(|e| fit(e)).fold(f64::INFINITY, f64::min) - margin;
                     kept.iter()
                         .copied()

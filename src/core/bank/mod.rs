@@ -1,6 +1,7 @@
 //! The bank of gesture models (paper section 3): per gesture a name, its HMM, its examples
 //! and an optional action; scoring, the confidence V, and the decision to act or to ask.
 
+use std::borrow::Cow;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
@@ -112,10 +113,6 @@ impl Example {
     }
 }
 
-fn yes() -> bool {
-    true
-}
-
 /// A gesture: its name, model, examples and action.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Gesture {
@@ -131,7 +128,7 @@ pub struct Gesture {
     /// Lowest log-likelihood per symbol of its own examples: the yardstick for "unknown".
     pub self_score: f64,
     /// Whether certain recognitions of it add examples (when the bank's switch is on too).
-    #[serde(default = "yes")]
+    #[serde(default = "crate::core::yes")]
     pub auto_learn: bool,
     /// The drift safeguard's reference: the mean log-likelihood per symbol of its
     /// user-given examples under a model trained on them alone, as of the last one added.
@@ -159,19 +156,19 @@ impl FitStreams {
         self.0.is_empty()
     }
 
-    /// ln P(O | λ) over these streams alone.
-    pub fn log_likelihood(&self, hmm: &DiscreteHmm, o: &Observations) -> f64 {
-        if self.0.is_empty() {
-            hmm.log_likelihood(o)
+    /// `hmm` over these streams alone, ready to measure fits (built once for many).
+    pub fn model<'a>(&'a self, hmm: &'a DiscreteHmm) -> FitModel<'a> {
+        let hmm = if self.0.is_empty() {
+            Cow::Borrowed(hmm)
         } else {
-            hmm.marginal(&self.0).log_likelihood(&o.select(&self.0))
-        }
+            Cow::Owned(hmm.marginal(&self.0))
+        };
+        FitModel { hmm, streams: self }
     }
 
-    /// How well `hmm` explains `o` over these streams: ln P(O | λ) per symbol. Every fit
-    /// the bank compares (the unknown test, the drift safeguard) is this one.
+    /// How well `hmm` explains `o` over these streams; see [`FitModel::fit`].
     pub fn fit(&self, hmm: &DiscreteHmm, o: &Observations) -> f64 {
-        per_symbol(self.log_likelihood(hmm, o), o.len())
+        self.model(hmm).fit(o)
     }
 
     fn check(&self, streams: usize) -> Result<(), BankError> {
@@ -186,6 +183,25 @@ impl FitStreams {
     }
 }
 
+/// A model over the fit streams (see [`FitStreams::model`]).
+pub struct FitModel<'a> {
+    hmm: Cow<'a, DiscreteHmm>,
+    streams: &'a FitStreams,
+}
+
+impl FitModel<'_> {
+    /// ln P(O | λ) per symbol over the fit streams. Every fit the bank compares (the
+    /// unknown test, the drift safeguard) is this one.
+    pub fn fit(&self, o: &Observations) -> f64 {
+        let ll = if self.streams.0.is_empty() {
+            self.hmm.log_likelihood(o)
+        } else {
+            self.hmm.log_likelihood(&o.select(&self.streams.0))
+        };
+        per_symbol(ll, o.len())
+    }
+}
+
 impl Gesture {
     /// How far `o` fits this gesture's model above (+) or below (-) the worst of its own
     /// examples, in nats per symbol over the fit streams. Below minus the unknown margin,
@@ -195,10 +211,11 @@ impl Gesture {
     }
 
     fn refresh_self_score(&mut self, streams: &FitStreams) {
+        let model = streams.model(&self.hmm);
         self.self_score = self
             .examples
             .iter()
-            .map(|e| streams.fit(&self.hmm, &e.symbols))
+            .map(|e| model.fit(&e.symbols))
             .fold(f64::INFINITY, f64::min);
     }
 
@@ -218,9 +235,10 @@ fn mean_user_fit<'a>(
     examples: impl Iterator<Item = &'a Example>,
     streams: &FitStreams,
 ) -> Option<f64> {
+    let model = streams.model(hmm);
     let (sum, n) = examples
         .filter(|e| e.origin.is_user())
-        .map(|e| streams.fit(hmm, &e.symbols))
+        .map(|e| model.fit(&e.symbols))
         .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     (n > 0).then(|| sum / n as f64)
 }
@@ -357,7 +375,7 @@ struct BankFile {
     #[serde(default, skip_serializing_if = "FitStreams::is_all")]
     fit_streams: FitStreams,
     gestures: Vec<Gesture>,
-    #[serde(default = "yes")]
+    #[serde(default = "crate::core::yes")]
     auto_learn: bool,
     #[serde(default)]
     next_id: u64,
