@@ -276,7 +276,8 @@ pub fn export_splits(
     config: &crate::core::config::Config,
     protocol: &super::Protocol,
 ) -> Result<serde_json::Value, super::EvalError> {
-    if config.preprocess.streams.len() != 1 {
+    let channels = data.takes.first().map_or(1, |t| t.recording.channels());
+    if config.preprocess.codebook_specs(channels).len() != 1 {
         return Err(super::EvalError::Pipeline(
             "hmmlearn's CategoricalHMM has one alphabet: export with a single-stream preset (paper-a, paper-b)".into(),
         ));
