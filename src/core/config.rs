@@ -115,7 +115,8 @@ fn default_config() -> Config {
             // slope and level of all channels together (the direction of the move, and
             // the posture): per-channel codebooks resolve each channel finely with few
             // parameters per state, which one or two examples can fill; the joint ones
-            // judge whether a take is a known gesture at all (README.md, "Accuracy").
+            // judge whether a take is a known gesture at all (README.md, "Accuracy on
+            // real recordings").
             streams: vec![
                 StreamSpec {
                     features: vec![Feature::Mean],

@@ -140,7 +140,8 @@ pub struct Gesture {
 /// The symbol streams whose fit decides "unknown" (all of them when empty). Codebooks of
 /// one channel each rank gestures well but say little about whether a take is one of the
 /// known gestures at all: every new take, taught or not, lands in other cells of some
-/// channels. Codebooks of all channels together do tell (README.md, "Unknown gestures").
+/// channels. Codebooks of all channels together do tell (README.md, "Accuracy on real
+/// recordings").
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(transparent)]
 pub struct FitStreams(Vec<usize>);
