@@ -84,12 +84,7 @@ fn paper(symbols: usize, rate: f64, window: usize) -> Config {
             window,
             hop: (window / 2).max(1),
             normalization: Normalization::None,
-            streams: vec![StreamSpec {
-                features: vec![Feature::Spectrum],
-                codebook_size: symbols,
-                channels_per_codebook: None,
-                judges_fit: true,
-            }],
+            streams: vec![joint(Feature::Spectrum, symbols)],
         },
         model: ModelConfig {
             states: StateRule::Fixed { states: 5 },
@@ -118,30 +113,10 @@ fn default_config() -> Config {
             // judge whether a take is a known gesture at all (README.md, "Accuracy on
             // real recordings").
             streams: vec![
-                StreamSpec {
-                    features: vec![Feature::Mean],
-                    codebook_size: 6,
-                    channels_per_codebook: Some(1),
-                    judges_fit: false,
-                },
-                StreamSpec {
-                    features: vec![Feature::Slope],
-                    codebook_size: 6,
-                    channels_per_codebook: Some(1),
-                    judges_fit: false,
-                },
-                StreamSpec {
-                    features: vec![Feature::Slope],
-                    codebook_size: 64,
-                    channels_per_codebook: None,
-                    judges_fit: true,
-                },
-                StreamSpec {
-                    features: vec![Feature::Mean],
-                    codebook_size: 32,
-                    channels_per_codebook: None,
-                    judges_fit: true,
-                },
+                per_channel(Feature::Mean, 6),
+                per_channel(Feature::Slope, 6),
+                joint(Feature::Slope, 64),
+                joint(Feature::Mean, 32),
             ],
         },
         model: ModelConfig {
@@ -180,20 +155,7 @@ fn default_config() -> Config {
 fn absolute() -> Config {
     let mut c = default_config();
     c.preprocess.normalization = Normalization::Global;
-    c.preprocess.streams = vec![
-        StreamSpec {
-            features: vec![Feature::Mean],
-            codebook_size: 64,
-            channels_per_codebook: None,
-            judges_fit: true,
-        },
-        StreamSpec {
-            features: vec![Feature::Slope],
-            codebook_size: 64,
-            channels_per_codebook: None,
-            judges_fit: true,
-        },
-    ];
+    c.preprocess.streams = vec![joint(Feature::Mean, 64), joint(Feature::Slope, 64)];
     c.model.train.max_iterations = 8;
     c.model.smoothing = Smoothing {
         weight: 1.0,
@@ -201,4 +163,24 @@ fn absolute() -> Config {
         width: 3.0,
     };
     c
+}
+
+/// A stream of one feature with one codebook over all channels.
+fn joint(feature: Feature, codebook_size: usize) -> StreamSpec {
+    StreamSpec {
+        features: vec![feature],
+        codebook_size,
+        channels_per_codebook: None,
+        judges_fit: true,
+    }
+}
+
+/// A feature through a codebook per channel, left out of the fit test (see
+/// [`StreamSpec::judges_fit`]).
+fn per_channel(feature: Feature, codebook_size: usize) -> StreamSpec {
+    StreamSpec {
+        channels_per_codebook: Some(1),
+        judges_fit: false,
+        ..joint(feature, codebook_size)
+    }
 }
