@@ -61,7 +61,7 @@ fn probe(encoder: &Encoder, takes: &[(String, Observations)], letters: &[String]
                 .max_by(|&a, &b| lls[a].total_cmp(&lls[b]))
                 .expect("a taught gesture");
             let g = &bank.gestures()[best];
-            let margin = g.fit_gap(o, bank.fit_streams());
+            let margin = g.fit_gap(o, lls[best], bank.fit_streams());
             let c = letters.iter().position(|l| l == letter).expect("a known letter");
             if !is_taught(c) {
                 out.untaught.push(margin);

@@ -171,7 +171,7 @@ fn the_unknown_test_listens_to_the_joint_codebooks_only() {
     let g = &b.gestures()[0];
     // The gap is measured on the joint streams' marginal model, and its own example fits
     // with no gap at all.
-    assert!(g.fit_gap(&o, b.fit_streams()).abs() < 1e-9);
+    assert!(g.fit_gap(&o, g.hmm.log_likelihood(&o), b.fit_streams()).abs() < 1e-9);
     let marginal = g.hmm.marginal(&[6, 7]).log_likelihood(&o.select(&[6, 7]));
     assert!((g.self_score - marginal / o.len() as f64).abs() < 1e-9);
     // The bank file keeps the streams, and refuses ones its alphabet does not have.

@@ -206,9 +206,15 @@ impl FitModel<'_> {
 impl Gesture {
     /// How far `o` fits this gesture's model above (+) or below (-) the worst of its own
     /// examples, in nats per symbol over the fit streams. Below minus the unknown margin,
-    /// the bank says unknown.
-    pub fn fit_gap(&self, o: &Observations, streams: &FitStreams) -> f64 {
-        streams.fit(&self.hmm, o) - self.self_score
+    /// the bank says unknown. `log_likelihood` is ln P(o | λ) over all streams, already
+    /// computed by the caller: it is the fit itself when every stream judges.
+    pub fn fit_gap(&self, o: &Observations, log_likelihood: f64, streams: &FitStreams) -> f64 {
+        let fit = if streams.is_all() {
+            per_symbol(log_likelihood, o.len())
+        } else {
+            streams.fit(&self.hmm, o)
+        };
+        fit - self.self_score
     }
 
     fn refresh_self_score(&mut self, streams: &FitStreams) {
@@ -637,7 +643,7 @@ impl Bank {
         };
         let v = confidence(&lls, best.index);
         let gesture = &self.gestures[best.index];
-        let decision = if gesture.fit_gap(o, &self.fit_streams) < -self.decision.unknown_margin {
+        let decision = if gesture.fit_gap(o, best.log_likelihood, &self.fit_streams) < -self.decision.unknown_margin {
             Decision::Unknown
         } else if v > self.decision.certain_v {
             Decision::Ambiguous
