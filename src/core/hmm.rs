@@ -320,7 +320,9 @@ const RESCALE_BELOW: f64 = 1e-100;
 
 /// Streams multiplied between checks of an emission product against [`RESCALE_BELOW`]:
 /// 4 probabilities of at least 1e-50 each cannot take a product from 1e-100 past f64's
-/// least normal value (1e-308); a smoothed or prior-floored model has none smaller.
+/// least normal value (1e-308). A model trained with an emission prior has none smaller;
+/// one trained with a prior of 0 may, and a step through such probabilities can then
+/// still round to 0 (scored as impossible, as a zero probability is).
 const RESCALE_STREAMS: usize = 4;
 
 impl DiscreteHmm {
