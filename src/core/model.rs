@@ -233,9 +233,7 @@ impl ModelConfig {
     fn smooth(&self, hmm: &mut DiscreteHmm, examples: usize, kernels: &Kernels) {
         let weight = self.smoothing.weight_for(examples);
         if let (Some(kernels), true) = (kernels, weight > 0.0) {
-            for (s, kernel) in kernels.iter().enumerate() {
-                hmm.smooth_emissions(s, kernel, weight);
-            }
+            hmm.smooth_emissions(kernels, weight);
         }
     }
 }

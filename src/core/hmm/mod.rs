@@ -10,6 +10,10 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+mod emissions;
+
+use emissions::{Emissions, RESCALE_BELOW};
+
 /// One quantised observation symbol.
 pub type Symbol = u16;
 
@@ -215,21 +219,20 @@ pub struct TrainReport {
 
 /// A discrete HMM with a Bakis topology.
 ///
-/// Internally the emission matrices are stored transposed, (K_s, N), so that the column of
-/// emission probabilities for one symbol is contiguous: the forward pass reads one row per
-/// time step. The serialised form uses the natural (N, K_s) layout.
+/// Internally the emission matrices are stored transposed (see [`Emissions`]), so that the
+/// column of emission probabilities for one symbol is contiguous: the forward pass reads
+/// one column per stream and time step. The serialised form uses the natural (N, K_s)
+/// layout.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "HmmFile", into = "HmmFile")]
 pub struct DiscreteHmm {
     topology: Topology,
-    /// Alphabet size per stream.
-    symbols: Vec<usize>,
     /// (N, N) row-major transition matrix.
     a: Vec<f64>,
     /// (N) initial distribution.
     pi: Vec<f64>,
-    /// Per stream, (K_s, N): b[s][k * N + j] = P(symbol k | state j).
-    b: Vec<Vec<f64>>,
+    /// B_s for every stream s.
+    b: Emissions,
     /// (N) end weights from the topology.
     end: Vec<f64>,
     /// (N, w) the Bakis band of A, derived from `a` by [`Self::sync_band`]: entry (j, k) is
@@ -256,7 +259,7 @@ impl From<DiscreteHmm> for HmmFile {
             topology: m.topology,
             a: m.a.chunks(n).map(<[f64]>::to_vec).collect(),
             pi: m.pi.clone(),
-            b: (0..m.symbols.len())
+            b: (0..m.b.symbols().len())
                 .map(|s| (0..n).map(|j| m.emission_row(s, j)).collect())
                 .collect(),
         }
@@ -275,33 +278,29 @@ impl TryFrom<HmmFile> for DiscreteHmm {
             return Err(HmmError::Invalid("no emission matrix".into()));
         }
         let mut symbols = Vec::new();
-        let mut b = Vec::new();
         for (s, bs) in f.b.iter().enumerate() {
             let k = bs.first().map_or(0, Vec::len);
             if bs.len() != n || k == 0 || bs.iter().any(|r| r.len() != k) {
                 return Err(HmmError::Invalid(format!("B[{s}] is not {n}xK")));
             }
-            let mut t = vec![0.0; k * n];
-            for (j, row) in bs.iter().enumerate() {
-                for (sym, &p) in row.iter().enumerate() {
-                    t[sym * n + j] = p;
-                }
-            }
             symbols.push(k);
-            b.push(t);
         }
-        let model = DiscreteHmm {
+        let mut b = Emissions::uniform(n, &symbols);
+        for (s, bs) in f.b.iter().enumerate() {
+            for (j, row) in bs.iter().enumerate() {
+                b.set_row(s, j, row);
+            }
+        }
+        let mut model = DiscreteHmm {
             topology: f.topology,
-            symbols,
             a: f.a.concat(),
             pi: f.pi,
             end: f.topology.end_weights(),
             b,
             band: Vec::new(),
         };
+        model.sync();
         model.check()?;
-        let mut model = model;
-        model.sync_band();
         Ok(model)
     }
 }
@@ -314,16 +313,6 @@ const MIN_VISITS: f64 = 1e-12;
 
 /// The widest band (jump + 1) the fast forward pass handles; wider jumps take the dense path.
 const MAX_BAND: usize = 4;
-
-/// Forward-pass state is rescaled when its sum falls below this, keeping it inside f64's range.
-const RESCALE_BELOW: f64 = 1e-100;
-
-/// Streams multiplied between checks of an emission product against [`RESCALE_BELOW`]:
-/// 4 probabilities of at least 1e-50 each cannot take a product from 1e-100 past f64's
-/// least normal value (1e-308). A model trained with an emission prior has none smaller;
-/// one trained with a prior of 0 may, and a step through such probabilities can then
-/// still round to 0 (scored as impossible, as a zero probability is).
-const RESCALE_STREAMS: usize = 4;
 
 impl DiscreteHmm {
     /// A model with uniform allowed transitions, starting in state 0, and uniform emissions.
@@ -342,17 +331,15 @@ impl DiscreteHmm {
         }
         let mut pi = vec![0.0; n];
         pi[0] = 1.0;
-        let b = symbols.iter().map(|&k| vec![1.0 / k as f64; k * n]).collect();
         let mut m = Self {
             topology,
-            symbols: symbols.to_vec(),
             a,
             pi,
-            b,
+            b: Emissions::uniform(n, symbols),
             end: topology.end_weights(),
             band: Vec::new(),
         };
-        m.sync_band();
+        m.sync();
         Ok(m)
     }
 
@@ -370,14 +357,14 @@ impl DiscreteHmm {
             }
             normalize(row);
         }
-        for (s, &k) in m.symbols.clone().iter().enumerate() {
+        for (s, &k) in m.symbols().to_vec().iter().enumerate() {
             for j in 0..n {
                 let mut row: Vec<f64> = (0..k).map(|_| rng.gen_range(0.01..1.0)).collect();
                 normalize(&mut row);
                 m.set_emission_row(s, j, &row);
             }
         }
-        m.sync_band();
+        m.sync();
         Ok(m)
     }
 
@@ -437,7 +424,7 @@ impl DiscreteHmm {
                 row[j] = (1.0 - p_stay) * w / total;
             }
         }
-        m.sync_band();
+        m.sync();
         Ok(m)
     }
 
@@ -446,8 +433,10 @@ impl DiscreteHmm {
         self.topology.max_jump.min(self.n() - 1) + 1
     }
 
-    /// Recomputes the band form of A after A changed.
-    fn sync_band(&mut self) {
+    /// Recomputes what is derived from the parameters after they changed: the band form of
+    /// A and whether emission products need underflow checks.
+    fn sync(&mut self) {
+        self.b.refresh();
         let (n, w) = (self.n(), self.band_width());
         let jump = w - 1;
         self.band = vec![0.0; n * w];
@@ -467,7 +456,7 @@ impl DiscreteHmm {
 
     /// Alphabet size of each stream.
     pub fn symbols(&self) -> &[usize] {
-        &self.symbols
+        self.b.symbols()
     }
 
     /// The model's topology.
@@ -487,22 +476,16 @@ impl DiscreteHmm {
 
     /// Emission probability B_s[j, k].
     pub fn b(&self, stream: usize, state: usize, symbol: usize) -> f64 {
-        self.b[stream][symbol * self.n() + state]
+        self.b.get(stream, state, symbol)
     }
 
     /// Row j of B_s: the emission distribution of state j over stream s.
     pub fn emission_row(&self, stream: usize, state: usize) -> Vec<f64> {
-        let n = self.n();
-        (0..self.symbols[stream])
-            .map(|k| self.b[stream][k * n + state])
-            .collect()
+        self.b.row(stream, state)
     }
 
     fn set_emission_row(&mut self, stream: usize, state: usize, row: &[f64]) {
-        let n = self.n();
-        for (k, &p) in row.iter().enumerate() {
-            self.b[stream][k * n + state] = p;
-        }
+        self.b.set_row(stream, state, row);
     }
 
     /// Checks shapes, stochasticity and the topology's zeros.
@@ -530,10 +513,7 @@ impl DiscreteHmm {
         if self.pi.iter().any(|&p| !prob_ok(p)) || (self.pi.iter().sum::<f64>() - 1.0).abs() > SUM_TOLERANCE {
             return bad("pi is not a probability distribution".into());
         }
-        for (s, &k) in self.symbols.iter().enumerate() {
-            if self.b[s].len() != k * n {
-                return bad(format!("B[{s}] has the wrong size"));
-            }
+        for s in 0..self.symbols().len() {
             for j in 0..n {
                 let row = self.emission_row(s, j);
                 if row.iter().any(|&p| !prob_ok(p)) || (row.iter().sum::<f64>() - 1.0).abs() > SUM_TOLERANCE {
@@ -553,10 +533,9 @@ impl DiscreteHmm {
         assert!(!streams.is_empty(), "no streams kept");
         DiscreteHmm {
             topology: self.topology,
-            symbols: streams.iter().map(|&s| self.symbols[s]).collect(),
             a: self.a.clone(),
             pi: self.pi.clone(),
-            b: streams.iter().map(|&s| self.b[s].clone()).collect(),
+            b: self.b.select(streams),
             end: self.end.clone(),
             band: self.band.clone(),
         }
@@ -564,44 +543,25 @@ impl DiscreteHmm {
 
     /// Checks that `o` has this model's streams and only symbols of its alphabets.
     pub fn check_observation(&self, o: &Observations) -> Result<(), HmmError> {
-        o.check_alphabet(&self.symbols)
+        o.check_alphabet(self.symbols())
     }
 
     /// Emission probabilities b_j(o_t) of every state for the observation at one time step,
-    /// as `out` · e^offset; returns the offset. The product of many streams' probabilities
-    /// can leave f64's range within one step (a hundred streams at 1e-3 each), so every
-    /// [`RESCALE_STREAMS`] streams a product that has fallen below [`RESCALE_BELOW`] is
-    /// scaled back up and the scale returned; with few streams the offset is always 0.
+    /// as `out[..N]` · e^offset; returns the offset (see [`Emissions::product`]).
     #[inline]
-    fn emissions(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
-        let n = self.n();
-        let out = &mut out[..n];
-        out.copy_from_slice(&self.b[0][step[0] as usize * n..][..n]);
-        let mut offset = 0.0;
-        for (s, &sym) in step.iter().enumerate().skip(1) {
-            let col = &self.b[s][sym as usize * n..][..n];
-            out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
-            if s % RESCALE_STREAMS == 0 {
-                let max = out.iter().copied().fold(0.0, f64::max);
-                if max > 0.0 && max < RESCALE_BELOW {
-                    out.iter_mut().for_each(|x| *x /= max);
-                    offset += max.ln();
-                }
-            }
-        }
-        offset
+    fn emissions(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) -> f64 {
+        self.b.product(step, out)
     }
 
     /// b_j(o_t) for every state, as [`Self::emissions`] gives them: a column of B for one
     /// stream, else their product in `buf`.
     #[inline]
     fn emissions_at<'a>(&'a self, step: &[Symbol], buf: &'a mut [f64; MAX_STATES]) -> (&'a [f64], f64) {
-        let n = self.n();
         if let [sym] = step {
-            return (&self.b[0][*sym as usize * n..][..n], 0.0);
+            return (self.b.column(*sym), 0.0);
         }
         let offset = self.emissions(step, buf);
-        (&buf[..n], offset)
+        (&buf[..self.n()], offset)
     }
 
     /// ln P(O | λ) by the forward algorithm, rescaled lazily so that it never underflows.
@@ -609,7 +569,7 @@ impl DiscreteHmm {
     ///
     /// This is the recogniser's hot path: it walks only the Bakis band (N·(jump+1)
     /// multiply-adds per symbol, not N²) and takes a logarithm only when the forward
-    /// variables have shrunk by 1e-100, not at every step.
+    /// variables have shrunk by [`RESCALE_BELOW`], not at every step.
     ///
     /// # Panics
     /// If `o` does not fit the model (see [`Self::check_observation`]); callers that take
@@ -620,7 +580,7 @@ impl DiscreteHmm {
         }
         assert_eq!(
             o.streams(),
-            self.symbols.len(),
+            self.symbols().len(),
             "observation streams differ from the model's"
         );
         match self.band_width() {
@@ -798,14 +758,22 @@ impl DiscreteHmm {
         sequences.iter().map(|o| self.log_likelihood(o)).sum()
     }
 
-    /// Blends each state's emission distribution of one stream with its image under a
-    /// row-stochastic (K, K) kernel: B ← (1 - weight) B + weight B·K. A kernel over codeword
-    /// distances spreads probability to symbols near the ones seen.
+    /// Blends each state's emission distribution of every stream s with its image under a
+    /// row-stochastic (K_s, K_s) kernel, `kernels[s]`: B_s ← (1 - weight) B_s + weight B_s·K_s.
+    /// A kernel over codeword distances spreads probability to symbols near the ones seen.
     ///
     /// # Panics
-    /// If the kernel is not K×K for that stream.
-    pub fn smooth_emissions(&mut self, stream: usize, kernel: &[f64], weight: f64) {
-        let (n, k) = (self.n(), self.symbols[stream]);
+    /// If there is not one K_s×K_s kernel per stream.
+    pub fn smooth_emissions(&mut self, kernels: &[Vec<f64>], weight: f64) {
+        assert_eq!(kernels.len(), self.symbols().len(), "one kernel per stream");
+        for (stream, kernel) in kernels.iter().enumerate() {
+            self.smooth_stream(stream, kernel, weight);
+        }
+        self.sync();
+    }
+
+    fn smooth_stream(&mut self, stream: usize, kernel: &[f64], weight: f64) {
+        let (n, k) = (self.n(), self.symbols()[stream]);
         assert_eq!(kernel.len(), k * k, "kernel must be K x K");
         for j in 0..n {
             let row = self.emission_row(stream, j);
@@ -854,7 +822,7 @@ impl Accumulator {
             n,
             pi: vec![0.0; n],
             trans: vec![0.0; n * n],
-            emit: m.symbols.iter().map(|&k| vec![0.0; n * k]).collect(),
+            emit: m.symbols().iter().map(|&k| vec![0.0; n * k]).collect(),
             alpha: Vec::new(),
             beta: Vec::new(),
             e: Vec::new(),
@@ -883,8 +851,10 @@ impl Accumulator {
         // A step's emission scale is common to all states, so it cancels from the
         // posteriors and only the log-likelihood needs it.
         let mut log_p = 0.0;
+        let mut step = [0.0; MAX_STATES];
         for t in 0..t_len {
-            log_p += m.emissions(o.step(t), &mut self.e[t * n..(t + 1) * n]);
+            log_p += m.emissions(o.step(t), &mut step);
+            self.e[t * n..(t + 1) * n].copy_from_slice(&step[..n]);
         }
         // Forward, normalised to sum 1 at each step.
         for t in 0..t_len {
@@ -958,7 +928,7 @@ impl Accumulator {
                     self.pi[i] += g;
                 }
                 for (s, &sym) in o.step(t).iter().enumerate() {
-                    let k = m.symbols[s];
+                    let k = m.symbols()[s];
                     self.emit[s][i * k + sym as usize] += g;
                 }
             }
@@ -986,7 +956,7 @@ impl Accumulator {
     /// visits keep their old values, so unvisited states stay well defined.
     fn update(&self, m: &mut DiscreteHmm, prior: f64) {
         self.update_parameters(m, prior);
-        m.sync_band();
+        m.sync();
     }
 
     fn update_parameters(&self, m: &mut DiscreteHmm, prior: f64) {
@@ -1002,7 +972,7 @@ impl Accumulator {
                 normalize(&mut m.a[i * n..(i + 1) * n]);
             }
         }
-        for (s, &k) in m.symbols.clone().iter().enumerate() {
+        for (s, &k) in m.symbols().to_vec().iter().enumerate() {
             for j in 0..n {
                 let counts = &self.emit[s][j * k..(j + 1) * k];
                 if counts.iter().sum::<f64>() <= MIN_VISITS && prior <= 0.0 {

@@ -1,0 +1,318 @@
+//! The emission matrices B_s of a multi-stream model, laid out for the forward pass.
+//!
+//! One step's emission probabilities are a product over S streams: b_j(o_t) = Π_s B_s[j, o_t,s].
+//! With one-channel codebooks S is 2C + 2 (46 for the glove), so this product, not the
+//! Bakis band's N·3 multiply-adds, is most of the cost of scoring. The tables are stored
+//! transposed, (K_s, stride) per stream and all streams in one allocation, so that the
+//! column for one symbol is contiguous; the stride is N rounded up to [`LANES`] so that
+//! the product can run over whole blocks of states held in registers, one column load
+//! per stream and block.
+
+use super::{Symbol, MAX_STATES};
+
+/// States per register block; strides are multiples of it.
+const LANES: usize = 4;
+
+/// States whose products are accumulated together: 16 f64 accumulators fit the 16 vector
+/// registers of SSE2 and AVX2 with room for the loads.
+const BLOCK: usize = 16;
+
+/// Forward variables, and a step's product in [`Emissions::product_checked`], are rescaled
+/// when they have fallen below this, keeping them inside f64's range.
+pub(super) const RESCALE_BELOW: f64 = 1e-50;
+
+/// Streams multiplied between checks of a product against [`RESCALE_BELOW`]: 4
+/// probabilities of at least 1e-50 each cannot take a product from 1e-50 past f64's least
+/// normal value (2.2e-308).
+const RESCALE_STREAMS: usize = 4;
+
+/// ln of the least product that needs no check: the forward passes keep their state's sum
+/// at [`RESCALE_BELOW`] = 1e-50 or more, so a step's product of at least 1e-250 leaves it
+/// at 1e-300 or more, inside f64's normal range. (The per-stream minima of the default's
+/// 46 streams multiply to 1e-100 to 1e-220 in the glove models of `cargo bench --bench
+/// scaling`, taught 1 to 100 examples.)
+const LN_UNCHECKED_FLOOR: f64 = -575.6; // ln 1e-250
+
+/// The emission tables of every stream of one model.
+#[derive(Clone, Debug, PartialEq)]
+pub(super) struct Emissions {
+    /// Number of states N.
+    n: usize,
+    /// N rounded up to a multiple of [`LANES`]; entries past N are 0.
+    stride: usize,
+    /// Alphabet size K_s per stream.
+    symbols: Vec<usize>,
+    /// Start of stream s's (K_s, stride) table in `p`.
+    base: Vec<usize>,
+    /// p[base[s] + k * stride + j] = P(symbol k | state j) in stream s.
+    p: Vec<f64>,
+    /// True when no step's product of positive probabilities can fall below 1e-250, so
+    /// that [`Self::product`] can skip its underflow checks. Set by [`Self::refresh`];
+    /// any change to a row clears it, so a stale value only costs speed.
+    unchecked: bool,
+}
+
+impl Emissions {
+    /// Uniform emissions over each stream's alphabet.
+    pub(super) fn uniform(n: usize, symbols: &[usize]) -> Self {
+        let stride = n.div_ceil(LANES) * LANES;
+        let mut base = Vec::with_capacity(symbols.len());
+        let mut len = 0;
+        for &k in symbols {
+            base.push(len);
+            len += k * stride;
+        }
+        let mut p = vec![0.0; len];
+        for (&from, &k) in base.iter().zip(symbols) {
+            for column in p[from..from + k * stride].chunks_exact_mut(stride) {
+                column[..n].fill(1.0 / k as f64);
+            }
+        }
+        let mut e = Self {
+            n,
+            stride,
+            symbols: symbols.to_vec(),
+            base,
+            p,
+            unchecked: false,
+        };
+        e.refresh();
+        e
+    }
+
+    /// Alphabet size of each stream.
+    pub(super) fn symbols(&self) -> &[usize] {
+        &self.symbols
+    }
+
+    /// B_s[j, k].
+    pub(super) fn get(&self, stream: usize, state: usize, symbol: usize) -> f64 {
+        self.p[self.base[stream] + symbol * self.stride + state]
+    }
+
+    /// Row j of B_s: state j's distribution over stream s's symbols.
+    pub(super) fn row(&self, stream: usize, state: usize) -> Vec<f64> {
+        (0..self.symbols[stream]).map(|k| self.get(stream, state, k)).collect()
+    }
+
+    /// Replaces row j of B_s; [`Self::refresh`] re-enables the unchecked product after.
+    pub(super) fn set_row(&mut self, stream: usize, state: usize, row: &[f64]) {
+        assert_eq!(row.len(), self.symbols[stream], "row length differs from the alphabet");
+        let (base, stride) = (self.base[stream], self.stride);
+        for (k, &p) in row.iter().enumerate() {
+            self.p[base + k * stride + state] = p;
+        }
+        self.unchecked = false;
+    }
+
+    /// Recomputes what the tables' values decide: whether products need underflow checks.
+    pub(super) fn refresh(&mut self) {
+        let ln_floor: f64 = (0..self.symbols.len())
+            .map(|s| {
+                let table = &self.p[self.base[s]..][..self.symbols[s] * self.stride];
+                // Zeros (padding, and symbols a state cannot emit) make a product 0, which
+                // is exact, so only the least positive entry bounds it. Branch-free, as
+                // this runs after every Baum-Welch iteration.
+                let least = table.iter().map(|&p| if p > 0.0 { p } else { 1.0 }).fold(1.0, f64::min);
+                least.ln()
+            })
+            .sum();
+        self.unchecked = ln_floor >= LN_UNCHECKED_FLOOR;
+    }
+
+    /// The tables of some streams alone, in the order given.
+    pub(super) fn select(&self, streams: &[usize]) -> Self {
+        let symbols: Vec<usize> = streams.iter().map(|&s| self.symbols[s]).collect();
+        let mut e = Self::uniform(self.n, &symbols);
+        for (to, &from) in streams.iter().enumerate() {
+            let len = self.symbols[from] * self.stride;
+            e.p[e.base[to]..][..len].copy_from_slice(&self.p[self.base[from]..][..len]);
+        }
+        e.refresh();
+        e
+    }
+
+    /// Emission probabilities of every state for one step's symbols, as `out[..N]` ·
+    /// e^offset; returns the offset (0 unless the product had to be rescaled).
+    #[inline]
+    pub(super) fn product(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) -> f64 {
+        if self.unchecked {
+            self.product_unchecked(step, out);
+            0.0
+        } else {
+            self.product_checked(step, out)
+        }
+    }
+
+    /// The column of a single-stream model for one symbol: its emissions, with no copy.
+    #[inline]
+    pub(super) fn column(&self, symbol: Symbol) -> &[f64] {
+        &self.p[symbol as usize * self.stride..][..self.n]
+    }
+
+    fn product_unchecked(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            unsafe { self.product_unchecked_avx2(step, out) };
+            return;
+        }
+        self.product_unchecked_portable(step, out);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn product_unchecked_avx2(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) {
+        self.product_unchecked_portable(step, out);
+    }
+
+    #[inline(always)]
+    fn product_unchecked_portable(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) {
+        let mut from = 0;
+        while from + BLOCK <= self.stride {
+            self.block::<BLOCK>(step, from, out);
+            from += BLOCK;
+        }
+        match self.stride - from {
+            0 => {}
+            4 => self.block::<4>(step, from, out),
+            8 => self.block::<8>(step, from, out),
+            12 => self.block::<12>(step, from, out),
+            _ => unreachable!("strides are multiples of {LANES}"),
+        }
+    }
+
+    /// States from..from + L: the product over all streams, accumulated in registers.
+    #[inline(always)]
+    fn block<const L: usize>(&self, step: &[Symbol], from: usize, out: &mut [f64; MAX_STATES]) {
+        let column = |s: usize, sym: Symbol| -> &[f64; L] {
+            self.p[self.base[s] + sym as usize * self.stride + from..][..L]
+                .try_into()
+                .expect("L entries")
+        };
+        let mut acc = *column(0, step[0]);
+        for (s, &sym) in step.iter().enumerate().skip(1) {
+            let col = column(s, sym);
+            for l in 0..L {
+                acc[l] *= col[l];
+            }
+        }
+        out[from..from + L].copy_from_slice(&acc);
+    }
+
+    /// The product for tables with probabilities small enough to leave f64's range within
+    /// one step (a hundred streams at 1e-3 each, or a model trained with no emission
+    /// prior): every [`RESCALE_STREAMS`] streams a product that has fallen below
+    /// [`RESCALE_BELOW`] is scaled back up and the scale returned.
+    fn product_checked(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) -> f64 {
+        let (n, stride) = (self.n, self.stride);
+        let out = &mut out[..n];
+        out.copy_from_slice(&self.p[step[0] as usize * stride..][..n]);
+        let mut offset = 0.0;
+        for (s, &sym) in step.iter().enumerate().skip(1) {
+            let col = &self.p[self.base[s] + sym as usize * stride..][..n];
+            out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
+            if s % RESCALE_STREAMS == 0 {
+                let max = out.iter().copied().fold(0.0, f64::max);
+                if max > 0.0 && max < RESCALE_BELOW {
+                    out.iter_mut().for_each(|x| *x /= max);
+                    offset += max.ln();
+                }
+            }
+        }
+        offset
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+
+    /// Random tables with every probability in [lo, 1) before normalising.
+    fn random(n: usize, symbols: &[usize], lo: f64, rng: &mut StdRng) -> Emissions {
+        let mut e = Emissions::uniform(n, symbols);
+        for (s, &k) in symbols.iter().enumerate() {
+            for j in 0..n {
+                let mut row: Vec<f64> = (0..k).map(|_| rng.gen_range(lo..1.0)).collect();
+                let sum: f64 = row.iter().sum();
+                row.iter_mut().for_each(|p| *p /= sum);
+                e.set_row(s, j, &row);
+            }
+        }
+        e.refresh();
+        e
+    }
+
+    /// ln Π_s B_s[j, step_s], term by term in the log domain: the oracle.
+    fn ln_product(e: &Emissions, step: &[Symbol], j: usize) -> f64 {
+        step.iter()
+            .enumerate()
+            .map(|(s, &k)| e.get(s, j, k as usize).ln())
+            .sum()
+    }
+
+    fn random_step(e: &Emissions, rng: &mut StdRng) -> Vec<Symbol> {
+        e.symbols().iter().map(|&k| rng.gen_range(0..k) as Symbol).collect()
+    }
+
+    #[test]
+    fn every_block_shape_multiplies_every_stream() {
+        let mut rng = StdRng::seed_from_u64(1);
+        // 1-64 states cover every tail after the 16-state blocks.
+        for n in 1..=MAX_STATES {
+            let streams = 1 + n % 9;
+            let symbols: Vec<usize> = (0..streams).map(|s| 2 + (s * 7 + n) % 20).collect();
+            let e = random(n, &symbols, 0.05, &mut rng);
+            assert!(e.unchecked, "{n} states, {streams} streams of moderate probabilities");
+            let step = random_step(&e, &mut rng);
+            let mut fast = [f64::NAN; MAX_STATES];
+            let mut portable = [f64::NAN; MAX_STATES];
+            assert_eq!(e.product(&step, &mut fast), 0.0);
+            e.product_unchecked_portable(&step, &mut portable);
+            for j in 0..n {
+                let want = ln_product(&e, &step, j);
+                assert!((fast[j].ln() - want).abs() < 1e-12, "state {j} of {n}");
+                assert_eq!(fast[j], portable[j], "the vector and portable paths agree");
+            }
+        }
+    }
+
+    #[test]
+    fn products_that_would_underflow_are_checked_and_rescaled() {
+        let mut rng = StdRng::seed_from_u64(2);
+        // 120 streams of 200 symbols: products near 200^-120 = 1e-276, past the floor.
+        let symbols = vec![200; 120];
+        let e = random(7, &symbols, 0.01, &mut rng);
+        assert!(!e.unchecked);
+        for _ in 0..20 {
+            let step = random_step(&e, &mut rng);
+            let mut out = [0.0; MAX_STATES];
+            let offset = e.product(&step, &mut out);
+            assert!(offset < -500.0, "rescaled: {offset}");
+            for j in 0..7 {
+                let want = ln_product(&e, &step, j);
+                assert!((out[j].ln() + offset - want).abs() < 1e-9, "state {j}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_floor_follows_the_least_probability_of_each_stream() {
+        let mut e = Emissions::uniform(3, &[4, 4]);
+        assert!(e.unchecked);
+        // One tiny probability in each stream: 1e-130 · 1e-130 is below 1e-250.
+        e.set_row(0, 1, &[1e-130, 0.5, 0.25, 0.25 - 1e-130]);
+        assert!(!e.unchecked, "changing a row clears the flag until a refresh");
+        e.refresh();
+        assert!(e.unchecked, "1e-130 alone is above the floor");
+        e.set_row(1, 2, &[0.5, 1e-130, 0.25, 0.25 - 1e-130]);
+        e.refresh();
+        assert!(!e.unchecked);
+        // Zeros make products exactly 0 and do not count.
+        e.set_row(1, 2, &[0.5, 0.0, 0.25, 0.25]);
+        e.refresh();
+        assert!(e.unchecked);
+        assert!(!e.select(&[0, 0]).unchecked, "selecting keeps the tables' values");
+    }
+}
