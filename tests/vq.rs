@@ -36,17 +36,20 @@ proptest! {
     }
 
     #[test]
-    fn quantize_is_the_brute_force_nearest(seed in any::<u64>()) {
-        let dim = 3;
-        let data = clustered(seed, 200, dim);
-        let (cb, _) = train_lbg(&data, dim, &LbgOptions { size: 16, ..LbgOptions::default() }, |_| {}).unwrap();
-        for v in data.chunks(dim) {
+    fn quantize_is_the_brute_force_nearest(seed in any::<u64>(), size in 1usize..40, dim in 1usize..30) {
+        // Random codebooks of every size: the search takes codewords four at a time, then
+        // the rest one by one.
+        let words = clustered(seed, size, dim);
+        let cb = Codebook::new(dim, words).unwrap();
+        for v in clustered(seed ^ 1, 50, dim).chunks(dim) {
             let (k, d) = cb.quantize(v);
-            let best = (0..cb.len())
+            let dist: Vec<f64> = (0..cb.len())
                 .map(|i| cb.word(i).iter().zip(v).map(|(a, b)| (a - b) * (a - b)).sum::<f64>())
-                .fold(f64::INFINITY, f64::min);
-            prop_assert!((d - best).abs() < 1e-12);
-            prop_assert!(k < 16);
+                .collect();
+            let best = dist.iter().copied().fold(f64::INFINITY, f64::min);
+            let first = dist.iter().position(|&x| x == best).unwrap();
+            prop_assert_eq!(d, best);
+            prop_assert_eq!(k as usize, first, "the first of equally near codewords");
         }
     }
 }

@@ -133,13 +133,44 @@ fn dist2(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
 }
 
+/// Codewords whose distances [`nearest`] accumulates side by side.
+const NEAREST_GROUP: usize = 4;
+
 fn nearest(words: &[f64], dim: usize, v: &[f64]) -> (Symbol, f64) {
     let mut best = (0, f64::INFINITY);
-    for (k, w) in words.chunks_exact(dim).enumerate() {
-        let d = dist2(w, v);
+    let mut consider = |k: usize, d: f64| {
         if d < best.1 {
             best = (k as Symbol, d);
         }
+    };
+    if let [x] = v {
+        // One-channel codebooks (a few words each, dozens per frame): no set-up at all.
+        for (k, &w) in words.iter().enumerate() {
+            consider(k, (w - x) * (w - x));
+        }
+        return best;
+    }
+    // A distance is a chain of dependent additions, so one codeword at a time waits on
+    // the adder's latency; four chains side by side keep it busy. Each is summed in the
+    // same order as `dist2`, so the distances, and the codeword chosen, are the same.
+    let groups = words.chunks_exact(NEAREST_GROUP * dim);
+    let rest = groups.remainder();
+    for (g, group) in groups.enumerate() {
+        let w: [&[f64]; NEAREST_GROUP] = std::array::from_fn(|c| &group[c * dim..(c + 1) * dim]);
+        let mut d = [0.0f64; NEAREST_GROUP];
+        for (i, &x) in v.iter().enumerate() {
+            for c in 0..NEAREST_GROUP {
+                let diff = w[c][i] - x;
+                d[c] += diff * diff;
+            }
+        }
+        for (c, &d) in d.iter().enumerate() {
+            consider(g * NEAREST_GROUP + c, d);
+        }
+    }
+    let done = words.len() / dim - rest.len() / dim;
+    for (k, w) in rest.chunks_exact(dim).enumerate() {
+        consider(done + k, dist2(w, v));
     }
     best
 }
