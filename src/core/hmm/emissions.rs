@@ -120,6 +120,51 @@ impl Emissions {
         self.unchecked = ln_floor >= LN_UNCHECKED_FLOOR;
     }
 
+    /// A table of zeros in this layout, for expected counts (see [`Self::reestimate`]).
+    pub(super) fn zeros(&self) -> Vec<f64> {
+        vec![0.0; self.p.len()]
+    }
+
+    /// Adds `weights` (one per state, zero past N) to the counts, in a table from
+    /// [`Self::zeros`], of the symbols of one step: a contiguous vector per stream.
+    #[inline]
+    pub(super) fn accumulate(&self, counts: &mut [f64], step: &[Symbol], weights: &[f64; MAX_STATES]) {
+        let weights = &weights[..self.stride];
+        for (&base, &sym) in self.base.iter().zip(step) {
+            let from = base + sym as usize * self.stride;
+            let column = &mut counts[from..from + self.stride];
+            for (c, w) in column.chunks_exact_mut(LANES).zip(weights.chunks_exact(LANES)) {
+                for l in 0..LANES {
+                    c[l] += w[l];
+                }
+            }
+        }
+    }
+
+    /// The M-step: every row becomes its expected counts plus `prior`, normalised. A row
+    /// whose counts sum to `min_visits` or less keeps its values when there is no prior.
+    pub(super) fn reestimate(&mut self, counts: &[f64], prior: f64, min_visits: f64) {
+        assert_eq!(counts.len(), self.p.len(), "counts in another layout");
+        let (n, stride) = (self.n, self.stride);
+        for (&base, &k) in self.base.iter().zip(&self.symbols) {
+            let at = |sym: usize, j: usize| base + sym * stride + j;
+            for j in 0..n {
+                // Sums in symbol order, as the row's own normalisation would.
+                let visits: f64 = (0..k).map(|sym| counts[at(sym, j)]).sum();
+                if visits <= min_visits && prior <= 0.0 {
+                    continue;
+                }
+                let total: f64 = (0..k).map(|sym| counts[at(sym, j)] + prior).sum();
+                if total > 0.0 && total.is_finite() {
+                    for sym in 0..k {
+                        self.p[at(sym, j)] = (counts[at(sym, j)] + prior) / total;
+                    }
+                }
+            }
+        }
+        self.unchecked = false;
+    }
+
     /// The tables of some streams alone, in the order given.
     pub(super) fn select(&self, streams: &[usize]) -> Self {
         let symbols: Vec<usize> = streams.iter().map(|&s| self.symbols[s]).collect();

@@ -11,8 +11,9 @@ pub(super) struct Accumulator {
     pi: Vec<f64>,
     /// (N, N) expected transitions.
     trans: Vec<f64>,
-    /// Per stream, (N, K_s) expected emissions.
-    emit: Vec<Vec<f64>>,
+    /// Expected emissions, in the layout of the model's emission tables: the counts of one
+    /// symbol are contiguous over the states, so a step adds one vector per stream.
+    emit: Vec<f64>,
     /// (T, N) scaled forward variables.
     alpha: Vec<f64>,
     /// (T, N) scaled backward variables.
@@ -32,7 +33,7 @@ impl Accumulator {
             n,
             pi: vec![0.0; n],
             trans: vec![0.0; n * n],
-            emit: m.symbols().iter().map(|&k| vec![0.0; n * k]).collect(),
+            emit: m.b.zeros(),
             alpha: Vec::new(),
             beta: Vec::new(),
             e: Vec::new(),
@@ -44,7 +45,7 @@ impl Accumulator {
     pub(super) fn clear(&mut self) {
         self.pi.fill(0.0);
         self.trans.fill(0.0);
-        self.emit.iter_mut().for_each(|e| e.fill(0.0));
+        self.emit.fill(0.0);
     }
 
     /// Adds one sequence's expected counts; returns its log-likelihood.
@@ -129,19 +130,14 @@ impl Accumulator {
             let al = &self.alpha[t * n..(t + 1) * n];
             let be = &self.beta[t * n..(t + 1) * n];
             let inv = 1.0 / norm;
+            let mut gamma = [0.0f64; MAX_STATES];
             for i in 0..n {
-                let g = al[i] * be[i] * inv;
-                if g == 0.0 {
-                    continue;
-                }
-                if t == 0 {
-                    self.pi[i] += g;
-                }
-                for (s, &sym) in o.step(t).iter().enumerate() {
-                    let k = m.symbols()[s];
-                    self.emit[s][i * k + sym as usize] += g;
-                }
+                gamma[i] = al[i] * be[i] * inv;
             }
+            if t == 0 {
+                self.pi.iter_mut().zip(&gamma).for_each(|(p, g)| *p += g);
+            }
+            m.b.accumulate(&mut self.emit, o.step(t), &gamma);
             if t + 1 < t_len {
                 let total = self.c[t + 1] * self.norm[t + 1];
                 if total <= 0.0 || !total.is_finite() {
@@ -182,16 +178,6 @@ impl Accumulator {
                 normalize(&mut m.a[i * n..(i + 1) * n]);
             }
         }
-        for (s, &k) in m.symbols().to_vec().iter().enumerate() {
-            for j in 0..n {
-                let counts = &self.emit[s][j * k..(j + 1) * k];
-                if counts.iter().sum::<f64>() <= MIN_VISITS && prior <= 0.0 {
-                    continue;
-                }
-                let mut row: Vec<f64> = counts.iter().map(|c| c + prior).collect();
-                normalize(&mut row);
-                m.set_emission_row(s, j, &row);
-            }
-        }
+        m.b.reestimate(&self.emit, prior, MIN_VISITS);
     }
 }
