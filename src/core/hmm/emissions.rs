@@ -80,6 +80,11 @@ impl Emissions {
         e
     }
 
+    /// N rounded up to whole register blocks: the entries [`Self::product`] writes.
+    pub(super) fn stride(&self) -> usize {
+        self.stride
+    }
+
     /// Alphabet size of each stream.
     pub(super) fn symbols(&self) -> &[usize] {
         &self.symbols
@@ -143,26 +148,41 @@ impl Emissions {
 
     /// The M-step: every row becomes its expected counts plus `prior`, normalised. A row
     /// whose counts sum to `min_visits` or less keeps its values when there is no prior.
+    /// Refreshes the underflow flag on the way, as [`Self::refresh`] would.
     pub(super) fn reestimate(&mut self, counts: &[f64], prior: f64, min_visits: f64) {
         assert_eq!(counts.len(), self.p.len(), "counts in another layout");
         let (n, stride) = (self.n, self.stride);
+        let mut ln_floor = 0.0;
         for (&base, &k) in self.base.iter().zip(&self.symbols) {
-            let at = |sym: usize, j: usize| base + sym * stride + j;
-            for j in 0..n {
-                // Sums in symbol order, as the row's own normalisation would.
-                let visits: f64 = (0..k).map(|sym| counts[at(sym, j)]).sum();
-                if visits <= min_visits && prior <= 0.0 {
-                    continue;
-                }
-                let total: f64 = (0..k).map(|sym| counts[at(sym, j)] + prior).sum();
-                if total > 0.0 && total.is_finite() {
-                    for sym in 0..k {
-                        self.p[at(sym, j)] = (counts[at(sym, j)] + prior) / total;
-                    }
+            let table = base..base + k * stride;
+            // Column by column, so that every loop runs over contiguous states (and
+            // vectorises); each state's sums still add its symbols in order.
+            let mut visits = [0.0f64; MAX_STATES];
+            let mut total = [0.0f64; MAX_STATES];
+            for column in counts[table.clone()].chunks_exact(stride) {
+                for j in 0..stride {
+                    visits[j] += column[j];
+                    total[j] += column[j] + prior;
                 }
             }
+            let update: [bool; MAX_STATES] = std::array::from_fn(|j| {
+                j < n && !(visits[j] <= min_visits && prior <= 0.0) && total[j] > 0.0 && total[j].is_finite()
+            });
+            // One minimum per state, not a chain of dependent ones.
+            let mut least = [1.0f64; MAX_STATES];
+            for (p, c) in self.p[table.clone()]
+                .chunks_exact_mut(stride)
+                .zip(counts[table].chunks_exact(stride))
+            {
+                for j in 0..stride {
+                    let v = if update[j] { (c[j] + prior) / total[j] } else { p[j] };
+                    p[j] = v;
+                    least[j] = least[j].min(if v > 0.0 { v } else { 1.0 });
+                }
+            }
+            ln_floor += least.iter().copied().fold(1.0, f64::min).ln();
         }
-        self.unchecked = false;
+        self.unchecked = ln_floor >= LN_UNCHECKED_FLOOR;
     }
 
     /// The tables of some streams alone, in the order given.
@@ -178,9 +198,11 @@ impl Emissions {
     }
 
     /// Emission probabilities of every state for one step's symbols, as `out[..N]` ·
-    /// e^offset; returns the offset (0 unless the product had to be rescaled).
+    /// e^offset; returns the offset (0 unless the product had to be rescaled). `out` must
+    /// hold [`Self::stride`] entries; those past N are overwritten with junk.
     #[inline]
-    pub(super) fn product(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) -> f64 {
+    pub(super) fn product(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
+        assert!(out.len() >= self.stride, "the product needs stride entries");
         if self.unchecked {
             self.product_unchecked(step, out);
             0.0
@@ -195,7 +217,7 @@ impl Emissions {
         &self.p[symbol as usize * self.stride..][..self.n]
     }
 
-    fn product_unchecked(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) {
+    fn product_unchecked(&self, step: &[Symbol], out: &mut [f64]) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2.
@@ -207,12 +229,12 @@ impl Emissions {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn product_unchecked_avx2(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) {
+    unsafe fn product_unchecked_avx2(&self, step: &[Symbol], out: &mut [f64]) {
         self.product_unchecked_portable(step, out);
     }
 
     #[inline(always)]
-    fn product_unchecked_portable(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) {
+    fn product_unchecked_portable(&self, step: &[Symbol], out: &mut [f64]) {
         let mut from = 0;
         while from + BLOCK <= self.stride {
             self.block::<BLOCK>(step, from, out);
@@ -229,7 +251,7 @@ impl Emissions {
 
     /// States from..from + L: the product over all streams, accumulated in registers.
     #[inline(always)]
-    fn block<const L: usize>(&self, step: &[Symbol], from: usize, out: &mut [f64; MAX_STATES]) {
+    fn block<const L: usize>(&self, step: &[Symbol], from: usize, out: &mut [f64]) {
         let column = |s: usize, sym: Symbol| -> &[f64; L] {
             self.p[self.base[s] + sym as usize * self.stride + from..][..L]
                 .try_into()
@@ -249,7 +271,7 @@ impl Emissions {
     /// one step (a hundred streams at 1e-3 each, or a model trained with no emission
     /// prior): every [`RESCALE_STREAMS`] streams a product that has fallen below
     /// [`RESCALE_BELOW`] is scaled back up and the scale returned.
-    fn product_checked(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) -> f64 {
+    fn product_checked(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
         let (n, stride) = (self.n, self.stride);
         let out = &mut out[..n];
         out.copy_from_slice(&self.p[step[0] as usize * stride..][..n]);
@@ -338,6 +360,43 @@ mod tests {
             for j in 0..7 {
                 let want = ln_product(&e, &step, j);
                 assert!((out[j].ln() + offset - want).abs() < 1e-9, "state {j}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_m_step_normalises_counts_and_sets_the_flag_as_a_refresh_would() {
+        let mut rng = StdRng::seed_from_u64(3);
+        for (streams, tiny) in [(3, 1.0), (40, 1e-9)] {
+            let symbols: Vec<usize> = (0..streams).map(|s| 3 + s % 5).collect();
+            let mut e = Emissions::uniform(6, &symbols);
+            let mut counts = e.zeros();
+            for (s, &k) in symbols.iter().enumerate() {
+                for sym in 0..k {
+                    let from = e.base[s] + sym * e.stride;
+                    for j in 0..5 {
+                        // State 5 is never visited; symbol 0 is rare everywhere.
+                        counts[from + j] = rng.gen_range(0.5..2.0) * if sym == 0 { tiny } else { 1.0 };
+                    }
+                }
+            }
+            e.reestimate(&counts, 0.0, 1e-12);
+            let flag = e.unchecked;
+            e.refresh();
+            assert_eq!(flag, e.unchecked, "{streams} streams");
+            assert_eq!(flag, tiny == 1.0, "40 streams of 1e-9 are below the floor");
+            for (s, &k) in symbols.iter().enumerate() {
+                let row = e.row(s, 2);
+                assert!((row.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+                let from = e.base[s];
+                let want =
+                    counts[from + 2 * e.stride + 2] / (0..k).map(|x| counts[from + x * e.stride + 2]).sum::<f64>();
+                assert_eq!(row[2], want);
+                assert_eq!(
+                    e.row(s, 5),
+                    vec![1.0 / k as f64; k],
+                    "an unvisited row keeps its values"
+                );
             }
         }
     }

@@ -439,6 +439,11 @@ impl DiscreteHmm {
     /// A and whether emission products need underflow checks.
     fn sync(&mut self) {
         self.b.refresh();
+        self.sync_band();
+    }
+
+    /// Recomputes the band form of A after A changed.
+    fn sync_band(&mut self) {
         let (n, w) = (self.n(), self.band_width());
         let jump = w - 1;
         self.band = vec![0.0; n * w];
@@ -551,7 +556,7 @@ impl DiscreteHmm {
     /// Emission probabilities b_j(o_t) of every state for the observation at one time step,
     /// as `out[..N]` · e^offset; returns the offset (see [`Emissions::product`]).
     #[inline]
-    fn emissions(&self, step: &[Symbol], out: &mut [f64; MAX_STATES]) -> f64 {
+    fn emissions(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
         self.b.product(step, out)
     }
 

@@ -1,7 +1,7 @@
 //! Multi-sequence Baum-Welch: the expected counts of one iteration (E-step) and the
 //! re-estimation from them (M-step).
 
-use super::{normalize, DiscreteHmm, Observations, MAX_STATES, MIN_VISITS};
+use super::{normalize, DiscreteHmm, Observations, MAX_STATES, MIN_VISITS, RESCALE_BELOW};
 
 /// Expected counts gathered over sequences in one Baum-Welch iteration, with reusable
 /// per-sequence work buffers.
@@ -57,17 +57,19 @@ impl Accumulator {
         let jump = m.topology.max_jump;
         self.alpha.resize(t_len * n, 0.0);
         self.beta.resize(t_len * n, 0.0);
-        self.e.resize(t_len * n, 0.0);
+        // Each step's product writes a whole stride, past its own N entries into the next
+        // step's (rewritten next), so the last needs room beyond T·N.
+        self.e.resize(t_len * n + m.b.stride(), 0.0);
         self.c.resize(t_len, 0.0);
         // A step's emission scale is common to all states, so it cancels from the
         // posteriors and only the log-likelihood needs it.
         let mut log_p = 0.0;
-        let mut step = [0.0; MAX_STATES];
         for t in 0..t_len {
-            log_p += m.emissions(o.step(t), &mut step);
-            self.e[t * n..(t + 1) * n].copy_from_slice(&step[..n]);
+            log_p += m.emissions(o.step(t), &mut self.e[t * n..]);
         }
-        // Forward, normalised to sum 1 at each step.
+        // Forward, normalised to sum 1 at each step. The scale factors' product is taken to
+        // the log domain only when it has shrunk by RESCALE_BELOW, not at every step.
+        let mut scale = 1.0;
         for t in 0..t_len {
             let (done, rest) = self.alpha.split_at_mut(t * n);
             let cur = &mut rest[..n];
@@ -79,7 +81,10 @@ impl Accumulator {
             } else {
                 let prev = &done[(t - 1) * n..];
                 for j in 0..n {
-                    let s: f64 = (j.saturating_sub(jump)..=j).map(|i| prev[i] * m.a[i * n + j]).sum();
+                    let mut s = 0.0;
+                    for i in j.saturating_sub(jump)..j + 1 {
+                        s += prev[i] * m.a[i * n + j];
+                    }
                     cur[j] = s * e[j];
                 }
             }
@@ -89,8 +94,13 @@ impl Accumulator {
             }
             cur.iter_mut().for_each(|x| *x /= c);
             self.c[t] = c;
-            log_p += c.ln();
+            scale *= c;
+            if scale < RESCALE_BELOW {
+                log_p += scale.ln();
+                scale = 1.0;
+            }
         }
+        log_p += scale.ln();
         let last = &self.alpha[(t_len - 1) * n..];
         let z: f64 = last.iter().zip(&m.end).map(|(a, w)| a * w).sum();
         if z <= 0.0 {
@@ -108,14 +118,20 @@ impl Accumulator {
             let cur = &mut head[t * n..];
             let e = &self.e[(t + 1) * n..(t + 2) * n];
             for i in 0..n {
-                let hi = (i + jump).min(n - 1);
-                cur[i] = (i..=hi).map(|j| m.a[i * n + j] * e[j] * next[j]).sum();
+                let a = &m.a[i * n..(i + 1) * n];
+                let mut s = 0.0;
+                for j in i..(i + jump + 1).min(n) {
+                    s += a[j] * e[j] * next[j];
+                }
+                cur[i] = s;
             }
             normalize(cur);
         }
         // gamma_t(i) ∝ alpha_t(i) beta_t(i); xi_t(i,j) ∝ alpha_t(i) a_ij e_{t+1}(j) beta_{t+1}(j).
         // The xi normaliser needs no pass of its own: since alpha_{t+1}(j) c_{t+1} =
         // Σ_i alpha_t(i) a_ij e_{t+1}(j), it is c_{t+1} Σ_j alpha_{t+1}(j) beta_{t+1}(j).
+        // Zero past N, as `accumulate` wants it.
+        let mut gamma = [0.0f64; MAX_STATES];
         self.norm.clear();
         for t in 0..t_len {
             let al = &self.alpha[t * n..(t + 1) * n];
@@ -130,7 +146,6 @@ impl Accumulator {
             let al = &self.alpha[t * n..(t + 1) * n];
             let be = &self.beta[t * n..(t + 1) * n];
             let inv = 1.0 / norm;
-            let mut gamma = [0.0f64; MAX_STATES];
             for i in 0..n {
                 gamma[i] = al[i] * be[i] * inv;
             }
@@ -147,10 +162,10 @@ impl Accumulator {
                 let e = &self.e[(t + 1) * n..(t + 2) * n];
                 let be_next = &self.beta[(t + 1) * n..(t + 2) * n];
                 for i in 0..n {
-                    let hi = (i + jump).min(n - 1);
+                    let (a, trans) = (&m.a[i * n..(i + 1) * n], &mut self.trans[i * n..(i + 1) * n]);
                     let ai = al[i] * w;
-                    for j in i..=hi {
-                        self.trans[i * n + j] += ai * m.a[i * n + j] * e[j] * be_next[j];
+                    for j in i..(i + jump + 1).min(n) {
+                        trans[j] += ai * a[j] * e[j] * be_next[j];
                     }
                 }
             }
@@ -162,7 +177,8 @@ impl Accumulator {
     /// visits keep their old values, so unvisited states stay well defined.
     pub(super) fn update(&self, m: &mut DiscreteHmm, prior: f64) {
         self.update_parameters(m, prior);
-        m.sync();
+        // The emission tables refreshed themselves.
+        m.sync_band();
     }
 
     fn update_parameters(&self, m: &mut DiscreteHmm, prior: f64) {
