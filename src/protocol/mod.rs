@@ -410,6 +410,9 @@ pub fn decode(line: &[u8]) -> Result<Envelope, (Option<Value>, ProtoError)> {
 /// type, without building a JSON tree first. `None` for anything it is not sure of; the
 /// careful path then finds the right error code.
 fn decode_fast(line: &[u8]) -> Option<Envelope> {
+    if let Some(reading) = decode_reading(line) {
+        return Some(reading);
+    }
     #[derive(Deserialize)]
     struct WithId {
         #[serde(default)]
@@ -420,6 +423,33 @@ fn decode_fast(line: &[u8]) -> Option<Envelope> {
     let WithId { id, request } = serde_json::from_slice::<WithId>(line).ok()?;
     (id.as_ref().is_none_or(|v| v.is_string() || v.is_number()) && validate(&request).is_ok())
         .then_some(Envelope { id, request })
+}
+
+/// The fast path's fast path, for the line a collector sends 100 times a second per glove:
+/// a plain struct, which serde decodes as the fields arrive, where the tagged enum behind
+/// `flatten` buffers every value of the line first.
+fn decode_reading(line: &[u8]) -> Option<Envelope> {
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct ReadingLine<'a> {
+        #[serde(rename = "type", borrow)]
+        kind: &'a str,
+        #[serde(default)]
+        id: Option<Value>,
+        stream: String,
+        seq: u64,
+        t_ms: f64,
+        values: Vec<f64>,
+    }
+    let r: ReadingLine = serde_json::from_slice(line).ok()?;
+    let request = Request::Reading {
+        stream: r.stream,
+        seq: r.seq,
+        t_ms: r.t_ms,
+        values: r.values,
+    };
+    (r.kind == "reading" && r.id.as_ref().is_none_or(|v| v.is_string() || v.is_number()) && validate(&request).is_ok())
+        .then_some(Envelope { id: r.id, request })
 }
 
 /// Decodes a line step by step, so that whatever is wrong gets its own error code.
@@ -799,6 +829,35 @@ mod tests {
         assert!(decode_fast(br#"{"type":"ping","extra":1}"#).is_none());
         assert!(decode_fast(br#"{"type":"ping","id":[1]}"#).is_none());
         assert_eq!(decode_fast(reading), decode_carefully(reading).ok());
+    }
+
+    #[test]
+    fn readings_decode_as_the_careful_path_decodes_them() {
+        let same = [
+            &br#"{"type":"reading","stream":"g","seq":1,"t_ms":0,"values":[1,2],"id":"r"}"#[..],
+            br#"{"values":[1.5e2,-2],"t_ms":12.25,"seq":9,"stream":"glove-1","type":"reading"}"#,
+            br#"{"type":"reading","stream":"g\u0031","seq":1,"t_ms":0,"values":[1],"id":7}"#,
+        ];
+        for line in same {
+            assert_eq!(
+                decode_fast(line),
+                decode_carefully(line).ok(),
+                "{}",
+                String::from_utf8_lossy(line)
+            );
+        }
+        // Escaped in its type, another message, an extra field, a duplicate, a bad id or
+        // a bad value: not for this path.
+        for line in [
+            &br#"{"type":"readin\u0067","stream":"g","seq":1,"t_ms":0,"values":[1]}"#[..],
+            br#"{"type":"end","stream":"g"}"#,
+            br#"{"type":"reading","stream":"g","seq":1,"t_ms":0,"values":[1],"x":1}"#,
+            br#"{"type":"reading","stream":"g","seq":1,"seq":2,"t_ms":0,"values":[1]}"#,
+            br#"{"type":"reading","stream":"g","seq":1,"t_ms":0,"values":[1],"id":[1]}"#,
+            br#"{"type":"reading","stream":"g","seq":1,"t_ms":-1,"values":[1]}"#,
+        ] {
+            assert_eq!(decode_reading(line), None, "{}", String::from_utf8_lossy(line));
+        }
     }
 
     #[test]
