@@ -47,8 +47,9 @@ pub(super) struct Emissions {
     /// p[base[s] + k * stride + j] = P(symbol k | state j) in stream s.
     p: Vec<f64>,
     /// True when no step's product of positive probabilities can fall below 1e-250, so
-    /// that [`Self::product`] can skip its underflow checks. Set by [`Self::refresh`];
-    /// any change to a row clears it, so a stale value only costs speed.
+    /// that [`Self::product`] can skip its underflow checks. Set by [`Self::refresh`] and
+    /// [`Self::reestimate`]; any other change to a row clears it, so a stale value only
+    /// costs speed.
     unchecked: bool,
 }
 
@@ -227,6 +228,8 @@ impl Emissions {
         self.product_unchecked_portable(step, out);
     }
 
+    /// The portable loop compiled for AVX2: four-lane multiplies where the baseline x86-64
+    /// target has two (a tenth off scoring in `cargo bench --bench scaling`).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn product_unchecked_avx2(&self, step: &[Symbol], out: &mut [f64]) {
