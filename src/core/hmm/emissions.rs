@@ -86,6 +86,13 @@ impl Emissions {
         self.stride
     }
 
+    /// Where the column of `symbol` in `stream` starts: N entries, one per state, in `p`
+    /// and in a table from [`Self::zeros`].
+    #[inline]
+    fn column_start(&self, stream: usize, symbol: usize) -> usize {
+        self.base[stream] + symbol * self.stride
+    }
+
     /// Alphabet size of each stream.
     pub(super) fn symbols(&self) -> &[usize] {
         &self.symbols
@@ -93,7 +100,7 @@ impl Emissions {
 
     /// B_s[j, k].
     pub(super) fn get(&self, stream: usize, state: usize, symbol: usize) -> f64 {
-        self.p[self.base[stream] + symbol * self.stride + state]
+        self.p[self.column_start(stream, symbol) + state]
     }
 
     /// Row j of B_s: state j's distribution over stream s's symbols.
@@ -104,9 +111,9 @@ impl Emissions {
     /// Replaces row j of B_s; [`Self::refresh`] re-enables the unchecked product after.
     pub(super) fn set_row(&mut self, stream: usize, state: usize, row: &[f64]) {
         assert_eq!(row.len(), self.symbols[stream], "row length differs from the alphabet");
-        let (base, stride) = (self.base[stream], self.stride);
         for (k, &p) in row.iter().enumerate() {
-            self.p[base + k * stride + state] = p;
+            let at = self.column_start(stream, k) + state;
+            self.p[at] = p;
         }
         self.unchecked = false;
     }
@@ -136,8 +143,8 @@ impl Emissions {
     #[inline]
     pub(super) fn accumulate(&self, counts: &mut [f64], step: &[Symbol], weights: &[f64; MAX_STATES]) {
         let weights = &weights[..self.stride];
-        for (&base, &sym) in self.base.iter().zip(step) {
-            let from = base + sym as usize * self.stride;
+        for (s, &sym) in step.iter().enumerate() {
+            let from = self.column_start(s, sym as usize);
             let column = &mut counts[from..from + self.stride];
             for (c, w) in column.chunks_exact_mut(LANES).zip(weights.chunks_exact(LANES)) {
                 for l in 0..LANES {
@@ -215,7 +222,7 @@ impl Emissions {
     /// The column of a single-stream model for one symbol: its emissions, with no copy.
     #[inline]
     pub(super) fn column(&self, symbol: Symbol) -> &[f64] {
-        &self.p[symbol as usize * self.stride..][..self.n]
+        &self.p[self.column_start(0, symbol as usize)..][..self.n]
     }
 
     fn product_unchecked(&self, step: &[Symbol], out: &mut [f64]) {
@@ -256,7 +263,7 @@ impl Emissions {
     #[inline(always)]
     fn block<const L: usize>(&self, step: &[Symbol], from: usize, out: &mut [f64]) {
         let column = |s: usize, sym: Symbol| -> &[f64; L] {
-            self.p[self.base[s] + sym as usize * self.stride + from..][..L]
+            self.p[self.column_start(s, sym as usize) + from..][..L]
                 .try_into()
                 .expect("L entries")
         };
@@ -275,12 +282,12 @@ impl Emissions {
     /// prior): every [`RESCALE_STREAMS`] streams a product that has fallen below
     /// [`RESCALE_BELOW`] is scaled back up and the scale returned.
     fn product_checked(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
-        let (n, stride) = (self.n, self.stride);
+        let n = self.n;
         let out = &mut out[..n];
-        out.copy_from_slice(&self.p[step[0] as usize * stride..][..n]);
+        out.copy_from_slice(&self.p[self.column_start(0, step[0] as usize)..][..n]);
         let mut offset = 0.0;
         for (s, &sym) in step.iter().enumerate().skip(1) {
-            let col = &self.p[self.base[s] + sym as usize * stride..][..n];
+            let col = &self.p[self.column_start(s, sym as usize)..][..n];
             out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
             if s % RESCALE_STREAMS == 0 {
                 let max = out.iter().copied().fold(0.0, f64::max);
@@ -376,7 +383,7 @@ mod tests {
             let mut counts = e.zeros();
             for (s, &k) in symbols.iter().enumerate() {
                 for sym in 0..k {
-                    let from = e.base[s] + sym * e.stride;
+                    let from = e.column_start(s, sym);
                     for j in 0..5 {
                         // State 5 is never visited; symbol 0 is rare everywhere.
                         counts[from + j] = rng.gen_range(0.5..2.0) * if sym == 0 { tiny } else { 1.0 };
@@ -391,9 +398,8 @@ mod tests {
             for (s, &k) in symbols.iter().enumerate() {
                 let row = e.row(s, 2);
                 assert!((row.iter().sum::<f64>() - 1.0).abs() < 1e-12);
-                let from = e.base[s];
-                let want =
-                    counts[from + 2 * e.stride + 2] / (0..k).map(|x| counts[from + x * e.stride + 2]).sum::<f64>();
+                let count = |sym: usize| counts[e.column_start(s, sym) + 2];
+                let want = count(2) / (0..k).map(count).sum::<f64>();
                 assert_eq!(row[2], want);
                 assert_eq!(
                     e.row(s, 5),

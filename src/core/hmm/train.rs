@@ -130,14 +130,14 @@ impl Accumulator {
         // gamma_t(i) ∝ alpha_t(i) beta_t(i); xi_t(i,j) ∝ alpha_t(i) a_ij e_{t+1}(j) beta_{t+1}(j).
         // The xi normaliser needs no pass of its own: since alpha_{t+1}(j) c_{t+1} =
         // Σ_i alpha_t(i) a_ij e_{t+1}(j), it is c_{t+1} Σ_j alpha_{t+1}(j) beta_{t+1}(j).
-        // Zero past N, as `accumulate` wants it.
-        let mut gamma = [0.0f64; MAX_STATES];
         self.norm.clear();
         for t in 0..t_len {
             let al = &self.alpha[t * n..(t + 1) * n];
             let be = &self.beta[t * n..(t + 1) * n];
             self.norm.push(al.iter().zip(be).map(|(a, b)| a * b).sum());
         }
+        // Zero past N, as `accumulate` wants it.
+        let mut gamma = [0.0f64; MAX_STATES];
         for t in 0..t_len {
             let norm = self.norm[t];
             if norm <= 0.0 || !norm.is_finite() {
