@@ -12,6 +12,7 @@ use gestured::core::encoder::Encoder;
 use gestured::core::hmm::{DiscreteHmm, Observations, Topology};
 use gestured::core::model::{ModelConfig, Smoothing, StateRule};
 use gestured::core::recording::Recording;
+use gestured::core::segment::{Segmenter, SegmenterConfig};
 use gestured::core::vq::{train_lbg, LbgOptions};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -127,6 +128,52 @@ fn preprocessing(c: &mut Criterion) {
     }
 }
 
+/// 200 gloves' readings segmented in turn, one reading each per round, as the recognizer
+/// sees them under load: every stream's state is cold when its next reading comes.
+fn segmenting(c: &mut Criterion) {
+    const STREAMS: usize = 200;
+    const ROUNDS: usize = 1000;
+    // One 10 s pattern at 100 Hz: 1.5 s of motion, 1 s still, repeated; streams start at
+    // different places in it, so gestures open and close at different rounds.
+    let pattern: Vec<Vec<f64>> = (0..ROUNDS)
+        .map(|r| {
+            let phase = (r % 250) as f64 / 100.0;
+            (0..22)
+                .map(|ch| {
+                    if phase < 1.5 {
+                        (phase * 4.0 + ch as f64).sin() * 40.0
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let scale = vec![20.0; 22];
+    let mut streams: Vec<Segmenter> = (0..STREAMS)
+        .map(|_| Segmenter::new(SegmenterConfig::default(), &scale))
+        .collect();
+    let mut group = c.benchmark_group("segmenter");
+    group.throughput(criterion::Throughput::Elements((STREAMS * ROUNDS) as u64));
+    let mut t0 = 0.0;
+    group.bench_function("200 streams, 1,000 readings each, interleaved", |b| {
+        b.iter(|| {
+            let mut gestures = 0;
+            for r in 0..ROUNDS {
+                let t = t0 + r as f64 * 10.0;
+                for (s, seg) in streams.iter_mut().enumerate() {
+                    let v = &pattern[(r + 37 * s) % ROUNDS];
+                    gestures += usize::from(seg.push(t, black_box(v)).is_some());
+                }
+            }
+            t0 += ROUNDS as f64 * 10.0;
+            assert!(gestures >= STREAMS, "the pattern holds gestures");
+            gestures
+        })
+    });
+    group.finish();
+}
+
 fn protocol(c: &mut Criterion) {
     let values: Vec<f64> = (0..22).map(|i| 12.5 + i as f64 * 3.7).collect();
     let line =
@@ -170,6 +217,7 @@ criterion_group!(
     training,
     codebook,
     preprocessing,
+    segmenting,
     protocol,
     glove_records
 );

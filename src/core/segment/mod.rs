@@ -11,11 +11,12 @@
 //!
 //! Memory is bounded: the window by `MAX_HISTORY` readings, a gesture by `max_readings`.
 
-use std::collections::VecDeque;
+mod history;
 
 use serde::{Deserialize, Serialize};
 
 use super::recording::Recording;
+use history::History;
 
 /// Most readings kept for the speed window.
 const MAX_HISTORY: usize = 256;
@@ -86,11 +87,8 @@ pub struct Segmenter {
     config: SegmenterConfig,
     /// (C) per-channel inverse scales.
     inv_scale: Vec<f64>,
-    /// Recent readings: (time, raw values, smoothed values), oldest first, spanning at
-    /// least the speed window.
-    history: VecDeque<(f64, Vec<f64>, Vec<f64>)>,
-    /// Buffers of readings dropped from `history`, reused so that a reading allocates nothing.
-    spare: Vec<(Vec<f64>, Vec<f64>)>,
+    /// Recent readings, spanning at least the speed window.
+    history: History,
     /// The slowest moment (time, speed) since the hand last moved above the threshold,
     /// while a gesture is under way: where an acceleration cut would fall.
     dip: Option<(f64, f64)>,
@@ -114,8 +112,8 @@ impl Segmenter {
         Self {
             config,
             inv_scale: scale.iter().map(|s| 1.0 / s).collect(),
-            history: VecDeque::new(),
-            spare: Vec::new(),
+            // One more than kept between readings: the newest joins before the oldest leaves.
+            history: History::new(scale.len(), MAX_HISTORY + 1),
             dip: None,
             current: None,
             moving_len: 0,
@@ -141,11 +139,12 @@ impl Segmenter {
     /// If `values` does not have the segmenter's channel count.
     pub fn push(&mut self, t_ms: f64, values: &[f64]) -> Option<Segment> {
         assert_eq!(values.len(), self.inv_scale.len(), "wrong channel count");
-        let Some((last_t, _, last_smooth)) = self.history.back() else {
-            self.history.push_back((t_ms, values.to_vec(), values.to_vec()));
+        let newest = self.history.len();
+        if newest == 0 {
+            self.history.push(t_ms, values, 1.0);
             return None;
-        };
-        let dt = t_ms - last_t;
+        }
+        let dt = t_ms - self.history.time(newest - 1);
         if dt.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
@@ -154,23 +153,22 @@ impl Segmenter {
         } else {
             1.0
         };
-        let (mut raw, mut smooth) = self.spare.pop().unwrap_or_default();
-        smooth.clear();
-        smooth.extend(values.iter().zip(last_smooth).map(|(v, s)| s + alpha * (v - s)));
-        // Speed across the window: against the newest reading at least a window old.
+        self.history.push(t_ms, values, alpha);
+        let newest = self.history.len() - 1;
+        // Speed across the window: against the newest reading at least a window old (or
+        // the oldest there is).
         let window_start = t_ms - self.config.speed_window_ms;
-        let base = self
-            .history
-            .iter()
+        let base = (0..newest)
             .rev()
-            .find(|(t, _, _)| *t <= window_start)
-            .or(self.history.front())
-            .expect("history is not empty");
-        let span = (t_ms - base.0) / 1000.0;
+            .find(|&i| self.history.time(i) <= window_start)
+            .unwrap_or(0);
+        let span = (t_ms - self.history.time(base)) / 1000.0;
         let c = values.len() as f64;
-        let speed = (smooth
+        let speed = (self
+            .history
+            .smooth(newest)
             .iter()
-            .zip(&base.2)
+            .zip(self.history.smooth(base))
             .zip(&self.inv_scale)
             .map(|((v, p), s)| ((v - p) * s).powi(2))
             .sum::<f64>()
@@ -203,15 +201,10 @@ impl Segmenter {
                 let c = rec.channels();
                 let head = Recording::new(c, rec.times()[..split].to_vec(), rec.values()[..split * c].to_vec())
                     .expect("prefix of a valid recording");
-                let tail: Vec<(f64, Vec<f64>)> = rec
-                    .readings()
-                    .skip(split.saturating_sub(1))
-                    .map(|(t, v)| (t, v.to_vec()))
-                    .collect();
                 self.current = Some(head);
                 self.moving_len = split;
                 finished = self.close(SegmentEnd::Acceleration);
-                self.open_with(&tail);
+                self.open_with(rec.readings().skip(split.saturating_sub(1)));
             }
             let rec = self.current.as_mut().expect("open gesture");
             rec.push(t_ms, values);
@@ -228,28 +221,23 @@ impl Segmenter {
                 }
             }
         } else if moving {
-            // Start from the window's readings: motion began before it was detected.
-            let pre: Vec<(f64, Vec<f64>)> = self
-                .history
-                .iter()
-                .filter(|(t, _, _)| *t >= base.0)
-                .map(|(t, v, _)| (*t, v.clone()))
-                .collect();
-            self.open_with(&pre);
-            let rec = self.current.as_mut().expect("open gesture");
-            rec.push(t_ms, values);
+            // Start from the window's readings (this one included): motion began before it
+            // was detected.
+            let history = &self.history;
+            let pre = (base..=newest).map(|i| (history.time(i), history.raw(i)));
+            let mut rec = Recording::empty(self.inv_scale.len());
+            for (t, v) in pre {
+                rec.push(t, v);
+            }
             self.moving_len = rec.len();
             self.last_moving_t = t_ms;
+            self.current = Some(rec);
         }
-        raw.clear();
-        raw.extend_from_slice(values);
-        self.history.push_back((t_ms, raw, smooth));
         // Keep just enough history for the window (and never more than MAX_HISTORY).
         while self.history.len() > MAX_HISTORY
-            || (self.history.len() > 2 && self.history[1].0 <= t_ms - self.config.speed_window_ms)
+            || (self.history.len() > 2 && self.history.time(1) <= t_ms - self.config.speed_window_ms)
         {
-            let (_, raw, smooth) = self.history.pop_front().expect("checked len");
-            self.spare.push((raw, smooth));
+            self.history.pop_front();
         }
         finished
     }
@@ -260,13 +248,13 @@ impl Segmenter {
         self.close(SegmentEnd::Flush)
     }
 
-    fn open_with(&mut self, readings: &[(f64, Vec<f64>)]) {
+    fn open_with<'a>(&mut self, readings: impl Iterator<Item = (f64, &'a [f64])>) {
         let mut rec = Recording::empty(self.inv_scale.len());
         for (t, v) in readings {
-            rec.push(*t, v);
+            rec.push(t, v);
         }
         self.moving_len = rec.len();
-        self.last_moving_t = readings.last().map_or(0.0, |r| r.0);
+        self.last_moving_t = rec.times().last().copied().unwrap_or(0.0);
         self.current = Some(rec);
     }
 
