@@ -181,6 +181,26 @@ fn protocol(c: &mut Criterion) {
     c.bench_function("decode one 22-value reading line", |b| {
         b.iter(|| black_box(gestured::protocol::decode(black_box(line.as_bytes())).unwrap()))
     });
+    // Framing as the server's reader does it: one read per reading line, as a collector
+    // sends them (one TCP segment each).
+    use gestured::protocol::framing::{Frame, LineFramer};
+    let wire = format!("{line}\n");
+    let mut group = c.benchmark_group("framing");
+    group.throughput(criterion::Throughput::Elements(1000));
+    group.bench_function("1,000 reading lines, one read each", |b| {
+        let mut framer = LineFramer::new(1 << 20);
+        b.iter(|| {
+            let mut lines = 0;
+            for _ in 0..1000 {
+                framer.push(black_box(wire.as_bytes()));
+                while let Some(f) = framer.next_frame() {
+                    lines += usize::from(matches!(f, Frame::Line(_)));
+                }
+            }
+            assert_eq!(lines, 1000);
+        })
+    });
+    group.finish();
 }
 
 fn glove_records(c: &mut Criterion) {

@@ -37,7 +37,7 @@ fuzz_target!(|data: &[u8]| {
         while let Some(frame) = framer.next_frame() {
             if let Frame::Line(line) = frame {
                 assert!(line.len() <= MAX_LINE);
-                lines.push(line);
+                lines.push(line.to_vec());
             }
         }
     }

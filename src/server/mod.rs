@@ -328,7 +328,7 @@ async fn connection(
                     if line.iter().all(u8::is_ascii_whitespace) {
                         continue;
                     }
-                    let envelope = match decode(&line) {
+                    let envelope = match decode(line) {
                         Ok(e) => e,
                         Err((re, e)) => {
                             if shared.events.send(reply(e, re)).await.is_err() { break 'conn Close::Eof; }
