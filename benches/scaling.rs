@@ -94,6 +94,46 @@ fn main() {
         train_points.push((n as f64, m));
     }
 
+    println!("\nteach a second example to a gesture of a bank of N, breadth penalty on / off (ms, median):");
+    println!("  (the bank's first gesture has its newest examples in the breadth cohort: every");
+    println!("  model scores the new one; the last gesture's are outside it once N > 32)");
+    for n in [10, 100, 1000] {
+        let mut off = config.decision;
+        off.breadth_penalty = 0.0;
+        let mut banks = Vec::new();
+        for decision in [config.decision, off] {
+            let mut bank = Bank::for_encoder(config.model.clone(), decision, &encoder).unwrap();
+            for g in 0..n {
+                let (_, o) = &takes[g % takes.len()];
+                bank.learn(&format!("g{g}"), Example::new(o.clone(), None, Origin::Named, 0))
+                    .unwrap();
+            }
+            banks.push(bank);
+        }
+        let mut row = Vec::new();
+        for g in [0, n - 1] {
+            let (_, o) = &takes[(g + 1) % takes.len()];
+            for bank in &banks {
+                let times: Vec<f64> = (0..5)
+                    .map(|_| {
+                        let mut b = bank.clone();
+                        let t0 = Instant::now();
+                        black_box(
+                            b.learn(&format!("g{g}"), Example::new(o.clone(), None, Origin::Confirmed, 0))
+                                .unwrap(),
+                        );
+                        t0.elapsed().as_secs_f64() * 1e3
+                    })
+                    .collect();
+                row.push(median(times));
+            }
+        }
+        println!(
+            "  {n:>5} gestures: first {:>7.2} / {:>7.2} ms, last {:>7.2} / {:>7.2} ms",
+            row[0], row[1], row[2], row[3]
+        );
+    }
+
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/figures");
     let draw = |file: &str, title: &str, x: &str, y: &str, name: &str, points: Vec<(f64, f64)>| {
         let series = [Series {

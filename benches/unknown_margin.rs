@@ -57,8 +57,9 @@ fn probe(encoder: &Encoder, takes: &[(String, Observations)], letters: &[String]
             .map(|(_, x)| x)
         {
             let lls = bank.log_likelihoods(o);
+            let scores = bank.scores(o, &lls);
             let best = (0..lls.len())
-                .max_by(|&a, &b| lls[a].total_cmp(&lls[b]))
+                .max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
                 .expect("a taught gesture");
             let g = &bank.gestures()[best];
             let margin = g.fit_gap(o, lls[best], bank.fit_streams());

@@ -66,6 +66,7 @@ fn something_new_is_unknown_and_a_blend_is_ambiguous() {
     let decision = DecisionConfig {
         certain_v: -1.0,
         unknown_margin: 100.0,
+        ..DecisionConfig::default()
     };
     let mut strict = Bank::new(Preset::PaperB.config().model, decision, &[16], &[]).unwrap();
     strict.learn("a", example(&UP)).unwrap();

@@ -144,8 +144,14 @@ fn default_config() -> Config {
         // nats, 7% of taught letters at k = 1 and 0.4% at k = 2 are asked about, 0-0.4%
         // of untaught ones are taken for a taught one; at 1.7, 4% / 0% and 2-5%
         // (`cargo bench --bench unknown_margin`).
+        //
+        // Broad models pay 0.5 × their excess breadth per symbol (`Bank::scores`): on
+        // UWave that took k = 1-8 from .724/.801/.851/.922 to .756/.826/.871/.930 (seed 1),
+        // on CagliariMidAir3D up by .003-.011, NATOPS within -.007/+.004, BasicMotions k = 1
+        // 1.0 -> .987 (README.md, "Accuracy on real recordings").
         decision: DecisionConfig {
             unknown_margin: 1.5,
+            breadth_penalty: 0.5,
             ..DecisionConfig::default()
         },
         learning: LearningConfig::default(),

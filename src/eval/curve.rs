@@ -63,8 +63,8 @@ pub fn curve(
         let (mut v_sum, mut wrong) = (0.0, 0usize);
         for (c, o) in &tests {
             let want = bank.find(&format!("c{c}")).expect("learned");
-            let lls = bank.log_likelihoods(o);
-            let v = confidence(&lls, want).clamp(-50.0, 50.0);
+            let scores = bank.scores(o, &bank.log_likelihoods(o));
+            let v = confidence(&scores, want).clamp(-50.0, 50.0);
             v_sum += v;
             wrong += usize::from(v >= 0.0);
         }

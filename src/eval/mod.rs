@@ -195,13 +195,13 @@ pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> R
         let want = bank.find(&format!("c{c}")).expect("every class learned");
         for &i in takes {
             let o = pre.encode(rec(i));
-            let lls = bank.log_likelihoods(&o);
-            let best = (0..lls.len())
-                .max_by(|&a, &b| lls[a].total_cmp(&lls[b]).then(b.cmp(&a)))
+            let scores = bank.scores(&o, &bank.log_likelihoods(&o));
+            let best = (0..scores.len())
+                .max_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(b.cmp(&a)))
                 .expect("classes");
             correct += usize::from(best == want);
             tested += 1;
-            v.push(confidence(&lls, want));
+            v.push(confidence(&scores, want));
         }
     }
     let score_s = t2.elapsed().as_secs_f64();

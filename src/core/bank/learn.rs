@@ -120,6 +120,7 @@ impl Bank {
             auto_learn: self.auto_learn,
             next_id: self.next_id,
             learning: self.learning,
+            breadth: Default::default(),
         }
     }
 
@@ -296,6 +297,7 @@ impl Bank {
         } else if g.reference.is_none() {
             g.reference = g.user_fit(&self.fit_streams);
         }
+        self.refresh_breadth_after(Some(index));
         Ok(index)
     }
 
@@ -353,6 +355,7 @@ impl Bank {
         g.hmm = r.hmm;
         g.reference = r.reference;
         g.refresh_self_score(&self.fit_streams);
+        self.refresh_breadth_after(Some(i));
         Ok(())
     }
 

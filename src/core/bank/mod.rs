@@ -11,7 +11,9 @@ use super::hmm::{DiscreteHmm, HmmError, Observations, TrainReport};
 use super::model::{Kernels, ModelConfig};
 use super::recording::Recording;
 
+mod breadth;
 mod learn;
+pub use breadth::{COHORT_MAX, COHORT_PER_GESTURE};
 pub use learn::{Drift, LearningConfig, Revision, Trained, Update};
 
 /// Format tag of a bank file.
@@ -263,6 +265,11 @@ pub struct DecisionConfig {
     /// Unknown when the best log-likelihood per symbol falls this many nats below the
     /// worst of that gesture's own examples.
     pub unknown_margin: f64,
+    /// Gestures are ranked by ln P(O | λ) less this × T × how far the model's breadth
+    /// (its mean log-likelihood per symbol of other gestures' examples) exceeds the
+    /// bank's mean (see [`Bank::scores`]); 0 ranks by likelihood alone (the paper).
+    #[serde(default)]
+    pub breadth_penalty: f64,
 }
 
 impl Default for DecisionConfig {
@@ -270,6 +277,7 @@ impl Default for DecisionConfig {
         Self {
             certain_v: -1.0,
             unknown_margin: 2.0,
+            breadth_penalty: 0.0,
         }
     }
 }
@@ -293,6 +301,8 @@ pub struct Candidate {
     pub index: usize,
     /// ln P(O | λ).
     pub log_likelihood: f64,
+    /// What it is ranked by: the log-likelihood less the breadth penalty.
+    pub score: f64,
 }
 
 /// A scored and decided observation.
@@ -370,6 +380,9 @@ pub struct Bank {
     next_id: u64,
     /// The example bound and the drift safeguard (a run-time setting; not stored).
     learning: LearningConfig,
+    /// Each gesture's breadth (derived from the models and examples; not stored). Kept up
+    /// to date only when the breadth penalty is on.
+    breadth: breadth::Breadth,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -460,7 +473,7 @@ impl TryFrom<BankFile> for Bank {
                 g.reference = g.user_fit(&f.fit_streams);
             }
         }
-        Ok(Bank {
+        let mut bank = Bank {
             model: f.model,
             decision: f.decision,
             alphabet: f.alphabet,
@@ -470,7 +483,10 @@ impl TryFrom<BankFile> for Bank {
             auto_learn: f.auto_learn,
             next_id,
             learning: LearningConfig::default(),
-        })
+            breadth: Default::default(),
+        };
+        bank.refresh_breadth();
+        Ok(bank)
     }
 }
 
@@ -507,6 +523,7 @@ impl Bank {
             auto_learn: true,
             next_id: 1,
             learning: LearningConfig::default(),
+            breadth: Default::default(),
         })
     }
 
@@ -618,22 +635,63 @@ impl Bank {
         self.gestures.iter().map(|g| g.hmm.log_likelihood(o)).collect()
     }
 
+    /// What gestures are ranked by, from their log-likelihoods for `o`: each less the
+    /// breadth penalty × its excess breadth × the symbols of `o` (the log-likelihoods
+    /// themselves when the penalty is off).
+    pub fn scores(&self, o: &Observations, log_likelihoods: &[f64]) -> Vec<f64> {
+        let per_symbol = self.decision.breadth_penalty * o.len() as f64;
+        log_likelihoods
+            .iter()
+            .enumerate()
+            .map(|(i, &ll)| {
+                let excess = self.breadth.excess(i);
+                if excess > 0.0 {
+                    ll - per_symbol * excess
+                } else {
+                    ll
+                }
+            })
+            .collect()
+    }
+
+    /// The excess breadth of gesture `index`, nats per symbol (0 when the penalty is off).
+    pub fn excess_breadth(&self, index: usize) -> f64 {
+        self.breadth.excess(index)
+    }
+
+    /// Brings the breadths up to date after models or examples changed (gesture `changed`'s
+    /// model, if any). A no-op while the penalty is off.
+    fn refresh_breadth_after(&mut self, changed: Option<usize>) {
+        if let Some(i) = changed {
+            self.breadth.invalidate(i);
+        }
+        self.refresh_breadth();
+    }
+
+    fn refresh_breadth(&mut self) {
+        if self.decision.breadth_penalty > 0.0 {
+            self.breadth.refresh(&self.gestures);
+        }
+    }
+
     /// Scores `o` against every gesture, ranks them and decides.
     ///
     /// # Panics
     /// If `o` does not fit the alphabet; see [`Self::check_observation`].
     pub fn classify(&self, o: &Observations) -> Classification {
         let lls = self.log_likelihoods(o);
+        let scores = self.scores(o, &lls);
         let mut candidates: Vec<Candidate> = lls
             .iter()
+            .zip(&scores)
             .enumerate()
-            .map(|(index, &log_likelihood)| Candidate { index, log_likelihood })
+            .map(|(index, (&log_likelihood, &score))| Candidate {
+                index,
+                log_likelihood,
+                score,
+            })
             .collect();
-        candidates.sort_by(|a, b| {
-            b.log_likelihood
-                .total_cmp(&a.log_likelihood)
-                .then(a.index.cmp(&b.index))
-        });
+        candidates.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.index.cmp(&b.index)));
         let Some(best) = candidates.first() else {
             return Classification {
                 candidates,
@@ -641,7 +699,7 @@ impl Bank {
                 decision: Decision::Unknown,
             };
         };
-        let v = confidence(&lls, best.index);
+        let v = confidence(&scores, best.index);
         let gesture = &self.gestures[best.index];
         let decision = if gesture.fit_gap(o, best.log_likelihood, &self.fit_streams) < -self.decision.unknown_margin {
             Decision::Unknown
@@ -664,6 +722,7 @@ impl Bank {
         let g = &mut self.gestures[i];
         g.hmm = hmm;
         g.refresh_self_score(&self.fit_streams);
+        self.refresh_breadth_after(Some(i));
         Ok(())
     }
 
@@ -695,6 +754,7 @@ impl Bank {
                 let g = &mut self.gestures[index];
                 g.hmm = hmm;
                 g.refresh_self_score(&self.fit_streams);
+                self.refresh_breadth_after(Some(index));
                 Ok(true)
             }
             None => Ok(false),
@@ -715,7 +775,10 @@ impl Bank {
     /// Deletes a gesture and returns it.
     pub fn delete(&mut self, name: &str) -> Result<Gesture, BankError> {
         let i = self.find(name).ok_or_else(|| BankError::NotFound(name.into()))?;
-        Ok(self.gestures.remove(i))
+        let g = self.gestures.remove(i);
+        self.breadth.remove(i);
+        self.refresh_breadth();
+        Ok(g)
     }
 
     /// Binds (or with `None` unbinds) a gesture's action.
