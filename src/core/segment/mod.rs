@@ -204,7 +204,7 @@ impl Segmenter {
                 self.current = Some(head);
                 self.moving_len = split;
                 finished = self.close(SegmentEnd::Acceleration);
-                self.open_with(rec.readings().skip(split.saturating_sub(1)));
+                self.open(recording(c, rec.readings().skip(split.saturating_sub(1))));
             }
             let rec = self.current.as_mut().expect("open gesture");
             rec.push(t_ms, values);
@@ -225,13 +225,7 @@ impl Segmenter {
             // was detected.
             let history = &self.history;
             let pre = (base..=newest).map(|i| (history.time(i), history.raw(i)));
-            let mut rec = Recording::empty(self.inv_scale.len());
-            for (t, v) in pre {
-                rec.push(t, v);
-            }
-            self.moving_len = rec.len();
-            self.last_moving_t = t_ms;
-            self.current = Some(rec);
+            self.open(recording(values.len(), pre));
         }
         // Keep just enough history for the window (and never more than MAX_HISTORY).
         while self.history.len() > MAX_HISTORY
@@ -248,11 +242,8 @@ impl Segmenter {
         self.close(SegmentEnd::Flush)
     }
 
-    fn open_with<'a>(&mut self, readings: impl Iterator<Item = (f64, &'a [f64])>) {
-        let mut rec = Recording::empty(self.inv_scale.len());
-        for (t, v) in readings {
-            rec.push(t, v);
-        }
+    /// Starts a gesture with `rec`'s readings, all taken as moving.
+    fn open(&mut self, rec: Recording) {
         self.moving_len = rec.len();
         self.last_moving_t = rec.times().last().copied().unwrap_or(0.0);
         self.current = Some(rec);
@@ -284,4 +275,13 @@ impl Segmenter {
         }
         Some(Segment { recording, end })
     }
+}
+
+/// A recording of `channels` channels holding `readings`.
+fn recording<'a>(channels: usize, readings: impl Iterator<Item = (f64, &'a [f64])>) -> Recording {
+    let mut rec = Recording::empty(channels);
+    for (t, v) in readings {
+        rec.push(t, v);
+    }
+    rec
 }
