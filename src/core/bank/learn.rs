@@ -297,7 +297,7 @@ impl Bank {
         } else if g.reference.is_none() {
             g.reference = g.user_fit(&self.fit_streams);
         }
-        self.refresh_breadth_after(Some(index));
+        self.model_changed(index);
         Ok(index)
     }
 
@@ -355,7 +355,7 @@ impl Bank {
         g.hmm = r.hmm;
         g.reference = r.reference;
         g.refresh_self_score(&self.fit_streams);
-        self.refresh_breadth_after(Some(i));
+        self.model_changed(i);
         Ok(())
     }
 

@@ -659,15 +659,14 @@ impl Bank {
         self.breadth.excess(index)
     }
 
-    /// Brings the breadths up to date after models or examples changed (gesture `changed`'s
-    /// model, if any). A no-op while the penalty is off.
-    fn refresh_breadth_after(&mut self, changed: Option<usize>) {
-        if let Some(i) = changed {
-            self.breadth.invalidate(i);
-        }
+    /// Brings the breadths up to date after gesture `i`'s model (and perhaps its examples)
+    /// changed.
+    fn model_changed(&mut self, i: usize) {
+        self.breadth.invalidate(i);
         self.refresh_breadth();
     }
 
+    /// Brings the breadths up to date with the gestures; a no-op while the penalty is off.
     fn refresh_breadth(&mut self) {
         if self.decision.breadth_penalty > 0.0 {
             self.breadth.refresh(&self.gestures);
@@ -722,7 +721,7 @@ impl Bank {
         let g = &mut self.gestures[i];
         g.hmm = hmm;
         g.refresh_self_score(&self.fit_streams);
-        self.refresh_breadth_after(Some(i));
+        self.model_changed(i);
         Ok(())
     }
 
@@ -754,7 +753,7 @@ impl Bank {
                 let g = &mut self.gestures[index];
                 g.hmm = hmm;
                 g.refresh_self_score(&self.fit_streams);
-                self.refresh_breadth_after(Some(index));
+                self.model_changed(index);
                 Ok(true)
             }
             None => Ok(false),
