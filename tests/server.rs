@@ -392,3 +392,42 @@ async fn idle_time_is_used_for_batch_retraining() {
     assert_eq!(classified["gesture"], "W", "{classified} {r}");
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn candidates_are_ranked_by_score() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start_exact("127.0.0.1:0", ServerConfig::new(dir.path().to_path_buf())).await;
+    let (mut c, _) = Client::connect(server.addr).await;
+    let mut taught = 0;
+    for letter in ["A", "B", "C", "W"] {
+        let r = c
+            .call(gesture_request("s", &letter_stream(letter, 1, 0, 0.0)), "g")
+            .await;
+        // Taken for a taught letter with certainty: no query, nothing to name.
+        let Some(q) = r["qid"].as_str() else { continue };
+        let answer = json!({"type":"new","qid":q,"label":letter});
+        assert_eq!(c.call(answer, "a").await["type"], "ok", "{r}");
+        taught += 1;
+    }
+    assert!(taught >= 3, "distinct letters are asked about");
+    // A fresh connection sees only its own gestures' pushes.
+    let (mut c2, _) = Client::connect(server.addr).await;
+    for take in 1..4 {
+        c2.call(gesture_request("s", &letter_stream("B", 2, take, 0.0)), "t")
+            .await;
+        let classified = c2.recv_type("classified").await;
+        let candidates = classified["candidates"].as_array().unwrap();
+        assert_eq!(candidates.len(), taught, "{classified}");
+        let score = |k: &Value| k["score"].as_f64().unwrap();
+        assert!(
+            candidates.windows(2).all(|w| score(&w[0]) >= score(&w[1])),
+            "{classified}"
+        );
+        let ll = |k: &Value| k["log_likelihood"].as_f64().unwrap();
+        // The penalty only takes away, and the broadest of the gestures pays some.
+        assert!(candidates.iter().all(|k| score(k) <= ll(k) + 1e-9), "{classified}");
+        assert!(candidates.iter().any(|k| score(k) < ll(k) - 1e-9), "{classified}");
+        assert_eq!(classified["gesture"], candidates[0]["gesture"]);
+    }
+    server.stop().await;
+}

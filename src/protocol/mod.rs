@@ -564,6 +564,10 @@ pub struct CandidateMsg {
     pub gesture: String,
     /// ln P(O | λ).
     pub log_likelihood: f64,
+    /// What candidates are ranked by: the log-likelihood less the breadth penalty (equal to
+    /// it for gestures no broader than the bank's mean). Absent from older servers' lines.
+    #[serde(default)]
+    pub score: f64,
 }
 
 /// A gesture in a listing.

@@ -908,11 +908,8 @@ impl Recognizer {
             .take(MAX_CANDIDATES)
             .map(|k| CandidateMsg {
                 gesture: self.bank.gestures()[k.index].name.clone(),
-                log_likelihood: if k.log_likelihood.is_finite() {
-                    k.log_likelihood
-                } else {
-                    -1e300
-                },
+                log_likelihood: finite(k.log_likelihood),
+                score: finite(k.score),
             })
             .collect()
     }
@@ -1405,5 +1402,14 @@ impl Recognizer {
         v["max_examples"] = json!(self.bank.learning().max_examples);
         v["drift_margin"] = json!(self.bank.learning().drift_margin);
         v
+    }
+}
+
+/// A log-likelihood as JSON can carry it: -inf (a take a model cannot produce) as -1e300.
+fn finite(ll: f64) -> f64 {
+    if ll.is_finite() {
+        ll
+    } else {
+        -1e300
     }
 }
