@@ -426,11 +426,18 @@ async fn send_loop(config: &CollectorConfig, shared: &Shared) -> anyhow::Result<
                     let mut q = shared.queue.lock().expect("queue");
                     let now = Instant::now();
                     for (seq, line) in batch {
-                        if q.pending.front().map(|(s, _)| *s) == Some(seq) {
-                            q.pending.pop_front();
-                            q.stats.sent += 1;
-                            q.recent.push_back((now, line));
+                        match q.pending.front().map(|(s, _)| *s) {
+                            Some(s) if s == seq => {
+                                q.pending.pop_front();
+                            }
+                            // The buffer overflowed while this batch was being written and
+                            // dropped it from the front: it was delivered, not dropped.
+                            Some(s) if seq < s => q.stats.dropped -= 1,
+                            None => q.stats.dropped -= 1,
+                            Some(_) => continue,
                         }
+                        q.stats.sent += 1;
+                        q.recent.push_back((now, line));
                     }
                     while q.recent.front().is_some_and(|(t, _)| now - *t > Duration::from_secs(1)) {
                         q.recent.pop_front();
