@@ -27,6 +27,8 @@ the bank:
   retrain NAME          batch-retrain from random starts, keep it if better
 learning from recognitions:
   undo [NAME]           the last recognition was wrong (it was NAME): take it back
+  undo new NAME [COMMAND...]
+                        it was a gesture not taught yet: take it back, name it NAME
   forget NAME ID        remove example ID (from show) of gesture NAME
   auto on|off [NAME]    learn from certain recognitions, for the bank or gesture NAME
   stats | codebook | ping
@@ -125,9 +127,16 @@ pub fn parse(line: &str, latest: &Latest) -> Result<Input, String> {
             need(2, "retrain NAME")?;
             json!({"type":"retrain","gesture":words[1]})
         }
-        "undo" | "u" => match words.get(1) {
-            Some(label) => json!({"type":"undo","label":label}),
-            None => json!({"type":"undo"}),
+        "undo" | "u" => match words.get(1..) {
+            Some(["new", label, ..]) => {
+                let mut m = json!({"type":"undo","label":label,"new":true});
+                if words.len() > 3 {
+                    m["action"] = json!({"command": rest(3)});
+                }
+                m
+            }
+            Some([label, ..]) => json!({"type":"undo","label":label}),
+            _ => json!({"type":"undo"}),
         },
         "forget" => {
             need(3, "forget NAME ID")?;
@@ -208,7 +217,7 @@ pub fn render(m: &Value) -> String {
             m["train_ms"].as_f64().unwrap_or(0.0),
             m["example"],
             m["origin"].as_str().unwrap_or("?"),
-            if m["origin"] == "auto" { " — wrong? type undo [NAME]" } else { "" }
+            if m["origin"] == "auto" { " — wrong? type undo [NAME] or undo new NAME" } else { "" }
         ),
         "drift" => format!(
             "drift: {} dropped {} auto-added examples (user examples' fit {:.2} -> {:.2} nats/symbol); retrained from the user's",
@@ -377,6 +386,15 @@ mod tests {
         assert_eq!(send("{\"type\":\"ping\"}", &none), json!({"type":"ping"}));
         assert_eq!(send("undo", &none), json!({"type":"undo"}));
         assert_eq!(send("undo go", &none), json!({"type":"undo","label":"go"}));
+        assert_eq!(send("undo new", &none), json!({"type":"undo","label":"new"}));
+        assert_eq!(
+            send("undo new wave", &none),
+            json!({"type":"undo","label":"wave","new":true})
+        );
+        assert_eq!(
+            send("undo new wave WAVE arm1", &none),
+            json!({"type":"undo","label":"wave","new":true,"action":{"command":"WAVE arm1"}})
+        );
         assert_eq!(
             send("forget go 7", &none),
             json!({"type":"remove_example","gesture":"go","example":7})

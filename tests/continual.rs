@@ -151,6 +151,47 @@ async fn undo_with_a_label_moves_the_example_and_examples_can_be_removed() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn undo_with_new_names_a_gesture_that_was_taken_for_a_known_one() {
+    let Taught {
+        dir: _dir,
+        server,
+        mut glove,
+        mut user,
+        seq,
+    } = two_gestures().await;
+    let halt = show(&mut user, "halt").await;
+    let (classified, _) = perform(&mut glove, &mut user, "L", 11, seq).await;
+    assert_eq!(classified["gesture"], "halt", "{classified}");
+    // Refused before anything is undone: a name that exists, an action without new, new
+    // without a name.
+    let r = user.call(json!({"type":"undo","label":"go","new":true}), "u1").await;
+    assert_eq!(r["code"], "exists", "{r}");
+    let r = user
+        .call(json!({"type":"undo","label":"go","action":{"command":"x"}}), "u2")
+        .await;
+    assert_eq!(r["code"], "bad_value", "{r}");
+    let r = user.call(json!({"type":"undo","new":true}), "u3").await;
+    assert_eq!(r["code"], "bad_value", "{r}");
+    // The user says it was a gesture the bank does not know yet.
+    let r = user
+        .call(
+            json!({"type":"undo","stream":"glove-1","label":"wave","new":true,"action":{"command":"wave-back"}}),
+            "u4",
+        )
+        .await;
+    // The refusals took nothing back: this undo still finds the recognition of halt.
+    assert_eq!(r["type"], "ok", "{r}");
+    assert_eq!(r["gesture"], "halt", "{r}");
+    assert_eq!(r["moved_to"]["gesture"], "wave", "{r}");
+    assert_eq!(show(&mut user, "halt").await["model"], halt["model"]);
+    let wave = show(&mut user, "wave").await;
+    assert_eq!(wave["examples"].as_array().unwrap().len(), 1, "{wave}");
+    assert_eq!(wave["examples"][0]["origin"], "named", "{wave}");
+    assert_eq!(wave["action"]["command"], "wave-back", "{wave}");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn auto_learning_can_be_switched_off_per_gesture_and_for_the_bank() {
     let Taught {
         dir: _dir,

@@ -278,6 +278,13 @@ pub enum Request {
         /// The gesture it really was.
         #[serde(default)]
         label: Option<String>,
+        /// `label` names a gesture not yet known: create it from the example, as the
+        /// answer `new` does.
+        #[serde(default)]
+        new: bool,
+        /// With `new`: what to do when the new gesture is recognised.
+        #[serde(default)]
+        action: Option<Action>,
     },
     /// Removes one example (by the id `show` lists) and retrains the gesture.
     RemoveExample {

@@ -600,7 +600,12 @@ impl Recognizer {
                     .retrain(i)
                     .map(|improved| json!({ "gesture": gesture, "improved": improved })),
             },
-            Request::Undo { stream, label } => self.undo(stream.as_deref(), label),
+            Request::Undo {
+                stream,
+                label,
+                new,
+                action,
+            } => self.undo(stream.as_deref(), label, new, action),
             Request::RemoveExample { gesture, example } => self.remove_example(&gesture, example),
             Request::AutoLearn { gesture, on } => self
                 .change(Op::SetAutoLearn {
@@ -985,26 +990,15 @@ impl Recognizer {
                     ))
                 }
             },
-            (Some(l), false) => {
-                if self.bank.find(&l).is_none() {
-                    return Err(proto_err(
-                        ErrorCode::NotFound,
-                        format!("no gesture named {l:?}; answer with new to create it"),
-                    ));
-                }
-                (l, Origin::Corrected)
-            }
-            (Some(l), true) => {
-                if self.bank.find(&l).is_some() {
-                    return Err(proto_err(
-                        ErrorCode::Exists,
-                        format!("{l:?} exists already; answer with correct to add to it"),
-                    ));
-                }
-                (l, Origin::Named)
+            (Some(l), new) => {
+                let origin = self.check_label(
+                    Some(&l),
+                    new,
+                    ["answer with new to create it", "answer with correct to add to it"],
+                )?;
+                (l, origin)
             }
         };
-        crate::core::bank::check_name(&label).map_err(bank_err)?;
         let example = Example::new(
             q.symbols.clone(),
             self.config.keep_recordings.then(|| q.recording.clone()),
@@ -1035,15 +1029,55 @@ impl Recognizer {
         Ok(detail)
     }
 
+    /// Checks the label a user gives an example: a known gesture's (`new` false: a
+    /// correction) or a valid name not yet taken (`new`: the example names a gesture).
+    /// Returns the origin the example gets; `hints` (how to create the gesture, how to add
+    /// to it) go into the error messages.
+    fn check_label(&self, label: Option<&str>, new: bool, hints: [&str; 2]) -> Result<Origin, ProtoError> {
+        let [create, add] = hints;
+        let Some(l) = label else {
+            return match new {
+                true => Err(proto_err(ErrorCode::BadValue, "new needs a label")),
+                false => Ok(Origin::Corrected),
+            };
+        };
+        if !new {
+            if self.bank.find(l).is_none() {
+                return Err(proto_err(
+                    ErrorCode::NotFound,
+                    format!("no gesture named {l:?}; {create}"),
+                ));
+            }
+            return Ok(Origin::Corrected);
+        }
+        if self.bank.find(l).is_some() {
+            return Err(proto_err(ErrorCode::Exists, format!("{l:?} exists already; {add}")));
+        }
+        crate::core::bank::check_name(l).map_err(bank_err)?;
+        Ok(Origin::Named)
+    }
+
     /// Takes back the last recognition or answer (on `stream`, or on any): removes the
     /// example it added and puts the gesture back as it was (exactly, if nothing changed it
     /// since; otherwise retrained from the examples left). With `label`, the gesture is
     /// taught to that gesture instead, as a correction.
-    fn undo(&mut self, stream: Option<&str>, label: Option<String>) -> Result<Value, ProtoError> {
-        if let Some(l) = &label {
-            if self.bank.find(l).is_none() {
-                return Err(proto_err(ErrorCode::NotFound, format!("no gesture named {l:?}")));
-            }
+    fn undo(
+        &mut self,
+        stream: Option<&str>,
+        label: Option<String>,
+        new: bool,
+        action: Option<crate::core::bank::Action>,
+    ) -> Result<Value, ProtoError> {
+        let origin = self.check_label(
+            label.as_deref(),
+            new,
+            ["undo with new to create it", "undo without new to add to it"],
+        )?;
+        if action.is_some() && !new {
+            return Err(proto_err(
+                ErrorCode::BadValue,
+                "action is for a new gesture; bind one to a known gesture",
+            ));
         }
         let Some(at) = self.undo.iter().rposition(|e| stream.is_none_or(|s| e.stream == s)) else {
             return Err(proto_err(ErrorCode::NothingToUndo, "no recognition left to undo"));
@@ -1083,11 +1117,17 @@ impl Recognizer {
             let example = Example::new(
                 entry.symbols,
                 self.config.keep_recordings.then_some(entry.recording),
-                Origin::Corrected,
+                origin,
                 now_ms(),
             );
             let (learned, _) = self.learn(&label, example, &entry.stream)?;
             detail["moved_to"] = learned;
+            if let Some(action) = action {
+                self.change(Op::SetAction {
+                    gesture: label,
+                    action: Some(action),
+                })?;
+            }
         }
         Ok(detail)
     }
