@@ -1,0 +1,169 @@
+//! Changes to the bank: journalled first, then applied, then told to the clients.
+
+use std::time::Instant;
+
+use serde_json::{json, Value};
+
+use crate::core::bank::{Example, Origin, Update};
+use crate::protocol::{ErrorCode, Message, ProtoError};
+use crate::server::store::{encode_record, Durability, Op};
+
+use super::{bank_err, now_ms, proto_err, store_err, LearnedChange, Recognizer};
+
+/// What learning one example gives: the reply's detail, and what undo needs to put it back.
+pub(super) type LearnResult = Result<(Value, Option<LearnedChange>), ProtoError>;
+
+impl Recognizer {
+    /// Trains, makes the change durable, applies it, and pushes `learned` (or `drift`, when
+    /// the safeguard refused the example). Returns the reply's detail and what undo needs.
+    pub(super) fn learn(&mut self, label: &str, example: Example, stream: &str) -> LearnResult {
+        let t0 = Instant::now();
+        let origin = example.origin;
+        let update = self.bank.prepare_learn(label, example).map_err(bank_err)?;
+        self.commit_learn(label, update, None, origin, stream, t0.elapsed().as_secs_f64() * 1e3)
+    }
+
+    /// Journals and applies a prepared learn, and tells the clients.
+    pub(super) fn commit_learn(
+        &mut self,
+        label: &str,
+        update: Update,
+        record: Option<Vec<u8>>,
+        origin: Origin,
+        stream: &str,
+        train_ms: f64,
+    ) -> LearnResult {
+        self.stats.train_ms_total += train_ms;
+        let before = self.bank.get(label).map(|g| {
+            let removed = g
+                .examples
+                .iter()
+                .filter(|e| update.trained.removed.contains(&e.id))
+                .cloned()
+                .collect();
+            (g.hmm.clone(), g.reference, removed)
+        });
+        let example_id = update.trained.example.as_ref().map(|e| e.id);
+        let drift = update.trained.drift.clone();
+        let evicted = if drift.is_some() {
+            0
+        } else {
+            update.trained.removed.len()
+        };
+        let after = update.trained.hmm.clone();
+        let op = Op::Learn {
+            gesture: label.to_string(),
+            trained: Box::new(update.trained),
+        };
+        let record = record.unwrap_or_else(|| encode_record(&op));
+        // An example learned from a recognition is acknowledged to nobody: it need not
+        // wait for the disk.
+        let durability = if origin == Origin::Auto {
+            Durability::Soon
+        } else {
+            Durability::Now
+        };
+        self.change_recorded(op, &record, durability)?;
+        self.stats.evicted += evicted as u64;
+        if !self.dirty.iter().any(|g| g == label) {
+            self.dirty.push(label.to_string());
+        }
+        let examples = self.bank.get(label).map_or(0, |g| g.examples.len());
+        let seq = self.next_seq();
+        if let Some(d) = drift {
+            self.stats.drift_resets += 1;
+            let report = json!({ "gesture": label, "reference": d.reference, "fit": d.fit, "dropped": d.dropped, "at_ms": now_ms() });
+            tracing::warn!(gesture = %label, reference = d.reference, fit = d.fit, dropped = d.dropped, "drift: retrained from user-given examples only");
+            self.stats.last_drift = Some(report.clone());
+            self.push(Message::Drift {
+                seq,
+                gesture: label.to_string(),
+                reference: d.reference,
+                fit: d.fit,
+                dropped: d.dropped,
+            });
+            return Ok((json!({ "gesture": label, "examples": examples, "drift": report }), None));
+        }
+        let example = example_id.expect("kept unless drift");
+        self.stats.learned += 1;
+        if origin == Origin::Auto {
+            self.stats.auto_learned += 1;
+        }
+        self.push(Message::Learned {
+            seq,
+            gesture: label.to_string(),
+            examples,
+            created: update.created,
+            train_ms,
+            origin,
+            example,
+            stream: Some(stream.to_string()),
+        });
+        let detail = json!({ "gesture": label, "examples": examples, "created": update.created, "train_ms": train_ms, "example": example });
+        Ok((detail, Some(LearnedChange { example, before, after })))
+    }
+
+    /// Checks a change, journals it, then applies it: nothing is acknowledged that is not
+    /// on disk, and nothing is journaled that would not apply.
+    pub(super) fn change(&mut self, op: Op) -> Result<(), ProtoError> {
+        let record = encode_record(&op);
+        self.change_recorded(op, &record, Durability::Now)
+    }
+
+    /// [`Self::change`] with the op's journal record already made (by the trainer).
+    pub(super) fn change_recorded(&mut self, op: Op, record: &[u8], durability: Durability) -> Result<(), ProtoError> {
+        op.check(&self.bank).map_err(bank_err)?;
+        if let Err(e) = self.store.append_record(record, durability) {
+            self.stats.storage_errors += 1;
+            tracing::error!(cause = %e, "could not make a change durable");
+            return Err(store_err(e));
+        }
+        self.version += 1;
+        if let Err(e) = op.apply(&mut self.bank) {
+            // check() accepted it, so this is a bug; the journal and the bank now disagree
+            // until restart, when the journal wins.
+            tracing::error!(cause = %e, "a checked change did not apply");
+            return Err(proto_err(ErrorCode::Internal, e.to_string()));
+        }
+        if self.store.wants_snapshot() {
+            if let Err(e) = self.store.snapshot_in_background(self.bank.clone()) {
+                tracing::error!(cause = %e, "could not start a snapshot; the journal still holds every change");
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn retrain(&mut self, index: usize) -> Result<bool, ProtoError> {
+        self.stats.retrain_attempts += 1;
+        let name = self.bank.gestures()[index].name.clone();
+        let t0 = Instant::now();
+        let candidate = self.bank.batch_candidate(index, &mut self.rng).map_err(bank_err)?;
+        self.stats.train_ms_total += t0.elapsed().as_secs_f64() * 1e3;
+        let Some(hmm) = candidate else { return Ok(false) };
+        self.change(Op::ReplaceModel {
+            gesture: name.clone(),
+            hmm: Box::new(hmm),
+        })?;
+        self.stats.retrained += 1;
+        self.bank_push("retrained", &name, None);
+        Ok(true)
+    }
+
+    pub(super) fn rename_dirty(&mut self, from: &str, to: &str) {
+        for g in &mut self.dirty {
+            if g == from {
+                *g = to.to_string();
+            }
+        }
+    }
+
+    pub(super) fn bank_push(&mut self, event: &str, gesture: &str, to: Option<String>) {
+        let seq = self.next_seq();
+        self.push(Message::Bank {
+            seq,
+            event: event.into(),
+            gesture: gesture.into(),
+            to,
+        });
+    }
+}

@@ -1,0 +1,589 @@
+//! The recognizer: sole owner of the bank, the encoder and every stream's segmenter. It runs
+//! on a thread of its own, takes [`Event`]s from the connections, and answers through each
+//! client's bounded outbound queue. Training and fsync happen here, off the async runtime.
+
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::{json, Value};
+use tokio::sync::{mpsc, Notify};
+
+use crate::core::bank::{Bank, BankError, LearningConfig};
+use crate::core::encoder::{Encoder, Preprocessor};
+use crate::core::recording::Recording;
+use crate::core::segment::SegmenterConfig;
+use crate::protocol::{ErrorCode, Message, ProtoError, ReadingItem, Request, Role, Topic};
+
+use super::store::{Op, Store, StoreError};
+use super::trainer::Trainer;
+
+mod auto_learn;
+mod changes;
+mod info;
+mod queries;
+mod streams;
+mod undo;
+
+use auto_learn::{JobTag, PendingAuto};
+use changes::LearnResult;
+use queries::{Closed, PendingQuery};
+use streams::StreamState;
+use undo::{LearnedChange, UndoEntry};
+
+/// A connection's number.
+pub type ClientId = u64;
+
+/// What the recognizer needs to reach a client.
+#[derive(Debug)]
+pub struct ClientHandle {
+    /// Outbound lines, bounded in bytes: when it is full the client is too slow and is
+    /// dropped.
+    pub tx: super::outbox::Outbox,
+    /// Wakes the connection to close it.
+    pub kill: Arc<Notify>,
+    /// Pushes it wants.
+    pub topics: HashSet<Topic>,
+    /// Collector or client.
+    pub role: Role,
+}
+
+/// Input to the recognizer.
+#[derive(Debug)]
+pub enum Event {
+    /// A connection opened.
+    Connect {
+        /// Its number.
+        client: ClientId,
+        /// How to reach it.
+        handle: ClientHandle,
+    },
+    /// A connection said hello.
+    Hello {
+        /// Its number.
+        client: ClientId,
+        /// Its role.
+        role: Role,
+    },
+    /// A connection closed.
+    Disconnect {
+        /// Its number.
+        client: ClientId,
+    },
+    /// A decoded request.
+    Request {
+        /// From whom.
+        client: ClientId,
+        /// Its id.
+        id: Option<Value>,
+        /// The request.
+        request: Request,
+    },
+    /// A reply the connection made itself (a line that did not decode, say), sent through
+    /// here so that replies keep the order of the requests.
+    Reply {
+        /// To whom.
+        client: ClientId,
+        /// The message.
+        message: Message,
+    },
+    /// Time passes: expire queries, retrain when idle.
+    Tick,
+    /// The trainer thread finished a job.
+    Trained,
+    /// Write a final snapshot and stop.
+    Shutdown,
+}
+
+/// Recognizer settings.
+#[derive(Clone, Debug)]
+pub struct RecognizerConfig {
+    /// How gestures are cut from streams.
+    pub segmenter: SegmenterConfig,
+    /// Unanswered queries expire after this.
+    pub query_ttl: Duration,
+    /// At most this many open queries; the oldest expires first.
+    pub max_queries: usize,
+    /// Retrain in batch after this long without readings.
+    pub idle_retrain_after: Duration,
+    /// Seed for batch retraining's random starts.
+    pub seed: u64,
+    /// Keep raw readings with each example, so a new codebook can re-encode it.
+    pub keep_recordings: bool,
+    /// Longest line, for the hello.
+    pub max_line: usize,
+    /// Whether clients must say hello with a token first, for the hello.
+    pub auth_required: bool,
+    /// Learn from certain recognitions (the bank and each gesture have switches too).
+    pub auto_learn: bool,
+    /// Most of one core the trainer thread may use (0-1]. On a machine with no core to
+    /// spare, training at full speed even at the lowest priority slows classification
+    /// (cache, memory and the scheduler are shared); measured in BENCHMARKS.md.
+    pub learn_cpu: f64,
+    /// The example bound and the drift safeguard.
+    pub learning: LearningConfig,
+    /// Recognitions and answers remembered for undo.
+    pub undo_depth: usize,
+}
+
+impl Default for RecognizerConfig {
+    fn default() -> Self {
+        Self {
+            segmenter: SegmenterConfig::default(),
+            query_ttl: Duration::from_secs(120),
+            max_queries: 100,
+            idle_retrain_after: Duration::from_secs(2),
+            seed: 1,
+            keep_recordings: true,
+            max_line: crate::protocol::DEFAULT_MAX_LINE,
+            auth_required: false,
+            auto_learn: true,
+            learn_cpu: 0.25,
+            learning: LearningConfig::default(),
+            undo_depth: 64,
+        }
+    }
+}
+
+/// Counters reported by `stats`.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Stats {
+    /// Readings accepted.
+    pub readings: u64,
+    /// Readings refused (bad channel count, say).
+    pub readings_refused: u64,
+    /// Readings whose seq was not after the stream's last (resent after a reconnect).
+    pub readings_duplicate: u64,
+    /// Readings missing from seq gaps.
+    pub readings_missing: u64,
+    /// Gestures classified.
+    pub gestures: u64,
+    /// By decision.
+    pub certain: u64,
+    /// By decision.
+    pub ambiguous: u64,
+    /// By decision.
+    pub unknown: u64,
+    /// Queries answered.
+    pub answered: u64,
+    /// Queries expired.
+    pub expired: u64,
+    /// Examples learned.
+    pub learned: u64,
+    /// Of those, added automatically after a certain recognition.
+    pub auto_learned: u64,
+    /// Certain recognitions not learned because too many waited (the recognizer was busy).
+    pub auto_skipped: u64,
+    /// Examples removed by the bound on examples per gesture.
+    pub evicted: u64,
+    /// Undos done.
+    pub undone: u64,
+    /// Times the drift safeguard dropped auto-added examples.
+    pub drift_resets: u64,
+    /// The last time it did: gesture, before, after, dropped.
+    pub last_drift: Option<Value>,
+    /// Batch retrains that kept a better model.
+    pub retrained: u64,
+    /// Batch retrains tried (by request or while idle).
+    pub retrain_attempts: u64,
+    /// Changes refused because storage failed.
+    pub storage_errors: u64,
+    /// Clients dropped for not reading.
+    pub slow_consumers: u64,
+    /// Actions sent.
+    pub actions: u64,
+    /// Total time spent training, ms.
+    pub train_ms_total: f64,
+    /// Total time spent encoding and scoring gestures, ms.
+    pub classify_ms_total: f64,
+}
+
+/// The recognizer's state.
+pub struct Recognizer {
+    config: RecognizerConfig,
+    encoder: Arc<Encoder>,
+    preprocessor: Preprocessor,
+    bank: Bank,
+    store: Store,
+    streams: HashMap<String, StreamState>,
+    queries: HashMap<String, PendingQuery>,
+    closed: HashMap<String, Closed>,
+    closed_order: VecDeque<String>,
+    clients: HashMap<ClientId, ClientHandle>,
+    next_qid: u64,
+    push_seq: u64,
+    stats: Stats,
+    started: Instant,
+    last_reading: Instant,
+    /// Gestures changed since their last batch retrain.
+    dirty: Vec<String>,
+    rng: ChaCha8Rng,
+    actions: Option<mpsc::Sender<ActionLine>>,
+    undo: VecDeque<UndoEntry>,
+    pending: VecDeque<PendingAuto>,
+    next_ticket: u64,
+    /// Trains examples from recognitions off this thread; set by [`Self::run`].
+    trainer: Option<Trainer<JobTag>>,
+    /// Counts the changes to the bank, so that a model trained on a copy is applied only
+    /// to the bank it was trained from.
+    version: u64,
+}
+
+/// An action to forward to a robot endpoint.
+#[derive(Clone, Debug)]
+pub struct ActionLine {
+    /// Where to ("host:port"); `None` for the configured default.
+    pub target: Option<String>,
+    /// The line to send, without newline.
+    pub line: String,
+}
+
+fn now_ms() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
+}
+
+fn proto_err(code: ErrorCode, m: impl Into<String>) -> ProtoError {
+    ProtoError::new(code, m)
+}
+
+fn bank_err(e: BankError) -> ProtoError {
+    let code = match &e {
+        BankError::NotFound(_) => ErrorCode::NotFound,
+        BankError::BadName(_) => ErrorCode::BadLabel,
+        BankError::Exists(_) => ErrorCode::Exists,
+        BankError::BadExample(_) => ErrorCode::BadValue,
+        BankError::Hmm(_) | BankError::File(_) => ErrorCode::Internal,
+    };
+    proto_err(code, e.to_string())
+}
+
+fn store_err(e: StoreError) -> ProtoError {
+    proto_err(ErrorCode::StorageError, format!("not saved, so not changed: {e}"))
+}
+
+impl Recognizer {
+    /// A recognizer over a loaded bank and its store.
+    pub fn new(
+        config: RecognizerConfig,
+        encoder: Arc<Encoder>,
+        bank: Bank,
+        store: Store,
+        actions: Option<mpsc::Sender<ActionLine>>,
+    ) -> Self {
+        let mut bank = bank;
+        bank.set_learning(config.learning);
+        let dirty = bank.gestures().iter().map(|g| g.name.clone()).collect();
+        Self {
+            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            preprocessor: encoder.preprocessor(),
+            config,
+            encoder,
+            bank,
+            store,
+            streams: HashMap::new(),
+            queries: HashMap::new(),
+            closed: HashMap::new(),
+            closed_order: VecDeque::new(),
+            clients: HashMap::new(),
+            next_qid: 1,
+            push_seq: 0,
+            stats: Stats::default(),
+            started: Instant::now(),
+            last_reading: Instant::now(),
+            dirty,
+            actions,
+            undo: VecDeque::new(),
+            pending: VecDeque::new(),
+            next_ticket: 1,
+            trainer: None,
+            version: 0,
+        }
+    }
+
+    /// Runs until `Shutdown` arrives or every sender is gone, then writes a snapshot.
+    /// `waker` lets the trainer thread wake it when a job is done.
+    pub fn run(mut self, mut events: mpsc::Receiver<Event>, waker: mpsc::WeakSender<Event>) -> Bank {
+        let wake = move || {
+            if let Some(tx) = waker.upgrade() {
+                // A full queue needs no wake-up: the loop looks for results between events.
+                let _ = tx.try_send(Event::Trained);
+            }
+        };
+        match Trainer::spawn(self.config.learn_cpu, wake) {
+            Ok(t) => self.trainer = Some(t),
+            Err(e) => tracing::warn!(cause = %e, "no training thread; learning from recognitions when idle"),
+        }
+        loop {
+            if let Some(done) = self.trainer.as_mut().and_then(Trainer::try_done) {
+                self.finish_job(done);
+            }
+            self.start_job();
+            let event = match events.try_recv() {
+                Ok(event) => event,
+                Err(mpsc::error::TryRecvError::Empty) => {
+                    // Nothing waiting and no trainer: learn from a recognition, then look again.
+                    if self.trainer.is_none() && self.learn_one_pending() {
+                        continue;
+                    }
+                    match events.blocking_recv() {
+                        Some(event) => event,
+                        None => break,
+                    }
+                }
+                Err(mpsc::error::TryRecvError::Disconnected) => break,
+            };
+            if matches!(event, Event::Shutdown) {
+                break;
+            }
+            self.handle(event);
+        }
+        self.learn_pending();
+        if let Err(e) = self.store.snapshot(&self.bank) {
+            tracing::error!(cause = %e, "final snapshot failed; the journal still holds every change");
+        }
+        self.bank
+    }
+
+    /// Handles one event.
+    pub fn handle(&mut self, event: Event) {
+        match event {
+            Event::Connect { client, handle } => {
+                self.clients.insert(client, handle);
+                let hello = Message::Hello {
+                    server: "gestured".into(),
+                    version: env!("CARGO_PKG_VERSION").into(),
+                    proto: crate::protocol::PROTO_VERSION,
+                    max_line: self.config.max_line,
+                    channels: self.encoder.channels(),
+                    auth_required: self.config.auth_required,
+                    gestures: self.bank.len(),
+                    query_ttl_s: self.config.query_ttl.as_secs_f64(),
+                };
+                self.send(client, &hello);
+            }
+            Event::Hello { client, role } => {
+                if let Some(c) = self.clients.get_mut(&client) {
+                    c.role = role;
+                }
+            }
+            Event::Disconnect { client } => {
+                self.clients.remove(&client);
+            }
+            Event::Request { client, id, request } => {
+                // A request whose answer involves the bank's models or examples sees (and
+                // classifies with) every recognition before it learned. Readings, and the
+                // requests that read no model, do not wait: under load the queue of
+                // recognitions to learn can hold seconds of training.
+                if !matches!(
+                    request,
+                    Request::Reading { .. }
+                        | Request::Readings { .. }
+                        | Request::End { .. }
+                        | Request::Hello { .. }
+                        | Request::Ping {}
+                        | Request::Stats {}
+                        | Request::Codebook {}
+                        | Request::Subscribe { .. }
+                ) {
+                    self.learn_pending();
+                }
+                if let Some(reply) = self.request(client, id.clone(), request) {
+                    let msg = match reply {
+                        Ok(detail) => Message::ok(id, detail),
+                        Err(e) => Message::error(id, &e),
+                    };
+                    self.send(client, &msg);
+                }
+            }
+            Event::Reply { client, message } => self.send(client, &message),
+            Event::Tick => self.tick(),
+            Event::Trained | Event::Shutdown => {}
+        }
+    }
+
+    /// Sends to one client; a full queue drops the client.
+    fn send(&mut self, client: ClientId, msg: &Message) {
+        let line: Arc<str> = msg.encode().into();
+        self.send_line(client, line);
+    }
+
+    fn send_line(&mut self, client: ClientId, line: Arc<str>) {
+        let Some(c) = self.clients.get(&client) else { return };
+        if !c.tx.send(line) {
+            // Full (or closed): this client does not keep up. Drop it; nobody else waits.
+            if let Some(c) = self.clients.remove(&client) {
+                self.stats.slow_consumers += 1;
+                c.kill.notify_one();
+                tracing::warn!(client, "dropping a client that does not read its messages");
+            }
+        }
+    }
+
+    /// Pushes to every client subscribed to the message's topic.
+    fn push(&mut self, msg: Message) {
+        let topic = msg.topic().expect("pushes have topics");
+        let line: Arc<str> = msg.encode().into();
+        let targets: Vec<ClientId> = self
+            .clients
+            .iter()
+            .filter(|(_, c)| c.topics.contains(&topic))
+            .map(|(&id, _)| id)
+            .collect();
+        for id in targets {
+            self.send_line(id, Arc::clone(&line));
+        }
+    }
+
+    fn next_seq(&mut self) -> u64 {
+        self.push_seq += 1;
+        self.push_seq
+    }
+
+    /// Answers a request: `None` for readings (no reply unless they are refused).
+    fn request(&mut self, client: ClientId, _id: Option<Value>, request: Request) -> Option<Result<Value, ProtoError>> {
+        let result = match request {
+            Request::Reading {
+                stream,
+                seq,
+                t_ms,
+                values,
+            } => {
+                return self
+                    .readings(&stream, &[ReadingItem { seq, t_ms, values }])
+                    .err()
+                    .map(Err)
+            }
+            Request::Readings { stream, items } => return self.readings(&stream, &items).err().map(Err),
+            Request::End { stream } => {
+                let segment = self.streams.get_mut(&stream).and_then(|s| s.segmenter.flush());
+                let found = segment.is_some();
+                if let Some(seg) = segment {
+                    self.gesture(&stream, seg.recording);
+                }
+                Ok(json!({ "ended": found }))
+            }
+            Request::Gesture { stream, t_ms, values } => {
+                let channels = self.encoder.channels();
+                if let Some(v) = values.iter().find(|v| v.len() != channels) {
+                    Err(proto_err(
+                        ErrorCode::WrongChannels,
+                        format!("a reading has {} values; the codebook has {channels} channels", v.len()),
+                    ))
+                } else {
+                    match Recording::new(channels, t_ms, values.concat()) {
+                        Ok(rec) => {
+                            let qid = self.gesture(&stream, rec);
+                            Ok(json!({ "qid": qid }))
+                        }
+                        Err(e) => Err(proto_err(ErrorCode::BadValue, e.to_string())),
+                    }
+                }
+            }
+            Request::Confirm { qid } => self.answer(&qid, None, false, None),
+            Request::Correct { qid, label } => self.answer(&qid, Some(label), false, None),
+            Request::New { qid, label, action } => self.answer(&qid, Some(label), true, action),
+            Request::List {} => Ok(json!({ "gestures": self.summaries() })),
+            Request::Show { gesture } => self.show(&gesture),
+            Request::Rename { from, to } => self
+                .change(Op::Rename {
+                    from: from.clone(),
+                    to: to.clone(),
+                })
+                .map(|_| {
+                    self.rename_dirty(&from, &to);
+                    for e in self.undo.iter_mut().filter(|e| e.gesture == from) {
+                        e.gesture = to.clone();
+                    }
+                    for p in self.pending.iter_mut().filter(|p| p.gesture == from) {
+                        p.gesture = to.clone();
+                    }
+                    self.bank_push("renamed", &from, Some(to.clone()));
+                    json!({ "gesture": to })
+                }),
+            Request::Delete { gesture } => self
+                .change(Op::Delete {
+                    gesture: gesture.clone(),
+                })
+                .map(|_| {
+                    self.dirty.retain(|g| g != &gesture);
+                    self.undo.retain(|e| e.gesture != gesture);
+                    self.pending.retain(|p| p.gesture != gesture);
+                    self.bank_push("deleted", &gesture, None);
+                    json!({ "gesture": gesture })
+                }),
+            Request::Bind { gesture, action } => self
+                .change(Op::SetAction {
+                    gesture: gesture.clone(),
+                    action: Some(action),
+                })
+                .map(|_| {
+                    self.bank_push("bound", &gesture, None);
+                    json!({ "gesture": gesture })
+                }),
+            Request::Unbind { gesture } => self
+                .change(Op::SetAction {
+                    gesture: gesture.clone(),
+                    action: None,
+                })
+                .map(|_| {
+                    self.bank_push("unbound", &gesture, None);
+                    json!({ "gesture": gesture })
+                }),
+            Request::Retrain { gesture } => match self.bank.find(&gesture) {
+                None => Err(proto_err(ErrorCode::NotFound, format!("no gesture named {gesture:?}"))),
+                Some(i) => self
+                    .retrain(i)
+                    .map(|improved| json!({ "gesture": gesture, "improved": improved })),
+            },
+            Request::Undo {
+                stream,
+                label,
+                new,
+                action,
+            } => self.undo(stream.as_deref(), label, new, action),
+            Request::RemoveExample { gesture, example } => self.remove_example(&gesture, example),
+            Request::AutoLearn { gesture, on } => self
+                .change(Op::SetAutoLearn {
+                    gesture: gesture.clone(),
+                    on,
+                })
+                .map(|_| {
+                    let effective = match &gesture {
+                        Some(g) => self.bank.find(g).is_some_and(|i| self.bank.learns_from_recognition(i)),
+                        None => self.bank.auto_learn(),
+                    } && self.config.auto_learn;
+                    json!({ "gesture": gesture, "on": on, "effective": effective })
+                }),
+            Request::Codebook {} => Ok(self.codebook_info()),
+            Request::Stats {} => Ok(self.stats_json()),
+            Request::Ping {} => Ok(json!({ "pong": true })),
+            Request::Subscribe { topics } => {
+                if let Some(c) = self.clients.get_mut(&client) {
+                    c.topics = topics.iter().copied().collect();
+                }
+                Ok(json!({ "topics": topics }))
+            }
+            Request::Hello { .. } => Ok(json!({})),
+        };
+        Some(result)
+    }
+
+    fn tick(&mut self) {
+        self.expire_queries();
+        // While nobody is gesturing, try batch training from random starts on one changed
+        // gesture per tick (paper section 7); keep it only if it explains the examples better.
+        if self.last_reading.elapsed() >= self.config.idle_retrain_after && self.store.failed().is_none() {
+            if let Some(name) = self.dirty.pop() {
+                if let Some(i) = self.bank.find(&name) {
+                    if let Err(e) = self.retrain(i) {
+                        tracing::warn!(gesture = %name, cause = %e, "background retraining failed");
+                    }
+                }
+            }
+        }
+    }
+}

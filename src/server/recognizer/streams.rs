@@ -1,0 +1,175 @@
+//! Streams of readings: segmenting each, classifying the gestures found, and acting on the
+//! certain ones.
+
+use std::time::Instant;
+
+use crate::core::bank::{Classification, Decision};
+use crate::core::recording::Recording;
+use crate::core::segment::Segmenter;
+use crate::protocol::{CandidateMsg, ErrorCode, Message, ProtoError, QueryReason, ReadingItem};
+
+use super::{proto_err, ActionLine, Recognizer};
+
+pub(super) struct StreamState {
+    pub(super) segmenter: Segmenter,
+    pub(super) last_seq: Option<u64>,
+}
+
+pub(super) const MAX_CANDIDATES: usize = 5;
+
+/// A log-likelihood as JSON can carry it: -inf (a take a model cannot produce) as -1e300.
+pub(super) fn finite(ll: f64) -> f64 {
+    if ll.is_finite() {
+        ll
+    } else {
+        -1e300
+    }
+}
+
+impl Recognizer {
+    pub(super) fn readings(&mut self, stream: &str, items: &[ReadingItem]) -> Result<(), ProtoError> {
+        let channels = self.encoder.channels();
+        if let Some(item) = items.iter().find(|i| i.values.len() != channels) {
+            self.stats.readings_refused += items.len() as u64;
+            return Err(proto_err(
+                ErrorCode::WrongChannels,
+                format!(
+                    "a reading has {} values; the codebook has {channels} channels",
+                    item.values.len()
+                ),
+            ));
+        }
+        self.last_reading = Instant::now();
+        if !self.streams.contains_key(stream) {
+            let scale = self.encoder.channel_scale().to_vec();
+            self.streams.insert(
+                stream.to_string(),
+                StreamState {
+                    segmenter: Segmenter::new(self.config.segmenter.clone(), &scale),
+                    last_seq: None,
+                },
+            );
+        }
+        let mut finished = Vec::new();
+        let state = self.streams.get_mut(stream).expect("inserted");
+        for item in items {
+            if let Some(last) = state.last_seq {
+                if item.seq <= last {
+                    self.stats.readings_duplicate += 1;
+                    continue;
+                }
+                self.stats.readings_missing += item.seq - last - 1;
+            }
+            state.last_seq = Some(item.seq);
+            self.stats.readings += 1;
+            if let Some(seg) = state.segmenter.push(item.t_ms, &item.values) {
+                finished.push(seg.recording);
+            }
+        }
+        for rec in finished {
+            self.gesture(stream, rec);
+        }
+        Ok(())
+    }
+
+    /// Classifies a segmented gesture, pushes the result and acts or asks. Returns the qid
+    /// when it asks.
+    pub(super) fn gesture(&mut self, stream: &str, recording: Recording) -> Option<String> {
+        let t0 = Instant::now();
+        let symbols = self.preprocessor.encode(&recording);
+        let c = self.bank.classify(&symbols);
+        self.stats.classify_ms_total += t0.elapsed().as_secs_f64() * 1e3;
+        self.stats.gestures += 1;
+        let names: Vec<CandidateMsg> = self.candidates(&c);
+        let best = c.best().map(|i| self.bank.gestures()[i].name.clone());
+        let v = c.v.is_finite().then_some(c.v);
+        let n_symbols = symbols.len();
+        let (qid, certain) = match c.decision {
+            Decision::Certain => {
+                self.stats.certain += 1;
+                (None, Some((recording, symbols)))
+            }
+            Decision::Ambiguous | Decision::Unknown => {
+                if c.decision == Decision::Ambiguous {
+                    self.stats.ambiguous += 1;
+                } else {
+                    self.stats.unknown += 1;
+                }
+                (Some(self.open_query(stream, best.clone(), recording, symbols)), None)
+            }
+        };
+        let seq = self.next_seq();
+        self.push(Message::Classified {
+            seq,
+            stream: stream.to_string(),
+            gesture: best.clone(),
+            v,
+            decision: c.decision,
+            symbols: n_symbols,
+            candidates: names.clone(),
+            qid: qid.clone(),
+        });
+        match (&qid, certain) {
+            (None, Some((recording, symbols))) => {
+                let index = c.best().expect("certain needs a gesture");
+                self.act(index, stream);
+                self.learn_recognised(index, stream, recording, symbols);
+            }
+            (Some(qid), _) => {
+                let seq = self.next_seq();
+                let reason = if c.decision == Decision::Unknown {
+                    QueryReason::Unknown
+                } else {
+                    QueryReason::Ambiguous
+                };
+                self.push(Message::Query {
+                    seq,
+                    qid: qid.clone(),
+                    stream: stream.to_string(),
+                    reason,
+                    best,
+                    candidates: names,
+                    expires_s: self.config.query_ttl.as_secs_f64(),
+                });
+            }
+            (None, None) => unreachable!("a gesture is either certain or asked about"),
+        }
+        qid
+    }
+
+    /// Performs gesture `index`'s action, if it has one.
+    pub(super) fn act(&mut self, index: usize, stream: &str) {
+        let g = &self.bank.gestures()[index];
+        let Some(action) = g.action.clone() else { return };
+        let gesture = g.name.clone();
+        self.stats.actions += 1;
+        if let Some(tx) = &self.actions {
+            let line = ActionLine {
+                target: action.target.clone(),
+                line: action.command.clone(),
+            };
+            if tx.try_send(line).is_err() {
+                tracing::warn!(%gesture, "action queue full; action not forwarded");
+            }
+        }
+        let seq = self.next_seq();
+        self.push(Message::Action {
+            seq,
+            gesture,
+            action,
+            stream: stream.to_string(),
+        });
+    }
+
+    pub(super) fn candidates(&self, c: &Classification) -> Vec<CandidateMsg> {
+        c.candidates
+            .iter()
+            .take(MAX_CANDIDATES)
+            .map(|k| CandidateMsg {
+                gesture: self.bank.gestures()[k.index].name.clone(),
+                log_likelihood: finite(k.log_likelihood),
+                score: finite(k.score),
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,176 @@
+//! Taking back a recognition or an answer, exactly where nothing has changed the gesture
+//! since.
+
+use serde_json::{json, Value};
+
+use crate::core::bank::{BankError, Example, Revision};
+use crate::core::hmm::{DiscreteHmm, Observations};
+use crate::core::recording::Recording;
+use crate::protocol::{ErrorCode, ProtoError};
+use crate::server::store::Op;
+
+use super::{bank_err, now_ms, proto_err, Recognizer};
+
+/// A recognition or answer that undo can take back.
+pub(super) struct UndoEntry {
+    /// Ties it to its example while that waits in the queue of examples to learn.
+    pub(super) ticket: u64,
+    pub(super) stream: String,
+    /// The gesture it was taken for.
+    pub(super) gesture: String,
+    pub(super) symbols: Observations,
+    pub(super) recording: Recording,
+    /// What it changed, if it taught the gesture anything.
+    pub(super) learned: Option<LearnedChange>,
+}
+
+/// What one learn changed, to put it back exactly.
+pub(super) struct LearnedChange {
+    pub(super) example: u64,
+    /// The gesture's model and drift reference before, and the examples the learn removed;
+    /// `None` if the learn created the gesture.
+    pub(super) before: Option<(DiscreteHmm, Option<f64>, Vec<Example>)>,
+    /// The model it produced: if the gesture still has it, nothing changed it since.
+    pub(super) after: DiscreteHmm,
+}
+
+impl Recognizer {
+    pub(super) fn remember(&mut self, entry: UndoEntry) {
+        self.undo.push_back(entry);
+        while self.undo.len() > self.config.undo_depth {
+            self.undo.pop_front();
+        }
+    }
+
+    /// Takes back the last recognition or answer (on `stream`, or on any): removes the
+    /// example it added and puts the gesture back as it was (exactly, if nothing changed it
+    /// since; otherwise retrained from the examples left). With `label`, the gesture is
+    /// taught to that gesture instead, as a correction.
+    pub(super) fn undo(
+        &mut self,
+        stream: Option<&str>,
+        label: Option<String>,
+        new: bool,
+        action: Option<crate::core::bank::Action>,
+    ) -> Result<Value, ProtoError> {
+        let origin = self.check_label(
+            label.as_deref(),
+            new,
+            ["undo with new to create it", "undo without new to add to it"],
+        )?;
+        if action.is_some() && !new {
+            return Err(proto_err(
+                ErrorCode::BadValue,
+                "action is for a new gesture; bind one to a known gesture",
+            ));
+        }
+        let Some(at) = self.undo.iter().rposition(|e| stream.is_none_or(|s| e.stream == s)) else {
+            return Err(proto_err(ErrorCode::NothingToUndo, "no recognition left to undo"));
+        };
+        let entry = self.undo.remove(at).expect("found");
+        let mut restored = "nothing";
+        let mut removed = None;
+        if let Some(i) = self.pending.iter().position(|p| p.ticket == entry.ticket) {
+            // Not learned yet: it never will be.
+            self.pending.remove(i);
+            restored = "cancelled";
+        }
+        if let Some(change) = &entry.learned {
+            let op = self.undo_op(&entry.gesture, change);
+            if let Some((op, how)) = op.map_err(bank_err)? {
+                if let Err(e) = self.change(op) {
+                    self.undo.insert(at, entry);
+                    return Err(e);
+                }
+                restored = how;
+                removed = Some(change.example);
+                if how == "deleted" {
+                    self.dirty.retain(|g| g != &entry.gesture);
+                    self.undo.retain(|e| e.gesture != entry.gesture);
+                }
+            }
+        }
+        self.stats.undone += 1;
+        self.bank_push("undone", &entry.gesture, label.clone());
+        let mut detail = json!({
+            "gesture": entry.gesture,
+            "stream": entry.stream,
+            "removed": removed,
+            "restored": restored,
+        });
+        if let Some(label) = label {
+            let example = Example::new(
+                entry.symbols,
+                self.config.keep_recordings.then_some(entry.recording),
+                origin,
+                now_ms(),
+            );
+            let (learned, _) = self.learn(&label, example, &entry.stream)?;
+            detail["moved_to"] = learned;
+            if let Some(action) = action {
+                self.change(Op::SetAction {
+                    gesture: label,
+                    action: Some(action),
+                })?;
+            }
+        }
+        Ok(detail)
+    }
+
+    /// The change that takes back `change` on `gesture`, and how: "exact", "retrained" or
+    /// "deleted". `None` if the example is gone already.
+    pub(super) fn undo_op(
+        &self,
+        gesture: &str,
+        change: &LearnedChange,
+    ) -> Result<Option<(Op, &'static str)>, BankError> {
+        let Some(g) = self.bank.get(gesture) else {
+            return Ok(None);
+        };
+        if !g.examples.iter().any(|e| e.id == change.example) {
+            return Ok(None);
+        }
+        let gesture = gesture.to_string();
+        if g.examples.len() == 1 {
+            return Ok(Some((Op::Delete { gesture }, "deleted")));
+        }
+        match &change.before {
+            Some((hmm, reference, removed)) if g.hmm == change.after => {
+                let revision = Revision {
+                    remove: vec![change.example],
+                    add: removed.clone(),
+                    hmm: hmm.clone(),
+                    reference: *reference,
+                };
+                Ok(Some((
+                    Op::Revise {
+                        gesture,
+                        revision: Box::new(revision),
+                    },
+                    "exact",
+                )))
+            }
+            _ => {
+                let revision = self.bank.prepare_removal(&gesture, change.example)?;
+                Ok(Some((
+                    Op::Revise {
+                        gesture,
+                        revision: Box::new(revision),
+                    },
+                    "retrained",
+                )))
+            }
+        }
+    }
+
+    pub(super) fn remove_example(&mut self, gesture: &str, id: u64) -> Result<Value, ProtoError> {
+        let revision = self.bank.prepare_removal(gesture, id).map_err(bank_err)?;
+        self.change(Op::Revise {
+            gesture: gesture.to_string(),
+            revision: Box::new(revision),
+        })?;
+        let examples = self.bank.get(gesture).map_or(0, |g| g.examples.len());
+        self.bank_push("example_removed", gesture, None);
+        Ok(json!({ "gesture": gesture, "removed": id, "examples": examples }))
+    }
+}
