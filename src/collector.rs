@@ -191,12 +191,21 @@ fn period_command(rate_hz: f64) -> [u8; 5] {
     [b'T', a[0], a[1], b[0], b[1]]
 }
 
+/// The time of a record that arrived `behind` records before the last one of a read that
+/// returned at `now_ms`: one sample period earlier for each, but always after `last_ms`, the
+/// previous reading's time, so that times strictly increase.
+fn stamp(now_ms: f64, behind: usize, period_ms: f64, last_ms: f64) -> f64 {
+    (now_ms - behind as f64 * period_ms).max(last_ms + 0.01)
+}
+
 async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
     let clock = Instant::now();
     let mut seq = 0u64;
     let mut last_t = f64::NEG_INFINITY;
     let mut backoff = Duration::from_millis(100);
     let mut angles = Vec::new();
+    let mut read_angles: Vec<Vec<f64>> = Vec::new();
+    let period_ms = 1e3 / config.rate_hz.clamp(1.0, 1000.0);
     loop {
         let mut port = match open_port(&config) {
             Ok(p) => p,
@@ -251,23 +260,28 @@ async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
                 read = port.read(&mut buf) => match read {
                     Ok(0) => break "end of file".to_string(),
                     Ok(n) => {
-                        // Stamped when the read returned: the terminator has just arrived. Records
-                        // that came in one read are kept in order, 10 µs apart.
+                        // Stamped when the read returned: the last record's terminator has just
+                        // arrived. Several records in one read mean this host was late to read
+                        // them (the glove samples on its own clock), so the earlier ones are
+                        // put back one sample period apart; never before the previous reading.
                         let now = clock.elapsed().as_secs_f64() * 1e3;
-                        let mut lines = Vec::new();
+                        read_angles.clear();
                         parser.push(&buf[..n], |frame| {
                             if let Frame::Record(r) = frame {
                                 calibration.angles(&r.values, &mut angles);
-                                seq += 1;
-                                let t_ms = now.max(last_t + 0.01);
-                                last_t = t_ms;
-                                if let Some(w) = csv.as_mut() {
-                                    w.push(t_ms, &angles);
-                                }
-                                let line = reading_line(&config.stream, seq, t_ms, &angles);
-                                lines.push((seq, line));
+                                read_angles.push(angles.clone());
                             }
                         });
+                        let mut lines = Vec::with_capacity(read_angles.len());
+                        for (i, angles) in read_angles.iter().enumerate() {
+                            seq += 1;
+                            let t_ms = stamp(now, read_angles.len() - 1 - i, period_ms, last_t);
+                            last_t = t_ms;
+                            if let Some(w) = csv.as_mut() {
+                                w.push(t_ms, angles);
+                            }
+                            lines.push((seq, reading_line(&config.stream, seq, t_ms, angles)));
+                        }
                         let now_stats = parser.stats();
                         enqueue(&config, &shared, lines, now_stats.bad - counted.bad, now_stats.glove_errors - counted.glove_errors);
                         counted = now_stats;
@@ -490,5 +504,27 @@ mod tests {
         let w1 = u16::from_be_bytes([t[1], t[2]]) as f64;
         let w2 = u16::from_be_bytes([t[3], t[4]]) as f64;
         assert!((w1 * w2 / 115_200.0 - 1.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn records_read_together_are_put_back_a_period_apart_after_the_last_reading() {
+        let times = |last: f64| -> Vec<f64> {
+            let mut last = last;
+            (0..3)
+                .map(|i| {
+                    last = stamp(100.0, 2 - i, 10.0, last);
+                    last
+                })
+                .collect()
+        };
+        assert_eq!(times(50.0), [80.0, 90.0, 100.0]);
+        // A previous reading later than the spacing allows: just after it, in order.
+        let t = times(95.0);
+        assert!(
+            (t[0] - 95.01).abs() < 1e-9 && (t[1] - 95.02).abs() < 1e-9 && t[2] == 100.0,
+            "{t:?}"
+        );
+        // A record alone is stamped when it arrived.
+        assert_eq!(stamp(100.0, 0, 10.0, 99.0), 100.0);
     }
 }
