@@ -147,6 +147,8 @@ pub struct SplitResult {
     pub correct: usize,
     /// V of each test take against its true class.
     pub v: Vec<f64>,
+    /// Test takes of class i that gestured took for class j, at [i][j].
+    pub confusion: Vec<Vec<usize>>,
     /// Correctly classified by 1-NN DTW.
     pub dtw_correct: Option<usize>,
     /// Seconds to fit the codebook.
@@ -191,6 +193,13 @@ pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> R
     let train_s = t1.elapsed().as_secs_f64();
     let t2 = Instant::now();
     let (mut correct, mut tested, mut v) = (0, 0, Vec::new());
+    let classes = split.test.len();
+    // The bank's gesture i is class class_of[i].
+    let mut class_of = vec![0; classes];
+    for c in 0..classes {
+        class_of[bank.find(&format!("c{c}")).expect("every class learned")] = c;
+    }
+    let mut confusion = vec![vec![0; classes]; classes];
     for (c, takes) in split.test.iter().enumerate() {
         let want = bank.find(&format!("c{c}")).expect("every class learned");
         for &i in takes {
@@ -201,6 +210,7 @@ pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> R
                 .expect("classes");
             correct += usize::from(best == want);
             tested += 1;
+            confusion[c][class_of[best]] += 1;
             v.push(confidence(&scores, want));
         }
     }
@@ -227,6 +237,7 @@ pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> R
         tested,
         correct,
         v,
+        confusion,
         dtw_correct,
         codebook_s,
         train_s,
@@ -250,6 +261,9 @@ pub struct KResult {
     /// Mean 1-NN DTW accuracy on the same splits.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub dtw_accuracy: Option<f64>,
+    /// Test takes of class i (in the order of the report's `class_names`) that gestured
+    /// took for class j, at [i][j], summed over repeats.
+    pub confusion: Vec<Vec<usize>>,
 }
 
 /// The report of a whole run.
@@ -259,6 +273,8 @@ pub struct Report {
     pub dataset: String,
     /// Number of classes.
     pub classes: usize,
+    /// The classes, in the order of the confusion matrices.
+    pub class_names: Vec<String>,
     /// One entry per k.
     pub results: Vec<KResult>,
     /// Wall-clock figures, seconds.
@@ -318,11 +334,13 @@ pub fn evaluate_with_progress(
             dtw_accuracy: p
                 .dtw
                 .then(|| mean(rs.iter().map(|r| r.dtw_correct.unwrap_or(0) as f64 / r.tested as f64))),
+            confusion: sum_confusions(rs.iter().map(|r| &r.confusion)),
         });
     }
     Ok(Report {
         dataset: data.name.clone(),
         classes: data.classes().len(),
+        class_names: data.classes(),
         results: out,
         timing: Timing {
             total_s: start.elapsed().as_secs_f64(),
@@ -331,6 +349,20 @@ pub fn evaluate_with_progress(
             score_s: results.iter().map(|r| r.score_s).sum(),
         },
     })
+}
+
+fn sum_confusions<'a>(ms: impl Iterator<Item = &'a Vec<Vec<usize>>>) -> Vec<Vec<usize>> {
+    let mut total: Vec<Vec<usize>> = Vec::new();
+    for m in ms {
+        if total.is_empty() {
+            total = m.clone();
+            continue;
+        }
+        for (row, add) in total.iter_mut().zip(m) {
+            row.iter_mut().zip(add).for_each(|(t, a)| *t += a);
+        }
+    }
+    total
 }
 
 fn mean(it: impl Iterator<Item = f64>) -> f64 {
