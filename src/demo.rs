@@ -51,6 +51,8 @@ pub struct DemoReport {
     pub last_round_known: usize,
     /// Queries the labeller answered.
     pub answered: usize,
+    /// Wrong actions the labeller took back (undo, with what the gesture really was).
+    pub undone: usize,
 }
 
 /// Runs the demo, printing to stdout as it goes.
@@ -105,7 +107,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         link.display()
     );
     println!(
-        "The glove performs {} rounds of the 14 letters; the labeller answers each query.\n",
+        "The glove performs {} rounds of the 14 letters; the labeller answers each query and takes back each wrong action.\n",
         config.rounds
     );
     println!(
@@ -156,22 +158,32 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
                         report.last_round_correct += usize::from(right);
                     }
                 }
-                let (answer, examples, update) = match m["qid"].as_str() {
+                // The labeller answers every query and, like a user watching the robot
+                // do the wrong thing, takes back every wrong action and says what it was.
+                let wrong_act = m["qid"].is_null() && guess.as_deref() != Some(truth.as_str());
+                let request = match m["qid"].as_str() {
+                    None if !wrong_act => None,
+                    None => {
+                        let kind = if taught.contains(&truth) { "undo" } else { "undo new" };
+                        let msg = json!({"type":"undo","stream":m["stream"],"label":truth,"new":!taught.contains(&truth)});
+                        Some((kind, msg))
+                    }
+                    Some(qid) => Some(if !taught.contains(&truth) {
+                        ("new", json!({"type":"new","qid":qid,"label":truth}))
+                    } else if guess.as_deref() == Some(truth.as_str()) {
+                        ("confirm", json!({"type":"confirm","qid":qid}))
+                    } else {
+                        ("correct", json!({"type":"correct","qid":qid,"label":truth}))
+                    }),
+                };
+                let (answer, examples, update) = match request {
                     None => ("(acted)".to_string(), String::new(), String::new()),
-                    Some(qid) => {
-                        let (kind, msg) = if !taught.contains(&truth) {
-                            ("new", json!({"type":"new","qid":qid,"label":truth}))
-                        } else if guess.as_deref() == Some(truth.as_str()) {
-                            ("confirm", json!({"type":"confirm","qid":qid}))
-                        } else {
-                            ("correct", json!({"type":"correct","qid":qid,"label":truth}))
-                        };
+                    Some((kind, mut msg)) => {
                         next_id += 1;
                         let id = format!("a{next_id}");
-                        let mut msg = msg;
                         msg["id"] = json!(id);
                         write.write_all(format!("{msg}\n").as_bytes()).await?;
-                        // Wait for this answer's reply, skipping pushes.
+                        // Wait for this request's reply, skipping pushes.
                         let reply = loop {
                             let Some(l) = lines.next_line().await? else { anyhow::bail!("the recognizer went away") };
                             let r: Value = serde_json::from_str(&l)?;
@@ -179,12 +191,19 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
                                 break r;
                             }
                         };
-                        report.answered += 1;
+                        anyhow::ensure!(reply["type"] == "ok", "the recognizer refused {msg}: {reply}");
+                        if kind.starts_with("undo") {
+                            report.undone += 1;
+                        } else {
+                            report.answered += 1;
+                        }
                         taught.insert(truth.clone());
+                        // An undo's reply tells of the gesture it moved the example to.
+                        let learned = if kind.starts_with("undo") { &reply["moved_to"] } else { &reply };
                         (
                             format!("{kind} {truth}"),
-                            reply["examples"].to_string(),
-                            reply["train_ms"].as_f64().map_or(String::new(), |t| format!("{t:.2} ms")),
+                            learned["examples"].to_string(),
+                            learned["train_ms"].as_f64().map_or(String::new(), |t| format!("{t:.2} ms")),
                         )
                     }
                 };
@@ -236,8 +255,9 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         report.last_round_known
     );
     println!(
-        "{} queries answered; readings {}; mean training time per update {:.2} ms.",
+        "{} queries answered, {} wrong actions taken back; readings {}; mean training time per update {:.2} ms.",
         report.answered,
+        report.undone,
         stats["readings"],
         stats["train_ms_total"].as_f64().unwrap_or(0.0) / stats["learned"].as_f64().unwrap_or(1.0).max(1.0)
     );
