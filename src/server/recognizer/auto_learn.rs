@@ -20,7 +20,7 @@ pub(super) struct PendingAuto {
 
 /// At most this many recognitions wait to be learned; past it the oldest is skipped (and
 /// counted): under sustained overload the bank keeps classifying and learns what it can.
-pub(super) const MAX_PENDING_AUTO: usize = 256;
+const MAX_PENDING_AUTO: usize = 256;
 
 /// What a training job carries back: the example's undo ticket and stream, and the bank's
 /// version it was trained against.
@@ -86,7 +86,7 @@ impl Recognizer {
     }
 
     /// The oldest waiting recognition whose gesture still learns from recognitions.
-    pub(super) fn next_pending(&mut self) -> Option<PendingAuto> {
+    fn next_pending(&mut self) -> Option<PendingAuto> {
         while let Some(p) = self.pending.pop_front() {
             if self.learns_from_recognition(&p.gesture) {
                 return Some(p);
@@ -129,7 +129,7 @@ impl Recognizer {
     }
 
     /// Puts a recognition handed to the trainer back at the head of the queue.
-    pub(super) fn requeue(&mut self, tag: JobTag, gesture: String, example: Example) {
+    fn requeue(&mut self, tag: JobTag, gesture: String, example: Example) {
         self.pending.push_front(PendingAuto {
             ticket: tag.ticket,
             gesture,
@@ -153,7 +153,7 @@ impl Recognizer {
     }
 
     /// Records what learning recognition `ticket` changed, for undo.
-    pub(super) fn learned_recognition(&mut self, gesture: &str, ticket: u64, result: LearnResult) {
+    fn learned_recognition(&mut self, gesture: &str, ticket: u64, result: LearnResult) {
         match result {
             Ok((_, change)) => {
                 if let Some(e) = self.undo.iter_mut().find(|e| e.ticket == ticket) {

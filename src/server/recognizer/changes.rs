@@ -111,7 +111,7 @@ impl Recognizer {
     }
 
     /// [`Self::change`] with the op's journal record already made (by the trainer).
-    pub(super) fn change_recorded(&mut self, op: Op, record: &[u8], durability: Durability) -> Result<(), ProtoError> {
+    fn change_recorded(&mut self, op: Op, record: &[u8], durability: Durability) -> Result<(), ProtoError> {
         op.check(&self.bank).map_err(bank_err)?;
         if let Err(e) = self.store.append_record(record, durability) {
             self.stats.storage_errors += 1;

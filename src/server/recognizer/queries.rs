@@ -27,7 +27,7 @@ pub(super) enum Closed {
     Expired,
 }
 
-pub(super) const CLOSED_MEMORY: usize = 1024;
+const CLOSED_MEMORY: usize = 1024;
 
 impl Recognizer {
     pub(super) fn open_query(
@@ -61,7 +61,7 @@ impl Recognizer {
         qid
     }
 
-    pub(super) fn close_query(&mut self, qid: &str, how: Closed) -> Option<PendingQuery> {
+    fn close_query(&mut self, qid: &str, how: Closed) -> Option<PendingQuery> {
         let q = self.queries.remove(qid)?;
         if matches!(how, Closed::Expired) {
             self.stats.expired += 1;

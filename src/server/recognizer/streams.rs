@@ -15,10 +15,10 @@ pub(super) struct StreamState {
     pub(super) last_seq: Option<u64>,
 }
 
-pub(super) const MAX_CANDIDATES: usize = 5;
+const MAX_CANDIDATES: usize = 5;
 
 /// A log-likelihood as JSON can carry it: -inf (a take a model cannot produce) as -1e300.
-pub(super) fn finite(ll: f64) -> f64 {
+fn finite(ll: f64) -> f64 {
     if ll.is_finite() {
         ll
     } else {
@@ -138,7 +138,7 @@ impl Recognizer {
     }
 
     /// Performs gesture `index`'s action, if it has one.
-    pub(super) fn act(&mut self, index: usize, stream: &str) {
+    fn act(&mut self, index: usize, stream: &str) {
         let g = &self.bank.gestures()[index];
         let Some(action) = g.action.clone() else { return };
         let gesture = g.name.clone();
@@ -161,7 +161,7 @@ impl Recognizer {
         });
     }
 
-    pub(super) fn candidates(&self, c: &Classification) -> Vec<CandidateMsg> {
+    fn candidates(&self, c: &Classification) -> Vec<CandidateMsg> {
         c.candidates
             .iter()
             .take(MAX_CANDIDATES)

@@ -119,7 +119,7 @@ impl Recognizer {
 
     /// The change that takes back `change` on `gesture`, and how: "exact", "retrained" or
     /// "deleted". `None` if the example is gone already.
-    pub(super) fn undo_op(
+    fn undo_op(
         &self,
         gesture: &str,
         change: &LearnedChange,
