@@ -9,6 +9,9 @@
 //!
 //!     cargo bench --bench load -- [--gloves 200] [--clients 50] [--seconds 20]
 //!                                 [--auto-learn 1] [--learn-cpu-pct P] [--lockstep 0]
+//!
+//! `--sweep 1,10,100` runs once per glove count instead (each against a fresh server) and
+//! draws latency and readings per second against the gloves into benches/figures.
 
 mod common;
 
@@ -19,6 +22,7 @@ use std::time::{Duration, Instant};
 use common::{arg, cpu_seconds, percentile, ServerChild};
 use gestured::glove::hand::{Performer, LETTERS};
 use gestured::glove::synth::{perform, Sampling};
+use gestured::plot::{lines, Series};
 use gestured::protocol::reading_line;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -65,12 +69,87 @@ fn field<'a>(line: &'a str, key: &str) -> Option<&'a str> {
     line[at..].split('"').next()
 }
 
+/// One run's settings.
+#[derive(Clone, Copy)]
+struct Load {
+    gloves: usize,
+    clients: usize,
+    seconds: u64,
+    auto_learn: bool,
+    lockstep: bool,
+    learn_cpu_pct: u64,
+}
+
+/// What one run measured.
+struct Outcome {
+    gloves: usize,
+    ingested_per_s: f64,
+    p50_ms: f64,
+    p99_ms: f64,
+}
+
 fn main() {
-    let gloves = arg("--gloves", 200) as usize;
-    let clients = arg("--clients", 50) as usize;
-    let seconds = arg("--seconds", 20);
-    let auto_learn = arg("--auto-learn", 1) != 0;
-    let lockstep = arg("--lockstep", 0) != 0;
+    let load = Load {
+        gloves: arg("--gloves", 200) as usize,
+        clients: arg("--clients", 50) as usize,
+        seconds: arg("--seconds", 20),
+        auto_learn: arg("--auto-learn", 1) != 0,
+        lockstep: arg("--lockstep", 0) != 0,
+        learn_cpu_pct: arg("--learn-cpu-pct", 0),
+    };
+    let args: Vec<String> = std::env::args().collect();
+    let Some(sweep) = args.iter().position(|a| a == "--sweep").and_then(|i| args.get(i + 1)) else {
+        run(load);
+        return;
+    };
+    let gloves: Vec<usize> = sweep
+        .split(',')
+        .map(|g| g.trim().parse().expect("--sweep takes glove counts, comma-separated"))
+        .collect();
+    let outcomes: Vec<Outcome> = gloves.iter().map(|&gloves| run(Load { gloves, ..load })).collect();
+    draw_sweep(&outcomes, load.clients);
+}
+
+/// Draws a sweep's latency and throughput against the gloves, x on a log scale.
+fn draw_sweep(outcomes: &[Outcome], clients: usize) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/figures");
+    let x = |o: &Outcome| (o.gloves as f64).log10();
+    let series = |name: &str, y: fn(&Outcome) -> f64| Series {
+        name: name.into(),
+        points: outcomes.iter().map(|o| (x(o), y(o))).collect(),
+    };
+    let title = format!("Gloves at 100 Hz, {clients} listening clients");
+    let latency = [series("p50", |o| o.p50_ms), series("p99", |o| o.p99_ms)];
+    let throughput = [
+        series("offered", |o| o.gloves as f64 * 100.0),
+        series("ingested", |o| o.ingested_per_s),
+    ];
+    for (file, y, s) in [
+        (
+            "scaling-gloves-latency.svg",
+            "end to classified at a client, ms",
+            &latency,
+        ),
+        ("scaling-gloves-readings.svg", "readings per second", &throughput),
+    ] {
+        if let Err(e) = lines(&dir.join(file), &title, "log10 gloves", y, s) {
+            eprintln!("could not draw {file}: {e}");
+        } else {
+            println!("drew benches/figures/{file}");
+        }
+    }
+}
+
+/// Runs one load against a fresh server and prints what it measured.
+fn run(load: Load) -> Outcome {
+    let Load {
+        gloves,
+        clients,
+        seconds,
+        auto_learn,
+        lockstep,
+        learn_cpu_pct,
+    } = load;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -79,7 +158,6 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let max_connections = (gloves + clients + 16).to_string();
     let mut flags = vec!["--max-connections", &max_connections];
-    let learn_cpu_pct = arg("--learn-cpu-pct", 0);
     let learn_cpu = (learn_cpu_pct as f64 / 100.0).to_string();
     if learn_cpu_pct > 0 {
         flags.extend(["--learn-cpu", &learn_cpu]);
@@ -90,7 +168,7 @@ fn main() {
     let server = ServerChild::start(dir.path(), &flags);
     let pid = server.pid();
     let addr: std::net::SocketAddr = server.addr.parse().unwrap();
-    rt.block_on(async move {
+    let outcome = rt.block_on(async move {
         // Teach the 14 letters, one example each.
         let perf = Arc::new(performances());
         {
@@ -213,6 +291,13 @@ fn main() {
         for l in listeners {
             l.abort();
         }
+        Outcome {
+            gloves,
+            ingested_per_s: stats["readings"].as_f64().unwrap_or(0.0) / elapsed,
+            p50_ms: percentile(&lat, 0.5),
+            p99_ms: percentile(&lat, 0.99),
+        }
     });
     drop(server);
+    outcome
 }
