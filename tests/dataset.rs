@@ -125,7 +125,10 @@ fn protocol_on_a_fixture_dtw_must_get_right() {
         assert!((r.error_rate - (1.0 - r.accuracy)).abs() < 1e-12);
         // Every test take counted once, in its true class's row; the diagonal is the accuracy.
         assert_eq!(r.confusion.len(), 3);
-        assert!(r.confusion.iter().all(|row| row.iter().sum::<usize>() == 2 * 3), "{r:?}");
+        assert!(
+            r.confusion.iter().all(|row| row.iter().sum::<usize>() == 2 * 3),
+            "{r:?}"
+        );
         let diagonal: usize = (0..3).map(|i| r.confusion[i][i]).sum();
         assert!((diagonal as f64 / 18.0 - r.accuracy).abs() < 1e-12, "{r:?}");
     }

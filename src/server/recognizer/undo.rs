@@ -119,11 +119,7 @@ impl Recognizer {
 
     /// The change that takes back `change` on `gesture`, and how: "exact", "retrained" or
     /// "deleted". `None` if the example is gone already.
-    fn undo_op(
-        &self,
-        gesture: &str,
-        change: &LearnedChange,
-    ) -> Result<Option<(Op, &'static str)>, BankError> {
+    fn undo_op(&self, gesture: &str, change: &LearnedChange) -> Result<Option<(Op, &'static str)>, BankError> {
         let Some(g) = self.bank.get(gesture) else {
             return Ok(None);
         };
