@@ -41,11 +41,7 @@ fn main() {
     let records = arg("--records", 5000) as usize;
     let rate = arg("--rate", 1000) as f64;
     let relay = arg("--relay", 0) != 0;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = common::runtime();
     rt.block_on(async move {
         let (mut master, slave) = tokio_serial::SerialStream::pair().unwrap();
         let path = slave.name().unwrap();

@@ -64,11 +64,7 @@ struct Drive {
 
 /// Streams still readings from `gloves` connections.
 fn drive(addr: std::net::SocketAddr, pid: u32, gloves: usize, seconds: u64) -> Drive {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = common::runtime();
     rt.block_on(async move {
         let warm = Instant::now() + Duration::from_secs(2);
         let end = warm + Duration::from_secs(seconds);

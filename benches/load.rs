@@ -150,11 +150,7 @@ fn run(load: Load) -> Outcome {
         lockstep,
         learn_cpu_pct,
     } = load;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = common::runtime();
     let dir = tempfile::tempdir().unwrap();
     let max_connections = (gloves + clients + 16).to_string();
     let mut flags = vec!["--max-connections", &max_connections];

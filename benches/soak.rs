@@ -130,11 +130,7 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let server = ServerChild::start(dir.path(), &["--snapshot-every", "50"]);
     let (pid, addr) = (server.pid(), server.addr.clone());
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = common::runtime();
     let samples = rt.block_on(async move {
         let pool = Arc::new(pool());
         let truth: Arc<Mutex<HashMap<String, String>>> = Arc::default();

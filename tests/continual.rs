@@ -52,6 +52,17 @@ async fn two_gestures() -> Taught {
     }
 }
 
+/// [`two_gestures`], then another take of L recognised as halt (and learned from); returns
+/// them with halt as `show` gave it before that take.
+async fn halt_recognised_again() -> (Taught, Value) {
+    let mut t = two_gestures().await;
+    let halt = show(&mut t.user, "halt").await;
+    let (classified, seq) = perform(&mut t.glove, &mut t.user, "L", 11, t.seq).await;
+    assert_eq!(classified["gesture"], "halt", "{classified}");
+    t.seq = seq;
+    (t, halt)
+}
+
 async fn show(c: &mut Client, name: &str) -> Value {
     let r = c.call(json!({"type":"show","gesture":name}), "s").await;
     assert_eq!(r["type"], "ok", "{r}");
@@ -113,16 +124,8 @@ async fn a_certain_recognition_adds_an_example_that_survives_a_restart_and_undo_
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn undo_with_a_label_moves_the_example_and_examples_can_be_removed() {
-    let Taught {
-        dir: _dir,
-        server,
-        mut glove,
-        mut user,
-        seq,
-    } = two_gestures().await;
-    let halt = show(&mut user, "halt").await;
-    let (classified, _) = perform(&mut glove, &mut user, "L", 11, seq).await;
-    assert_eq!(classified["gesture"], "halt", "{classified}");
+    let (t, halt) = halt_recognised_again().await;
+    let (server, mut user) = (t.server, t.user);
     // The user says it was really "go".
     let r = user.call(json!({"type":"undo","label":"go"}), "u").await;
     assert_eq!(r["type"], "ok", "{r}");
@@ -152,16 +155,8 @@ async fn undo_with_a_label_moves_the_example_and_examples_can_be_removed() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn undo_with_new_names_a_gesture_that_was_taken_for_a_known_one() {
-    let Taught {
-        dir: _dir,
-        server,
-        mut glove,
-        mut user,
-        seq,
-    } = two_gestures().await;
-    let halt = show(&mut user, "halt").await;
-    let (classified, _) = perform(&mut glove, &mut user, "L", 11, seq).await;
-    assert_eq!(classified["gesture"], "halt", "{classified}");
+    let (t, halt) = halt_recognised_again().await;
+    let (server, mut user) = (t.server, t.user);
     // Refused before anything is undone: a name that exists, an action without new, new
     // without a name.
     let r = user.call(json!({"type":"undo","label":"go","new":true}), "u1").await;
