@@ -158,7 +158,7 @@ async fn undo_with_new_names_a_gesture_that_was_taken_for_a_known_one() {
     let (t, halt) = halt_recognised_again().await;
     let (server, mut user) = (t.server, t.user);
     // Refused before anything is undone: a name that exists, an action without new, new
-    // without a name.
+    // without a name or with one no gesture may have.
     let r = user.call(json!({"type":"undo","label":"go","new":true}), "u1").await;
     assert_eq!(r["code"], "exists", "{r}");
     let r = user
@@ -167,6 +167,8 @@ async fn undo_with_new_names_a_gesture_that_was_taken_for_a_known_one() {
     assert_eq!(r["code"], "bad_value", "{r}");
     let r = user.call(json!({"type":"undo","new":true}), "u3").await;
     assert_eq!(r["code"], "bad_value", "{r}");
+    let r = user.call(json!({"type":"undo","label":"","new":true}), "u3b").await;
+    assert_eq!(r["code"], "bad_label", "{r}");
     // The user says it was a gesture the bank does not know yet.
     let r = user
         .call(
