@@ -1,0 +1,87 @@
+//! Stable error codes, and the error every refused line gets.
+
+use serde::{Deserialize, Serialize};
+
+/// Stable error codes. The connection stays open after every one except those that
+/// [`ErrorCode::is_fatal`] names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorCode {
+    /// The line is not JSON, or not a JSON object.
+    BadJson,
+    /// The line is not UTF-8.
+    BadUtf8,
+    /// No "type", or one this server does not know.
+    UnknownType,
+    /// A field is missing, of the wrong type, or unknown.
+    BadField,
+    /// A number that is out of range or not finite, or a list of the wrong length.
+    BadValue,
+    /// A reading whose channel count differs from the codebook's.
+    WrongChannels,
+    /// A gesture name that is empty, too long, or has characters outside [A-Za-z0-9_.-].
+    BadLabel,
+    /// No such gesture, query or stream.
+    NotFound,
+    /// A gesture of that name exists already.
+    Exists,
+    /// The query was answered already: the first answer won.
+    AlreadyAnswered,
+    /// The query expired before it was answered.
+    QueryExpired,
+    /// Undo found no recognition left to undo.
+    NothingToUndo,
+    /// The change could not be made durable; it was not made.
+    StorageError,
+    /// The line is longer than the limit; it was discarded.
+    LineTooLong,
+    /// The request needs a hello first, or the token is wrong. Fatal.
+    Unauthorized,
+    /// The client's protocol version is not supported. Fatal.
+    UnsupportedProto,
+    /// The server has as many connections as it takes. Fatal.
+    ServerBusy,
+    /// The client did not read its messages fast enough. Fatal.
+    SlowConsumer,
+    /// Nothing arrived for the idle timeout. Fatal.
+    IdleTimeout,
+    /// The server is shutting down. Fatal.
+    ShuttingDown,
+    /// A bug: the server could not do what it should have.
+    Internal,
+}
+
+impl ErrorCode {
+    /// Whether the server closes the connection after sending this error.
+    pub fn is_fatal(self) -> bool {
+        matches!(
+            self,
+            ErrorCode::Unauthorized
+                | ErrorCode::UnsupportedProto
+                | ErrorCode::ServerBusy
+                | ErrorCode::SlowConsumer
+                | ErrorCode::IdleTimeout
+                | ErrorCode::ShuttingDown
+        )
+    }
+}
+
+/// A protocol error: a code and a message for humans.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{code:?}: {message}")]
+pub struct ProtoError {
+    /// The stable code.
+    pub code: ErrorCode,
+    /// What went wrong, for a person.
+    pub message: String,
+}
+
+impl ProtoError {
+    /// An error with a code and message.
+    pub fn new(code: ErrorCode, message: impl Into<String>) -> Self {
+        Self {
+            code,
+            message: message.into(),
+        }
+    }
+}

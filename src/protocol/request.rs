@@ -1,0 +1,288 @@
+//! What clients and collectors send: the requests, and a decoded line's envelope.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::core::bank::Action;
+
+/// Who a client is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// A glove collector: sends readings.
+    Collector,
+    /// A labelling client or script.
+    Client,
+}
+
+/// What a client may subscribe to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Topic {
+    /// `classified` pushes.
+    Classified,
+    /// `query` pushes.
+    Query,
+    /// `learned` pushes.
+    Learned,
+    /// `action` pushes.
+    Action,
+    /// `bank` pushes: renames, deletions, bindings, retraining.
+    Bank,
+}
+
+impl Topic {
+    /// Every topic.
+    pub const ALL: [Topic; 5] = [
+        Topic::Classified,
+        Topic::Query,
+        Topic::Learned,
+        Topic::Action,
+        Topic::Bank,
+    ];
+}
+
+/// One reading inside a batch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReadingItem {
+    /// Sequence number from the collector.
+    pub seq: u64,
+    /// Time of the reading, ms, monotonic.
+    pub t_ms: f64,
+    /// Joint angles.
+    pub values: Vec<f64>,
+}
+
+/// A request from a client or collector. Every request may carry an "id", echoed as "re".
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Request {
+    /// Introduces the client; needed first when the server asks for a token.
+    Hello {
+        /// Protocol version.
+        proto: u32,
+        /// Collector or client.
+        #[serde(default = "default_role")]
+        role: Role,
+        /// A name for logs.
+        #[serde(default)]
+        name: Option<String>,
+        /// The shared token, where the server requires one.
+        #[serde(default)]
+        token: Option<String>,
+        /// Wall-clock time at the collector, ms since the Unix epoch.
+        #[serde(default)]
+        wall_ms: Option<f64>,
+        /// Ignored by the server (a server hello echoed back is harmless).
+        #[serde(default, rename = "server")]
+        _server: Option<Value>,
+    },
+    /// One reading of a glove stream.
+    Reading {
+        /// Stream name, e.g. "glove-1".
+        stream: String,
+        /// Sequence number.
+        seq: u64,
+        /// Time, ms.
+        t_ms: f64,
+        /// Joint angles, one per codebook channel.
+        values: Vec<f64>,
+    },
+    /// Several readings of one stream.
+    Readings {
+        /// Stream name.
+        stream: String,
+        /// The readings, oldest first.
+        items: Vec<ReadingItem>,
+    },
+    /// Ends the gesture under way on a stream (as if the hand had stopped).
+    End {
+        /// Stream name.
+        stream: String,
+    },
+    /// A whole, already segmented gesture.
+    Gesture {
+        /// Stream name to report it under.
+        #[serde(default = "default_stream")]
+        stream: String,
+        /// Reading times, ms.
+        t_ms: Vec<f64>,
+        /// One list of values per reading.
+        values: Vec<Vec<f64>>,
+    },
+    /// The system's guess was right.
+    Confirm {
+        /// The query answered.
+        qid: String,
+    },
+    /// The gesture was another known one.
+    Correct {
+        /// The query answered.
+        qid: String,
+        /// The right gesture.
+        label: String,
+    },
+    /// The gesture is a new one.
+    New {
+        /// The query answered.
+        qid: String,
+        /// Its name.
+        label: String,
+        /// What to do when it is recognised.
+        #[serde(default)]
+        action: Option<Action>,
+    },
+    /// All gestures.
+    List {},
+    /// One gesture in detail.
+    Show {
+        /// Its name.
+        gesture: String,
+    },
+    /// Renames a gesture.
+    Rename {
+        /// Current name.
+        from: String,
+        /// New name.
+        to: String,
+    },
+    /// Deletes a gesture.
+    Delete {
+        /// Its name.
+        gesture: String,
+    },
+    /// Binds an action.
+    Bind {
+        /// The gesture.
+        gesture: String,
+        /// The action.
+        action: Action,
+    },
+    /// Removes a gesture's action.
+    Unbind {
+        /// The gesture.
+        gesture: String,
+    },
+    /// Retrains a gesture in batch from random starts, keeping the better model.
+    Retrain {
+        /// The gesture.
+        gesture: String,
+    },
+    /// The last recognition (or answer) was wrong: remove the example it added and restore
+    /// the model; with a label, teach the gesture to that one instead.
+    Undo {
+        /// Only that stream's last recognition; any stream's by default.
+        #[serde(default)]
+        stream: Option<String>,
+        /// The gesture it really was.
+        #[serde(default)]
+        label: Option<String>,
+        /// `label` names a gesture not yet known: create it from the example, as the
+        /// answer `new` does.
+        #[serde(default)]
+        new: bool,
+        /// With `new`: what to do when the new gesture is recognised.
+        #[serde(default)]
+        action: Option<Action>,
+    },
+    /// Removes one example (by the id `show` lists) and retrains the gesture.
+    RemoveExample {
+        /// The gesture.
+        gesture: String,
+        /// The example's id.
+        example: u64,
+    },
+    /// Switches learning from certain recognitions, for one gesture or the whole bank.
+    AutoLearn {
+        /// The gesture; the bank's switch when absent.
+        #[serde(default)]
+        gesture: Option<String>,
+        /// On or off.
+        on: bool,
+    },
+    /// What the codebook is.
+    Codebook {},
+    /// Server counters.
+    Stats {},
+    /// Liveness.
+    Ping {},
+    /// Chooses the pushes this connection gets (all, by default).
+    Subscribe {
+        /// The topics.
+        topics: Vec<Topic>,
+    },
+}
+
+fn default_role() -> Role {
+    Role::Client
+}
+
+fn default_stream() -> String {
+    "default".into()
+}
+
+impl Request {
+    /// The type name, as on the wire.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Request::Hello { .. } => "hello",
+            Request::Reading { .. } => "reading",
+            Request::Readings { .. } => "readings",
+            Request::End { .. } => "end",
+            Request::Gesture { .. } => "gesture",
+            Request::Confirm { .. } => "confirm",
+            Request::Correct { .. } => "correct",
+            Request::New { .. } => "new",
+            Request::List {} => "list",
+            Request::Show { .. } => "show",
+            Request::Rename { .. } => "rename",
+            Request::Delete { .. } => "delete",
+            Request::Bind { .. } => "bind",
+            Request::Unbind { .. } => "unbind",
+            Request::Retrain { .. } => "retrain",
+            Request::Undo { .. } => "undo",
+            Request::RemoveExample { .. } => "remove_example",
+            Request::AutoLearn { .. } => "auto_learn",
+            Request::Codebook {} => "codebook",
+            Request::Stats {} => "stats",
+            Request::Ping {} => "ping",
+            Request::Subscribe { .. } => "subscribe",
+        }
+    }
+}
+
+/// Every request type, for "unknown type" messages.
+pub const REQUEST_TYPES: [&str; 22] = [
+    "hello",
+    "reading",
+    "readings",
+    "end",
+    "gesture",
+    "confirm",
+    "correct",
+    "new",
+    "list",
+    "show",
+    "rename",
+    "delete",
+    "bind",
+    "unbind",
+    "retrain",
+    "undo",
+    "remove_example",
+    "auto_learn",
+    "codebook",
+    "stats",
+    "ping",
+    "subscribe",
+];
+
+/// A decoded line: the request and its id, if it had one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Envelope {
+    /// The client's "id", to echo as "re".
+    pub id: Option<Value>,
+    /// The request.
+    pub request: Request,
+}
