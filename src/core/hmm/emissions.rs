@@ -176,16 +176,21 @@ impl Emissions {
             let update: [bool; MAX_STATES] = std::array::from_fn(|j| {
                 j < n && !(visits[j] <= min_visits && prior <= 0.0) && total[j] > 0.0 && total[j].is_finite()
             });
-            // One minimum per state, not a chain of dependent ones.
+            // One minimum per state, not a chain of dependent ones. Every step is a select
+            // or a comparison the vector units do lane by lane (f64::min's NaN rules would
+            // keep it scalar; no value here is NaN), so the loop vectorises.
             let mut least = [1.0f64; MAX_STATES];
+            let (update, total, least_row) = (&update[..stride], &total[..stride], &mut least[..stride]);
             for (p, c) in self.p[table.clone()]
                 .chunks_exact_mut(stride)
                 .zip(counts[table].chunks_exact(stride))
             {
                 for j in 0..stride {
-                    let v = if update[j] { (c[j] + prior) / total[j] } else { p[j] };
+                    let fresh = (c[j] + prior) / total[j];
+                    let v = if update[j] { fresh } else { p[j] };
                     p[j] = v;
-                    least[j] = least[j].min(if v > 0.0 { v } else { 1.0 });
+                    let v = if v > 0.0 { v } else { 1.0 };
+                    least_row[j] = if v < least_row[j] { v } else { least_row[j] };
                 }
             }
             ln_floor += least.iter().copied().fold(1.0, f64::min).ln();
