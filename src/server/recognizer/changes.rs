@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use serde_json::{json, Value};
 
-use crate::core::bank::{Example, Origin, Update};
+use crate::core::bank::{Action, Example, Origin, Update};
 use crate::protocol::{ErrorCode, Message, ProtoError};
 use crate::server::store::{encode_record, Durability, Op};
 
@@ -105,6 +105,21 @@ impl Recognizer {
 
     /// Checks a change, journals it, then applies it: nothing is acknowledged that is not
     /// on disk, and nothing is journaled that would not apply.
+    /// Binds `action` to `gesture`, which an example has just been taught. That example
+    /// stays learned if this fails, and the error says so, so that nobody teaches it twice.
+    pub(super) fn bind_after_learn(&mut self, gesture: &str, action: Action) -> Result<(), ProtoError> {
+        self.change(Op::SetAction {
+            gesture: gesture.to_string(),
+            action: Some(action),
+        })
+        .map_err(|e| {
+            ProtoError::new(
+                e.code,
+                format!("the example was learned, but the action was not bound: {}", e.message),
+            )
+        })
+    }
+
     pub(super) fn change(&mut self, op: Op) -> Result<(), ProtoError> {
         let record = encode_record(&op);
         self.change_recorded(op, &record, Durability::Now)

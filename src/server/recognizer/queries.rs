@@ -8,7 +8,6 @@ use crate::core::bank::{Example, Origin};
 use crate::core::hmm::Observations;
 use crate::core::recording::Recording;
 use crate::protocol::{ErrorCode, ProtoError};
-use crate::server::store::Op;
 
 use super::{bank_err, now_ms, proto_err, Recognizer, UndoEntry};
 
@@ -132,12 +131,7 @@ impl Recognizer {
         );
         let stream = q.stream.clone();
         let (mut detail, learned) = self.learn(&label, example, &stream)?;
-        if let Some(action) = action {
-            self.change(Op::SetAction {
-                gesture: label.clone(),
-                action: Some(action),
-            })?;
-        }
+        // Answered from here on, whether or not the action can be bound.
         let q = self.close_query(qid, Closed::Answered).expect("open query");
         self.stats.answered += 1;
         let ticket = self.next_ticket;
@@ -145,12 +139,15 @@ impl Recognizer {
         self.remember(UndoEntry {
             ticket,
             stream: q.stream.clone(),
-            gesture: label,
+            gesture: label.clone(),
             symbols: q.symbols,
             recording: q.recording,
             learned,
         });
         detail["stream"] = Value::from(q.stream);
+        if let Some(action) = action {
+            self.bind_after_learn(&label, action)?;
+        }
         Ok(detail)
     }
 

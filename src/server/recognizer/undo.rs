@@ -108,10 +108,7 @@ impl Recognizer {
             let (learned, _) = self.learn(&label, example, &entry.stream)?;
             detail["moved_to"] = learned;
             if let Some(action) = action {
-                self.change(Op::SetAction {
-                    gesture: label,
-                    action: Some(action),
-                })?;
+                self.bind_after_learn(&label, action)?;
             }
         }
         Ok(detail)
