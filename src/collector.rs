@@ -204,7 +204,8 @@ async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
     let mut last_t = f64::NEG_INFINITY;
     let mut backoff = Duration::from_millis(100);
     let mut angles = Vec::new();
-    let mut read_angles: Vec<Vec<f64>> = Vec::new();
+    // The angles of the records of one read, one after another.
+    let mut read_angles: Vec<f64> = Vec::new();
     let period_ms = 1e3 / config.rate_hz.clamp(1.0, 1000.0);
     loop {
         let mut port = match open_port(&config) {
@@ -269,13 +270,14 @@ async fn read_glove(config: CollectorConfig, shared: Arc<Shared>) {
                         parser.push(&buf[..n], |frame| {
                             if let Frame::Record(r) = frame {
                                 calibration.angles(&r.values, &mut angles);
-                                read_angles.push(angles.clone());
+                                read_angles.extend_from_slice(&angles);
                             }
                         });
-                        let mut lines = Vec::with_capacity(read_angles.len());
-                        for (i, angles) in read_angles.iter().enumerate() {
+                        let records = read_angles.len() / sensors;
+                        let mut lines = Vec::with_capacity(records);
+                        for (i, angles) in read_angles.chunks_exact(sensors).enumerate() {
                             seq += 1;
-                            let t_ms = stamp(now, read_angles.len() - 1 - i, period_ms, last_t);
+                            let t_ms = stamp(now, records - 1 - i, period_ms, last_t);
                             last_t = t_ms;
                             if let Some(w) = csv.as_mut() {
                                 w.push(t_ms, angles);
