@@ -149,8 +149,8 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
                 let decision = m["decision"].as_str().unwrap_or("?").to_string();
                 let v = m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
                 let in_last_round = n > total.saturating_sub(LETTERS.len());
-                if taught.contains(&truth) {
-                    let right = guess.as_deref() == Some(truth.as_str());
+                let (known, right) = (taught.contains(&truth), guess.as_deref() == Some(truth.as_str()));
+                if known {
                     report.known += 1;
                     report.correct += usize::from(right);
                     if in_last_round {
@@ -160,17 +160,16 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
                 }
                 // The labeller answers every query and, like a user watching the robot
                 // do the wrong thing, takes back every wrong action and says what it was.
-                let wrong_act = m["qid"].is_null() && guess.as_deref() != Some(truth.as_str());
+                let undo = m["qid"].is_null();
                 let request = match m["qid"].as_str() {
-                    None if !wrong_act => None,
-                    None => {
-                        let kind = if taught.contains(&truth) { "undo" } else { "undo new" };
-                        let msg = json!({"type":"undo","stream":m["stream"],"label":truth,"new":!taught.contains(&truth)});
-                        Some((kind, msg))
-                    }
-                    Some(qid) => Some(if !taught.contains(&truth) {
+                    None if right => None,
+                    None => Some((
+                        if known { "undo" } else { "undo new" },
+                        json!({"type":"undo","stream":m["stream"],"label":truth,"new":!known}),
+                    )),
+                    Some(qid) => Some(if !known {
                         ("new", json!({"type":"new","qid":qid,"label":truth}))
-                    } else if guess.as_deref() == Some(truth.as_str()) {
+                    } else if right {
                         ("confirm", json!({"type":"confirm","qid":qid}))
                     } else {
                         ("correct", json!({"type":"correct","qid":qid,"label":truth}))
@@ -192,14 +191,14 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
                             }
                         };
                         anyhow::ensure!(reply["type"] == "ok", "the recognizer refused {msg}: {reply}");
-                        if kind.starts_with("undo") {
+                        if undo {
                             report.undone += 1;
                         } else {
                             report.answered += 1;
                         }
                         taught.insert(truth.clone());
                         // An undo's reply tells of the gesture it moved the example to.
-                        let learned = if kind.starts_with("undo") { &reply["moved_to"] } else { &reply };
+                        let learned = if undo { &reply["moved_to"] } else { &reply };
                         (
                             format!("{kind} {truth}"),
                             learned["examples"].to_string(),
