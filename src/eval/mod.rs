@@ -194,14 +194,17 @@ pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> R
     let t2 = Instant::now();
     let (mut correct, mut tested, mut v) = (0, 0, Vec::new());
     let classes = split.test.len();
-    // The bank's gesture i is class class_of[i].
+    // Class c is the bank's gesture gesture_of[c], and gesture i is class class_of[i].
+    let gesture_of: Vec<usize> = (0..classes)
+        .map(|c| bank.find(&format!("c{c}")).expect("every class learned"))
+        .collect();
     let mut class_of = vec![0; classes];
-    for c in 0..classes {
-        class_of[bank.find(&format!("c{c}")).expect("every class learned")] = c;
+    for (c, &i) in gesture_of.iter().enumerate() {
+        class_of[i] = c;
     }
     let mut confusion = vec![vec![0; classes]; classes];
     for (c, takes) in split.test.iter().enumerate() {
-        let want = bank.find(&format!("c{c}")).expect("every class learned");
+        let want = gesture_of[c];
         for &i in takes {
             let o = pre.encode(rec(i));
             let scores = bank.scores(&o, &bank.log_likelihoods(&o));
