@@ -639,14 +639,15 @@ impl Bank {
     /// breadth penalty × its excess breadth × the symbols of `o` (the log-likelihoods
     /// themselves when the penalty is off).
     pub fn scores(&self, o: &Observations, log_likelihoods: &[f64]) -> Vec<f64> {
-        let per_symbol = self.decision.breadth_penalty * o.len() as f64;
+        // Nats of penalty per nat of excess breadth (which is per symbol) for this take.
+        let per_excess = self.decision.breadth_penalty * o.len() as f64;
         log_likelihoods
             .iter()
             .enumerate()
             .map(|(i, &ll)| {
                 let excess = self.breadth.excess(i);
                 if excess > 0.0 {
-                    ll - per_symbol * excess
+                    ll - per_excess * excess
                 } else {
                     ll
                 }
