@@ -104,3 +104,62 @@ async fn a_full_disk_refuses_changes_keeps_classifying_and_loses_nothing_acknowl
     );
     server.stop().await;
 }
+
+/// Free bytes of the file system holding `dir`, as `df` reports them.
+fn available_bytes(dir: &Path) -> u64 {
+    let out = Command::new("df")
+        .args(["-B1", "--output=avail"])
+        .arg(dir)
+        .output()
+        .unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    text.lines().nth(1).unwrap().trim().parse().unwrap()
+}
+
+/// `undo` with a label takes back first (one small journal record), then teaches the label
+/// (a record with the take's readings). With room for the first only, the error must say
+/// that the take-back was made, and the undo is used up: sending it again takes back
+/// nothing else.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_undo_whose_teaching_fails_says_the_take_back_was_made() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(_fs) = Tmpfs::mount(dir.path(), "4m") else {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        return;
+    };
+    let bank = dir.path().join("bank");
+    let server = TestServer::start(&bank).await;
+    let (mut c, _) = Client::connect(server.addr).await;
+    let r = c.call(gesture_request("s", &letter_stream("A", 1, 1, 0.0)), "g").await;
+    let qid = r["qid"].as_str().expect("an empty bank asks").to_string();
+    let r = c.call(json!({"type":"new","qid":qid,"label":"A"}), "n").await;
+    assert_eq!(r["type"], "ok", "{r}");
+
+    // Leave one page free: enough for the take-back's record, not for the example's.
+    let free = available_bytes(dir.path());
+    std::fs::write(dir.path().join("filler"), vec![0u8; (free - 4096) as usize]).unwrap();
+    let r = c
+        .call(json!({"type":"undo","stream":"s","label":"B","new":true}), "u")
+        .await;
+    assert_eq!(r["type"], "error", "{r}");
+    assert_eq!(r["code"], "storage_error", "{r}");
+    let message = r["message"].as_str().unwrap();
+    assert!(
+        message.starts_with("the recognition was taken back (restored: deleted), but not taught to B"),
+        "{message}"
+    );
+    let r = c.call(json!({"type":"undo","stream":"s"}), "u2").await;
+    assert_eq!(r["code"], "nothing_to_undo", "the undo was used up: {r}");
+    server.stop().await;
+
+    std::fs::remove_file(dir.path().join("filler")).unwrap();
+    let server = TestServer::start(&bank).await;
+    let (mut c, _) = Client::connect(server.addr).await;
+    let list = c.call(json!({"type":"list"}), "l").await;
+    assert_eq!(
+        list["gestures"],
+        json!([]),
+        "A was deleted for good, B never taught: {list}"
+    );
+    server.stop().await;
+}

@@ -103,8 +103,6 @@ impl Recognizer {
         Ok((detail, Some(LearnedChange { example, before, after })))
     }
 
-    /// Checks a change, journals it, then applies it: nothing is acknowledged that is not
-    /// on disk, and nothing is journaled that would not apply.
     /// Binds `action` to `gesture`, which an example has just been taught. That example
     /// stays learned if this fails, and the error says so, so that nobody teaches it twice.
     pub(super) fn bind_after_learn(&mut self, gesture: &str, action: Action) -> Result<(), ProtoError> {
@@ -120,6 +118,8 @@ impl Recognizer {
         })
     }
 
+    /// Checks a change, journals it, then applies it: nothing is acknowledged that is not
+    /// on disk, and nothing is journaled that would not apply.
     pub(super) fn change(&mut self, op: Op) -> Result<(), ProtoError> {
         let record = encode_record(&op);
         self.change_recorded(op, &record, Durability::Now)

@@ -105,7 +105,17 @@ impl Recognizer {
                 origin,
                 now_ms(),
             );
-            let (learned, _) = self.learn(&label, example, &entry.stream)?;
+            // The take-back is durable by now: an error here must say so, or a retry would
+            // take back an older recognition as well.
+            let (learned, _) = self.learn(&label, example, &entry.stream).map_err(|e| {
+                ProtoError::new(
+                    e.code,
+                    format!(
+                        "the recognition was taken back (restored: {restored}), but not taught to {label}: {}",
+                        e.message
+                    ),
+                )
+            })?;
             detail["moved_to"] = learned;
             if let Some(action) = action {
                 self.bind_after_learn(&label, action)?;
