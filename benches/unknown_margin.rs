@@ -9,7 +9,7 @@
 
 use std::sync::Arc;
 
-use gestured::core::bank::{Bank, Example, Origin};
+use gestured::core::bank::{best_index, Bank, Example, Origin};
 use gestured::core::config::Preset;
 use gestured::core::encoder::Encoder;
 use gestured::core::hmm::Observations;
@@ -58,9 +58,7 @@ fn probe(encoder: &Encoder, takes: &[(String, Observations)], letters: &[String]
         {
             let lls = bank.log_likelihoods(o);
             let scores = bank.scores(o, &lls);
-            let best = (0..lls.len())
-                .max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
-                .expect("a taught gesture");
+            let best = best_index(&scores).expect("a taught gesture");
             let g = &bank.gestures()[best];
             let margin = g.fit_gap(o, lls[best], bank.fit_streams());
             let c = letters.iter().position(|l| l == letter).expect("a known letter");

@@ -1,7 +1,7 @@
 //! The gesture bank: confidence V, learning from one or two examples, decisions, and its
 //! file format.
 
-use gestured::core::bank::{confidence, Bank, BankError, Decision, DecisionConfig, Example, Origin};
+use gestured::core::bank::{best_index, confidence, Bank, BankError, Decision, DecisionConfig, Example, Origin};
 use gestured::core::config::Preset;
 use gestured::core::hmm::Observations;
 
@@ -31,6 +31,14 @@ fn confidence_matches_hand_values() {
     let l = [-5000.0, -5000.0 - 10.0 * std::f64::consts::LN_10];
     assert!((confidence(&l, 0) + 10.0).abs() < 1e-9);
     assert_eq!(confidence(&[-3.0], 0), f64::NEG_INFINITY);
+}
+
+#[test]
+fn the_best_index_is_the_highest_score_and_the_first_of_equals() {
+    assert_eq!(best_index(&[1.0, 3.0, 3.0, 2.0]), Some(1));
+    assert_eq!(best_index(&[f64::NEG_INFINITY, -7.0]), Some(1));
+    assert_eq!(best_index(&[f64::NEG_INFINITY; 3]), Some(0));
+    assert_eq!(best_index(&[]), None);
 }
 
 #[test]

@@ -20,7 +20,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::core::bank::{confidence, Bank, Example, Origin};
+use crate::core::bank::{best_index, confidence, Bank, Example, Origin};
 use crate::core::config::Config;
 use crate::core::encoder::Encoder;
 use crate::core::recording::Recording;
@@ -208,9 +208,7 @@ pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> R
         for &i in takes {
             let o = pre.encode(rec(i));
             let scores = bank.scores(&o, &bank.log_likelihoods(&o));
-            let best = (0..scores.len())
-                .max_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(b.cmp(&a)))
-                .expect("classes");
+            let best = best_index(&scores).expect("classes");
             correct += usize::from(best == want);
             tested += 1;
             confusion[c][class_of[best]] += 1;

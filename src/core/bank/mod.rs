@@ -324,6 +324,12 @@ impl Classification {
     }
 }
 
+/// The index of the highest of `scores`, the lowest index among equals (as
+/// [`Bank::classify`] ranks them); `None` if there are none.
+pub fn best_index(scores: &[f64]) -> Option<usize> {
+    (0..scores.len()).max_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(b.cmp(&a)))
+}
+
 /// The paper's confidence V = log10(Σ_{i≠c} P_i / P_c) from natural-log likelihoods,
 /// computed in the log domain. V < 0 means gesture `c` beats all others together.
 pub fn confidence(log_likelihoods: &[f64], c: usize) -> f64 {
