@@ -13,7 +13,7 @@ mod common;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{arg, cpu_seconds, ServerChild};
+use common::{arg, cpu_seconds, KillOnDrop, ServerChild};
 use gestured::protocol::reading_line;
 use serde_json::Value;
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
@@ -36,8 +36,8 @@ fn main() {
     let ingested = stats_readings(server.socket_addr());
     drop(server);
     let (bare, bare_addr) = start_bare();
-    let floor = drive(bare_addr, bare.id(), gloves, seconds);
-    drop(Killed(bare));
+    let floor = drive(bare_addr, bare.0.id(), gloves, seconds);
+    drop(bare);
     println!(
         "{gloves} gloves at 100 Hz for {seconds} s, the hand still: gestured serve {:.2} µs of CPU per reading \
          ({} readings in the window; {} sent in all, {ingested} ingested); bare tokio server {:.2} µs ({} in the \
@@ -49,6 +49,13 @@ fn main() {
         floor.in_window,
         ours.cpu_us / floor.cpu_us
     );
+    let least = ours.cpu_s.min(floor.cpu_s);
+    if least < 1.0 {
+        println!(
+            "warning: a server used only {least:.2} s of CPU in the window; the kernel counts it in ticks of \
+             10 ms, so the figures above are coarse (use more gloves or seconds)"
+        );
+    }
 }
 
 /// What one drive measured.
@@ -56,6 +63,8 @@ struct Drive {
     /// The server's CPU per reading, µs, over a window that starts once every glove is
     /// streaming.
     cpu_us: f64,
+    /// The server's CPU in that window, s.
+    cpu_s: f64,
     /// Readings sent in that window.
     in_window: u64,
     /// Readings sent in all.
@@ -110,6 +119,7 @@ fn drive(addr: std::net::SocketAddr, pid: u32, gloves: usize, seconds: u64) -> D
         }
         Drive {
             cpu_us: cpu * 1e6 / in_window.max(1) as f64,
+            cpu_s: cpu,
             in_window,
             sent,
         }
@@ -137,18 +147,9 @@ fn stats_readings(addr: std::net::SocketAddr) -> u64 {
     })
 }
 
-/// Kills the child when dropped.
-struct Killed(std::process::Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// This program again, as the bare server; returns it and the address it listens on.
-fn start_bare() -> (std::process::Child, std::net::SocketAddr) {
+/// This program again, as the bare server; returns it (killed when dropped, even if the
+/// drive panics) and the address it listens on.
+fn start_bare() -> (KillOnDrop, std::net::SocketAddr) {
     use std::io::BufRead;
     let mut child = Command::new(std::env::current_exe().unwrap())
         .env(BARE, "1")
@@ -163,7 +164,7 @@ fn start_bare() -> (std::process::Child, std::net::SocketAddr) {
         .trim()
         .strip_prefix("listening on ")
         .expect("the bare server's address");
-    (child, addr.parse().unwrap())
+    (KillOnDrop(child), addr.parse().unwrap())
 }
 
 /// Reads lines from every connection and hands each, copied, to one thread over a

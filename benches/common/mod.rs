@@ -31,7 +31,7 @@ pub fn percentile(sorted: &[f64], p: f64) -> f64 {
 #[path = "../../tests/common/child.rs"]
 mod child;
 #[allow(unused_imports)] // each driver uses some of them
-pub use child::ServerChild;
+pub use child::{KillOnDrop, ServerChild};
 
 #[path = "../../tests/common/proc.rs"]
 mod proc;
