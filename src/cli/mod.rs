@@ -62,9 +62,40 @@ enum Command {
     Client(client::Args),
 }
 
+impl Command {
+    /// Whether it only reads files and writes reports: no sockets, no serial port.
+    fn is_offline(&self) -> bool {
+        matches!(
+            self,
+            Command::Eval(_)
+                | Command::Continual(_)
+                | Command::Peers(_)
+                | Command::Tune(_)
+                | Command::Codebook(_)
+                | Command::Config(_)
+        )
+    }
+}
+
+/// Lets a closed stdout (`gestured eval ... | head`) end the process as it ends any Unix
+/// filter, instead of a panic in `println!`. Only for offline subcommands: Rust ignores
+/// SIGPIPE so that a write to a socket whose peer left is an error the server and
+/// collector handle, not their death.
+fn end_quietly_on_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: restoring a signal's default disposition has no preconditions; no handler
+    // of ours is installed for it.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 /// Runs the chosen subcommand.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     init_logging(&cli.log_format);
+    if cli.command.is_offline() {
+        end_quietly_on_closed_pipe();
+    }
     match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Serve(a) => serve::run(a),
