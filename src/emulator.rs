@@ -243,8 +243,12 @@ async fn serve_pty(
                     }
                     Ok(n) => {
                         pending.extend_from_slice(&buf[..n]);
-                        let replies = answer(&mut pending, glove, hand, calibration, started);
+                        let replies = answer(&mut pending, glove, hand, calibration, started, &mut events);
                         master.write_all(&replies).await?;
+                        // A polled record can start or end a letter too.
+                        for e in events.drain(..) {
+                            let _ = announce.send(e);
+                        }
                     }
                 }
             }
@@ -296,16 +300,17 @@ fn record(
     encode_record(&r)
 }
 
-/// Consumes complete commands from `pending` and returns the glove's replies.
+/// Consumes complete commands from `pending` and returns the glove's replies; the events
+/// of the hand's moves they sample go to `events`.
 fn answer(
     pending: &mut Vec<u8>,
     glove: &mut Glove,
     hand: &mut Hand,
     calibration: &Calibration,
     started: Instant,
+    events: &mut Vec<String>,
 ) -> Vec<u8> {
     let mut out = Vec::new();
-    let mut events = Vec::new();
     while let Some(&c) = pending.first() {
         // Bytes each command needs, including its letter.
         let need = match c {
@@ -321,7 +326,7 @@ fn answer(
         }
         let cmd: Vec<u8> = pending.drain(..need).collect();
         match cmd[0] {
-            b'G' => out.extend(record(b'G', glove, hand, calibration, started, &mut events)),
+            b'G' => out.extend(record(b'G', glove, hand, calibration, started, events)),
             b'S' => glove.streaming = true,
             STOP => glove.streaming = false,
             b'^' if cmd[1] == b'c' || cmd[1] == b'C' => glove.streaming = false,

@@ -245,3 +245,39 @@ async fn recordings_and_csv_takes_can_be_replayed_and_read() {
     assert!(stats["gestures"].as_u64().unwrap() >= 1, "{stats}");
     server.stop().await;
 }
+
+/// Polled (`G`) records sample the hand as streamed ones do, and the letters they see
+/// start and end are announced: the demo's labeller learns what was performed from them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_polled_glove_announces_the_letters_it_performs() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_tx, rx) = mpsc::channel(8);
+    let (out, mut events) = mpsc::unbounded_channel::<String>();
+    let config = EmulatorConfig {
+        link: Some(link(&dir)),
+        script: vec!["A".into(), "L".into()],
+        pause_ms: 300.0,
+        ..EmulatorConfig::default()
+    };
+    tokio::spawn(emulator::run(config, rx, out));
+    while !link(&dir).exists() {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let (addr, _got) = sink(None).await;
+    let mut config = CollectorConfig::new(link(&dir), addr);
+    config.poll = true;
+    tokio::spawn(collector::run(config));
+    let mut performed = Vec::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while performed.len() < 2 {
+        let e = tokio::time::timeout_at(deadline, events.recv())
+            .await
+            .expect("both letters announced within 20 s")
+            .expect("the emulator runs");
+        let v: serde_json::Value = serde_json::from_str(&e).unwrap();
+        if v["event"] == "perform" {
+            performed.push(v["letter"].as_str().unwrap().to_string());
+        }
+    }
+    assert_eq!(performed, ["A", "L"]);
+}
