@@ -53,6 +53,32 @@ pub struct DemoReport {
     pub answered: usize,
     /// Wrong actions the labeller took back (undo, with what the gesture really was).
     pub undone: usize,
+    /// Gestures with no letter performed for them (one performance cut in two, or a
+    /// movement between letters): the labeller leaves their queries unanswered and takes
+    /// back their actions, as a user would.
+    pub unperformed: usize,
+}
+
+/// Sends `msg` with the next id and waits for its reply, skipping pushes.
+async fn call(
+    write: &mut tokio::net::tcp::OwnedWriteHalf,
+    lines: &mut tokio::io::Lines<BufReader<tokio::net::tcp::OwnedReadHalf>>,
+    next_id: &mut u64,
+    mut msg: Value,
+) -> anyhow::Result<Value> {
+    *next_id += 1;
+    let id = format!("a{next_id}");
+    msg["id"] = json!(id);
+    write.write_all(format!("{msg}\n").as_bytes()).await?;
+    loop {
+        let Some(l) = lines.next_line().await? else {
+            anyhow::bail!("the recognizer went away")
+        };
+        let r: Value = serde_json::from_str(&l)?;
+        if r["re"] == id.as_str() {
+            return Ok(r);
+        }
+    }
 }
 
 /// Runs the demo, printing to stdout as it goes.
@@ -126,7 +152,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
     let mut report = DemoReport::default();
     let mut n = 0usize;
     let mut next_id = 0u64;
-    while report.gestures < total {
+    while report.gestures - report.unperformed < total {
         tokio::select! {
             e = events_rx.recv() => {
                 let Some(e) = e else { break };
@@ -144,11 +170,29 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
                 }
                 n += 1;
                 report.gestures += 1;
-                let truth = performed.pop_front().unwrap_or_else(|| "?".into());
+                let Some(truth) = performed.pop_front() else {
+                    report.unperformed += 1;
+                    let answer = match m["qid"].as_str() {
+                        Some(_) => "(left open)".to_string(),
+                        None => {
+                            let reply = call(&mut write, &mut lines, &mut next_id, json!({"type":"undo","stream":m["stream"]})).await?;
+                            anyhow::ensure!(reply["type"] == "ok", "the recognizer refused an undo: {reply}");
+                            "undo".to_string()
+                        }
+                    };
+                    println!(
+                        "{n:>3}  {:<6} {:<9} {:<6} {:>7}  {answer}",
+                        "-",
+                        m["decision"].as_str().unwrap_or("?"),
+                        m["gesture"].as_str().unwrap_or("-"),
+                        m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"))
+                    );
+                    continue;
+                };
                 let guess = m["gesture"].as_str().map(String::from);
                 let decision = m["decision"].as_str().unwrap_or("?").to_string();
                 let v = m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
-                let in_last_round = n > total.saturating_sub(LETTERS.len());
+                let in_last_round = report.gestures - report.unperformed > total.saturating_sub(LETTERS.len());
                 let (known, right) = (taught.contains(&truth), guess.as_deref() == Some(truth.as_str()));
                 if known {
                     report.known += 1;
@@ -177,19 +221,8 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
                 };
                 let (answer, examples, update) = match request {
                     None => ("(acted)".to_string(), String::new(), String::new()),
-                    Some((kind, mut msg)) => {
-                        next_id += 1;
-                        let id = format!("a{next_id}");
-                        msg["id"] = json!(id);
-                        write.write_all(format!("{msg}\n").as_bytes()).await?;
-                        // Wait for this request's reply, skipping pushes.
-                        let reply = loop {
-                            let Some(l) = lines.next_line().await? else { anyhow::bail!("the recognizer went away") };
-                            let r: Value = serde_json::from_str(&l)?;
-                            if r["re"] == id.as_str() {
-                                break r;
-                            }
-                        };
+                    Some((kind, msg)) => {
+                        let reply = call(&mut write, &mut lines, &mut next_id, msg.clone()).await?;
                         anyhow::ensure!(reply["type"] == "ok", "the recognizer refused {msg}: {reply}");
                         if undo {
                             report.undone += 1;
@@ -253,6 +286,13 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         report.last_round_correct,
         report.last_round_known
     );
+    if report.unperformed > 0 {
+        println!(
+            "{} gestures with no letter performed for them (a performance cut in two, or a movement between letters): \
+             their queries left open, their actions taken back.",
+            report.unperformed
+        );
+    }
     println!(
         "{} queries answered, {} wrong actions taken back; readings {}; mean training time per update {:.2} ms.",
         report.answered,
