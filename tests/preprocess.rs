@@ -8,7 +8,7 @@ use std::sync::Arc;
 use gestured::core::config::Preset;
 use gestured::core::dsp::{hamming, Feature, WindowFeatures};
 use gestured::core::encoder::Encoder;
-use gestured::core::features::{Normalization, PreprocessConfig, StreamSpec};
+use gestured::core::features::{Normalization, PreprocessConfig, StreamSpec, Trim};
 use gestured::core::recording::Recording;
 use gestured::core::resample::resample;
 use gestured::core::vq::LbgOptions;
@@ -131,6 +131,7 @@ fn config() -> PreprocessConfig {
         window: 4,
         hop: 2,
         normalization: Normalization::Start,
+        trim: None,
         streams: vec![
             StreamSpec {
                 features: vec![Feature::Mean, Feature::Spectrum],
@@ -195,6 +196,51 @@ fn take_normalisation_ignores_offset_and_size_but_does_not_amplify_small_moves()
 #[test]
 fn take_normalisation_streams_the_same_symbols_at_the_end() {
     let encoder = encoder_with(Normalization::Take);
+    streams_the_same_symbols_at_the_end(&encoder);
+}
+
+#[test]
+fn trimmed_takes_stream_the_same_symbols_at_the_end_and_lose_their_still_ends() {
+    let train: Vec<Recording> = (0..6).map(|s| recording(100 + s, 50, 4)).collect();
+    let refs: Vec<&Recording> = train.iter().collect();
+    let config = PreprocessConfig {
+        normalization: Normalization::Take,
+        trim: Some(Trim {
+            fraction: 0.3,
+            margin: 1,
+        }),
+        ..config()
+    };
+    let (e, _) = Encoder::fit(&config, &refs, &LbgOptions::default(), |_, _| {}).expect("fit");
+    let encoder = Arc::new(e);
+    streams_the_same_symbols_at_the_end(&encoder);
+    // The same take with a second of stillness before and after it: the still frames
+    // beyond the margin are gone, so it gives barely more windows than the take alone.
+    let rec = recording(5, 70, 4);
+    let c = rec.channels();
+    let (first, last) = (
+        rec.values()[..c].to_vec(),
+        rec.values()[rec.values().len() - c..].to_vec(),
+    );
+    let mut padded = Recording::empty(c);
+    for i in 0..25 {
+        padded.push(i as f64 * 40.0, &first);
+    }
+    for (t, v) in rec.readings() {
+        padded.push(1000.0 + t, v);
+    }
+    let end = padded.times().last().copied().unwrap();
+    for i in 1..=25 {
+        padded.push(end + i as f64 * 40.0, &last);
+    }
+    let (alone, with_rest) = (encoder.encode(&rec).len(), encoder.encode(&padded).len());
+    assert!(
+        with_rest <= alone + 4,
+        "{with_rest} windows with 2 s of rest, {alone} without"
+    );
+}
+
+fn streams_the_same_symbols_at_the_end(encoder: &Arc<Encoder>) {
     let rec = recording(5, 70, 4);
     let whole = encoder.encode(&rec);
     let mut p = encoder.preprocessor();

@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::bank::{DecisionConfig, LearningConfig};
 use super::dsp::Feature;
-use super::features::{Normalization, PreprocessConfig, StreamSpec};
+use super::features::{Normalization, PreprocessConfig, StreamSpec, Trim};
 use super::hmm::TrainOptions;
 use super::model::{ModelConfig, Smoothing, StateRule};
 
@@ -84,6 +84,7 @@ fn paper(symbols: usize, rate: f64, window: usize) -> Config {
             window,
             hop: (window / 2).max(1),
             normalization: Normalization::None,
+            trim: None,
             streams: vec![joint(Feature::Spectrum, symbols)],
         },
         model: ModelConfig {
@@ -106,6 +107,12 @@ fn default_config() -> Config {
             window: 2,
             hop: 1,
             normalization: Normalization::Take,
+            // Measured over seeds 1-6: CagliariMidAir3D +.02-.04, NATOPS +.004-.022, UWave
+            // +.001-.007, BasicMotions -.006-.017 (README.md, "Accuracy on real recordings").
+            trim: Some(Trim {
+                fraction: 0.3,
+                margin: 3,
+            }),
             // Each channel's level and slope through a small codebook of its own, and the
             // slope and level of all channels together (the direction of the move, and
             // the posture): per-channel codebooks resolve each channel finely with few
@@ -141,12 +148,13 @@ fn default_config() -> Config {
         },
         // The unknown test listens to the joint codebooks only (`judges_fit`). Measured
         // on the emulated glove, 10 of 14 letters taught one or two takes each: at 1.5
-        // nats, 7% of taught letters at k = 1 and 0.4% at k = 2 are asked about, 0-0.4%
-        // of untaught ones are taken for a taught one; at 1.7, 4% / 0% and 2-5%
-        // (`cargo bench --bench unknown_margin`).
+        // nats, 6.9% of taught letters at k = 1 and 0.5% at k = 2 are asked about, 2.0%
+        // and 1.1% of untaught ones are taken for a taught one; at 1.4, 9.0% / 0.9% and
+        // 0.7% / 0.2% (`cargo bench --bench unknown_margin`, with the trim).
         //
         // Broad models pay 0.5 × their excess breadth per symbol (`Bank::scores`): on
-        // UWave that took k = 1-8 from .724/.801/.851/.922 to .756/.826/.871/.930 (seed 1),
+        // UWave that took k = 1-8 from .724/.801/.851/.922 to .756/.826/.871/.930 (seed 1,
+        // before the trim),
         // on CagliariMidAir3D up by .003-.011, NATOPS within -.007/+.004, BasicMotions k = 1
         // 1.0 -> .987 (README.md, "Accuracy on real recordings").
         decision: DecisionConfig {
@@ -161,6 +169,7 @@ fn default_config() -> Config {
 fn absolute() -> Config {
     let mut c = default_config();
     c.preprocess.normalization = Normalization::Global;
+    c.preprocess.trim = None;
     c.preprocess.streams = vec![joint(Feature::Mean, 64), joint(Feature::Slope, 64)];
     c.model.train.max_iterations = 8;
     c.model.smoothing = Smoothing {

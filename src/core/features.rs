@@ -39,6 +39,21 @@ pub enum Normalization {
 /// that barely move, and gain nothing elsewhere).
 pub const TAKE_SPREAD_FLOOR: f64 = 1.0;
 
+/// Trimming the still lead-in and tail of a gesture before it is normalised: a take from a
+/// data set, or a segment with the segmenter's pre-roll, starts and ends at rest, and every
+/// gesture's model would otherwise spend states on that rest. Relative to the gesture's own
+/// motion, so it needs no threshold in the sensor's units.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Trim {
+    /// A frame moves when its speed exceeds this fraction of the gesture's 90th-percentile
+    /// frame speed. Speed is the root sum of squares of the channels' changes, each in
+    /// units of the channel's spread over the gesture, floored at [`TAKE_SPREAD_FLOOR`] as
+    /// the normalisation floors it (so a channel that barely moves adds no noise).
+    pub fraction: f64,
+    /// Still frames kept before the first moving frame and after the last.
+    pub margin: usize,
+}
+
 /// One symbol stream: which features feed its codebook, and the codebook's size.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StreamSpec {
@@ -68,6 +83,10 @@ pub struct PreprocessConfig {
     pub hop: usize,
     /// How channels are centred.
     pub normalization: Normalization,
+    /// Trim each gesture's still ends (needs [`Normalization::Take`], which holds the whole
+    /// gesture); `None`: keep every frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trim: Option<Trim>,
     /// The symbol streams; more than one makes a multi-stream HMM.
     pub streams: Vec<StreamSpec>,
 }
@@ -89,6 +108,14 @@ impl PreprocessConfig {
         }
         if !(1..=self.window).contains(&self.hop) {
             return bad(format!("hop {} is outside 1..=window", self.hop));
+        }
+        if let Some(t) = self.trim {
+            if self.normalization != Normalization::Take {
+                return bad("trim needs the take normalization, which holds the whole gesture".into());
+            }
+            if !(t.fraction.is_finite() && (0.0..1.0).contains(&t.fraction)) {
+                return bad(format!("trim fraction {} is outside [0, 1)", t.fraction));
+            }
         }
         if self.streams.is_empty() {
             return bad("no symbol streams".into());
@@ -161,6 +188,7 @@ impl PreprocessConfig {
 pub struct FeatureStream {
     channels: usize,
     normalization: Normalization,
+    trim: Option<Trim>,
     /// (C) offsets for [`Normalization::Global`].
     offset: Vec<f64>,
     /// (C) inverse scales.
@@ -208,6 +236,7 @@ impl FeatureStream {
         Self {
             channels,
             normalization: config.normalization,
+            trim: config.trim,
             offset: offset.to_vec(),
             inv_scale: scale.iter().map(|s| 1.0 / s).collect(),
             start: None,
@@ -268,6 +297,9 @@ impl FeatureStream {
         let (windows, take) = (&mut self.windows, &mut self.take);
         if self.normalization == Normalization::Take {
             self.resampler.finish(|frame| take.extend_from_slice(frame));
+            if let Some(trim) = self.trim {
+                trim_still_ends(take, self.channels, trim);
+            }
             normalize_over_gesture(take, self.channels);
             take.chunks_exact(self.channels)
                 .for_each(|frame| windows.push_frame(frame, &mut emit));
@@ -280,20 +312,71 @@ impl FeatureStream {
     }
 }
 
+/// Each channel's standard deviation over (frames, C) `frames`, and their mean.
+fn channel_moments(frames: &[f64], channels: usize) -> (Vec<f64>, Vec<f64>) {
+    let n = (frames.len() / channels).max(1) as f64;
+    (0..channels)
+        .map(|c| {
+            let column = || frames.iter().skip(c).step_by(channels);
+            let mean = column().sum::<f64>() / n;
+            let var = column().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+            (var.sqrt(), mean)
+        })
+        .unzip()
+}
+
+/// Drops the still frames before the gesture's first moving frame and after its last,
+/// but for `trim.margin` on each side (see [`Trim`]). A gesture that would keep 3 frames
+/// or fewer is left whole.
+fn trim_still_ends(frames: &mut Vec<f64>, channels: usize, trim: Trim) {
+    let n = frames.len() / channels;
+    if n < 4 {
+        return;
+    }
+    let (spread, _) = channel_moments(frames, channels);
+    let inv: Vec<f64> = spread.iter().map(|s| 1.0 / s.max(TAKE_SPREAD_FLOOR)).collect();
+    // speed[t]: from frame t to t + 1.
+    let speed: Vec<f64> = frames
+        .chunks_exact(channels)
+        .zip(frames.chunks_exact(channels).skip(1))
+        .map(|(a, b)| {
+            a.iter()
+                .zip(b)
+                .zip(&inv)
+                .map(|((x, y), s)| ((y - x) * s).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .collect();
+    let mut sorted = speed.clone();
+    sorted.sort_by(f64::total_cmp);
+    let threshold = trim.fraction * sorted[sorted.len() * 9 / 10];
+    let (Some(first), Some(last)) = (
+        speed.iter().position(|&s| s > threshold),
+        speed.iter().rposition(|&s| s > threshold),
+    ) else {
+        return;
+    };
+    let from = first.saturating_sub(trim.margin);
+    let to = (last + 1 + trim.margin).min(n - 1);
+    if to <= from + 2 {
+        return;
+    }
+    frames.truncate((to + 1) * channels);
+    frames.drain(..from * channels);
+}
+
 /// Normalises each channel of (frames, C) `frames` in place: centred on its mean and
 /// divided by its spread floored at [`TAKE_SPREAD_FLOOR`].
 fn normalize_over_gesture(frames: &mut [f64], channels: usize) {
-    let n = (frames.len() / channels).max(1) as f64;
+    let (spread, mean) = channel_moments(frames, channels);
     for c in 0..channels {
-        let column = || frames.iter().skip(c).step_by(channels);
-        let mean = column().sum::<f64>() / n;
-        let var = column().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
-        let inv = 1.0 / var.max(TAKE_SPREAD_FLOOR * TAKE_SPREAD_FLOOR).sqrt();
+        let inv = 1.0 / spread[c].max(TAKE_SPREAD_FLOOR);
         frames
             .iter_mut()
             .skip(c)
             .step_by(channels)
-            .for_each(|x| *x = (*x - mean) * inv);
+            .for_each(|x| *x = (*x - mean[c]) * inv);
     }
 }
 
@@ -326,5 +409,85 @@ impl Windower {
         self.frames = 0;
         self.emitted = 0;
         self.head = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two channels, frame t at clamp(t - 9, 0, 21): still until frame 9, moving one step a
+    /// frame to frame 30, still after.
+    fn ramp(frames: usize) -> Vec<f64> {
+        (0..frames)
+            .flat_map(|t| {
+                let x = (t as f64 - 9.0).clamp(0.0, 21.0);
+                [x, -2.0 * x]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn trimming_keeps_the_moving_frames_and_the_margin() {
+        let mut f = ramp(40);
+        trim_still_ends(
+            &mut f,
+            2,
+            Trim {
+                fraction: 0.3,
+                margin: 3,
+            },
+        );
+        // The first step is from frame 9 to 10 and the last from 29 to 30: frames 9..=30,
+        // and 3 on each side.
+        assert_eq!(f, ramp(40)[6 * 2..34 * 2].to_vec());
+        let mut f = ramp(40);
+        trim_still_ends(
+            &mut f,
+            2,
+            Trim {
+                fraction: 0.3,
+                margin: 0,
+            },
+        );
+        assert_eq!(f, ramp(40)[9 * 2..31 * 2].to_vec());
+    }
+
+    #[test]
+    fn a_still_or_tiny_gesture_is_left_whole() {
+        let mut still = vec![1.0; 2 * 20];
+        trim_still_ends(
+            &mut still,
+            2,
+            Trim {
+                fraction: 0.3,
+                margin: 0,
+            },
+        );
+        assert_eq!(still.len(), 40);
+        let mut tiny = ramp(40)[9 * 2..12 * 2].to_vec();
+        trim_still_ends(
+            &mut tiny,
+            2,
+            Trim {
+                fraction: 0.3,
+                margin: 0,
+            },
+        );
+        assert_eq!(tiny.len(), 6);
+    }
+
+    #[test]
+    fn trimming_needs_the_take_normalization() {
+        let mut c = crate::core::config::Preset::Default.config().preprocess;
+        assert!(c.check().is_ok());
+        c.normalization = Normalization::Global;
+        assert!(c.check().unwrap_err().0.contains("trim needs the take normalization"));
+        c.normalization = Normalization::Take;
+        c.trim = Some(Trim {
+            fraction: 1.0,
+            margin: 0,
+        });
+        assert!(c.check().is_err());
     }
 }
