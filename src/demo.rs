@@ -59,10 +59,12 @@ pub struct DemoReport {
     pub unperformed: usize,
 }
 
-/// Sends `msg` with the next id and waits for its reply, skipping pushes.
+/// Sends `msg` with the next id and waits for its reply; the pushes that come first go to
+/// `backlog`, to be read after it (a classification among them is a gesture to answer).
 async fn call(
     write: &mut tokio::net::tcp::OwnedWriteHalf,
     lines: &mut tokio::io::Lines<BufReader<tokio::net::tcp::OwnedReadHalf>>,
+    backlog: &mut VecDeque<String>,
     next_id: &mut u64,
     mut msg: Value,
 ) -> anyhow::Result<Value> {
@@ -77,6 +79,16 @@ async fn call(
         let r: Value = serde_json::from_str(&l)?;
         if r["re"] == id.as_str() {
             return Ok(r);
+        }
+        backlog.push_back(l);
+    }
+}
+
+/// Queues the letter of a `perform` event of the emulator.
+fn note_performed(event: &str, performed: &mut VecDeque<String>) {
+    if let Ok(v) = serde_json::from_str::<Value>(event) {
+        if v["event"] == "perform" {
+            performed.push_back(v["letter"].as_str().unwrap_or("?").to_string());
         }
     }
 }
@@ -152,107 +164,127 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
     let mut report = DemoReport::default();
     let mut n = 0usize;
     let mut next_id = 0u64;
+    // Lines that came while the labeller waited for a reply, in order.
+    let mut backlog: VecDeque<String> = VecDeque::new();
     while report.gestures - report.unperformed < total {
-        tokio::select! {
-            e = events_rx.recv() => {
-                let Some(e) = e else { break };
-                if let Ok(v) = serde_json::from_str::<Value>(&e) {
-                    if v["event"] == "perform" {
-                        performed.push_back(v["letter"].as_str().unwrap_or("?").to_string());
-                    }
-                }
-            }
-            line = lines.next_line() => {
-                let Some(line) = line? else { break };
-                let m: Value = serde_json::from_str(&line)?;
-                if m["type"] != "classified" {
+        let line = match backlog.pop_front() {
+            Some(line) => line,
+            None => tokio::select! {
+                e = events_rx.recv() => {
+                    let Some(e) = e else { break };
+                    note_performed(&e, &mut performed);
                     continue;
                 }
-                n += 1;
-                report.gestures += 1;
-                let Some(truth) = performed.pop_front() else {
-                    report.unperformed += 1;
-                    let answer = match m["qid"].as_str() {
-                        Some(_) => "(left open)".to_string(),
-                        None => {
-                            let reply = call(&mut write, &mut lines, &mut next_id, json!({"type":"undo","stream":m["stream"]})).await?;
-                            anyhow::ensure!(reply["type"] == "ok", "the recognizer refused an undo: {reply}");
-                            "undo".to_string()
-                        }
-                    };
-                    println!(
-                        "{n:>3}  {:<6} {:<9} {:<6} {:>7}  {answer}",
-                        "-",
-                        m["decision"].as_str().unwrap_or("?"),
-                        m["gesture"].as_str().unwrap_or("-"),
-                        m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"))
-                    );
-                    continue;
-                };
-                let guess = m["gesture"].as_str().map(String::from);
-                let decision = m["decision"].as_str().unwrap_or("?").to_string();
-                let v = m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
-                let in_last_round = report.gestures - report.unperformed > total.saturating_sub(LETTERS.len());
-                let (known, right) = (taught.contains(&truth), guess.as_deref() == Some(truth.as_str()));
-                if known {
-                    report.known += 1;
-                    report.correct += usize::from(right);
-                    if in_last_round {
-                        report.last_round_known += 1;
-                        report.last_round_correct += usize::from(right);
-                    }
+                line = lines.next_line() => match line? {
+                    Some(line) => line,
+                    None => break,
+                },
+                _ = tokio::time::sleep(Duration::from_secs(30)) => {
+                    anyhow::bail!("nothing happened for 30 s: the glove, collector or recognizer is stuck");
                 }
-                // The labeller answers every query and, like a user watching the robot
-                // do the wrong thing, takes back every wrong action and says what it was.
-                let undo = m["qid"].is_null();
-                let request = match m["qid"].as_str() {
-                    None if right => None,
-                    None => Some((
-                        if known { "undo" } else { "undo new" },
-                        json!({"type":"undo","stream":m["stream"],"label":truth,"new":!known}),
-                    )),
-                    Some(qid) => Some(if !known {
-                        ("new", json!({"type":"new","qid":qid,"label":truth}))
-                    } else if right {
-                        ("confirm", json!({"type":"confirm","qid":qid}))
-                    } else {
-                        ("correct", json!({"type":"correct","qid":qid,"label":truth}))
-                    }),
-                };
-                let (answer, examples, update) = match request {
-                    None => ("(acted)".to_string(), String::new(), String::new()),
-                    Some((kind, msg)) => {
-                        let reply = call(&mut write, &mut lines, &mut next_id, msg.clone()).await?;
-                        anyhow::ensure!(reply["type"] == "ok", "the recognizer refused {msg}: {reply}");
-                        if undo {
-                            report.undone += 1;
-                        } else {
-                            report.answered += 1;
-                        }
-                        taught.insert(truth.clone());
-                        // An undo's reply tells of the gesture it moved the example to.
-                        let learned = if undo { &reply["moved_to"] } else { &reply };
-                        (
-                            format!("{kind} {truth}"),
-                            learned["examples"].to_string(),
-                            learned["train_ms"].as_f64().map_or(String::new(), |t| format!("{t:.2} ms")),
-                        )
-                    }
-                };
-                let accuracy = if report.known > 0 {
-                    format!("{:.0}% of {}", 100.0 * report.correct as f64 / report.known as f64, report.known)
-                } else {
-                    "-".into()
-                };
-                println!(
-                    "{n:>3}  {truth:<6} {decision:<9} {:<6} {v:>7}  {answer:<16} {examples:>8}  {update:>9}  {accuracy}",
-                    guess.unwrap_or_else(|| "-".into())
-                );
-            }
-            _ = tokio::time::sleep(Duration::from_secs(30)) => {
-                anyhow::bail!("nothing happened for 30 s: the glove, collector or recognizer is stuck");
+            },
+        };
+        // Letters announced while this line waited are known before it is paired.
+        while let Ok(e) = events_rx.try_recv() {
+            note_performed(&e, &mut performed);
+        }
+        let m: Value = serde_json::from_str(&line)?;
+        if m["type"] != "classified" {
+            continue;
+        }
+        n += 1;
+        report.gestures += 1;
+        let Some(truth) = performed.pop_front() else {
+            report.unperformed += 1;
+            let answer = match m["qid"].as_str() {
+                Some(_) => "(left open)".to_string(),
+                None => {
+                    let reply = call(
+                        &mut write,
+                        &mut lines,
+                        &mut backlog,
+                        &mut next_id,
+                        json!({"type":"undo","stream":m["stream"]}),
+                    )
+                    .await?;
+                    anyhow::ensure!(reply["type"] == "ok", "the recognizer refused an undo: {reply}");
+                    "undo".to_string()
+                }
+            };
+            println!(
+                "{n:>3}  {:<6} {:<9} {:<6} {:>7}  {answer}",
+                "-",
+                m["decision"].as_str().unwrap_or("?"),
+                m["gesture"].as_str().unwrap_or("-"),
+                m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"))
+            );
+            continue;
+        };
+        let guess = m["gesture"].as_str().map(String::from);
+        let decision = m["decision"].as_str().unwrap_or("?").to_string();
+        let v = m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
+        let in_last_round = report.gestures - report.unperformed > total.saturating_sub(LETTERS.len());
+        let (known, right) = (taught.contains(&truth), guess.as_deref() == Some(truth.as_str()));
+        if known {
+            report.known += 1;
+            report.correct += usize::from(right);
+            if in_last_round {
+                report.last_round_known += 1;
+                report.last_round_correct += usize::from(right);
             }
         }
+        // The labeller answers every query and, like a user watching the robot
+        // do the wrong thing, takes back every wrong action and says what it was.
+        let undo = m["qid"].is_null();
+        let request = match m["qid"].as_str() {
+            None if right => None,
+            None => Some((
+                if known { "undo" } else { "undo new" },
+                json!({"type":"undo","stream":m["stream"],"label":truth,"new":!known}),
+            )),
+            Some(qid) => Some(if !known {
+                ("new", json!({"type":"new","qid":qid,"label":truth}))
+            } else if right {
+                ("confirm", json!({"type":"confirm","qid":qid}))
+            } else {
+                ("correct", json!({"type":"correct","qid":qid,"label":truth}))
+            }),
+        };
+        let (answer, examples, update) = match request {
+            None => ("(acted)".to_string(), String::new(), String::new()),
+            Some((kind, msg)) => {
+                let reply = call(&mut write, &mut lines, &mut backlog, &mut next_id, msg.clone()).await?;
+                anyhow::ensure!(reply["type"] == "ok", "the recognizer refused {msg}: {reply}");
+                if undo {
+                    report.undone += 1;
+                } else {
+                    report.answered += 1;
+                }
+                taught.insert(truth.clone());
+                // An undo's reply tells of the gesture it moved the example to.
+                let learned = if undo { &reply["moved_to"] } else { &reply };
+                (
+                    format!("{kind} {truth}"),
+                    learned["examples"].to_string(),
+                    learned["train_ms"]
+                        .as_f64()
+                        .map_or(String::new(), |t| format!("{t:.2} ms")),
+                )
+            }
+        };
+        let accuracy = if report.known > 0 {
+            format!(
+                "{:.0}% of {}",
+                100.0 * report.correct as f64 / report.known as f64,
+                report.known
+            )
+        } else {
+            "-".into()
+        };
+        println!(
+            "{n:>3}  {truth:<6} {decision:<9} {:<6} {v:>7}  {answer:<16} {examples:>8}  {update:>9}  {accuracy}",
+            guess.unwrap_or_else(|| "-".into())
+        );
     }
     let stats = {
         write.write_all(b"{\"type\":\"stats\",\"id\":\"stats\"}\n").await?;
