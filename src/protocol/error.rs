@@ -84,4 +84,13 @@ impl ProtoError {
             message: message.into(),
         }
     }
+
+    /// The same error after part of a request was done and made durable: `done` goes
+    /// first, so that nobody sends the request again.
+    pub fn after(self, done: &str) -> Self {
+        Self {
+            message: format!("{done}: {}", self.message),
+            ..self
+        }
+    }
 }

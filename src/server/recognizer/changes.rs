@@ -110,12 +110,7 @@ impl Recognizer {
             gesture: gesture.to_string(),
             action: Some(action),
         })
-        .map_err(|e| {
-            ProtoError::new(
-                e.code,
-                format!("the example was learned, but the action was not bound: {}", e.message),
-            )
-        })
+        .map_err(|e| e.after("the example was learned, but the action was not bound"))
     }
 
     /// Checks a change, journals it, then applies it: nothing is acknowledged that is not

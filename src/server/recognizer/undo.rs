@@ -108,13 +108,9 @@ impl Recognizer {
             // The take-back is durable by now: an error here must say so, or a retry would
             // take back an older recognition as well.
             let (learned, _) = self.learn(&label, example, &entry.stream).map_err(|e| {
-                ProtoError::new(
-                    e.code,
-                    format!(
-                        "the recognition was taken back (restored: {restored}), but not taught to {label}: {}",
-                        e.message
-                    ),
-                )
+                e.after(&format!(
+                    "the recognition was taken back (restored: {restored}), but not taught to {label}"
+                ))
             })?;
             detail["moved_to"] = learned;
             if let Some(action) = action {
