@@ -59,8 +59,9 @@ pub struct DemoReport {
     pub unperformed: usize,
 }
 
-/// Sends `msg` with the next id and waits for its reply; the pushes that come first go to
-/// `backlog`, to be read after it (a classification among them is a gesture to answer).
+/// Sends `msg` with the next id and waits for its reply, an error unless it is `ok`; the
+/// pushes that come first go to `backlog`, to be read after it (a classification among
+/// them is a gesture to answer).
 async fn call(
     write: &mut tokio::net::tcp::OwnedWriteHalf,
     lines: &mut tokio::io::Lines<BufReader<tokio::net::tcp::OwnedReadHalf>>,
@@ -78,6 +79,7 @@ async fn call(
         };
         let r: Value = serde_json::from_str(&l)?;
         if r["re"] == id.as_str() {
+            anyhow::ensure!(r["type"] == "ok", "the recognizer refused {msg}: {r}");
             return Ok(r);
         }
         backlog.push_back(l);
@@ -194,35 +196,26 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         }
         n += 1;
         report.gestures += 1;
+        let guess = m["gesture"].as_str().map(String::from);
+        let decision = m["decision"].as_str().unwrap_or("?").to_string();
+        let v = m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
         let Some(truth) = performed.pop_front() else {
             report.unperformed += 1;
             let answer = match m["qid"].as_str() {
                 Some(_) => "(left open)".to_string(),
                 None => {
-                    let reply = call(
-                        &mut write,
-                        &mut lines,
-                        &mut backlog,
-                        &mut next_id,
-                        json!({"type":"undo","stream":m["stream"]}),
-                    )
-                    .await?;
-                    anyhow::ensure!(reply["type"] == "ok", "the recognizer refused an undo: {reply}");
+                    let undo = json!({"type":"undo","stream":m["stream"]});
+                    call(&mut write, &mut lines, &mut backlog, &mut next_id, undo).await?;
                     "undo".to_string()
                 }
             };
             println!(
-                "{n:>3}  {:<6} {:<9} {:<6} {:>7}  {answer}",
+                "{n:>3}  {:<6} {decision:<9} {:<6} {v:>7}  {answer}",
                 "-",
-                m["decision"].as_str().unwrap_or("?"),
-                m["gesture"].as_str().unwrap_or("-"),
-                m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"))
+                guess.as_deref().unwrap_or("-")
             );
             continue;
         };
-        let guess = m["gesture"].as_str().map(String::from);
-        let decision = m["decision"].as_str().unwrap_or("?").to_string();
-        let v = m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
         let in_last_round = report.gestures - report.unperformed > total.saturating_sub(LETTERS.len());
         let (known, right) = (taught.contains(&truth), guess.as_deref() == Some(truth.as_str()));
         if known {
@@ -253,8 +246,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         let (answer, examples, update) = match request {
             None => ("(acted)".to_string(), String::new(), String::new()),
             Some((kind, msg)) => {
-                let reply = call(&mut write, &mut lines, &mut backlog, &mut next_id, msg.clone()).await?;
-                anyhow::ensure!(reply["type"] == "ok", "the recognizer refused {msg}: {reply}");
+                let reply = call(&mut write, &mut lines, &mut backlog, &mut next_id, msg).await?;
                 if undo {
                     report.undone += 1;
                 } else {
