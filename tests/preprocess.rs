@@ -132,6 +132,7 @@ fn config() -> PreprocessConfig {
         hop: 2,
         normalization: Normalization::Start,
         trim: None,
+        min_frames: None,
         streams: vec![
             StreamSpec {
                 features: vec![Feature::Mean, Feature::Spectrum],
@@ -393,4 +394,56 @@ fn one_channel_codebooks_quantise_each_channel_alone() {
     assert_eq!(stream(&a, 0), stream(&b, 0));
     assert_eq!(stream(&a, 2), stream(&b, 2));
     assert_ne!(stream(&a, 1), stream(&b, 1));
+}
+
+/// `rec` with every time stamp multiplied by `factor`.
+fn time_scaled(rec: &Recording, factor: f64) -> Recording {
+    Recording::new(
+        rec.channels(),
+        rec.times().iter().map(|&t| t * factor).collect(),
+        rec.values().to_vec(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn short_recordings_raise_the_rate_so_their_time_scale_does_not_matter() {
+    let train: Vec<Recording> = (0..5).map(|s| recording(200 + s, 40, 3)).collect();
+    let config = PreprocessConfig {
+        normalization: Normalization::Take,
+        min_frames: Some(60),
+        ..config()
+    };
+    let fit = |recs: &[Recording]| {
+        let refs: Vec<&Recording> = recs.iter().collect();
+        let (e, report) = Encoder::fit(&config, &refs, &LbgOptions::default(), |_, _| {}).expect("fit");
+        assert_eq!(
+            report.resample_hz,
+            e.config().resample_hz,
+            "the encoder keeps the rate fitted"
+        );
+        (Arc::new(e), report.resample_hz)
+    };
+    let median = {
+        let mut d: Vec<f64> = train.iter().map(Recording::duration_ms).collect();
+        d.sort_by(f64::total_cmp);
+        d[2]
+    };
+    let (normal, rate) = fit(&train);
+    // 40 readings 5-30 ms apart last about 700 ms: 25 Hz gives about 18 frames, not 60.
+    assert_eq!(rate, 59.0 * 1000.0 / median);
+    assert!(rate > config.resample_hz);
+    // The same takes made 16 times faster: the rate is raised 16 times as far, so every
+    // take gives the same frames, hence the same symbols, bit for bit (a power of two
+    // scales time stamps exactly).
+    let fast: Vec<Recording> = train.iter().map(|r| time_scaled(r, 1.0 / 16.0)).collect();
+    let (quick, quick_rate) = fit(&fast);
+    assert_eq!(quick_rate, 16.0 * rate);
+    for seed in 0..4 {
+        let test = recording(300 + seed, 45, 3);
+        assert_eq!(normal.encode(&test), quick.encode(&time_scaled(&test, 1.0 / 16.0)));
+    }
+    // Long enough takes keep the configured rate.
+    let slow: Vec<Recording> = train.iter().map(|r| time_scaled(r, 8.0)).collect();
+    assert_eq!(fit(&slow).1, config.resample_hz);
 }

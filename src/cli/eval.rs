@@ -102,6 +102,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             r.k, r.accuracy, r.error_rate, r.mean_v, r.frac_v_negative, dtw
         );
     }
+    let [lo, hi] = report.resample_hz;
+    if hi > config.preprocess.resample_hz {
+        println!(
+            "resampled at {lo:.1}-{hi:.1} Hz, not {} Hz: the median training take spans fewer than {} frames at that rate",
+            config.preprocess.resample_hz,
+            config.preprocess.min_frames.unwrap_or(0)
+        );
+    }
     let t = &report.timing;
     println!(
         "time: {:.1} s total; codebooks {:.2} s, training {:.2} s, scoring {:.2} s (summed over splits)",

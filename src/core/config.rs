@@ -85,6 +85,7 @@ fn paper(symbols: usize, rate: f64, window: usize) -> Config {
             hop: (window / 2).max(1),
             normalization: Normalization::None,
             trim: None,
+            min_frames: None,
             streams: vec![joint(Feature::Spectrum, symbols)],
         },
         model: ModelConfig {
@@ -113,6 +114,12 @@ fn default_config() -> Config {
                 fraction: 0.3,
                 margin: 3,
             }),
+            // Takes that last under 1.3 s are resampled faster, so that the median spans
+            // 40 frames: UWave with its time stamps divided by 20 (0.16 s takes, 5
+            // frames at 30 Hz) went from .54 / .60 / .68 / .78 to .75 / .82 / .87 / .93.
+            // Over 24-94 frames, 36-60 were level on NATOPS, UWave and Cagliari and 24
+            // lost .02 on Cagliari (README.md, "Accuracy on real recordings").
+            min_frames: Some(40),
             // Each channel's level and slope through a small codebook of its own, and the
             // slope and level of all channels together (the direction of the move, and
             // the posture): per-channel codebooks resolve each channel finely with few

@@ -117,6 +117,16 @@ impl TryFrom<EncoderFile> for Encoder {
 pub struct FitReport {
     /// Training vectors per stream.
     pub vectors: usize,
+    /// The resampling rate fitted (raised above the config's for short recordings; see
+    /// [`PreprocessConfig::min_frames`]).
+    pub resample_hz: f64,
+}
+
+/// The median of the recordings' durations (the upper median for an even count).
+fn median_duration_ms(recordings: &[&Recording]) -> f64 {
+    let mut d: Vec<f64> = recordings.iter().map(|r| r.duration_ms()).collect();
+    d.sort_by(f64::total_cmp);
+    d.get(d.len() / 2).copied().unwrap_or(0.0)
 }
 
 impl Encoder {
@@ -183,6 +193,10 @@ impl Encoder {
                 r.channels()
             )));
         }
+        let config = &PreprocessConfig {
+            resample_hz: config.rate_for(median_duration_ms(recordings)),
+            ..config.clone()
+        };
         let (offset, scale) = channel_stats(config.normalization, recordings, channels);
         let inputs = config.codebook_inputs(channels);
         let mut features = FeatureStream::new(config, &offset, &scale);
@@ -217,7 +231,13 @@ impl Encoder {
             });
         }
         let encoder = Self::assemble(config.clone(), channels, offset, scale, streams)?;
-        Ok((encoder, FitReport { vectors }))
+        Ok((
+            encoder,
+            FitReport {
+                vectors,
+                resample_hz: config.resample_hz,
+            },
+        ))
     }
 
     /// The preprocessing parameters.

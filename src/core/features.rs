@@ -39,6 +39,12 @@ pub enum Normalization {
 /// that barely move, and gain nothing elsewhere).
 pub const TAKE_SPREAD_FLOOR: f64 = 1.0;
 
+/// The highest resampling rate a config may ask for, in Hz.
+pub const MAX_RESAMPLE_HZ: f64 = 10_000.0;
+
+/// The most frames [`PreprocessConfig::min_frames`] may ask for.
+pub const MAX_MIN_FRAMES: usize = 10_000;
+
 /// Trimming the still lead-in and tail of a gesture before it is normalised: a take from a
 /// data set, or a segment with the segmenter's pre-roll, starts and ends at rest, and every
 /// gesture's model would otherwise spend states on that rest. Relative to the gesture's own
@@ -87,6 +93,13 @@ pub struct PreprocessConfig {
     /// gesture); `None`: keep every frame.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trim: Option<Trim>,
+    /// Frames the median training recording must span. When a codebook is fitted,
+    /// `resample_hz` is raised (never lowered) until it does, and the fitted encoder keeps
+    /// the raised rate: a data set whose gestures take a fraction of a second, or whose
+    /// time stamps are synthesised at a nominal rate, would otherwise give a handful of
+    /// frames per gesture. `None`: the rate is used as given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_frames: Option<usize>,
     /// The symbol streams; more than one makes a multi-stream HMM.
     pub streams: Vec<StreamSpec>,
 }
@@ -100,8 +113,11 @@ impl PreprocessConfig {
     /// Checks every parameter's range.
     pub fn check(&self) -> Result<(), ConfigError> {
         let bad = |s: String| Err(ConfigError(s));
-        if !(self.resample_hz.is_finite() && self.resample_hz > 0.0 && self.resample_hz <= 10_000.0) {
-            return bad(format!("resample_hz {} is outside (0, 10000]", self.resample_hz));
+        if !(self.resample_hz.is_finite() && self.resample_hz > 0.0 && self.resample_hz <= MAX_RESAMPLE_HZ) {
+            return bad(format!(
+                "resample_hz {} is outside (0, {MAX_RESAMPLE_HZ}]",
+                self.resample_hz
+            ));
         }
         if !(1..=256).contains(&self.window) {
             return bad(format!("window {} is outside 1..=256", self.window));
@@ -116,6 +132,9 @@ impl PreprocessConfig {
             if !(t.fraction.is_finite() && (0.0..1.0).contains(&t.fraction)) {
                 return bad(format!("trim fraction {} is outside [0, 1)", t.fraction));
             }
+        }
+        if self.min_frames.is_some_and(|f| !(2..=MAX_MIN_FRAMES).contains(&f)) {
+            return bad(format!("min_frames is outside 2..={MAX_MIN_FRAMES}"));
         }
         if self.streams.is_empty() {
             return bad("no symbol streams".into());
@@ -138,6 +157,19 @@ impl PreprocessConfig {
             }
         }
         Ok(())
+    }
+
+    /// The resampling rate for training recordings whose median lasts `median_ms`:
+    /// `resample_hz`, raised so that the median spans `min_frames` frames (at most to the
+    /// highest rate [`Self::check`] allows).
+    pub fn rate_for(&self, median_ms: f64) -> f64 {
+        match self.min_frames {
+            Some(frames) if median_ms > 0.0 => {
+                let needed = (frames - 1) as f64 * 1000.0 / median_ms;
+                self.resample_hz.max(needed.min(MAX_RESAMPLE_HZ))
+            }
+            _ => self.resample_hz,
+        }
     }
 
     /// Channels per codebook of a stream spec, for `channels` channels.
@@ -475,6 +507,24 @@ mod tests {
             },
         );
         assert_eq!(tiny.len(), 6);
+    }
+
+    #[test]
+    fn the_rate_is_raised_only_for_recordings_too_short_for_min_frames() {
+        let mut c = crate::core::config::Preset::Default.config().preprocess;
+        c.resample_hz = 30.0;
+        c.min_frames = Some(11);
+        // 10 intervals in 200 ms: 50 Hz.
+        assert_eq!(c.rate_for(200.0), 50.0);
+        // 1 s already spans 31 frames at 30 Hz.
+        assert_eq!(c.rate_for(1000.0), 30.0);
+        // A single reading, and a tiny take whose rate would pass the limit.
+        assert_eq!(c.rate_for(0.0), 30.0);
+        assert_eq!(c.rate_for(0.01), MAX_RESAMPLE_HZ);
+        c.min_frames = None;
+        assert_eq!(c.rate_for(200.0), 30.0);
+        c.min_frames = Some(1);
+        assert!(c.check().unwrap_err().0.contains("min_frames"));
     }
 
     #[test]

@@ -151,6 +151,9 @@ pub struct SplitResult {
     pub confusion: Vec<Vec<usize>>,
     /// Correctly classified by 1-NN DTW.
     pub dtw_correct: Option<usize>,
+    /// The resampling rate the codebook was fitted with (see
+    /// [`crate::core::features::PreprocessConfig::min_frames`]).
+    pub resample_hz: f64,
     /// Seconds to fit the codebook.
     pub codebook_s: f64,
     /// Seconds to train all gestures.
@@ -240,6 +243,7 @@ pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> R
         v,
         confusion,
         dtw_correct,
+        resample_hz: encoder.config().resample_hz,
         codebook_s,
         train_s,
         score_s,
@@ -278,6 +282,10 @@ pub struct Report {
     pub class_names: Vec<String>,
     /// One entry per k.
     pub results: Vec<KResult>,
+    /// The lowest and highest resampling rate over the splits' codebooks, Hz (above the
+    /// config's when its takes are short; see
+    /// [`crate::core::features::PreprocessConfig::min_frames`]).
+    pub resample_hz: [f64; 2],
     /// Wall-clock figures, seconds.
     pub timing: Timing,
 }
@@ -343,6 +351,10 @@ pub fn evaluate_with_progress(
         classes: data.classes().len(),
         class_names: data.classes(),
         results: out,
+        resample_hz: [
+            results.iter().map(|r| r.resample_hz).fold(f64::INFINITY, f64::min),
+            results.iter().map(|r| r.resample_hz).fold(0.0, f64::max),
+        ],
         timing: Timing {
             total_s: start.elapsed().as_secs_f64(),
             codebook_s: results.iter().map(|r| r.codebook_s).sum(),

@@ -106,6 +106,10 @@ impl Grid {
                         for &states in &or(&self.states, base_states) {
                             let mut c = base.clone();
                             c.preprocess.resample_hz = rate;
+                            if !self.rate.is_empty() {
+                                // The rate tried is the rate used, however short the takes.
+                                c.preprocess.min_frames = None;
+                            }
                             c.preprocess.window = window;
                             c.preprocess.hop = hop;
                             for s in &mut c.preprocess.streams {
