@@ -20,3 +20,43 @@ fn an_offline_report_into_a_closed_pipe_ends_quietly() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{:?}: {stderr}", out.status);
 }
+
+/// `gestured eval` on a data set of 2 classes × 5 takes: the default ks that leave a class
+/// no test take are left out, with a word on stderr; a k asked for by name is not.
+#[test]
+fn eval_leaves_out_the_default_ks_a_small_data_set_cannot_afford() {
+    let dir = tempfile::tempdir().unwrap();
+    for class in 0..2 {
+        for take in 0..5 {
+            let mut csv = String::from("t_ms,x\n");
+            for i in 0..40 {
+                let x = i as f64 / 40.0 + 0.01 * take as f64;
+                csv += &format!("{},{}\n", i * 25, if class == 0 { x } else { -x });
+            }
+            std::fs::write(dir.path().join(format!("c{class}__{take}.csv")), csv).unwrap();
+        }
+    }
+    let eval = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_gestured"))
+            .args(["eval", "--no-dtw", "--json", "--repeats", "1", "--data"])
+            .arg(dir.path())
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let out = eval(&[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("k = 8 left out: class c0 has 5 takes"), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ks: Vec<u64> = report["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["k"].as_u64().unwrap())
+        .collect();
+    assert_eq!(ks, [1, 2, 4]);
+    let out = eval(&["--examples", "2,8"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("k = 8 needs at least 9"));
+}

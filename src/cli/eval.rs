@@ -10,9 +10,10 @@ pub struct Args {
     /// Data-set folder (CLASS__ID.csv files), e.g. ../shared/data/NATOPS.
     #[arg(long)]
     data: PathBuf,
-    /// Training takes per class, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
-    examples: Vec<usize>,
+    /// Training takes per class, comma-separated [default: 1,2,4,8, less those the
+    /// smallest class has too few takes for].
+    #[arg(long, value_delimiter = ',')]
+    examples: Option<Vec<usize>>,
     /// Test takes per class, at most.
     #[arg(long, default_value_t = 20)]
     test_per_class: usize,
@@ -52,7 +53,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         return curve(&a, &config, &data, max);
     }
     let protocol = Protocol {
-        ks: a.examples,
+        ks: examples(&a, &data),
         test_per_class: a.test_per_class,
         repeats: a.repeats,
         seed: a.seed,
@@ -116,6 +117,28 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         t.total_s, t.codebook_s, t.train_s, t.score_s
     );
     Ok(())
+}
+
+/// The ks asked for; by default those of the protocol that every class has a test take
+/// beside (a k asked for by name that some class cannot afford stops the run).
+fn examples(a: &Args, data: &gestured::dataset::Dataset) -> Vec<usize> {
+    if let Some(ks) = &a.examples {
+        return ks.clone();
+    }
+    let all = Protocol::default().ks;
+    let Some((class, takes)) = gestured::eval::smallest_class(data) else {
+        return all;
+    };
+    let (fit, skipped): (Vec<usize>, Vec<usize>) = all.iter().partition(|&&k| k < takes);
+    if !skipped.is_empty() && !fit.is_empty() {
+        let list: Vec<String> = skipped.iter().map(usize::to_string).collect();
+        eprintln!(
+            "gestured: k = {} left out: class {class} has {takes} takes, and each k needs one more for testing",
+            list.join(", ")
+        );
+        return fit;
+    }
+    all
 }
 
 /// `--curve`: the paper's learning curve, as a table or JSON.

@@ -91,6 +91,14 @@ pub struct Split {
     pub test: Vec<Vec<usize>>,
 }
 
+/// The class with the fewest takes, and their number (`None` for an empty data set).
+pub fn smallest_class(data: &Dataset) -> Option<(String, usize)> {
+    data.classes()
+        .into_iter()
+        .zip(data.by_class().iter().map(Vec::len))
+        .min_by_key(|&(_, n)| n)
+}
+
 /// The splits of the protocol on a data set, in (repeat, k) order.
 pub fn splits(data: &Dataset, p: &Protocol) -> Result<Vec<Split>, EvalError> {
     let by_class = data.by_class();
