@@ -178,8 +178,10 @@ pub fn parse_csv(text: &str) -> Result<(Vec<String>, Recording), (usize, String)
                 .filter(|v: &f64| v.is_finite())
                 .ok_or_else(|| (i + 1, format!("cell {} ({:?}) is not a finite number", j + 1, cell)))?;
             if j == 0 {
-                if t_ms.last().is_some_and(|&last| v <= last) {
-                    return Err((i + 1, format!("t_ms {v} does not increase")));
+                // Equal stamps are a clock's resolution, not an error: the resampler keeps
+                // the first reading at a time (as it does live).
+                if let Some(&last) = t_ms.last().filter(|&&last| v < last) {
+                    return Err((i + 1, format!("t_ms {v} goes back (the row before has {last})")));
                 }
                 t_ms.push(v);
             } else {

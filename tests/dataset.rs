@@ -59,6 +59,13 @@ fn bad_files_are_named_with_their_line() {
     }
     let empty = tempfile::tempdir().unwrap();
     assert!(matches!(load(empty.path()), Err(DatasetError::Empty(_))));
+    // A clock of coarse resolution repeats a stamp: that loads.
+    let dir = tempfile::tempdir().unwrap();
+    fs::write(dir.path().join("same_ms__1.csv"), "t_ms,a\n0,1\n10,2\n10,3\n20,4\n").unwrap();
+    assert_eq!(
+        load(dir.path()).unwrap().takes[0].recording.times(),
+        [0.0, 10.0, 10.0, 20.0]
+    );
     assert!(matches!(
         load(Path::new("/nonexistent/gestured")),
         Err(DatasetError::Io { .. })
