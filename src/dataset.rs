@@ -150,6 +150,8 @@ fn stem(p: &Path) -> String {
 /// Parses one take: a `t_ms,<channels>` header, then rows of numbers. Errors carry the
 /// 1-based line number.
 pub fn parse_csv(text: &str) -> Result<(Vec<String>, Recording), (usize, String)> {
+    // A spreadsheet's export may begin with a byte-order mark.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let (_, header) = lines.next().ok_or((1, "empty file".to_string()))?;
     let cols: Vec<&str> = header.split(',').map(str::trim).collect();
