@@ -22,9 +22,10 @@ fn an_offline_report_into_a_closed_pipe_ends_quietly() {
 }
 
 /// `gestured eval` on a data set of 2 classes × 5 takes: the default ks that leave a class
-/// no test take are left out, with a word on stderr; a k asked for by name is not.
+/// no test take are left out, with a word on stderr; a k asked for by name is not; and a
+/// rate raised for short takes is reported.
 #[test]
-fn eval_leaves_out_the_default_ks_a_small_data_set_cannot_afford() {
+fn eval_says_which_ks_it_left_out_and_at_what_rate_it_resampled() {
     let dir = tempfile::tempdir().unwrap();
     for class in 0..2 {
         for take in 0..5 {
@@ -59,4 +60,13 @@ fn eval_leaves_out_the_default_ks_a_small_data_set_cannot_afford() {
     let out = eval(&["--examples", "2,8"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("k = 8 needs at least 9"));
+    // Takes of 975 ms span 30 frames at 30 Hz: the codebooks were fitted at 40 Hz, and the
+    // table says so.
+    let out = Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["eval", "--no-dtw", "--repeats", "1", "--examples", "1", "--data"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("resampled at 40.0 Hz, not 30 Hz"), "{stdout}");
 }

@@ -83,13 +83,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         a.output.display(),
         report.vectors
     );
-    if report.resample_hz > config.preprocess.resample_hz {
-        eprintln!(
-            "resampled at {:.1} Hz, not {} Hz: the median recording spans fewer than {} frames at that rate",
-            report.resample_hz,
-            config.preprocess.resample_hz,
-            config.preprocess.min_frames.unwrap_or(0)
-        );
+    let fitted = [report.resample_hz; 2];
+    if let Some(note) = super::preset::raised_rate_note(fitted, &config.preprocess, "recording") {
+        eprintln!("{note}");
     }
     Ok(())
 }

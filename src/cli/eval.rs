@@ -103,13 +103,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             r.k, r.accuracy, r.error_rate, r.mean_v, r.frac_v_negative, dtw
         );
     }
-    let [lo, hi] = report.resample_hz;
-    if hi > config.preprocess.resample_hz {
-        println!(
-            "resampled at {lo:.1}-{hi:.1} Hz, not {} Hz: the median training take spans fewer than {} frames at that rate",
-            config.preprocess.resample_hz,
-            config.preprocess.min_frames.unwrap_or(0)
-        );
+    if let Some(note) = super::preset::raised_rate_note(report.resample_hz, &config.preprocess, "training take") {
+        println!("{note}");
     }
     let t = &report.timing;
     println!(

@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use gestured::core::config::{Config, Preset};
+use gestured::core::features::PreprocessConfig;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -58,4 +59,22 @@ fn from_file(path: &Path) -> anyhow::Result<Config> {
     config.preprocess.check()?;
     config.model.check()?;
     Ok(config)
+}
+
+/// A word for the user where codebooks were fitted at a rate above the configured one (see
+/// `min_frames`): `fitted` is the lowest and highest, `what` names the recordings.
+pub fn raised_rate_note(fitted: [f64; 2], config: &PreprocessConfig, what: &str) -> Option<String> {
+    let [lo, hi] = fitted;
+    let rates = if lo == hi {
+        format!("{hi:.1}")
+    } else {
+        format!("{lo:.1}-{hi:.1}")
+    };
+    (hi > config.resample_hz).then(|| {
+        format!(
+            "resampled at {rates} Hz, not {} Hz: the median {what} spans fewer than {} frames at that rate",
+            config.resample_hz,
+            config.min_frames.unwrap_or(0)
+        )
+    })
 }

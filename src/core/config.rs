@@ -118,7 +118,7 @@ fn default_config() -> Config {
             // 40 frames: UWave with its time stamps divided by 20 (0.16 s takes, 5
             // frames at 30 Hz) went from .54 / .60 / .68 / .78 to .75 / .82 / .87 / .93.
             // Over 24-94 frames, 36-60 were level on NATOPS, UWave and Cagliari and 24
-            // lost .02 on Cagliari (README.md, "Accuracy on real recordings").
+            // lost .02-.03 on Cagliari (README.md, "Accuracy on real recordings").
             min_frames: Some(40),
             // Each channel's level and slope through a small codebook of its own, and the
             // slope and level of all channels together (the direction of the move, and
