@@ -86,7 +86,7 @@ impl Dataset {
     }
 }
 
-/// Loads every `CLASS__ID.csv` in `dir`.
+/// Loads every `CLASS__ID.csv` in `dir` (the extension in any case).
 pub fn load(dir: &Path) -> Result<Dataset, DatasetError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
@@ -95,7 +95,7 @@ pub fn load(dir: &Path) -> Result<Dataset, DatasetError> {
     let mut files: Vec<PathBuf> = fs::read_dir(dir)
         .map_err(io(dir))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "csv") && stem(p).contains("__"))
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv")) && stem(p).contains("__"))
         .collect();
     files.sort();
     if files.is_empty() {

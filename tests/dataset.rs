@@ -66,9 +66,10 @@ fn bad_files_are_named_with_their_line() {
         load(dir.path()).unwrap().takes[0].recording.times(),
         [0.0, 10.0, 10.0, 20.0]
     );
-    // As does a spreadsheet's export with a byte-order mark and CRLF line ends.
+    // As does a spreadsheet's export: a byte-order mark, CRLF line ends, an upper-case
+    // extension.
     let dir = tempfile::tempdir().unwrap();
-    fs::write(dir.path().join("excel__1.csv"), "\u{feff}t_ms,a\r\n0,1\r\n10,2\r\n").unwrap();
+    fs::write(dir.path().join("excel__1.CSV"), "\u{feff}t_ms,a\r\n0,1\r\n10,2\r\n").unwrap();
     assert_eq!(load(dir.path()).unwrap().takes[0].recording.values(), [1.0, 2.0]);
     assert!(matches!(
         load(Path::new("/nonexistent/gestured")),
