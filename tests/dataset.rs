@@ -176,3 +176,36 @@ fn the_learning_curve_improves_with_examples() {
         "8 examples leave none to test"
     );
 }
+
+/// The continual experiment on a fixture: the three arms start from the same bank, every
+/// scoring point has an accuracy, and the queries per interval add up to the total.
+#[test]
+fn the_continual_stream_counts_its_queries_interval_by_interval() {
+    use gestured::eval::continual::{run, Options};
+    let dir = tempfile::tempdir().unwrap();
+    write_fixture(dir.path(), 3, 12);
+    let d = load(dir.path()).unwrap();
+    let o = Options {
+        initial: 1,
+        test_per_class: 2,
+        wrong: 0.0,
+        every: 4,
+        seed: 3,
+    };
+    let r = run(&d, &Preset::Default.config(), &o).unwrap();
+    assert_eq!(r.streamed, 3 * 9);
+    // 27 streamed, scored after every 4 and at the end: 7 intervals, 8 points.
+    assert_eq!(r.at, [0, 4, 8, 12, 16, 20, 24, 27]);
+    for arm in &r.arms {
+        assert_eq!(arm.accuracy.len(), r.at.len());
+        assert_eq!(arm.accuracy[0], r.arms[0].accuracy[0], "one bank before the stream");
+        assert_eq!(arm.answered_per_interval.len(), r.at.len() - 1);
+        assert_eq!(arm.answered_per_interval.iter().sum::<usize>(), arm.answered);
+        // Every streamed take was either answered or offered as an example (or neither,
+        // where learning from recognitions is off).
+        assert!(arm.answered + arm.auto_offered <= r.streamed);
+        if arm.arm.auto_learn {
+            assert_eq!(arm.answered + arm.auto_offered, r.streamed);
+        }
+    }
+}

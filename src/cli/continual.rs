@@ -99,6 +99,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             "{}: {} certain recognitions offered as examples ({} wrong; the recogniser had {} wrong), {} queries answered, {} drift resets",
             arm.arm.name, arm.auto_offered, arm.auto_wrong, arm.natural_wrong, arm.answered, arm.drift_resets
         );
+        let per: Vec<String> = arm.answered_per_interval.iter().map(usize::to_string).collect();
+        println!("  queries between scoring points: {}", per.join(", "));
     }
     Ok(())
 }

@@ -92,6 +92,9 @@ pub struct ArmReport {
     pub natural_wrong: usize,
     /// Queries the user answered.
     pub answered: usize,
+    /// Of those, how many came in each interval between scoring points: how fast the bank
+    /// stops asking as its gestures gather examples.
+    pub answered_per_interval: Vec<usize>,
     /// Times the drift safeguard fired.
     pub drift_resets: usize,
 }
@@ -197,8 +200,10 @@ fn run_arm(p: &Prepared, config: &Config, arm: Arm, every: usize) -> Result<ArmR
         auto_wrong: 0,
         natural_wrong: 0,
         answered: 0,
+        answered_per_interval: Vec::new(),
         drift_resets: 0,
     };
+    let mut answered_before = 0;
     for (n, ((truth, o), &flip)) in p.stream.iter().zip(&p.flip).enumerate() {
         let c = bank.classify(o);
         let best = c.best().expect("classes");
@@ -237,6 +242,8 @@ fn run_arm(p: &Prepared, config: &Config, arm: Arm, every: usize) -> Result<ArmR
         }
         if (n + 1) % every == 0 || n + 1 == p.stream.len() {
             report.accuracy.push(accuracy(&bank, &p.tests));
+            report.answered_per_interval.push(report.answered - answered_before);
+            answered_before = report.answered;
         }
     }
     Ok(report)
