@@ -4,10 +4,10 @@
 //! embedded default codebook; in each of 4 rounds a different quarter of the letters is
 //! left untaught and the others are taught k takes each.
 //!
-//! Run: `cargo bench --bench unknown_margin` (k = 1 and 2), or `-- --codebook FILE` to
-//! measure another codebook file (its preprocessing) with the default's models, or
-//! `-- --data DIR` for a recorded data set in the layout of `gestured eval` (each round's
-//! codebook fitted on its training takes).
+//! Run: `cargo bench --bench unknown_margin` (k = 1 and 2; `-- --k 1,4` for others), or
+//! `-- --codebook FILE` to measure another codebook file (its preprocessing) with the
+//! default's models, or `-- --data DIR` for a recorded data set in the layout of `gestured
+//! eval` (each round's codebook fitted on its training takes).
 
 use std::sync::Arc;
 
@@ -150,6 +150,9 @@ fn main() {
         }
         None => gestured::assets::default_encoder(),
     });
+    let ks: Vec<usize> = value("--k").map_or(vec![1, 2], |v| {
+        v.split(',').map(|k| k.parse().expect("--k K,K,...")).collect()
+    });
     let margins = [1.0, 1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8, 2.0, 2.5, 3.0];
     match &data {
         Some(d) => println!(
@@ -159,7 +162,7 @@ fn main() {
         None => println!("the emulated glove's 14 letters: a quarter untaught in each of {ROUNDS} rounds"),
     }
     println!("unknown margin (nats per symbol) against: taught takes asked about | untaught takes accepted");
-    for k in [1, 2] {
+    for k in ks {
         let mut p = match &data {
             Some(d) => recorded(k, d),
             None => emulated(k, &encoder),
