@@ -42,7 +42,8 @@ const ROUNDS: usize = 4;
 /// The takes each taught class is taught in `round`: k of them, a different run each round.
 fn training_takes(classes: &[String], takes: &[String], k: usize, round: usize) -> Vec<usize> {
     let mut used = Vec::new();
-    for (_, class) in classes.iter().enumerate().filter(|&(c, _)| is_taught(c, round)) {
+    let taught = classes.iter().enumerate().filter(|&(c, _)| is_taught(c, round));
+    for class in taught.map(|(_, class)| class) {
         let of_class: Vec<usize> = (0..takes.len()).filter(|&i| &takes[i] == class).collect();
         used.extend((0..k).map(|i| of_class[(round * 7 + i) % of_class.len()]));
     }
