@@ -8,6 +8,7 @@
 //! the product can run over whole blocks of states held in registers, one column load
 //! per stream and block.
 
+use super::alphabet::UsedSymbols;
 use super::{Symbol, MAX_STATES};
 
 /// States per register block; strides are multiples of it.
@@ -44,6 +45,10 @@ pub(super) struct Emissions {
     symbols: Vec<usize>,
     /// Start of stream s's (K_s, stride) table in `p`.
     base: Vec<usize>,
+    /// Per stream, 0 for a whole table; in tables restricted to the symbols some training
+    /// sequences use ([`Self::restrict`]), the number of unused symbols its last column
+    /// stands for. That column is never observed; the M-step gives it their prior mass.
+    lumped: Vec<usize>,
     /// p[base[s] + k * stride + j] = P(symbol k | state j) in stream s.
     p: Vec<f64>,
     /// True when no step's product of positive probabilities can fall below 1e-250, so
@@ -74,11 +79,66 @@ impl Emissions {
             stride,
             symbols: symbols.to_vec(),
             base,
+            lumped: vec![0; symbols.len()],
             p,
             unchecked: false,
         };
         e.refresh();
         e
+    }
+
+    /// The columns of the symbols `used` names, in its order, and after them, in each
+    /// stream that has unused symbols, one column holding their total probability.
+    pub(super) fn restrict(&self, used: &UsedSymbols) -> Self {
+        let symbols: Vec<usize> = (0..self.symbols.len())
+            .map(|s| used.used(s).len() + usize::from(used.unused(s) > 0))
+            .collect();
+        let mut e = Self::uniform(self.n, &symbols);
+        for s in 0..symbols.len() {
+            let kept = used.used(s);
+            for (to, &from) in kept.iter().enumerate() {
+                let (at, from) = (e.column_start(s, to), self.column_start(s, from as usize));
+                e.p[at..at + self.stride].copy_from_slice(&self.p[from..from + self.stride]);
+            }
+            e.lumped[s] = used.unused(s);
+            if e.lumped[s] > 0 {
+                let at = e.column_start(s, kept.len());
+                for j in 0..self.n {
+                    let total: f64 = (0..self.symbols[s]).map(|k| self.get(s, j, k)).sum::<f64>()
+                        - kept.iter().map(|&k| self.get(s, j, k as usize)).sum::<f64>();
+                    e.p[at + j] = total.max(0.0);
+                }
+            }
+        }
+        e.refresh();
+        e
+    }
+
+    /// Takes back the rows of `restricted` (from [`Self::restrict`] with the same `used`)
+    /// whose bit is set in `updated[s]`: used symbols get their re-estimated values and the
+    /// unused ones share the last column's mass equally, as each had the same prior. Rows
+    /// never re-estimated keep their values.
+    pub(super) fn absorb(&mut self, restricted: &Emissions, used: &UsedSymbols, updated: &[u64]) {
+        for (s, &mask) in updated.iter().enumerate() {
+            let kept = used.used(s);
+            let lumped = used.unused(s);
+            for j in (0..self.n).filter(|&j| mask >> j & 1 == 1) {
+                let rest = if lumped > 0 {
+                    restricted.get(s, j, kept.len()) / lumped as f64
+                } else {
+                    0.0
+                };
+                for k in 0..self.symbols[s] {
+                    let at = self.column_start(s, k) + j;
+                    self.p[at] = rest;
+                }
+                for (from, &k) in kept.iter().enumerate() {
+                    let at = self.column_start(s, k as usize) + j;
+                    self.p[at] = restricted.get(s, j, from);
+                }
+            }
+        }
+        self.refresh();
     }
 
     /// N rounded up to whole register blocks: the entries [`Self::product`] writes.
@@ -154,19 +214,23 @@ impl Emissions {
         }
     }
 
-    /// The M-step: every row becomes its expected counts plus `prior`, normalised. A row
-    /// whose counts sum to `min_visits` or less keeps its values when there is no prior.
-    /// Refreshes the underflow flag on the way, as [`Self::refresh`] would.
-    pub(super) fn reestimate(&mut self, counts: &[f64], prior: f64, min_visits: f64) {
+    /// The M-step: every row becomes its expected counts plus `prior`, normalised (a
+    /// lumped column, see [`Self::restrict`], gets `prior` once for each symbol it stands
+    /// for). A row whose counts sum to `min_visits` or less keeps its values when there is
+    /// no prior. Sets bit j of `updated[s]` for each row j of stream s it re-estimated, and
+    /// refreshes the underflow flag on the way, as [`Self::refresh`] would.
+    pub(super) fn reestimate(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
         assert_eq!(counts.len(), self.p.len(), "counts in another layout");
         let (n, stride) = (self.n, self.stride);
         let mut ln_floor = 0.0;
-        for (&base, &k) in self.base.iter().zip(&self.symbols) {
+        for (s, (&base, &k)) in self.base.iter().zip(&self.symbols).enumerate() {
             let table = base..base + k * stride;
+            // The prior mass of the unused symbols beyond the lumped column's own.
+            let extra = prior * self.lumped[s].saturating_sub(1) as f64;
             // Column by column, so that every loop runs over contiguous states (and
             // vectorises); each state's sums still add its symbols in order.
             let mut visits = [0.0f64; MAX_STATES];
-            let mut total = [0.0f64; MAX_STATES];
+            let mut total = [extra; MAX_STATES];
             for column in counts[table.clone()].chunks_exact(stride) {
                 for j in 0..stride {
                     visits[j] += column[j];
@@ -176,6 +240,10 @@ impl Emissions {
             let update: [bool; MAX_STATES] = std::array::from_fn(|j| {
                 j < n && !(visits[j] <= min_visits && prior <= 0.0) && total[j] > 0.0 && total[j].is_finite()
             });
+            updated[s] |= update[..n]
+                .iter()
+                .enumerate()
+                .fold(0, |m, (j, &u)| m | u64::from(u) << j);
             // One minimum per state, not a chain of dependent ones. Every step is a select
             // or a comparison the vector units do lane by lane (f64::min's NaN rules would
             // keep it scalar; no value here is NaN), so the loop vectorises.
@@ -183,7 +251,7 @@ impl Emissions {
             let (update, total, least_row) = (&update[..stride], &total[..stride], &mut least[..stride]);
             for (p, c) in self.p[table.clone()]
                 .chunks_exact_mut(stride)
-                .zip(counts[table].chunks_exact(stride))
+                .zip(counts[table.clone()].chunks_exact(stride))
             {
                 for j in 0..stride {
                     let fresh = (c[j] + prior) / total[j];
@@ -191,6 +259,13 @@ impl Emissions {
                     p[j] = v;
                     let v = if v > 0.0 { v } else { 1.0 };
                     least_row[j] = if v < least_row[j] { v } else { least_row[j] };
+                }
+            }
+            if extra > 0.0 {
+                // The lumped column, computed above as if it were one symbol.
+                let last = table.end - stride;
+                for j in (0..n).filter(|&j| update[j]) {
+                    self.p[last + j] = (counts[last + j] + prior + extra) / total[j];
                 }
             }
             ln_floor += least.iter().copied().fold(1.0, f64::min).ln();
@@ -395,7 +470,9 @@ mod tests {
                     }
                 }
             }
-            e.reestimate(&counts, 0.0, 1e-12);
+            let mut updated = vec![0; streams];
+            e.reestimate(&counts, 0.0, 1e-12, &mut updated);
+            assert!(updated.iter().all(|&m| m == 0b11111), "states 0-4 re-estimated, 5 not");
             let flag = e.unchecked;
             e.refresh();
             assert_eq!(flag, e.unchecked, "{streams} streams");

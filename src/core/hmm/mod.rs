@@ -10,9 +10,11 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+mod alphabet;
 mod emissions;
 mod train;
 
+use alphabet::UsedSymbols;
 use emissions::{Emissions, RESCALE_BELOW};
 use train::Accumulator;
 
@@ -734,6 +736,31 @@ impl DiscreteHmm {
         for o in sequences {
             self.check_observation(o)?;
         }
+        let used = UsedSymbols::of(sequences, self.symbols());
+        if used.is_complete() {
+            return Ok(self.baum_welch_checked(sequences, opts).0);
+        }
+        let mut restricted = DiscreteHmm {
+            topology: self.topology,
+            a: self.a.clone(),
+            pi: self.pi.clone(),
+            b: self.b.restrict(&used),
+            end: self.end.clone(),
+            band: self.band.clone(),
+        };
+        let remapped: Vec<Observations> = sequences.iter().map(|o| used.remap(o)).collect();
+        let remapped: Vec<&Observations> = remapped.iter().collect();
+        let (report, updated) = restricted.baum_welch_checked(&remapped, opts);
+        self.a = restricted.a;
+        self.pi = restricted.pi;
+        self.b.absorb(&restricted.b, &used, &updated);
+        self.sync_band();
+        Ok(report)
+    }
+
+    /// [`Self::baum_welch`] on sequences known to fit; also returns, per stream, the mask
+    /// of the states whose emissions it re-estimated.
+    fn baum_welch_checked(&mut self, sequences: &[&Observations], opts: &TrainOptions) -> (TrainReport, Vec<u64>) {
         let mut acc = Accumulator::new(self);
         let mut previous = f64::NEG_INFINITY;
         let mut report = TrainReport {
@@ -757,7 +784,7 @@ impl DiscreteHmm {
         if !report.converged {
             report.log_likelihood = self.total_log_likelihood(sequences);
         }
-        Ok(report)
+        (report, acc.updated)
     }
 
     /// Sum of ln P(O | λ) over the sequences.
@@ -806,5 +833,68 @@ pub(crate) fn normalize(v: &mut [f64]) {
     // Divide rather than multiply by 1/s: for a subnormal sum 1/s overflows.
     if s > 0.0 && s.is_finite() {
         v.iter_mut().for_each(|x| *x /= s);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{rngs::StdRng, SeedableRng};
+
+    /// Training on tables restricted to the symbols in use gives the model that training
+    /// on the whole tables gives: the oracle is the unrestricted loop itself.
+    #[test]
+    fn restricted_training_equals_training_on_the_whole_alphabet() {
+        let mut rng = StdRng::seed_from_u64(11);
+        let alphabet = [64, 6, 1];
+        for (states, len, prior) in [(5, 9, 0.1), (5, 9, 0.0), (8, 3, 0.0), (8, 3, 0.01), (3, 30, 0.1)] {
+            let topology = Topology {
+                states,
+                max_jump: 2,
+                end_states: 0,
+            };
+            let m = DiscreteHmm::random(topology, &alphabet, &mut rng).unwrap();
+            let seqs: Vec<Observations> = (0..2)
+                .map(|_| {
+                    let symbols = (0..len)
+                        .flat_map(|_| alphabet.map(|k| rng.gen_range(0..k as Symbol)))
+                        .collect();
+                    Observations::new(alphabet.len(), symbols).unwrap()
+                })
+                .collect();
+            let refs: Vec<&Observations> = seqs.iter().collect();
+            assert!(!UsedSymbols::of(&refs, &alphabet).is_complete());
+            let opts = TrainOptions {
+                max_iterations: 6,
+                tolerance: f64::NEG_INFINITY,
+                emission_prior: prior,
+            };
+            let (mut whole, mut restricted) = (m.clone(), m.clone());
+            let (want, _) = whole.baum_welch_checked(&refs, &opts);
+            let got = restricted.baum_welch(&refs, &opts).unwrap();
+            assert_eq!(got.iterations, want.iterations);
+            assert!((got.log_likelihood - want.log_likelihood).abs() < 1e-9);
+            let close = |x: f64, y: f64| (x - y).abs() <= 1e-12 * x.abs().max(1e-300);
+            for i in 0..states {
+                assert!(close(restricted.pi(i), whole.pi(i)));
+                for j in 0..states {
+                    assert!(close(restricted.a(i, j), whole.a(i, j)), "a[{i}][{j}]");
+                }
+                for (s, &k) in alphabet.iter().enumerate() {
+                    for sym in 0..k {
+                        let (x, y) = (restricted.b(s, i, sym), whole.b(s, i, sym));
+                        assert!(
+                            close(x, y),
+                            "{states} states, prior {prior}: b{s}[{i}][{sym}] {x} vs {y}"
+                        );
+                    }
+                }
+            }
+            // (8, 3) leaves states 5-7 unreached: without a prior they keep their rows.
+            if states == 8 && prior == 0.0 {
+                assert_eq!(restricted.emission_row(0, 7), m.emission_row(0, 7));
+            }
+            restricted.check().unwrap();
+        }
     }
 }

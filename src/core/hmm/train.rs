@@ -24,6 +24,8 @@ pub(super) struct Accumulator {
     c: Vec<f64>,
     /// (T) Σ_i alpha_t(i) beta_t(i), the posteriors' normaliser at each step.
     norm: Vec<f64>,
+    /// Per stream, bit j set once the M-step has re-estimated state j's emissions.
+    pub(super) updated: Vec<u64>,
 }
 
 impl Accumulator {
@@ -39,6 +41,7 @@ impl Accumulator {
             e: Vec::new(),
             c: Vec::new(),
             norm: Vec::new(),
+            updated: vec![0; m.symbols().len()],
         }
     }
 
@@ -175,13 +178,13 @@ impl Accumulator {
 
     /// M-step: writes the re-estimated parameters into `m`. Rows with (next to) no expected
     /// visits keep their old values, so unvisited states stay well defined.
-    pub(super) fn update(&self, m: &mut DiscreteHmm, prior: f64) {
+    pub(super) fn update(&mut self, m: &mut DiscreteHmm, prior: f64) {
         self.update_parameters(m, prior);
         // The emission tables refreshed themselves.
         m.sync_band();
     }
 
-    fn update_parameters(&self, m: &mut DiscreteHmm, prior: f64) {
+    fn update_parameters(&mut self, m: &mut DiscreteHmm, prior: f64) {
         let n = self.n;
         if self.pi.iter().sum::<f64>() > MIN_VISITS {
             m.pi.copy_from_slice(&self.pi);
@@ -194,6 +197,6 @@ impl Accumulator {
                 normalize(&mut m.a[i * n..(i + 1) * n]);
             }
         }
-        m.b.reestimate(&self.emit, prior, MIN_VISITS);
+        m.b.reestimate(&self.emit, prior, MIN_VISITS, &mut self.updated);
     }
 }
