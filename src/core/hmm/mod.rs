@@ -737,7 +737,7 @@ impl DiscreteHmm {
             self.check_observation(o)?;
         }
         let used = UsedSymbols::of(sequences, self.symbols());
-        if used.is_complete() {
+        if !used.worth_restricting() {
             return Ok(self.baum_welch_checked(sequences, opts).0);
         }
         let mut restricted = DiscreteHmm {
@@ -863,7 +863,7 @@ mod tests {
                 })
                 .collect();
             let refs: Vec<&Observations> = seqs.iter().collect();
-            assert!(!UsedSymbols::of(&refs, &alphabet).is_complete());
+            assert!(UsedSymbols::of(&refs, &alphabet).worth_restricting());
             let opts = TrainOptions {
                 max_iterations: 6,
                 tolerance: f64::NEG_INFINITY,
