@@ -11,6 +11,11 @@ use std::path::{Path, PathBuf};
 
 use crate::core::recording::Recording;
 
+/// The longest take a data set may hold, in ms. Resampling costs frames in proportion to
+/// the time a take spans, not to its rows, so one stamp in the wrong units (seconds since
+/// 1970 among milliseconds from the start) would otherwise exhaust memory.
+pub const MAX_TAKE_MS: f64 = 3_600_000.0;
+
 /// Errors reading a data set; each names the file, and the line where there is one.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
@@ -184,6 +189,16 @@ pub fn parse_csv(text: &str) -> Result<(Vec<String>, Recording), (usize, String)
                 // the first reading at a time (as it does live).
                 if let Some(&last) = t_ms.last().filter(|&&last| v < last) {
                     return Err((i + 1, format!("t_ms {v} goes back (the row before has {last})")));
+                }
+                if let Some(&first) = t_ms.first().filter(|&&first| v - first > MAX_TAKE_MS) {
+                    return Err((
+                        i + 1,
+                        format!(
+                            "t_ms {v} is {} ms after the first reading; a take may span at most an \
+                             hour (a time stamp in other units?)",
+                            v - first
+                        ),
+                    ));
                 }
                 t_ms.push(v);
             } else {

@@ -49,6 +49,7 @@ fn bad_files_are_named_with_their_line() {
         ("not_a_number", "t_ms,a,b\n0,1,2\n10,x,2\n", ":3:"),
         ("nan", "t_ms,a,b\n0,1,NaN\n", ":2:"),
         ("time_goes_back", "t_ms,a\n0,1\n10,1\n5,1\n", ":4:"),
+        ("spans_a_day", "t_ms,a\n0,1\n10,1\n86400000,1\n", ":4:"),
         ("empty", "", ":1:"),
     ];
     for (name, text, line) in cases {

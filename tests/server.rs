@@ -140,6 +140,16 @@ async fn bad_input_gets_a_coded_error_and_the_connection_stays_open() {
             b"{\"type\":\"reading\",\"stream\":\"g\",\"seq\":1,\"t_ms\":1e999,\"values\":[1]}\n".to_vec(),
             "bad_json",
         ),
+        // Resampling would make 3e13 frames of it: refused, not allocated. Its last time
+        // goes back, so its first-to-last duration is short, but not what it spans.
+        (
+            format!(
+                "{}\n",
+                json!({"type":"gesture","t_ms":[0.0, 1e15, 5.0],"values":vec![vec![1.0; 22]; 3]})
+            )
+            .into_bytes(),
+            "bad_value",
+        ),
         (b"{\"type\":\"confirm\",\"qid\":\"q999\"}\n".to_vec(), "not_found"),
         (
             b"{\"type\":\"rename\",\"from\":\"nope\",\"to\":\"x\"}\n".to_vec(),

@@ -132,4 +132,12 @@ impl Recording {
             _ => 0.0,
         }
     }
+
+    /// Time from the first reading to the latest, in milliseconds: what resampling covers
+    /// (it drops readings that go back in time), and so what it costs. The same as
+    /// [`Self::duration_ms`] when time never goes back, but a pass over the readings.
+    pub fn span_ms(&self) -> f64 {
+        let latest = self.t_ms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        self.t_ms.first().map_or(0.0, |first| latest - first)
+    }
 }

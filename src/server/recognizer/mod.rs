@@ -475,6 +475,17 @@ impl Recognizer {
                     ))
                 } else {
                     match Recording::new(channels, t_ms, values.concat()) {
+                        // A streamed gesture is cut at the segmenter's max_ms; a whole one
+                        // is held to the same bound, since resampling it costs frames in
+                        // proportion to its time span, whatever its readings.
+                        Ok(rec) if rec.span_ms() > self.config.segmenter.max_ms => Err(proto_err(
+                            ErrorCode::BadValue,
+                            format!(
+                                "the gesture spans {} ms of t_ms; a gesture may span at most {} ms (where the segmenter cuts streamed ones)",
+                                rec.span_ms(),
+                                self.config.segmenter.max_ms
+                            ),
+                        )),
                         Ok(rec) => {
                             let qid = self.gesture(&stream, rec);
                             Ok(json!({ "qid": qid }))
