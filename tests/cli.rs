@@ -21,11 +21,8 @@ fn an_offline_report_into_a_closed_pipe_ends_quietly() {
     assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{:?}: {stderr}", out.status);
 }
 
-/// `gestured eval` on a data set of 2 classes × 5 takes: the default ks that leave a class
-/// no test take are left out, with a word on stderr; a k asked for by name is not; and a
-/// rate raised for short takes is reported.
-#[test]
-fn eval_says_which_ks_it_left_out_and_at_what_rate_it_resampled() {
+/// A data set of 2 classes × 5 takes of 40 readings (975 ms), one rising, one falling.
+fn two_classes_of_five() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
     for class in 0..2 {
         for take in 0..5 {
@@ -37,6 +34,15 @@ fn eval_says_which_ks_it_left_out_and_at_what_rate_it_resampled() {
             std::fs::write(dir.path().join(format!("c{class}__{take}.csv")), csv).unwrap();
         }
     }
+    dir
+}
+
+/// `gestured eval` on a data set of 2 classes × 5 takes: the default ks that leave a class
+/// no test take are left out, with a word on stderr; a k asked for by name is not; and a
+/// rate raised for short takes is reported.
+#[test]
+fn eval_says_which_ks_it_left_out_and_at_what_rate_it_resampled() {
+    let dir = two_classes_of_five();
     let eval = |extra: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_gestured"))
             .args(["eval", "--no-dtw", "--json", "--repeats", "1", "--data"])
@@ -69,4 +75,50 @@ fn eval_says_which_ks_it_left_out_and_at_what_rate_it_resampled() {
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("resampled at 40.0 Hz, not 30 Hz"), "{stdout}");
+}
+
+/// A protocol that would measure nothing (no repeats, no test takes, k = 0, a fraction of
+/// wrong answers above 1) is refused with a word, and `tune` refuses it before it starts a
+/// progress file that a corrected run would then be held to.
+#[test]
+fn protocols_that_measure_nothing_are_refused() {
+    let data = two_classes_of_five();
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_gestured"))
+            .args(args)
+            .arg("--data")
+            .arg(data.path())
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?} ran");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    for (args, says) in [
+        (
+            &["eval", "--no-dtw", "--repeats", "0"][..],
+            "repeats must be at least 1",
+        ),
+        (
+            &["eval", "--no-dtw", "--test-per-class", "0"],
+            "test takes per class must be at least 1",
+        ),
+        (
+            &["eval", "--no-dtw", "--examples", "1,0"],
+            "every k (training takes per class) must be at least 1",
+        ),
+        (&["continual", "--wrong", "2"], "within 0 and 1"),
+        (&["continual", "--every", "0"], "scoring interval must be at least 1"),
+    ] {
+        let stderr = run(args);
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+    }
+    let out = tempfile::tempdir().unwrap();
+    let tuned = out.path().join("tuned.json");
+    let stderr = run(&["tune", "--repeats", "0", "--output", tuned.to_str().unwrap()]);
+    assert!(stderr.contains("repeats must be at least 1"), "{stderr}");
+    assert_eq!(
+        std::fs::read_dir(out.path()).unwrap().count(),
+        0,
+        "tune left a file behind"
+    );
 }

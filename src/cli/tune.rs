@@ -61,6 +61,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if candidates.is_empty() {
         bail!("the grid has no valid combination (is every hop longer than every window?)");
     }
+    // A protocol the data set cannot run fails here, before a progress file is started
+    // that would then hold a corrected run to the failed one's header.
+    gestured::eval::splits(&data, &protocol)?;
     let state = a
         .state
         .clone()

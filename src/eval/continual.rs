@@ -124,6 +124,16 @@ struct Prepared {
 
 /// Runs the three arms on the same stream.
 pub fn run(data: &Dataset, config: &Config, o: &Options) -> Result<Report, EvalError> {
+    let bad = |what: &str| Err(EvalError::Protocol(what.to_string()));
+    if o.initial == 0 {
+        return bad("the initial takes per class must be at least 1: a bank needs a gesture to recognise");
+    }
+    if o.test_per_class == 0 || o.every == 0 {
+        return bad("held-out takes per class and the scoring interval must be at least 1");
+    }
+    if !(0.0..=1.0).contains(&o.wrong) {
+        return bad("the fraction of wrong recognitions must be within 0 and 1");
+    }
     let by_class = data.by_class();
     if by_class.len() < 2 {
         return Err(EvalError::TooFewClasses(data.name.clone()));

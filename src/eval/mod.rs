@@ -73,6 +73,9 @@ pub enum EvalError {
         /// The k asked for.
         k: usize,
     },
+    /// A protocol that measures nothing: no k, a k of 0, no repeats or no test takes.
+    #[error("{0}")]
+    Protocol(String),
     /// The pipeline failed.
     #[error("{0}")]
     Pipeline(String),
@@ -101,6 +104,20 @@ pub fn smallest_class(data: &Dataset) -> Option<(String, usize)> {
 
 /// The splits of the protocol on a data set, in (repeat, k) order.
 pub fn splits(data: &Dataset, p: &Protocol) -> Result<Vec<Split>, EvalError> {
+    let nothing = |what: &str| {
+        Err(EvalError::Protocol(format!(
+            "{what}: the protocol would measure nothing"
+        )))
+    };
+    if p.ks.is_empty() || p.ks.contains(&0) {
+        return nothing("every k (training takes per class) must be at least 1");
+    }
+    if p.repeats == 0 {
+        return nothing("repeats must be at least 1");
+    }
+    if p.test_per_class == 0 {
+        return nothing("test takes per class must be at least 1");
+    }
     let by_class = data.by_class();
     if by_class.len() < 2 {
         return Err(EvalError::TooFewClasses(data.name.clone()));
