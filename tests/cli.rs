@@ -1,5 +1,6 @@
 //! The binary as a shell user runs it.
 
+use std::path::Path;
 use std::process::{Command, Stdio};
 
 /// `gestured config | head -0`: the reader has gone before the report is written. An
@@ -121,4 +122,46 @@ fn protocols_that_measure_nothing_are_refused() {
         0,
         "tune left a file behind"
     );
+}
+
+/// `serve` with a setting that would leave it unable to work says so and stops before it
+/// listens: a NaN stillness (no gesture would ever end), a threshold of 0, a bank path
+/// that is a file.
+#[test]
+fn serve_refuses_settings_it_cannot_work_with_before_listening() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("not-a-dir");
+    std::fs::write(&file, "").unwrap();
+    let bank = dir.path().join("bank");
+    let (bank, file) = (bank.to_str().unwrap(), file.to_str().unwrap());
+    for (args, says) in [
+        (
+            vec!["--bank", bank, "--still-ms", "NaN"],
+            "still_ms must be a finite number",
+        ),
+        (
+            vec!["--bank", bank, "--still-ms=-5"],
+            "still_ms must be a finite number",
+        ),
+        (
+            vec!["--bank", bank, "--accel-threshold", "0"],
+            "accel_threshold must be a finite number above 0",
+        ),
+        (
+            vec!["--bank", bank, "--learn-cpu", "NaN"],
+            "--learn-cpu must be a finite number",
+        ),
+        (vec!["--bank", file], "is not a directory"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_gestured"))
+            .args(["serve", "--listen", "127.0.0.1:0"])
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}: {stderr}");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+        assert!(!stderr.contains("listening on"), "{args:?} listened first: {stderr}");
+    }
+    assert!(!Path::new(bank).exists(), "a refused start made the bank");
 }

@@ -113,3 +113,42 @@ fn channel_scales_matter() {
     assert_eq!(run(1.0), 0);
     assert_eq!(run(0.001), 1);
 }
+
+#[test]
+fn configs_that_could_not_segment_are_refused() {
+    assert_eq!(SegmenterConfig::default().check(), Ok(()));
+    let bad = [
+        SegmenterConfig {
+            still_ms: f64::NAN,
+            ..Default::default()
+        },
+        SegmenterConfig {
+            smooth_ms: -1.0,
+            ..Default::default()
+        },
+        SegmenterConfig {
+            speed_threshold: 0.0,
+            ..Default::default()
+        },
+        SegmenterConfig {
+            speed_window_ms: f64::INFINITY,
+            ..Default::default()
+        },
+        SegmenterConfig {
+            accel_threshold: Some(-2.0),
+            ..Default::default()
+        },
+        SegmenterConfig {
+            max_ms: 100.0,
+            min_ms: 150.0,
+            ..Default::default()
+        },
+        SegmenterConfig {
+            max_readings: 0,
+            ..Default::default()
+        },
+    ];
+    for c in bad {
+        assert!(c.check().is_err(), "{c:?}");
+    }
+}

@@ -110,6 +110,20 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         drift_margin: (!a.no_drift_guard).then_some(a.drift_margin),
         ..LearningConfig::default()
     };
+    config
+        .recognizer
+        .segmenter
+        .check()
+        .map_err(|e| anyhow::anyhow!("segmenter: {e} (see --still-ms, --accel-threshold)"))?;
+    for (flag, v) in [("--learn-cpu", a.learn_cpu), ("--drift-margin", a.drift_margin)] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{flag} must be a finite number, 0 or more (got {v})");
+        }
+    }
+    // Before listening: a client must not reach a server that is about to stop.
+    if config.bank_dir.exists() && !config.bank_dir.is_dir() {
+        bail!("the bank {} is not a directory", config.bank_dir.display());
+    }
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     runtime.block_on(async move {
         let listener = tokio::net::TcpListener::bind(a.listen)

@@ -58,6 +58,37 @@ impl Default for SegmenterConfig {
     }
 }
 
+impl SegmenterConfig {
+    /// Checks ranges: times finite and not negative, thresholds finite and positive, and
+    /// room for a gesture between `min_ms` and `max_ms`. A NaN would otherwise make every
+    /// comparison false, and a gesture never start or never end.
+    pub fn check(&self) -> Result<(), String> {
+        let times = [
+            ("still_ms", self.still_ms),
+            ("smooth_ms", self.smooth_ms),
+            ("min_ms", self.min_ms),
+        ];
+        if let Some((name, v)) = times.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+            return Err(format!("{name} must be a finite number of ms, 0 or more (got {v})"));
+        }
+        let positive = [
+            ("speed_threshold", self.speed_threshold),
+            ("speed_window_ms", self.speed_window_ms),
+            ("accel_threshold", self.accel_threshold.unwrap_or(1.0)),
+        ];
+        if let Some((name, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            return Err(format!("{name} must be a finite number above 0 (got {v})"));
+        }
+        if !(self.max_ms.is_finite() && self.max_ms > self.min_ms) || self.max_readings == 0 {
+            return Err(format!(
+                "max_ms ({}) must be finite and above min_ms ({}), and max_readings ({}) at least 1",
+                self.max_ms, self.min_ms, self.max_readings
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Why a gesture ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
