@@ -165,3 +165,25 @@ fn serve_refuses_settings_it_cannot_work_with_before_listening() {
     }
     assert!(!Path::new(bank).exists(), "a refused start made the bank");
 }
+
+/// `collect` refuses a rate the glove cannot be asked for (NaN once reached a timer that
+/// panics on it) and a stream name the recognizer would refuse reading by reading.
+#[test]
+fn collect_refuses_a_rate_or_stream_name_that_cannot_work() {
+    let long = "x".repeat(65);
+    for (args, says) in [
+        (vec!["--rate", "0"], "--rate must be 1-1000"),
+        (vec!["--rate", "NaN"], "--rate must be 1-1000"),
+        (vec!["--stream", ""], "--stream must be 1-64 bytes"),
+        (vec!["--stream", &long], "--stream must be 1-64 bytes"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_gestured"))
+            .args(["collect", "--port", "/nonexistent/glove", "--server", "127.0.0.1:9"])
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}: {stderr}");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+    }
+}

@@ -50,6 +50,14 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    // Refused here, not by the recognizer reading by reading, nor by a panic in the timer.
+    if !(1.0..=1000.0).contains(&a.rate) {
+        anyhow::bail!("--rate must be 1-1000 samples per second (got {})", a.rate);
+    }
+    let max_stream = gestured::protocol::MAX_ID_LEN;
+    if a.stream.is_empty() || a.stream.len() > max_stream {
+        anyhow::bail!("--stream must be 1-{max_stream} bytes (got {:?})", a.stream);
+    }
     let calibration = match &a.calibration {
         None => None,
         Some(p) => {
