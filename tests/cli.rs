@@ -22,6 +22,19 @@ fn an_offline_report_into_a_closed_pipe_ends_quietly() {
     assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{:?}: {stderr}", out.status);
 }
 
+/// Runs `gestured` with `args`, which it must refuse with a message containing `says`;
+/// returns its stderr.
+fn refused(args: &[&str], says: &str) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(args)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "{args:?} ran: {stderr}");
+    assert!(stderr.contains(says), "{args:?}: {stderr}");
+    stderr
+}
+
 /// A data set of 2 classes × 5 takes of 40 readings (975 ms), one rising, one falling.
 fn two_classes_of_five() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
@@ -84,16 +97,8 @@ fn eval_says_which_ks_it_left_out_and_at_what_rate_it_resampled() {
 #[test]
 fn protocols_that_measure_nothing_are_refused() {
     let data = two_classes_of_five();
-    let run = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_gestured"))
-            .args(args)
-            .arg("--data")
-            .arg(data.path())
-            .output()
-            .unwrap();
-        assert!(!out.status.success(), "{args:?} ran");
-        String::from_utf8_lossy(&out.stderr).into_owned()
-    };
+    let data = data.path().to_str().unwrap();
+    let run = |args: &[&str], says: &str| refused(&[args, &["--data", data]].concat(), says);
     for (args, says) in [
         (
             &["eval", "--no-dtw", "--repeats", "0"][..],
@@ -110,13 +115,14 @@ fn protocols_that_measure_nothing_are_refused() {
         (&["continual", "--wrong", "2"], "within 0 and 1"),
         (&["continual", "--every", "0"], "scoring interval must be at least 1"),
     ] {
-        let stderr = run(args);
-        assert!(stderr.contains(says), "{args:?}: {stderr}");
+        run(args, says);
     }
     let out = tempfile::tempdir().unwrap();
     let tuned = out.path().join("tuned.json");
-    let stderr = run(&["tune", "--repeats", "0", "--output", tuned.to_str().unwrap()]);
-    assert!(stderr.contains("repeats must be at least 1"), "{stderr}");
+    run(
+        &["tune", "--repeats", "0", "--output", tuned.to_str().unwrap()],
+        "repeats must be at least 1",
+    );
     assert_eq!(
         std::fs::read_dir(out.path()).unwrap().count(),
         0,
@@ -153,14 +159,7 @@ fn serve_refuses_settings_it_cannot_work_with_before_listening() {
         ),
         (vec!["--bank", file], "is not a directory"),
     ] {
-        let out = Command::new(env!("CARGO_BIN_EXE_gestured"))
-            .args(["serve", "--listen", "127.0.0.1:0"])
-            .args(&args)
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success(), "{args:?}: {stderr}");
-        assert!(stderr.contains(says), "{args:?}: {stderr}");
+        let stderr = refused(&[&["serve", "--listen", "127.0.0.1:0"][..], &args].concat(), says);
         assert!(!stderr.contains("listening on"), "{args:?} listened first: {stderr}");
     }
     assert!(!Path::new(bank).exists(), "a refused start made the bank");
@@ -177,13 +176,7 @@ fn collect_refuses_a_rate_or_stream_name_that_cannot_work() {
         (vec!["--stream", ""], "--stream must be 1-64 bytes"),
         (vec!["--stream", &long], "--stream must be 1-64 bytes"),
     ] {
-        let out = Command::new(env!("CARGO_BIN_EXE_gestured"))
-            .args(["collect", "--port", "/nonexistent/glove", "--server", "127.0.0.1:9"])
-            .args(&args)
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success(), "{args:?}: {stderr}");
-        assert!(stderr.contains(says), "{args:?}: {stderr}");
+        let collect = ["collect", "--port", "/nonexistent/glove", "--server", "127.0.0.1:9"];
+        refused(&[&collect[..], &args].concat(), says);
     }
 }
