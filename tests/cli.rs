@@ -166,9 +166,10 @@ fn serve_refuses_settings_it_cannot_work_with_before_listening() {
 }
 
 /// `collect` refuses a rate the glove cannot be asked for (NaN once reached a timer that
-/// panics on it) and a stream name the recognizer would refuse reading by reading.
+/// panics on it) and a stream name the recognizer would refuse reading by reading; `demo`
+/// no rounds (it ran one) and a pause that is not a time.
 #[test]
-fn collect_refuses_a_rate_or_stream_name_that_cannot_work() {
+fn collect_and_demo_refuse_settings_that_cannot_work() {
     let long = "x".repeat(65);
     for (args, says) in [
         (vec!["--rate", "0"], "--rate must be 1-1000"),
@@ -179,4 +180,6 @@ fn collect_refuses_a_rate_or_stream_name_that_cannot_work() {
         let collect = ["collect", "--port", "/nonexistent/glove", "--server", "127.0.0.1:9"];
         refused(&[&collect[..], &args].concat(), says);
     }
+    refused(&["demo", "--rounds", "0"], "--rounds must be at least 1");
+    refused(&["demo", "--pause-ms", "NaN"], "--pause-ms must be a finite number");
 }
