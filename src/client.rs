@@ -77,18 +77,20 @@ pub fn parse(line: &str, latest: &Latest) -> Result<Input, String> {
     };
     let request = match words.first().copied().unwrap_or("") {
         "" | "y" | "yes" => {
+            let qid = qid()?;
             if !latest.has_guess {
                 return Err("the query has no guess to confirm: answer with n NAME".into());
             }
-            json!({"type":"confirm","qid":qid()?})
+            json!({"type":"confirm","qid":qid})
         }
         n if n.len() == 1 && n.as_bytes()[0].is_ascii_digit() => {
+            let qid = qid()?;
             let i = n.parse::<usize>().unwrap_or(0);
             let name = latest
                 .candidates
                 .get(i.wrapping_sub(1))
                 .ok_or_else(|| format!("no candidate {n}"))?;
-            json!({"type":"correct","qid":qid()?,"label":name})
+            json!({"type":"correct","qid":qid,"label":name})
         }
         "c" | "correct" => {
             need(2, "c NAME")?;
@@ -278,10 +280,20 @@ pub fn render(m: &Value) -> String {
     }
 }
 
-/// Runs the client on stdin and stdout until `quit` or end of input.
+/// The id of the ping sent at the end of input: the server replies in request order, so
+/// its reply comes after those of every command typed (or piped) before.
+const LAST_PING: &str = "gestured-client-end-of-input";
+
+/// How long the client waits, at the end of its input, for the replies still to come.
+const DRAIN_FOR: Duration = Duration::from_secs(10);
+
+/// Runs the client on stdin and stdout until `quit`, or end of input and the replies to
+/// what was sent before it.
 pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
     let mut stdin = BufReader::new(tokio::io::stdin()).lines();
     let mut latest = Latest::default();
+    // Set at the end of input: (when to give up waiting).
+    let mut draining: Option<tokio::time::Instant> = None;
     let mut backoff = Duration::from_millis(200);
     'reconnect: loop {
         let conn = match TcpStream::connect(&server).await {
@@ -304,11 +316,18 @@ pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
             tokio::select! {
                 line = lines.next_line() => {
                     let Ok(Some(line)) = line else {
+                        if draining.is_some() {
+                            // The replies went with the connection; there is nothing to wait for.
+                            return Ok(());
+                        }
                         eprintln!("lost the server; reconnecting");
                         latest = Latest::default();
                         continue 'reconnect;
                     };
                     let Ok(m) = serde_json::from_str::<Value>(&line) else { continue };
+                    if m["re"] == LAST_PING {
+                        return Ok(());
+                    }
                     if m["type"] == "query" {
                         latest = Latest {
                             qid: m["qid"].as_str().map(String::from),
@@ -322,8 +341,19 @@ pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
                     }
                     println!("{}", render(&m));
                 }
-                input = stdin.next_line() => {
-                    let Ok(Some(input)) = input else { return Ok(()) };
+                _ = tokio::time::sleep_until(draining.unwrap_or_else(tokio::time::Instant::now)), if draining.is_some() => {
+                    eprintln!("no reply from the server within {} s of the end of input", DRAIN_FOR.as_secs());
+                    return Ok(());
+                }
+                input = stdin.next_line(), if draining.is_none() => {
+                    let Ok(Some(input)) = input else {
+                        let ping = json!({"type":"ping","id":LAST_PING});
+                        if write.write_all(format!("{ping}\n").as_bytes()).await.is_err() {
+                            return Ok(());
+                        }
+                        draining = Some(tokio::time::Instant::now() + DRAIN_FOR);
+                        continue;
+                    };
                     match parse(&input, &latest) {
                         Ok(Input::Send(req)) => {
                             if write.write_all(format!("{req}\n").as_bytes()).await.is_err() {
@@ -371,8 +401,21 @@ mod tests {
             json!({"type":"new","qid":"q3","label":"halt","action":{"command":"STOP arm 1"}})
         );
         assert!(parse("3", &q()).is_err());
-        assert!(parse("y", &Latest::default()).is_err());
         assert!(parse("n", &q()).is_err());
+        // With no query open, every answer says so, not what the query lacks.
+        let none = Latest::default();
+        for answer in ["y", "", "1", "c B", "n halt"] {
+            assert_eq!(
+                parse(answer, &none),
+                Err("no open query to answer".into()),
+                "{answer:?}"
+            );
+        }
+        let unguessed = Latest {
+            has_guess: false,
+            ..q()
+        };
+        assert!(parse("y", &unguessed).unwrap_err().contains("no guess to confirm"));
     }
 
     #[test]

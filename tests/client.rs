@@ -24,6 +24,18 @@ async fn wait_for(lines: &mut tokio::io::Lines<BufReader<tokio::process::ChildSt
     }
 }
 
+/// `gestured client` against `addr`, typed to through its stdin.
+fn client(addr: std::net::SocketAddr) -> tokio::process::Child {
+    tokio::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["client", "--server", &addr.to_string()])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .unwrap()
+}
+
 async fn gesture(c: &mut Client, letter: &str, take: u64) {
     c.call(gesture_request("glove-1", &letter_stream(letter, 1, take, 0.0)), "g")
         .await;
@@ -34,14 +46,7 @@ async fn label_from_the_terminal_and_survive_a_restart() {
     let bank = tempfile::tempdir().unwrap();
     let server = TestServer::start(bank.path()).await;
     let addr = server.addr;
-    let mut child = tokio::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
-        .args(["client", "--server", &addr.to_string()])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .unwrap();
+    let mut child = client(addr);
     let mut stdin = child.stdin.take().unwrap();
     let mut out = BufReader::new(child.stdout.take().unwrap()).lines();
     wait_for(&mut out, "connected to gestured").await;
@@ -71,5 +76,28 @@ async fn label_from_the_terminal_and_survive_a_restart() {
         .unwrap()
         .unwrap();
     assert!(status.success());
+    server.stop().await;
+}
+
+/// A script piped in (`printf 'list\n...' | gestured client`): at the end of its input the
+/// client waits for the replies to every command sent, prints them and exits, rather than
+/// leaving with them unread.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_piped_script_gets_every_reply_before_the_client_exits() {
+    let bank = tempfile::tempdir().unwrap();
+    let server = TestServer::start(bank.path()).await;
+    let mut child = client(server.addr);
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all(b"list\nshow nosuch\nping\n").await.unwrap();
+    drop(stdin);
+    let out = tokio::time::timeout(Duration::from_secs(10), child.wait_with_output())
+        .await
+        .expect("the client did not exit at the end of its input")
+        .unwrap();
+    assert!(out.status.success());
+    let out = String::from_utf8_lossy(&out.stdout);
+    for reply in ["no gestures yet", "no gesture named \"nosuch\"", "pong"] {
+        assert!(out.contains(reply), "{reply:?} missing from {out}");
+    }
     server.stop().await;
 }
