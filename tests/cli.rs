@@ -167,7 +167,7 @@ fn serve_refuses_settings_it_cannot_work_with_before_listening() {
 
 /// `collect` refuses a rate the glove cannot be asked for (NaN once reached a timer that
 /// panics on it) and a stream name the recognizer would refuse reading by reading; `demo`
-/// no rounds (it ran one) and a pause that is not a time.
+/// no rounds (it ran one) and a pause that is not a time; `replay` a speed that is not one.
 #[test]
 fn collect_and_demo_refuse_settings_that_cannot_work() {
     let long = "x".repeat(65);
@@ -181,5 +181,9 @@ fn collect_and_demo_refuse_settings_that_cannot_work() {
         refused(&[&collect[..], &args].concat(), says);
     }
     refused(&["demo", "--rounds", "0"], "--rounds must be at least 1");
+    refused(
+        &["replay", "--speed", "NaN", "x.jsonl"],
+        "--speed must be a finite number",
+    );
     refused(&["demo", "--pause-ms", "NaN"], "--pause-ms must be a finite number");
 }

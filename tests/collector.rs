@@ -222,13 +222,21 @@ async fn recordings_and_csv_takes_can_be_replayed_and_read() {
     assert!(!gestured::dataset::parse_jsonl(&text).unwrap().is_empty());
     let bank = tempfile::tempdir().unwrap();
     let server = common::TestServer::start(bank.path()).await;
-    let status = tokio::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
-        .args(["replay", "--speed", "0", "--server", &server.addr.to_string()])
+    let out = tokio::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["replay", "--speed", "0", "--show", "--server", &server.addr.to_string()])
         .arg(&record)
-        .status()
+        .output()
         .await
         .unwrap();
-    assert!(status.success());
+    assert!(out.status.success());
+    // It waits for the recognizer's replies to all it sent, so the last gesture's push is
+    // shown too.
+    let shown = String::from_utf8_lossy(&out.stdout);
+    assert!(shown.contains("\"type\":\"classified\""), "{shown}");
+    assert!(
+        !shown.contains("replay-done"),
+        "its own ping's reply is not shown: {shown}"
+    );
     // The recognizer saw every reading and cut the gestures out of them.
     let conn = tokio::net::TcpStream::connect(server.addr).await.unwrap();
     let (r, mut w) = conn.into_split();

@@ -22,7 +22,13 @@ pub struct Args {
     show: bool,
 }
 
+/// The id of the ping that ends a replay.
+const DONE: &str = "replay-done";
+
 pub fn run(a: Args) -> anyhow::Result<()> {
+    if !(a.speed.is_finite() && a.speed >= 0.0) {
+        anyhow::bail!("--speed must be a finite number, 0 or more (got {})", a.speed);
+    }
     let text = std::fs::read_to_string(&a.file).with_context(|| format!("cannot read {}", a.file.display()))?;
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async move {
@@ -34,6 +40,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let printer = tokio::spawn(async move {
             let mut lines = BufReader::new(read).lines();
             while let Ok(Some(l)) = lines.next_line().await {
+                if serde_json::from_str::<serde_json::Value>(&l).is_ok_and(|m| m["re"] == DONE) {
+                    break;
+                }
                 if show {
                     println!("{l}");
                 }
@@ -51,7 +60,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             if a.speed > 0.0 {
                 if let Some(t) = v["t_ms"].as_f64() {
                     let t0 = *first_t.get_or_insert(t);
-                    let due = start + Duration::from_secs_f64(((t - t0) / a.speed).max(0.0) / 1e3);
+                    let wait_s = ((t - t0) / a.speed).max(0.0) / 1e3;
+                    let due = Duration::try_from_secs_f64(wait_s)
+                        .ok()
+                        .and_then(|d| start.checked_add(d))
+                        .with_context(|| {
+                            format!(
+                                "{}:{}: t_ms {t} is due {wait_s:.3e} s after the first reading at --speed {:?}: \
+                                 too far to wait for",
+                                a.file.display(),
+                                i + 1,
+                                a.speed
+                            )
+                        })?;
                     tokio::time::sleep_until(due).await;
                 }
             }
@@ -59,11 +80,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             write.write_all(b"\n").await?;
             sent += 1;
         }
-        // Let the recognizer finish the last gesture, then close.
-        write.write_all(b"{\"type\":\"ping\",\"id\":\"replay-done\"}\n").await?;
-        tokio::time::sleep(Duration::from_millis(300)).await;
+        // The recognizer replies in request order: the ping's reply comes after everything
+        // the lines sent caused, so the printer has shown it all when it sees it.
+        write
+            .write_all(format!("{}\n", serde_json::json!({"type":"ping","id":DONE})).as_bytes())
+            .await?;
+        if tokio::time::timeout(Duration::from_secs(10), printer).await.is_err() {
+            eprintln!("gestured replay: no reply from the recognizer within 10 s of the last line");
+        }
         write.shutdown().await?;
-        let _ = tokio::time::timeout(Duration::from_secs(2), printer).await;
         eprintln!("gestured replay: sent {sent} lines to {}", a.server);
         Ok(())
     })
