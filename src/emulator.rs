@@ -31,6 +31,33 @@ pub enum Command {
     Garbage(Vec<u8>),
 }
 
+/// The longest pause or unplug a command may ask for, ms (an hour).
+pub const MAX_COMMAND_MS: f64 = 3_600_000.0;
+
+impl Command {
+    /// Checks that a pause or unplug is a time from 0 to [`MAX_COMMAND_MS`]: a NaN, a
+    /// negative or an unbounded one would otherwise reach a timer.
+    pub fn check(&self) -> Result<(), String> {
+        match *self {
+            Command::Pause(ms) | Command::Unplug(ms) if !(0.0..=MAX_COMMAND_MS).contains(&ms) => {
+                Err(format!("a pause or unplug must be 0-{MAX_COMMAND_MS} ms, not {ms:?}"))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// One line of the emulator's event output, as JSON.
+fn event(kind: &str, field: &str, value: impl serde::Serialize) -> String {
+    let mut m = serde_json::Map::new();
+    m.insert("event".into(), kind.into());
+    m.insert(
+        field.into(),
+        serde_json::to_value(value).expect("plain values serialise"),
+    );
+    serde_json::Value::Object(m).to_string()
+}
+
 /// Emulator settings.
 #[derive(Clone, Debug)]
 pub struct EmulatorConfig {
@@ -92,7 +119,7 @@ impl Hand {
                     self.pose = p.at(t, &mut self.rng);
                     return self.pose;
                 }
-                events.push(format!("{{\"event\":\"done\",\"letter\":\"{letter}\"}}"));
+                events.push(event("done", "letter", letter));
                 self.current = None;
             }
             if now < self.still_until {
@@ -103,13 +130,11 @@ impl Hand {
                     let letter = letter.clone();
                     self.queue.pop_front();
                     if crate::glove::hand::shape(&letter).is_none() {
-                        events.push(format!(
-                            "{{\"event\":\"error\",\"message\":\"unknown letter {letter:?}\"}}"
-                        ));
+                        events.push(event("error", "message", format!("unknown letter {letter:?}")));
                         continue;
                     }
                     let p = Performance::new(&letter, &self.performer, &mut self.rng);
-                    events.push(format!("{{\"event\":\"perform\",\"letter\":\"{letter}\"}}"));
+                    events.push(event("perform", "letter", &letter));
                     self.current = Some((p, now, letter));
                 }
                 Some(Command::Pause(ms)) => {
@@ -169,7 +194,7 @@ pub async fn run(
             let _ = std::fs::remove_file(link);
             std::os::unix::fs::symlink(&path, link)?;
         }
-        let _ = announce.send(format!("{{\"event\":\"pty\",\"path\":{:?}}}", path));
+        let _ = announce.send(event("pty", "path", &path));
         let unplug = serve_pty(
             &mut master,
             &config,
@@ -186,7 +211,7 @@ pub async fn run(
         drop(master);
         match unplug {
             Some(ms) => {
-                let _ = announce.send(format!("{{\"event\":\"unplugged\",\"ms\":{ms}}}"));
+                let _ = announce.send(event("unplugged", "ms", ms));
                 if let Some(link) = &config.link {
                     let _ = std::fs::remove_file(link);
                 }
@@ -365,4 +390,39 @@ fn answer(
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn events_are_json_whatever_they_carry() {
+        let letter = "Z\"}\n{\u{1}";
+        for line in [
+            event("error", "message", format!("unknown letter {letter:?}")),
+            event("perform", "letter", letter),
+            event("unplugged", "ms", 2.5),
+        ] {
+            let v: serde_json::Value = serde_json::from_str(&line).expect(&line);
+            assert!(v["event"].is_string() && !line.contains('\n'), "{line}");
+        }
+    }
+
+    #[test]
+    fn pauses_and_unplugs_must_be_times_a_timer_can_take() {
+        for ms in [0.0, 500.0, MAX_COMMAND_MS] {
+            assert_eq!(Command::Pause(ms).check(), Ok(()));
+            assert_eq!(Command::Unplug(ms).check(), Ok(()));
+        }
+        for ms in [f64::NAN, -1.0, f64::INFINITY, 1e300] {
+            assert!(Command::Pause(ms).check().is_err(), "{ms}");
+            assert!(Command::Unplug(ms).check().is_err(), "{ms}");
+        }
+        assert_eq!(
+            Command::Perform("Z".into()).check(),
+            Ok(()),
+            "letters are checked when performed"
+        );
+    }
 }

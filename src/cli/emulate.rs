@@ -41,6 +41,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let Some(dir) = a.write_dataset else {
         return emulate(a);
     };
+    if a.performers == 0 || a.takes == 0 {
+        anyhow::bail!("--performers and --takes must be at least 1: the data set would be empty");
+    }
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let channels: Vec<String> = SENSOR_NAMES.iter().map(|s| s.to_string()).collect();
     let corpus = gestured::glove::synth::corpus(a.performers, a.takes, a.seed);
@@ -75,6 +78,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 /// {"unplug":2000}, {"garbage":[1,2,3]}.
 fn emulate(a: Args) -> anyhow::Result<()> {
     use gestured::emulator::{self, Command, EmulatorConfig};
+    Command::Pause(a.pause_ms)
+        .check()
+        .map_err(|e| anyhow::anyhow!("--pause-ms: {e}"))?;
     let config = EmulatorConfig {
         link: a.link,
         script: a.script,
@@ -95,7 +101,10 @@ fn emulate(a: Args) -> anyhow::Result<()> {
                 if line.trim().is_empty() {
                     continue;
                 }
-                match serde_json::from_str::<Command>(&line) {
+                match serde_json::from_str::<Command>(&line)
+                    .map_err(|e| e.to_string())
+                    .and_then(|c| c.check().map(|()| c))
+                {
                     Ok(c) => {
                         if cmd_tx.blocking_send(c).is_err() {
                             break;
