@@ -167,7 +167,8 @@ fn serve_refuses_settings_it_cannot_work_with_before_listening() {
 
 /// `collect` refuses a rate the glove cannot be asked for (NaN once reached a timer that
 /// panics on it) and a stream name the recognizer would refuse reading by reading; `demo`
-/// no rounds (it ran one) and a pause that is not a time; `replay` a speed that is not one.
+/// no rounds (it ran one) and a pause that is not a time; `replay` a speed that is not one
+/// and a file with a bad line, before it sends any.
 #[test]
 fn collect_and_demo_refuse_settings_that_cannot_work() {
     let long = "x".repeat(65);
@@ -186,4 +187,13 @@ fn collect_and_demo_refuse_settings_that_cannot_work() {
         "--speed must be a finite number",
     );
     refused(&["demo", "--pause-ms", "NaN"], "--pause-ms must be a finite number");
+    // A bad line is found before anything is sent: no recognizer is even reached.
+    let dir = tempfile::tempdir().unwrap();
+    let script = dir.path().join("script.jsonl");
+    std::fs::write(&script, "{\"type\":\"ping\"}\nnot json\n").unwrap();
+    let script = script.to_str().unwrap();
+    refused(
+        &["replay", "--server", "127.0.0.1:9", script],
+        "script.jsonl:2: not JSON",
+    );
 }

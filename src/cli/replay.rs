@@ -30,6 +30,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         anyhow::bail!("--speed must be a finite number, 0 or more (got {})", a.speed);
     }
     let text = std::fs::read_to_string(&a.file).with_context(|| format!("cannot read {}", a.file.display()))?;
+    // Every line is parsed before any is sent: a file that is bad at line 900 sends nothing,
+    // rather than its first 899 lines.
+    let lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, line)| !line.trim().is_empty())
+        .map(|(i, line)| {
+            serde_json::from_str::<serde_json::Value>(line)
+                .map(|v| (i, line, v["t_ms"].as_f64()))
+                .with_context(|| format!("{}:{}: not JSON", a.file.display(), i + 1))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async move {
         let conn = tokio::net::TcpStream::connect(&a.server)
@@ -51,14 +63,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let start = tokio::time::Instant::now();
         let mut first_t: Option<f64> = None;
         let mut sent = 0usize;
-        for (i, line) in text.lines().enumerate() {
-            if line.trim().is_empty() {
-                continue;
-            }
-            let v: serde_json::Value =
-                serde_json::from_str(line).with_context(|| format!("{}:{}: not JSON", a.file.display(), i + 1))?;
+        for (i, line, t_ms) in lines {
             if a.speed > 0.0 {
-                if let Some(t) = v["t_ms"].as_f64() {
+                if let Some(t) = t_ms {
                     let t0 = *first_t.get_or_insert(t);
                     let wait_s = ((t - t0) / a.speed).max(0.0) / 1e3;
                     let due = Duration::try_from_secs_f64(wait_s)
