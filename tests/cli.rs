@@ -114,6 +114,7 @@ fn protocols_that_measure_nothing_are_refused() {
         ),
         (&["continual", "--wrong", "2"], "within 0 and 1"),
         (&["continual", "--every", "0"], "scoring interval must be at least 1"),
+        (&["eval", "--curve", "0"], "--curve needs at least 1 example"),
     ] {
         run(args, says);
     }
@@ -158,6 +159,14 @@ fn serve_refuses_settings_it_cannot_work_with_before_listening() {
             "--learn-cpu must be a finite number",
         ),
         (vec!["--bank", file], "is not a directory"),
+        (
+            vec!["--bank", bank, "--max-line", "100"],
+            "--max-line must be at least 1024",
+        ),
+        (
+            vec!["--bank", bank, "--query-ttl-s", "0"],
+            "--query-ttl-s must be at least 1",
+        ),
     ] {
         let stderr = refused(&[&["serve", "--listen", "127.0.0.1:0"][..], &args].concat(), says);
         assert!(!stderr.contains("listening on"), "{args:?} listened first: {stderr}");

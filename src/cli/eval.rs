@@ -50,6 +50,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let data =
         gestured::dataset::load(&a.data).with_context(|| format!("cannot load data set {}", a.data.display()))?;
     if let Some(max) = a.curve {
+        if max == 0 {
+            anyhow::bail!("--curve needs at least 1 example per gesture");
+        }
         return curve(&a, &config, &data, max);
     }
     let protocol = Protocol {
@@ -143,7 +146,7 @@ fn curve(
     data: &gestured::dataset::Dataset,
     max: usize,
 ) -> anyhow::Result<()> {
-    let points = gestured::eval::curve::curve(data, config, max.max(1), a.test_per_class, a.seed)?;
+    let points = gestured::eval::curve::curve(data, config, max, a.test_per_class, a.seed)?;
     for path in &a.plot {
         let line = |name: &str, v: &dyn Fn(&gestured::eval::curve::CurvePoint) -> f64| gestured::plot::Series {
             name: name.to_string(),

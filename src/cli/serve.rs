@@ -84,6 +84,9 @@ pub fn load_encoder(path: Option<&PathBuf>) -> anyhow::Result<Encoder> {
     }
 }
 
+/// The shortest `--max-line` accepted, bytes.
+const MIN_MAX_LINE: usize = 1024;
+
 pub fn run(a: Args) -> anyhow::Result<()> {
     if !a.listen.ip().is_loopback() && a.token.as_deref().is_none_or(str::is_empty) {
         bail!(
@@ -96,17 +99,30 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut config = ServerConfig::new(a.bank.unwrap_or_else(server::default_bank_dir));
     config.token = a.token.filter(|t| !t.is_empty());
     config.action_endpoint = a.action_endpoint;
-    config.max_connections = a.max_connections.max(1);
-    config.max_line = a.max_line.max(1024);
+    // Refused rather than raised without a word: each of these would leave the server
+    // unable to do its work (a reading line of 22 values is some 200-500 bytes).
+    for (flag, value, least) in [
+        ("--max-connections", a.max_connections, 1),
+        ("--max-line", a.max_line, MIN_MAX_LINE),
+        ("--snapshot-every", a.snapshot_every, 1),
+        ("--query-ttl-s", a.query_ttl_s as usize, 1),
+        ("--max-examples", a.max_examples, 2),
+    ] {
+        if value < least {
+            bail!("{flag} must be at least {least} (got {value})");
+        }
+    }
+    config.max_connections = a.max_connections;
+    config.max_line = a.max_line;
     config.idle_timeout = (a.idle_timeout_s > 0).then(|| Duration::from_secs(a.idle_timeout_s));
-    config.snapshot_every = a.snapshot_every.max(1);
-    config.recognizer.query_ttl = Duration::from_secs(a.query_ttl_s.max(1));
+    config.snapshot_every = a.snapshot_every;
+    config.recognizer.query_ttl = Duration::from_secs(a.query_ttl_s);
     config.recognizer.segmenter.still_ms = a.still_ms;
     config.recognizer.segmenter.accel_threshold = a.accel_threshold;
     config.recognizer.auto_learn = !a.no_auto_learn;
     config.recognizer.learn_cpu = a.learn_cpu.clamp(0.05, 1.0);
     config.recognizer.learning = LearningConfig {
-        max_examples: a.max_examples.max(2),
+        max_examples: a.max_examples,
         drift_margin: (!a.no_drift_guard).then_some(a.drift_margin),
         ..LearningConfig::default()
     };
