@@ -172,6 +172,11 @@ fn serve_refuses_settings_it_cannot_work_with_before_listening() {
         assert!(!stderr.contains("listening on"), "{args:?} listened first: {stderr}");
     }
     assert!(!Path::new(bank).exists(), "a refused start made the bank");
+    // A key of a settings file that is no flag: the error says where the flag came from.
+    let settings = dir.path().join("serve.toml");
+    std::fs::write(&settings, "listen = \"127.0.0.1:0\"\nstil-ms = 400\n").unwrap();
+    let stderr = refused(&["serve", "--settings", settings.to_str().unwrap()], "--stil-ms");
+    assert!(stderr.contains("from the settings file"), "{stderr}");
 }
 
 /// `collect` refuses a rate the glove cannot be asked for (NaN once reached a timer that
