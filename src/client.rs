@@ -42,8 +42,35 @@ pub struct Latest {
     pub qid: Option<String>,
     /// Its candidates, best first.
     pub candidates: Vec<String>,
-    /// Whether it had a guess to confirm.
-    pub has_guess: bool,
+    /// Its guess, the gesture a confirmation adds to.
+    pub guess: Option<String>,
+}
+
+impl Latest {
+    /// Follows a `bank` push: a renamed gesture keeps its place among the candidates under
+    /// its new name, a deleted one leaves them (and is no guess any more), as the server
+    /// has it.
+    pub fn bank_changed(&mut self, m: &Value) {
+        let (Some(event), Some(gesture)) = (m["event"].as_str(), m["gesture"].as_str()) else {
+            return;
+        };
+        match (event, m["to"].as_str()) {
+            ("renamed", Some(to)) => {
+                for name in self.candidates.iter_mut().chain(self.guess.as_mut()) {
+                    if name == gesture {
+                        *name = to.to_string();
+                    }
+                }
+            }
+            ("deleted", _) => {
+                self.candidates.retain(|c| c != gesture);
+                if self.guess.as_deref() == Some(gesture) {
+                    self.guess = None;
+                }
+            }
+            _ => {}
+        }
+    }
 }
 
 /// What a typed line means.
@@ -78,7 +105,7 @@ pub fn parse(line: &str, latest: &Latest) -> Result<Input, String> {
     let request = match words.first().copied().unwrap_or("") {
         "" | "y" | "yes" => {
             let qid = qid()?;
-            if !latest.has_guess {
+            if latest.guess.is_none() {
                 return Err("the query has no guess to confirm: answer with n NAME".into());
             }
             json!({"type":"confirm","qid":qid})
@@ -332,8 +359,11 @@ pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
                         latest = Latest {
                             qid: m["qid"].as_str().map(String::from),
                             candidates: m["candidates"].as_array().map(|c| c.iter().filter_map(|c| c["gesture"].as_str().map(String::from)).collect()).unwrap_or_default(),
-                            has_guess: m["best"].is_string(),
+                            guess: m["best"].as_str().map(String::from),
                         };
+                    }
+                    if m["type"] == "bank" {
+                        latest.bank_changed(&m);
                     }
                     if m["type"] == "learned" || (m["type"] == "ok" && m["stream"].is_string()) {
                         // The latest query was answered (by us or someone else).
@@ -379,7 +409,7 @@ mod tests {
         Latest {
             qid: Some("q3".into()),
             candidates: vec!["A".into(), "B".into()],
-            has_guess: true,
+            guess: Some("A".into()),
         }
     }
 
@@ -411,11 +441,24 @@ mod tests {
                 "{answer:?}"
             );
         }
-        let unguessed = Latest {
-            has_guess: false,
-            ..q()
-        };
+        let unguessed = Latest { guess: None, ..q() };
         assert!(parse("y", &unguessed).unwrap_err().contains("no guess to confirm"));
+    }
+
+    #[test]
+    fn the_latest_query_follows_renames_and_deletes() {
+        let mut l = q();
+        l.bank_changed(&json!({"type":"bank","event":"renamed","gesture":"A","to":"Z"}));
+        assert_eq!(
+            (l.candidates.clone(), l.guess.clone()),
+            (vec!["Z".to_string(), "B".into()], Some("Z".into()))
+        );
+        assert_eq!(send("1", &l), json!({"type":"correct","qid":"q3","label":"Z"}));
+        l.bank_changed(&json!({"type":"bank","event":"deleted","gesture":"Z"}));
+        assert_eq!((l.candidates.clone(), l.guess.clone()), (vec!["B".to_string()], None));
+        assert!(parse("y", &l).unwrap_err().contains("no guess"));
+        l.bank_changed(&json!({"type":"bank","event":"bound","gesture":"B"}));
+        assert_eq!(l.candidates, ["B"]);
     }
 
     #[test]

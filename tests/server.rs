@@ -441,3 +441,52 @@ async fn candidates_are_ranked_by_score() {
     }
     server.stop().await;
 }
+
+/// With one gesture in the bank, another letter is asked about, with that gesture as its
+/// guess; returns the query's id.
+async fn query_with_guess(c: &mut Client, id: &str) -> String {
+    // Some letters are taken for it with certainty: the first that is asked about.
+    for (take, letter) in ["M", "W", "L", "Y", "U", "K", "E", "D"].iter().enumerate() {
+        let r = c
+            .call(gesture_request("g", &letter_stream(letter, 2, take as u64, 0.0)), id)
+            .await;
+        if let Some(qid) = r["qid"].as_str() {
+            return qid.to_string();
+        }
+    }
+    panic!("no letter was asked about");
+}
+
+/// A query's guess follows the gesture, not its name: renamed, confirming the query adds
+/// to the renamed gesture (it once created a gesture under the old name); deleted, there
+/// is no guess left to confirm (confirming once brought the gesture back).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_queried_guess_follows_renames_and_deletes() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::new(dir.path().to_path_buf());
+    // Only answers teach, so that the example counts below are the answers'.
+    config.recognizer.auto_learn = false;
+    let server = TestServer::start_with(config).await;
+    let (mut c, _) = Client::connect(server.addr).await;
+    let r = c.call(gesture_request("g", &letter_stream("A", 1, 1, 0.0)), "a").await;
+    let r = c.call(json!({"type":"new","qid":r["qid"],"label":"A"}), "teach").await;
+    assert_eq!(r["created"], true, "{r}");
+    let q = query_with_guess(&mut c, "m1").await;
+    let r = c.call(json!({"type":"rename","from":"A","to":"Z"}), "ren").await;
+    assert_eq!(r["type"], "ok", "{r}");
+    let r = c.call(json!({"type":"confirm","qid":q}), "conf").await;
+    assert_eq!(
+        (r["gesture"].clone(), r["created"].clone(), r["examples"].clone()),
+        (json!("Z"), json!(false), json!(2)),
+        "{r}"
+    );
+    let list = c.call(json!({"type":"list"}), "l").await;
+    assert_eq!(list["gestures"].as_array().unwrap().len(), 1, "{list}");
+    let q = query_with_guess(&mut c, "m2").await;
+    c.call(json!({"type":"delete","gesture":"Z"}), "del").await;
+    let r = c.call(json!({"type":"confirm","qid":q}), "conf2").await;
+    assert_eq!(r["code"], "not_found", "{r}");
+    let list = c.call(json!({"type":"list"}), "l2").await;
+    assert_eq!(list["gestures"].as_array().unwrap().len(), 0, "{list}");
+    server.stop().await;
+}

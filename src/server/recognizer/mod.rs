@@ -512,6 +512,11 @@ impl Recognizer {
                     for p in self.pending.iter_mut().filter(|p| p.gesture == from) {
                         p.gesture = to.clone();
                     }
+                    // An open query's guess is the gesture, not its old name: confirming it
+                    // must add to the renamed gesture, not create one under the old name.
+                    for q in self.queries.values_mut().filter(|q| q.best.as_ref() == Some(&from)) {
+                        q.best = Some(to.clone());
+                    }
                     self.bank_push("renamed", &from, Some(to.clone()));
                     json!({ "gesture": to })
                 }),
@@ -523,6 +528,11 @@ impl Recognizer {
                     self.dirty.retain(|g| g != &gesture);
                     self.undo.retain(|e| e.gesture != gesture);
                     self.pending.retain(|p| p.gesture != gesture);
+                    // A deleted guess is no guess: confirming it would bring the gesture back
+                    // with one example.
+                    for q in self.queries.values_mut().filter(|q| q.best.as_ref() == Some(&gesture)) {
+                        q.best = None;
+                    }
                     self.bank_push("deleted", &gesture, None);
                     json!({ "gesture": gesture })
                 }),

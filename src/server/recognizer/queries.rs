@@ -110,7 +110,8 @@ impl Recognizer {
                 None => {
                     return Err(proto_err(
                         ErrorCode::NotFound,
-                        "there is no guess to confirm; answer with new and a label",
+                        "there is no guess to confirm (none was made, or it was deleted since); answer with \
+                         correct or new and a label",
                     ))
                 }
             },
