@@ -197,3 +197,21 @@ fn the_unknown_test_listens_to_the_joint_codebooks_only() {
             .contains("fit streams"));
     }
 }
+
+#[test]
+fn actions_are_one_line_to_a_host_and_port() {
+    use gestured::core::bank::Action;
+    let action = |command: &str, target: Option<&str>| Action {
+        command: command.into(),
+        target: target.map(String::from),
+    };
+    for target in [None, Some("10.0.0.5:9000"), Some("[::1]:9000"), Some("robot.local:7")] {
+        assert_eq!(action("STOP arm1", target).check(), Ok(()), "{target:?}");
+    }
+    for target in ["nonsense", ":9000", "robot:0", "robot:99999", "ro bot:1", "robot:"] {
+        assert!(action("GO", Some(target)).check().is_err(), "{target}");
+    }
+    for command in ["", "  ", "GO\nSTOP", "GO\r"] {
+        assert!(action(command, None).check().is_err(), "{command:?}");
+    }
+}

@@ -150,6 +150,20 @@ async fn bad_input_gets_a_coded_error_and_the_connection_stays_open() {
             .into_bytes(),
             "bad_value",
         ),
+        // An action must go out as one line to a host:port.
+        (
+            b"{\"type\":\"bind\",\"gesture\":\"x\",\"action\":{\"command\":\"GO\\nSTOP\"}}\n".to_vec(),
+            "bad_value",
+        ),
+        (
+            b"{\"type\":\"bind\",\"gesture\":\"x\",\"action\":{\"command\":\" \"}}\n".to_vec(),
+            "bad_value",
+        ),
+        (
+            b"{\"type\":\"new\",\"qid\":\"q1\",\"label\":\"x\",\"action\":{\"command\":\"GO\",\"target\":\"robot:99999\"}}\n"
+                .to_vec(),
+            "bad_value",
+        ),
         (b"{\"type\":\"confirm\",\"qid\":\"q999\"}\n".to_vec(), "not_found"),
         (
             b"{\"type\":\"rename\",\"from\":\"nope\",\"to\":\"x\"}\n".to_vec(),

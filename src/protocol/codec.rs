@@ -150,6 +150,10 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
         }
         Ok(())
     };
+    let check_action = |a: Option<&crate::core::bank::Action>| match a.map(|a| a.check()) {
+        Some(Err(e)) => bad(e),
+        _ => Ok(()),
+    };
     match r {
         Request::Reading {
             stream, t_ms, values, ..
@@ -177,7 +181,13 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
             t_ms.iter().try_for_each(|&t| check_time(t))?;
             values.iter().try_for_each(|v| check_values(v))
         }
-        Request::Confirm { qid } | Request::Correct { qid, .. } | Request::New { qid, .. } => check_id("qid", qid),
+        Request::New { qid, action, .. } => {
+            check_id("qid", qid)?;
+            check_action(action.as_ref())
+        }
+        Request::Bind { action, .. } => check_action(Some(action)),
+        Request::Undo { action, .. } => check_action(action.as_ref()),
+        Request::Confirm { qid } | Request::Correct { qid, .. } => check_id("qid", qid),
         Request::Hello { proto, .. } if *proto == 0 => bad("proto must be at least 1".into()),
         _ => Ok(()),
     }

@@ -83,6 +83,29 @@ pub struct Action {
     pub target: Option<String>,
 }
 
+impl Action {
+    /// Checks that the action can be sent as it is meant: a command of one non-empty line
+    /// (it goes to the robot as one line, and a newline inside would make it two
+    /// commands), and a target, if any, of the form host:port with a port of 1-65535.
+    pub fn check(&self) -> Result<(), String> {
+        if self.command.trim().is_empty() || self.command.contains(['\n', '\r']) {
+            return Err(format!(
+                "an action's command must be one line, not empty (got {:?})",
+                self.command
+            ));
+        }
+        if let Some(target) = &self.target {
+            let port = target
+                .rsplit_once(':')
+                .filter(|(host, _)| !host.is_empty() && !host.contains(char::is_whitespace));
+            if !port.is_some_and(|(_, p)| p.parse::<u16>().is_ok_and(|p| p > 0)) {
+                return Err(format!("an action's target must be host:port, not {target:?}"));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// One example of a gesture.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Example {
