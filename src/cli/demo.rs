@@ -24,12 +24,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.rounds == 0 {
         anyhow::bail!("--rounds must be at least 1");
     }
-    if !(a.pause_ms.is_finite() && a.pause_ms >= 0.0) {
-        anyhow::bail!(
-            "--pause-ms must be a finite number of ms, 0 or more (got {})",
-            a.pause_ms
-        );
-    }
+    super::finite_non_negative("--pause-ms", a.pause_ms)?;
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async move {
         let config = DemoConfig {

@@ -90,6 +90,15 @@ fn end_quietly_on_closed_pipe() {
     }
 }
 
+/// Refuses a flag's value that is not a finite number of 0 or more: a NaN passes every
+/// `clamp` and fails every comparison, and an infinity reaches timers that panic on it.
+fn finite_non_negative(flag: &str, value: f64) -> anyhow::Result<()> {
+    if !(value.is_finite() && value >= 0.0) {
+        anyhow::bail!("{flag} must be a finite number, 0 or more (got {value})");
+    }
+    Ok(())
+}
+
 /// Runs the chosen subcommand.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     init_logging(&cli.log_format);

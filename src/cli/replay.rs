@@ -26,9 +26,7 @@ pub struct Args {
 const DONE: &str = "replay-done";
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    if !(a.speed.is_finite() && a.speed >= 0.0) {
-        anyhow::bail!("--speed must be a finite number, 0 or more (got {})", a.speed);
-    }
+    super::finite_non_negative("--speed", a.speed)?;
     let text = std::fs::read_to_string(&a.file).with_context(|| format!("cannot read {}", a.file.display()))?;
     // Every line is parsed before any is sent: a file that is bad at line 900 sends nothing,
     // rather than its first 899 lines.

@@ -131,11 +131,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .segmenter
         .check()
         .map_err(|e| anyhow::anyhow!("segmenter: {e} (see --still-ms, --accel-threshold)"))?;
-    for (flag, v) in [("--learn-cpu", a.learn_cpu), ("--drift-margin", a.drift_margin)] {
-        if !(v.is_finite() && v >= 0.0) {
-            bail!("{flag} must be a finite number, 0 or more (got {v})");
-        }
-    }
+    super::finite_non_negative("--learn-cpu", a.learn_cpu)?;
+    super::finite_non_negative("--drift-margin", a.drift_margin)?;
     // Before listening: a client must not reach a server that is about to stop.
     if config.bank_dir.exists() && !config.bank_dir.is_dir() {
         bail!("the bank {} is not a directory", config.bank_dir.display());
