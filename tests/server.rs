@@ -150,6 +150,10 @@ async fn bad_input_gets_a_coded_error_and_the_connection_stays_open() {
             .into_bytes(),
             "bad_value",
         ),
+        (
+            format!("{}\n", json!({"type":"hello","proto":1,"name":"x".repeat(65)})).into_bytes(),
+            "bad_value",
+        ),
         // An action must go out as one line to a host:port.
         (
             b"{\"type\":\"bind\",\"gesture\":\"x\",\"action\":{\"command\":\"GO\\nSTOP\"}}\n".to_vec(),

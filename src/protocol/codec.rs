@@ -189,6 +189,8 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
         Request::Undo { action, .. } => check_action(action.as_ref()),
         Request::Confirm { qid } | Request::Correct { qid, .. } => check_id("qid", qid),
         Request::Hello { proto, .. } if *proto == 0 => bad("proto must be at least 1".into()),
+        // The name goes into every log line about the connection.
+        Request::Hello { name: Some(name), .. } => check_id("name", name),
         _ => Ok(()),
     }
 }
