@@ -540,11 +540,16 @@ impl DiscreteHmm {
     /// If `streams` is empty or names a stream the model does not have.
     pub fn marginal(&self, streams: &[usize]) -> DiscreteHmm {
         assert!(!streams.is_empty(), "no streams kept");
+        self.with_emissions(self.b.select(streams))
+    }
+
+    /// This model's transitions with other emission tables.
+    fn with_emissions(&self, b: Emissions) -> DiscreteHmm {
         DiscreteHmm {
             topology: self.topology,
             a: self.a.clone(),
             pi: self.pi.clone(),
-            b: self.b.select(streams),
+            b,
             end: self.end.clone(),
             band: self.band.clone(),
         }
@@ -740,14 +745,7 @@ impl DiscreteHmm {
         if !used.worth_restricting() {
             return Ok(self.baum_welch_checked(sequences, opts).0);
         }
-        let mut restricted = DiscreteHmm {
-            topology: self.topology,
-            a: self.a.clone(),
-            pi: self.pi.clone(),
-            b: self.b.restrict(&used),
-            end: self.end.clone(),
-            band: self.band.clone(),
-        };
+        let mut restricted = self.with_emissions(self.b.restrict(&used));
         let remapped: Vec<Observations> = sequences.iter().map(|o| used.remap(o)).collect();
         let remapped: Vec<&Observations> = remapped.iter().collect();
         let (report, updated) = restricted.baum_welch_checked(&remapped, opts);
