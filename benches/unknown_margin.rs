@@ -76,7 +76,7 @@ fn probe_round(
         let scores = bank.scores(o, &lls);
         let best = best_index(&scores).expect("a taught gesture");
         let g = &bank.gestures()[best];
-        let margin = g.fit_gap(o, lls[best], bank.fit_streams());
+        let margin = g.fit_gap(o, bank.fit_streams());
         let others = (scores.iter().sum::<f64>() - scores[best]) / (scores.len() - 1).max(1) as f64;
         let lead = (scores[best] - others) / o.len() as f64;
         let c = classes.iter().position(|l| l == class).expect("a known class");

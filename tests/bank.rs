@@ -151,7 +151,7 @@ fn batch_retraining_keeps_only_a_better_model() {
 }
 
 #[test]
-fn the_unknown_test_listens_to_the_joint_codebooks_only() {
+fn the_default_bank_judges_the_fit_by_its_joint_codebooks_and_ranks_the_joint_slope_twice() {
     use gestured::core::encoder::Encoder;
     use gestured::core::recording::Recording;
     use gestured::core::vq::LbgOptions;
@@ -180,7 +180,7 @@ fn the_unknown_test_listens_to_the_joint_codebooks_only() {
     let g = &b.gestures()[0];
     // The gap is measured on the joint streams' marginal model, and its own example fits
     // with no gap at all.
-    assert!(g.fit_gap(&o, g.hmm.log_likelihood(&o), b.fit_streams()).abs() < 1e-9);
+    assert!(g.fit_gap(&o, b.fit_streams()).abs() < 1e-9);
     let marginal = g.hmm.marginal(&[6, 7]).log_likelihood(&o.select(&[6, 7]));
     assert!((g.self_score - marginal / o.len() as f64).abs() < 1e-9);
     // The bank file keeps the streams, and refuses ones its alphabet does not have.
@@ -196,6 +196,33 @@ fn the_unknown_test_listens_to_the_joint_codebooks_only() {
             .to_string()
             .contains("fit streams"));
     }
+
+    // The joint slope stream counts twice in ranking, and only there.
+    let weighted = [0, 1, 2, 3, 4, 5, 6, 6, 7];
+    assert_eq!(json["rank_streams"], serde_json::json!(weighted));
+    assert_eq!(back.rank_streams(), b.rank_streams());
+    let ranked = b.classify(&o).candidates[0].log_likelihood;
+    assert_eq!(ranked, g.hmm.log_likelihood_weighted(&o, &weighted));
+    assert!(ranked < g.hmm.log_likelihood(&o), "probabilities below 1 counted again");
+    for bad in [
+        serde_json::json!([0, 1, 2, 3, 4, 5, 6, 8]),
+        serde_json::json!([0, 1, 2, 3, 4, 5, 6]),
+    ] {
+        let mut v = json.clone();
+        v["rank_streams"] = bad;
+        assert!(serde_json::from_value::<Bank>(v)
+            .unwrap_err()
+            .to_string()
+            .contains("rank streams"));
+    }
+    let mut plain = json.clone();
+    plain.as_object_mut().unwrap().remove("rank_streams");
+    let plain: Bank = serde_json::from_value(plain).unwrap();
+    assert_eq!(
+        plain.classify(&o).candidates[0].log_likelihood,
+        g.hmm.log_likelihood(&o),
+        "older banks rank as they did"
+    );
 }
 
 #[test]

@@ -46,7 +46,14 @@ fn forward_matches_hand_computation() {
 }
 
 /// Calls `visit(path, P(path, O))` for every state path.
-fn for_each_path(m: &DiscreteHmm, o: &Observations, mut visit: impl FnMut(&[usize], f64)) {
+fn for_each_path(m: &DiscreteHmm, o: &Observations, visit: impl FnMut(&[usize], f64)) {
+    let every_stream: Vec<usize> = (0..o.streams()).collect();
+    for_each_path_over(m, o, &every_stream, visit);
+}
+
+/// [`for_each_path`] with each step's emission probability the product over `streams`
+/// (repeats counting again).
+fn for_each_path_over(m: &DiscreteHmm, o: &Observations, streams: &[usize], mut visit: impl FnMut(&[usize], f64)) {
     let n = m.n();
     let t_len = o.len();
     let end = |i: usize| {
@@ -64,8 +71,8 @@ fn for_each_path(m: &DiscreteHmm, o: &Observations, mut visit: impl FnMut(&[usiz
             if t > 0 {
                 p *= m.a(path[t - 1], path[t]);
             }
-            for (s, &sym) in o.step(t).iter().enumerate() {
-                p *= m.b(s, path[t], sym as usize);
+            for &s in streams {
+                p *= m.b(s, path[t], o.step(t)[s] as usize);
             }
         }
         p *= end(path[t_len - 1]);
@@ -361,6 +368,41 @@ fn batch_restarts_do_not_all_start_alike() {
     let a = DiscreteHmm::random(t, &[16], &mut rng).unwrap();
     let b = DiscreteHmm::random(t, &[16], &mut rng).unwrap();
     assert_ne!(a, b);
+}
+
+#[test]
+fn a_weighted_likelihood_is_the_brute_force_sum_with_streams_counted_again() {
+    let alphabet = [3usize, 4, 2];
+    // Jumps of 1-2 run the band's forward pass, 5 the dense one.
+    for (seed, states, jump) in [(1, 4, 1), (2, 4, 2), (3, 5, 5)] {
+        let m = random_model(seed, states, jump, 1, &alphabet);
+        let o = random_sequence(seed, 5, &alphabet);
+        for streams in [vec![0, 1, 2], vec![0, 1, 1, 2], vec![2, 2, 2, 0, 1], vec![1]] {
+            let mut total = 0.0;
+            for_each_path_over(&m, &o, &streams, |_, p| total += p);
+            let got = m.log_likelihood_weighted(&o, &streams);
+            assert!(
+                (got - total.ln()).abs() < 1e-9,
+                "seed {seed}, {streams:?}: {got} against {}",
+                total.ln()
+            );
+        }
+        assert_eq!(
+            m.log_likelihood_weighted(&o, &[]),
+            m.log_likelihood(&o),
+            "no weights: the likelihood"
+        );
+    }
+    // Many repeats of small probabilities: products that need the underflow checks.
+    let m = random_model(4, 6, 2, 1, &[200, 200]);
+    let o = random_sequence(4, 300, &[200, 200]);
+    let streams: Vec<usize> = std::iter::repeat_n([0, 1], 60).flatten().collect();
+    let doubled = m.marginal(&streams).log_likelihood(&o.select(&streams));
+    let got = m.log_likelihood_weighted(&o, &streams);
+    assert!(
+        got.is_finite() && (got - doubled).abs() < 1e-6 * doubled.abs(),
+        "{got} against {doubled}"
+    );
 }
 
 #[test]

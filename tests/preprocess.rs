@@ -139,12 +139,14 @@ fn config() -> PreprocessConfig {
                 codebook_size: 8,
                 channels_per_codebook: None,
                 judges_fit: true,
+                rank_weight: 1,
             },
             StreamSpec {
                 features: vec![Feature::Slope],
                 codebook_size: 4,
                 channels_per_codebook: None,
                 judges_fit: true,
+                rank_weight: 1,
             },
         ],
     }
@@ -371,6 +373,7 @@ fn one_channel_codebooks_quantise_each_channel_alone() {
         codebook_size: 4,
         channels_per_codebook: Some(1),
         judges_fit: true,
+        rank_weight: 1,
     }];
     let train: Vec<Recording> = (0..6).map(|s| recording(200 + s, 50, 3)).collect();
     let refs: Vec<&Recording> = train.iter().collect();

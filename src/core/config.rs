@@ -129,7 +129,13 @@ fn default_config() -> Config {
             streams: vec![
                 per_channel(Feature::Mean, 6),
                 per_channel(Feature::Slope, 6),
-                joint(Feature::Slope, 64),
+                // Counted twice in ranking: over seeds 1-12, UWave +.002 to +.010 and
+                // CagliariMidAir3D +.001 to +.007 at every k, NATOPS and BasicMotions
+                // within .003 (README.md, "Accuracy on real recordings").
+                StreamSpec {
+                    rank_weight: 2,
+                    ..joint(Feature::Slope, 64)
+                },
                 joint(Feature::Mean, 32),
             ],
         },
@@ -194,6 +200,7 @@ fn joint(feature: Feature, codebook_size: usize) -> StreamSpec {
         codebook_size,
         channels_per_codebook: None,
         judges_fit: true,
+        rank_weight: 1,
     }
 }
 

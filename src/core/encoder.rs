@@ -284,6 +284,17 @@ impl Encoder {
         (0..specs.len()).filter(|&i| specs[i].judges_fit).collect()
     }
 
+    /// Every stream as often as its spec's rank weight, or none when every weight is 1.
+    pub fn rank_streams(&self) -> Vec<usize> {
+        let specs = self.config.codebook_specs(self.channels);
+        if specs.iter().all(|s| s.rank_weight == 1) {
+            return Vec::new();
+        }
+        (0..specs.len())
+            .flat_map(|i| std::iter::repeat_n(i, specs[i].rank_weight as usize))
+            .collect()
+    }
+
     /// A streaming preprocessor.
     pub fn preprocessor(self: &Arc<Self>) -> Preprocessor {
         Preprocessor {

@@ -76,6 +76,22 @@ pub struct StreamSpec {
     /// must; see [`crate::core::bank::FitStreams`]).
     #[serde(default = "super::yes", skip_serializing_if = "super::is_true")]
     pub judges_fit: bool,
+    /// How many times gestures are ranked by this stream's emission probabilities (an
+    /// exponent on them, 1 to [`MAX_RANK_WEIGHT`]). Training and the unknown decision
+    /// count every stream once; see [`crate::core::bank::RankStreams`].
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub rank_weight: u32,
+}
+
+/// The largest [`StreamSpec::rank_weight`].
+pub const MAX_RANK_WEIGHT: u32 = 8;
+
+fn one() -> u32 {
+    1
+}
+
+fn is_one(w: &u32) -> bool {
+    *w == 1
 }
 
 /// Preprocessing parameters (the ones the paper tuned, and a few it did not have).
@@ -153,6 +169,12 @@ impl PreprocessConfig {
                 return bad(format!(
                     "stream {i} codebook size {} is outside 1..=4096",
                     s.codebook_size
+                ));
+            }
+            if !(1..=MAX_RANK_WEIGHT).contains(&s.rank_weight) {
+                return bad(format!(
+                    "stream {i} rank_weight {} is outside 1..={MAX_RANK_WEIGHT}",
+                    s.rank_weight
                 ));
             }
         }

@@ -6,7 +6,7 @@
 //! through. It then explains takes of other gestures nearly as well as their own models do
 //! and wins some of them (on UWave at k = 2, two of eight gestures drew 72 of the 159
 //! errors, seed 1). The measure is the cohort normalisation of speaker verification: a gesture's
-//! breadth is the mean log-likelihood per symbol that its model gives a cohort of other
+//! breadth is the mean log-likelihood per symbol (as the bank ranks by it) that its model gives a cohort of other
 //! gestures' examples (the newest [`COHORT_PER_GESTURE`] of each gesture, at most
 //! [`COHORT_MAX`] in all, gestures in bank order). A gesture broader than the bank's mean
 //! breadth is ranked by its log-likelihood less `penalty` × the excess × the symbols of
@@ -18,7 +18,7 @@
 
 use std::collections::{BTreeMap, HashSet};
 
-use super::{per_symbol, Example, Gesture};
+use super::{per_symbol, Example, Gesture, RankStreams};
 
 /// Newest examples of each gesture in the cohort.
 pub const COHORT_PER_GESTURE: usize = 2;
@@ -61,7 +61,8 @@ impl Breadth {
     /// Brings the values up to date with `gestures` (after [`Self::invalidate`] or
     /// [`Self::remove`] for the ones that changed): computes the missing ones, drops the
     /// ones whose example left the cohort, and recomputes every excess.
-    pub(super) fn refresh(&mut self, gestures: &[Gesture]) {
+    /// Values are what the bank ranks by, `rank`'s weighted log-likelihoods.
+    pub(super) fn refresh(&mut self, gestures: &[Gesture], rank: &RankStreams) {
         self.cross.resize_with(gestures.len(), BTreeMap::new);
         let cohort = cohort(gestures);
         let mut members: Vec<(u64, usize)> = cohort.iter().map(|&(owner, e)| (e.id, owner)).collect();
@@ -90,7 +91,7 @@ impl Breadth {
             }
             for &(owner, e) in &cohort {
                 if owner != g && !row.contains_key(&e.id) {
-                    let ll = gestures[g].hmm.log_likelihood(&e.symbols);
+                    let ll = rank.log_likelihood(&gestures[g].hmm, &e.symbols);
                     row.insert(e.id, per_symbol(ll, e.symbols.len()));
                 }
             }

@@ -1,7 +1,6 @@
 //! The bank of gesture models (paper section 3): per gesture a name, its HMM, its examples
 //! and an optional action; scoring, the confidence V, and the decision to act or to ask.
 
-use std::borrow::Cow;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
@@ -13,8 +12,10 @@ use super::recording::Recording;
 
 mod breadth;
 mod learn;
+mod streams;
 pub use breadth::{COHORT_MAX, COHORT_PER_GESTURE};
 pub use learn::{Drift, LearningConfig, Revision, Trained, Update};
+pub use streams::{FitModel, FitStreams, RankStreams};
 
 /// Format tag of a bank file.
 pub const BANK_FORMAT: &str = "gestured-bank";
@@ -162,84 +163,12 @@ pub struct Gesture {
     pub reference: Option<f64>,
 }
 
-/// The symbol streams whose fit decides "unknown" (all of them when empty). Codebooks of
-/// one channel each rank gestures well but say little about whether a take is one of the
-/// known gestures at all: every new take, taught or not, lands in other cells of some
-/// channels. Codebooks of all channels together do tell (README.md, "Accuracy on real
-/// recordings").
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(transparent)]
-pub struct FitStreams(Vec<usize>);
-
-impl FitStreams {
-    /// The streams an encoder marks as judging the fit.
-    pub fn of(encoder: &Encoder) -> Self {
-        Self(encoder.fit_streams())
-    }
-
-    /// Whether every stream counts.
-    pub fn is_all(&self) -> bool {
-        self.0.is_empty()
-    }
-
-    /// `hmm` over these streams alone, ready to measure fits (built once for many).
-    pub fn model<'a>(&'a self, hmm: &'a DiscreteHmm) -> FitModel<'a> {
-        let hmm = if self.0.is_empty() {
-            Cow::Borrowed(hmm)
-        } else {
-            Cow::Owned(hmm.marginal(&self.0))
-        };
-        FitModel { hmm, streams: self }
-    }
-
-    /// How well `hmm` explains `o` over these streams; see [`FitModel::fit`].
-    pub fn fit(&self, hmm: &DiscreteHmm, o: &Observations) -> f64 {
-        self.model(hmm).fit(o)
-    }
-
-    fn check(&self, streams: usize) -> Result<(), BankError> {
-        let increasing = self.0.windows(2).all(|w| w[0] < w[1]);
-        if !increasing || self.0.last().is_some_and(|&s| s >= streams) {
-            return Err(BankError::File(format!(
-                "fit streams {:?} are not distinct streams below {streams}",
-                self.0
-            )));
-        }
-        Ok(())
-    }
-}
-
-/// A model over the fit streams (see [`FitStreams::model`]).
-pub struct FitModel<'a> {
-    hmm: Cow<'a, DiscreteHmm>,
-    streams: &'a FitStreams,
-}
-
-impl FitModel<'_> {
-    /// ln P(O | λ) per symbol over the fit streams. Every fit the bank compares (the
-    /// unknown test, the drift safeguard) is this one.
-    pub fn fit(&self, o: &Observations) -> f64 {
-        let ll = if self.streams.0.is_empty() {
-            self.hmm.log_likelihood(o)
-        } else {
-            self.hmm.log_likelihood(&o.select(&self.streams.0))
-        };
-        per_symbol(ll, o.len())
-    }
-}
-
 impl Gesture {
     /// How far `o` fits this gesture's model above (+) or below (-) the worst of its own
     /// examples, in nats per symbol over the fit streams. Below minus the unknown margin,
-    /// the bank says unknown. `log_likelihood` is ln P(o | λ) over all streams, already
-    /// computed by the caller: it is the fit itself when every stream judges.
-    pub fn fit_gap(&self, o: &Observations, log_likelihood: f64, streams: &FitStreams) -> f64 {
-        let fit = if streams.is_all() {
-            per_symbol(log_likelihood, o.len())
-        } else {
-            streams.fit(&self.hmm, o)
-        };
-        fit - self.self_score
+    /// the bank says unknown.
+    pub fn fit_gap(&self, o: &Observations, streams: &FitStreams) -> f64 {
+        streams.fit(&self.hmm, o) - self.self_score
     }
 
     fn refresh_self_score(&mut self, streams: &FitStreams) {
@@ -322,7 +251,7 @@ pub enum Decision {
 pub struct Candidate {
     /// Index in the bank.
     pub index: usize,
-    /// ln P(O | λ).
+    /// ln P(O | λ), each stream counted as often as its rank weight.
     pub log_likelihood: f64,
     /// What it is ranked by: the log-likelihood less the breadth penalty.
     pub score: f64,
@@ -400,6 +329,8 @@ pub struct Bank {
     alphabet: Vec<usize>,
     /// The streams the unknown decision's fit test uses.
     fit_streams: FitStreams,
+    /// The streams gestures are ranked by, with their weights.
+    rank_streams: RankStreams,
     gestures: Vec<Gesture>,
     /// Emission smoothing kernels (derived from the encoder; not stored).
     kernels: Kernels,
@@ -423,6 +354,8 @@ struct BankFile {
     alphabet: Vec<usize>,
     #[serde(default, skip_serializing_if = "FitStreams::is_all")]
     fit_streams: FitStreams,
+    #[serde(default, skip_serializing_if = "RankStreams::is_plain")]
+    rank_streams: RankStreams,
     gestures: Vec<Gesture>,
     #[serde(default = "crate::core::yes")]
     auto_learn: bool,
@@ -439,6 +372,7 @@ impl From<Bank> for BankFile {
             decision: b.decision,
             alphabet: b.alphabet,
             fit_streams: b.fit_streams,
+            rank_streams: b.rank_streams,
             gestures: b.gestures,
             auto_learn: b.auto_learn,
             next_id: b.next_id,
@@ -463,6 +397,7 @@ impl TryFrom<BankFile> for Bank {
         }
         f.model.check()?;
         f.fit_streams.check(f.alphabet.len())?;
+        f.rank_streams.check(f.alphabet.len())?;
         let mut seen = std::collections::HashSet::new();
         for g in &f.gestures {
             check_name(&g.name)?;
@@ -507,6 +442,7 @@ impl TryFrom<BankFile> for Bank {
             decision: f.decision,
             alphabet: f.alphabet,
             fit_streams: f.fit_streams,
+            rank_streams: f.rank_streams,
             gestures: f.gestures,
             kernels: None,
             auto_learn: f.auto_learn,
@@ -547,6 +483,7 @@ impl Bank {
             decision,
             alphabet: alphabet.to_vec(),
             fit_streams: FitStreams::default(),
+            rank_streams: RankStreams::default(),
             gestures: Vec::new(),
             kernels,
             auto_learn: true,
@@ -557,10 +494,11 @@ impl Bank {
     }
 
     /// An empty bank for an encoder's symbols: its alphabet, its codeword distances for
-    /// smoothing, and the streams it marks as judging the fit.
+    /// smoothing, the streams it marks as judging the fit and its streams' rank weights.
     pub fn for_encoder(model: ModelConfig, decision: DecisionConfig, encoder: &Encoder) -> Result<Self, BankError> {
         let mut bank = Self::new(model, decision, &encoder.alphabet(), &encoder.all_codeword_distances())?;
         bank.fit_streams = FitStreams::of(encoder);
+        bank.rank_streams = RankStreams::of(encoder);
         Ok(bank)
     }
 
@@ -656,12 +594,21 @@ impl Bank {
             .map_err(|e| BankError::BadExample(e.to_string()))
     }
 
-    /// ln P(O | λ) of every gesture, in bank order.
+    /// ln P(O | λ) of every gesture, in bank order, with each stream counted as often as
+    /// its rank weight (see [`RankStreams`]).
     ///
     /// # Panics
     /// If `o` does not fit the alphabet; see [`Self::check_observation`].
     pub fn log_likelihoods(&self, o: &Observations) -> Vec<f64> {
-        self.gestures.iter().map(|g| g.hmm.log_likelihood(o)).collect()
+        self.gestures
+            .iter()
+            .map(|g| self.rank_streams.log_likelihood(&g.hmm, o))
+            .collect()
+    }
+
+    /// The streams gestures are ranked by.
+    pub fn rank_streams(&self) -> &RankStreams {
+        &self.rank_streams
     }
 
     /// What gestures are ranked by, from their log-likelihoods for `o`: each less the
@@ -699,7 +646,7 @@ impl Bank {
     /// Brings the breadths up to date with the gestures; a no-op while the penalty is off.
     fn refresh_breadth(&mut self) {
         if self.decision.breadth_penalty > 0.0 {
-            self.breadth.refresh(&self.gestures);
+            self.breadth.refresh(&self.gestures, &self.rank_streams);
         }
     }
 
@@ -730,7 +677,7 @@ impl Bank {
         };
         let v = confidence(&scores, best.index);
         let gesture = &self.gestures[best.index];
-        let decision = if gesture.fit_gap(o, best.log_likelihood, &self.fit_streams) < -self.decision.unknown_margin {
+        let decision = if gesture.fit_gap(o, &self.fit_streams) < -self.decision.unknown_margin {
             Decision::Unknown
         } else if v > self.decision.certain_v {
             Decision::Ambiguous

@@ -51,6 +51,9 @@ pub(super) struct Emissions {
     lumped: Vec<usize>,
     /// p[base[s] + k * stride + j] = P(symbol k | state j) in stream s.
     p: Vec<f64>,
+    /// Per stream, ln of its least positive probability: what bounds a product from below.
+    /// Current whenever `unchecked` is set.
+    ln_least: Vec<f64>,
     /// True when no step's product of positive probabilities can fall below 1e-250, so
     /// that [`Self::product`] can skip its underflow checks. Set by [`Self::refresh`] and
     /// [`Self::reestimate`]; any other change to a row clears it, so a stale value only
@@ -81,6 +84,7 @@ impl Emissions {
             base,
             lumped: vec![0; symbols.len()],
             p,
+            ln_least: vec![0.0; symbols.len()],
             unchecked: false,
         };
         e.refresh();
@@ -180,17 +184,20 @@ impl Emissions {
 
     /// Recomputes what the tables' values decide: whether products need underflow checks.
     pub(super) fn refresh(&mut self) {
-        let ln_floor: f64 = (0..self.symbols.len())
-            .map(|s| {
-                let table = &self.p[self.base[s]..][..self.symbols[s] * self.stride];
-                // Zeros (padding, and symbols a state cannot emit) make a product 0, which
-                // is exact, so only the least positive entry bounds it. Branch-free, as
-                // this runs after every Baum-Welch iteration.
-                let least = table.iter().map(|&p| if p > 0.0 { p } else { 1.0 }).fold(1.0, f64::min);
-                least.ln()
-            })
-            .sum();
-        self.unchecked = ln_floor >= LN_UNCHECKED_FLOOR;
+        for s in 0..self.symbols.len() {
+            let table = &self.p[self.base[s]..][..self.symbols[s] * self.stride];
+            // Zeros (padding, and symbols a state cannot emit) make a product 0, which
+            // is exact, so only the least positive entry bounds it. Branch-free, as
+            // this runs after every Baum-Welch iteration.
+            let least = table.iter().map(|&p| if p > 0.0 { p } else { 1.0 }).fold(1.0, f64::min);
+            self.ln_least[s] = least.ln();
+        }
+        self.unchecked = self.ln_least.iter().sum::<f64>() >= LN_UNCHECKED_FLOOR;
+    }
+
+    /// Whether [`Self::product_weighted`] over `streams` may skip its underflow checks.
+    pub(super) fn unchecked_over(&self, streams: &[usize]) -> bool {
+        self.unchecked && streams.iter().map(|&s| self.ln_least[s]).sum::<f64>() >= LN_UNCHECKED_FLOOR
     }
 
     /// A table of zeros in this layout, for expected counts (see [`Self::reestimate`]).
@@ -222,7 +229,6 @@ impl Emissions {
     pub(super) fn reestimate(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
         assert_eq!(counts.len(), self.p.len(), "counts in another layout");
         let (n, stride) = (self.n, self.stride);
-        let mut ln_floor = 0.0;
         for (s, (&base, &k)) in self.base.iter().zip(&self.symbols).enumerate() {
             let table = base..base + k * stride;
             // The prior mass of the unused symbols beyond the lumped column's own.
@@ -268,9 +274,9 @@ impl Emissions {
                     self.p[last + j] = (counts[last + j] + prior + extra) / total[j];
                 }
             }
-            ln_floor += least.iter().copied().fold(1.0, f64::min).ln();
+            self.ln_least[s] = least.iter().copied().fold(1.0, f64::min).ln();
         }
-        self.unchecked = ln_floor >= LN_UNCHECKED_FLOOR;
+        self.unchecked = self.ln_least.iter().sum::<f64>() >= LN_UNCHECKED_FLOOR;
     }
 
     /// The tables of some streams alone, in the order given.
@@ -290,13 +296,16 @@ impl Emissions {
     /// hold [`Self::stride`] entries; those past N are overwritten with junk.
     #[inline]
     pub(super) fn product(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
-        assert!(out.len() >= self.stride, "the product needs stride entries");
-        if self.unchecked {
-            self.product_unchecked(step, out);
-            0.0
-        } else {
-            self.product_checked(step, out)
-        }
+        let terms = step.iter().enumerate().map(|(s, &k)| (s, k));
+        self.product_of(terms, self.unchecked, out)
+    }
+
+    /// [`Self::product`] over `streams` (indices into `step`, each as often as it should
+    /// count), with `unchecked` from [`Self::unchecked_over`] for the same streams.
+    #[inline]
+    pub(super) fn product_weighted(&self, step: &[Symbol], streams: &[usize], unchecked: bool, out: &mut [f64]) -> f64 {
+        let terms = streams.iter().map(|&s| (s, step[s]));
+        self.product_of(terms, unchecked, out)
     }
 
     /// The column of a single-stream model for one symbol: its emissions, with no copy.
@@ -305,50 +314,78 @@ impl Emissions {
         &self.p[self.column_start(0, symbol as usize)..][..self.n]
     }
 
-    fn product_unchecked(&self, step: &[Symbol], out: &mut [f64]) {
+    /// The product of the columns `terms` name, (stream, symbol) pairs, at least one.
+    #[inline(always)]
+    fn product_of<I>(&self, terms: I, unchecked: bool, out: &mut [f64]) -> f64
+    where
+        I: Iterator<Item = (usize, Symbol)> + Clone,
+    {
+        assert!(out.len() >= self.stride, "the product needs stride entries");
+        if unchecked {
+            self.product_unchecked(terms, out);
+            0.0
+        } else {
+            self.product_checked(terms, out)
+        }
+    }
+
+    fn product_unchecked<I>(&self, terms: I, out: &mut [f64])
+    where
+        I: Iterator<Item = (usize, Symbol)> + Clone,
+    {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2.
-            unsafe { self.product_unchecked_avx2(step, out) };
+            unsafe { self.product_unchecked_avx2(terms, out) };
             return;
         }
-        self.product_unchecked_portable(step, out);
+        self.product_unchecked_portable(terms, out);
     }
 
     /// The portable loop compiled for AVX2: four-lane multiplies where the baseline x86-64
     /// target has two (a tenth off scoring in `cargo bench --bench scaling`).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn product_unchecked_avx2(&self, step: &[Symbol], out: &mut [f64]) {
-        self.product_unchecked_portable(step, out);
+    unsafe fn product_unchecked_avx2<I>(&self, terms: I, out: &mut [f64])
+    where
+        I: Iterator<Item = (usize, Symbol)> + Clone,
+    {
+        self.product_unchecked_portable(terms, out);
     }
 
     #[inline(always)]
-    fn product_unchecked_portable(&self, step: &[Symbol], out: &mut [f64]) {
+    fn product_unchecked_portable<I>(&self, terms: I, out: &mut [f64])
+    where
+        I: Iterator<Item = (usize, Symbol)> + Clone,
+    {
         let mut from = 0;
         while from + BLOCK <= self.stride {
-            self.block::<BLOCK>(step, from, out);
+            self.block::<BLOCK, I>(terms.clone(), from, out);
             from += BLOCK;
         }
         match self.stride - from {
             0 => {}
-            4 => self.block::<4>(step, from, out),
-            8 => self.block::<8>(step, from, out),
-            12 => self.block::<12>(step, from, out),
+            4 => self.block::<4, I>(terms, from, out),
+            8 => self.block::<8, I>(terms, from, out),
+            12 => self.block::<12, I>(terms, from, out),
             _ => unreachable!("strides are multiples of {LANES}"),
         }
     }
 
-    /// States from..from + L: the product over all streams, accumulated in registers.
+    /// States from..from + L: the product over the terms' columns, accumulated in registers.
     #[inline(always)]
-    fn block<const L: usize>(&self, step: &[Symbol], from: usize, out: &mut [f64]) {
+    fn block<const L: usize, I>(&self, mut terms: I, from: usize, out: &mut [f64])
+    where
+        I: Iterator<Item = (usize, Symbol)>,
+    {
         let column = |s: usize, sym: Symbol| -> &[f64; L] {
             self.p[self.column_start(s, sym as usize) + from..][..L]
                 .try_into()
                 .expect("L entries")
         };
-        let mut acc = *column(0, step[0]);
-        for (s, &sym) in step.iter().enumerate().skip(1) {
+        let (s, sym) = terms.next().expect("a product of at least one stream");
+        let mut acc = *column(s, sym);
+        for (s, sym) in terms {
             let col = column(s, sym);
             for l in 0..L {
                 acc[l] *= col[l];
@@ -361,15 +398,16 @@ impl Emissions {
     /// one step (a hundred streams at 1e-3 each, or a model trained with no emission
     /// prior): every [`RESCALE_STREAMS`] streams a product that has fallen below
     /// [`RESCALE_BELOW`] is scaled back up and the scale returned.
-    fn product_checked(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
+    fn product_checked(&self, mut terms: impl Iterator<Item = (usize, Symbol)>, out: &mut [f64]) -> f64 {
         let n = self.n;
         let out = &mut out[..n];
-        out.copy_from_slice(&self.p[self.column_start(0, step[0] as usize)..][..n]);
+        let (s, sym) = terms.next().expect("a product of at least one stream");
+        out.copy_from_slice(&self.p[self.column_start(s, sym as usize)..][..n]);
         let mut offset = 0.0;
-        for (s, &sym) in step.iter().enumerate().skip(1) {
+        for (i, (s, sym)) in terms.enumerate() {
             let col = &self.p[self.column_start(s, sym as usize)..][..n];
             out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
-            if s % RESCALE_STREAMS == 0 {
+            if (i + 1) % RESCALE_STREAMS == 0 {
                 let max = out.iter().copied().fold(0.0, f64::max);
                 if max > 0.0 && max < RESCALE_BELOW {
                     out.iter_mut().for_each(|x| *x /= max);
@@ -426,13 +464,45 @@ mod tests {
             let mut fast = [f64::NAN; MAX_STATES];
             let mut portable = [f64::NAN; MAX_STATES];
             assert_eq!(e.product(&step, &mut fast), 0.0);
-            e.product_unchecked_portable(&step, &mut portable);
+            e.product_unchecked_portable(step.iter().enumerate().map(|(s, &k)| (s, k)), &mut portable);
             for j in 0..n {
                 let want = ln_product(&e, &step, j);
                 assert!((fast[j].ln() - want).abs() < 1e-12, "state {j} of {n}");
                 assert_eq!(fast[j], portable[j], "the vector and portable paths agree");
             }
         }
+    }
+
+    #[test]
+    fn a_weighted_product_counts_each_stream_as_often_as_named() {
+        let mut rng = StdRng::seed_from_u64(5);
+        for n in [1, 5, 16, 23] {
+            let e = random(n, &[6, 6, 64, 32], 0.05, &mut rng);
+            let step = random_step(&e, &mut rng);
+            for streams in [vec![0, 1, 2, 3], vec![0, 1, 2, 2, 3], vec![3, 3, 3], vec![2]] {
+                let unchecked = e.unchecked_over(&streams);
+                assert!(unchecked, "moderate probabilities need no checks");
+                for checked in [false, true] {
+                    let mut out = [f64::NAN; MAX_STATES];
+                    let offset = e.product_weighted(&step, &streams, !checked, &mut out);
+                    for j in 0..n {
+                        let want: f64 = streams.iter().map(|&s| e.get(s, j, step[s] as usize).ln()).sum();
+                        let got = out[j].ln() + offset;
+                        assert!(
+                            (got - want).abs() < 1e-12,
+                            "{streams:?}, state {j} of {n}, checked {checked}"
+                        );
+                    }
+                }
+            }
+        }
+        // Counting a stream twice can take a product below the floor that the whole set of
+        // streams stays above once each.
+        let mut e = random(3, &[6, 6], 0.05, &mut rng);
+        e.set_row(0, 0, &[1e-130, 0.2, 0.2, 0.2, 0.2, 0.2 - 1e-130]);
+        e.refresh();
+        assert!(e.unchecked && e.unchecked_over(&[0, 1]));
+        assert!(!e.unchecked_over(&[0, 0, 1]));
     }
 
     #[test]

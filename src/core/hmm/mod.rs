@@ -318,6 +318,14 @@ const MIN_VISITS: f64 = 1e-12;
 /// The widest band (jump + 1) the fast forward pass handles; wider jumps take the dense path.
 const MAX_BAND: usize = 4;
 
+/// The streams a weighted forward pass multiplies (see
+/// [`DiscreteHmm::log_likelihood_weighted`]), and whether their product needs no checks.
+#[derive(Clone, Copy)]
+struct Weights<'a> {
+    streams: &'a [usize],
+    unchecked: bool,
+}
+
 impl DiscreteHmm {
     /// A model with uniform allowed transitions, starting in state 0, and uniform emissions.
     pub fn uniform(topology: Topology, symbols: &[usize]) -> Result<Self, HmmError> {
@@ -567,14 +575,21 @@ impl DiscreteHmm {
         self.b.product(step, out)
     }
 
-    /// b_j(o_t) for every state, as [`Self::emissions`] gives them: a column of B for one
-    /// stream, else their product in `buf`.
+    /// b_j(o_t) for every state, as [`Self::emissions`] gives them (or, with `weights`,
+    /// the product over its streams): a column of B for one stream, else the product in
+    /// `buf`.
     #[inline]
-    fn emissions_at<'a>(&'a self, step: &[Symbol], buf: &'a mut [f64; MAX_STATES]) -> (&'a [f64], f64) {
-        if let [sym] = step {
-            return (self.b.column(*sym), 0.0);
-        }
-        let offset = self.emissions(step, buf);
+    fn emissions_at<'a>(
+        &'a self,
+        step: &[Symbol],
+        weights: Option<Weights>,
+        buf: &'a mut [f64; MAX_STATES],
+    ) -> (&'a [f64], f64) {
+        let offset = match (weights, step) {
+            (None, [sym]) => return (self.b.column(*sym), 0.0),
+            (None, _) => self.emissions(step, buf),
+            (Some(w), _) => self.b.product_weighted(step, w.streams, w.unchecked, buf),
+        };
         (&buf[..self.n()], offset)
     }
 
@@ -589,6 +604,31 @@ impl DiscreteHmm {
     /// If `o` does not fit the model (see [`Self::check_observation`]); callers that take
     /// observations from outside check them first.
     pub fn log_likelihood(&self, o: &Observations) -> f64 {
+        self.forward(o, None)
+    }
+
+    /// ln of the forward algorithm's value when each step's emission probability is the
+    /// product over `streams` (stream indices; one named twice counts twice, as if its
+    /// probabilities were squared) instead of over every stream once: how the bank ranks
+    /// gestures with streams of a weight above 1. No longer a probability when a stream
+    /// repeats. Empty `streams` is [`Self::log_likelihood`].
+    ///
+    /// # Panics
+    /// As [`Self::log_likelihood`], and if a stream in `streams` is not the model's.
+    pub fn log_likelihood_weighted(&self, o: &Observations, streams: &[usize]) -> f64 {
+        if streams.is_empty() {
+            return self.log_likelihood(o);
+        }
+        let model_streams = self.symbols().len();
+        assert!(
+            streams.iter().all(|&s| s < model_streams),
+            "weighted streams {streams:?} beyond the model's {model_streams}"
+        );
+        let unchecked = self.b.unchecked_over(streams);
+        self.forward(o, Some(Weights { streams, unchecked }))
+    }
+
+    fn forward(&self, o: &Observations, weights: Option<Weights>) -> f64 {
         if o.is_empty() {
             return 0.0;
         }
@@ -598,24 +638,24 @@ impl DiscreteHmm {
             "observation streams differ from the model's"
         );
         match self.band_width() {
-            1 => self.forward_band::<1>(o),
-            2 => self.forward_band::<2>(o),
-            3 => self.forward_band::<3>(o),
-            4 => self.forward_band::<4>(o),
-            _ => self.log_likelihood_dense(o),
+            1 => self.forward_band::<1>(o, weights),
+            2 => self.forward_band::<2>(o, weights),
+            3 => self.forward_band::<3>(o, weights),
+            4 => self.forward_band::<4>(o, weights),
+            _ => self.log_likelihood_dense(o, weights),
         }
     }
 
     /// The forward pass for a band of width W = jump + 1, fixed at compile time so that the
     /// band's dot product unrolls.
-    fn forward_band<const W: usize>(&self, o: &Observations) -> f64 {
+    fn forward_band<const W: usize>(&self, o: &Observations, weights: Option<Weights>) -> f64 {
         let n = self.n();
         let jump = W - 1;
         let band = &self.band[..n * W];
         // alpha[jump + i] holds state i; the first `jump` entries stay zero as padding.
         let mut alpha = [0.0f64; MAX_STATES + MAX_BAND];
         let mut e = [0.0f64; MAX_STATES];
-        let (e0, mut log_scale) = self.emissions_at(o.step(0), &mut e);
+        let (e0, mut log_scale) = self.emissions_at(o.step(0), weights, &mut e);
         for j in 0..n {
             alpha[jump + j] = self.pi[j] * e0[j];
         }
@@ -628,7 +668,7 @@ impl DiscreteHmm {
                 alpha[jump..jump + n].iter_mut().for_each(|x| *x /= sum);
                 log_scale += sum.ln();
             }
-            let (et, offset) = self.emissions_at(o.step(t), &mut e);
+            let (et, offset) = self.emissions_at(o.step(t), weights, &mut e);
             log_scale += offset;
             sum = 0.0;
             // Descending j updates alpha in place: state j reads only states j-jump..=j.
@@ -652,14 +692,14 @@ impl DiscreteHmm {
     }
 
     /// The forward algorithm over the full band, for jumps wider than [`MAX_BAND`] allows.
-    fn log_likelihood_dense(&self, o: &Observations) -> f64 {
+    fn log_likelihood_dense(&self, o: &Observations, weights: Option<Weights>) -> f64 {
         let n = self.n();
         let jump = self.topology.max_jump;
         let mut alpha = [0.0f64; MAX_STATES];
         let mut e = [0.0f64; MAX_STATES];
-        let mut log_scale = self.emissions(o.step(0), &mut e);
+        let (e0, mut log_scale) = self.emissions_at(o.step(0), weights, &mut e);
         for j in 0..n {
-            alpha[j] = self.pi[j] * e[j];
+            alpha[j] = self.pi[j] * e0[j];
         }
         for t in 1..o.len() {
             let sum: f64 = alpha[..n].iter().sum();
@@ -668,10 +708,11 @@ impl DiscreteHmm {
             }
             alpha[..n].iter_mut().for_each(|x| *x /= sum);
             log_scale += sum.ln();
-            log_scale += self.emissions(o.step(t), &mut e);
+            let (et, offset) = self.emissions_at(o.step(t), weights, &mut e);
+            log_scale += offset;
             for j in (0..n).rev() {
                 let s: f64 = (j.saturating_sub(jump)..=j).map(|i| alpha[i] * self.a[i * n + j]).sum();
-                alpha[j] = s * e[j];
+                alpha[j] = s * et[j];
             }
         }
         let end: f64 = alpha[..n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
