@@ -508,3 +508,30 @@ async fn a_queried_guess_follows_renames_and_deletes() {
     assert_eq!(list["gestures"].as_array().unwrap().len(), 0, "{list}");
     server.stop().await;
 }
+
+/// A rename to the gesture's own name changes nothing: it is answered as a rename is, but
+/// pushes no `bank` event (it once told every client of a rename that did not happen).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn renaming_a_gesture_to_its_own_name_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(dir.path()).await;
+    let (mut c, _) = Client::connect(server.addr).await;
+    let r = c.call(gesture_request("g", &letter_stream("A", 1, 1, 0.0)), "a").await;
+    c.call(json!({"type":"new","qid":r["qid"],"label":"A"}), "teach").await;
+    let r = c.call(json!({"type":"rename","from":"A","to":"A"}), "same").await;
+    assert_eq!(
+        (r["type"].clone(), r["gesture"].clone()),
+        (json!("ok"), json!("A")),
+        "{r}"
+    );
+    let r = c.call(json!({"type":"rename","from":"B","to":"B"}), "missing").await;
+    assert_eq!(r["code"], "not_found", "{r}");
+    c.call(json!({"type":"rename","from":"A","to":"Z"}), "real").await;
+    let push = c.recv_type("bank").await;
+    assert_eq!(
+        (push["event"].clone(), push["to"].clone()),
+        (json!("renamed"), json!("Z")),
+        "{push}"
+    );
+    server.stop().await;
+}

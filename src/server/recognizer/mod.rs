@@ -499,6 +499,14 @@ impl Recognizer {
             Request::New { qid, label, action } => self.answer(&qid, Some(label), true, action),
             Request::List {} => Ok(json!({ "gestures": self.summaries() })),
             Request::Show { gesture } => self.show(&gesture),
+            Request::Rename { from, to } if from == to => {
+                // Nothing changes: no journal record and no `bank` push, just the answer
+                // a real rename would get (and its errors, for a gesture that is not there).
+                let op = Op::Rename { from, to: to.clone() };
+                op.check(&self.bank)
+                    .map_err(bank_err)
+                    .map(|()| json!({ "gesture": to }))
+            }
             Request::Rename { from, to } => self
                 .change(Op::Rename {
                     from: from.clone(),
