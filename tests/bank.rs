@@ -198,25 +198,25 @@ fn the_default_bank_judges_the_fit_by_its_joint_codebooks_and_ranks_the_joint_sl
     }
 
     // The joint slope stream counts twice in ranking, and only there.
-    let weighted = [0, 1, 2, 3, 4, 5, 6, 6, 7];
-    assert_eq!(json["rank_streams"], serde_json::json!(weighted));
-    assert_eq!(back.rank_streams(), b.rank_streams());
+    assert_eq!(json["rank_weights"], serde_json::json!([1, 1, 1, 1, 1, 1, 2, 1]));
+    assert_eq!(back.rank_weights(), b.rank_weights());
     let ranked = b.classify(&o).candidates[0].log_likelihood;
-    assert_eq!(ranked, g.hmm.log_likelihood_weighted(&o, &weighted));
+    assert_eq!(ranked, g.hmm.log_likelihood_weighted(&o, &[6]));
     assert!(ranked < g.hmm.log_likelihood(&o), "probabilities below 1 counted again");
     for bad in [
-        serde_json::json!([0, 1, 2, 3, 4, 5, 6, 8]),
-        serde_json::json!([0, 1, 2, 3, 4, 5, 6]),
+        serde_json::json!([1, 1, 1, 1, 1, 1, 2]),
+        serde_json::json!([1, 1, 1, 1, 1, 1, 0, 1]),
+        serde_json::json!([1, 1, 1, 1, 1, 1, 9, 1]),
     ] {
         let mut v = json.clone();
-        v["rank_streams"] = bad;
+        v["rank_weights"] = bad;
         assert!(serde_json::from_value::<Bank>(v)
             .unwrap_err()
             .to_string()
-            .contains("rank streams"));
+            .contains("rank weights"));
     }
     let mut plain = json.clone();
-    plain.as_object_mut().unwrap().remove("rank_streams");
+    plain.as_object_mut().unwrap().remove("rank_weights");
     let plain: Bank = serde_json::from_value(plain).unwrap();
     assert_eq!(
         plain.classify(&o).candidates[0].log_likelihood,

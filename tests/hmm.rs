@@ -377,13 +377,14 @@ fn a_weighted_likelihood_is_the_brute_force_sum_with_streams_counted_again() {
     for (seed, states, jump) in [(1, 4, 1), (2, 4, 2), (3, 5, 5)] {
         let m = random_model(seed, states, jump, 1, &alphabet);
         let o = random_sequence(seed, 5, &alphabet);
-        for streams in [vec![0, 1, 2], vec![0, 1, 1, 2], vec![2, 2, 2, 0, 1], vec![1]] {
+        for extra in [vec![1], vec![2, 2, 0], vec![0, 1, 2]] {
+            let streams: Vec<usize> = [0, 1, 2].iter().chain(&extra).copied().collect();
             let mut total = 0.0;
             for_each_path_over(&m, &o, &streams, |_, p| total += p);
-            let got = m.log_likelihood_weighted(&o, &streams);
+            let got = m.log_likelihood_weighted(&o, &extra);
             assert!(
                 (got - total.ln()).abs() < 1e-9,
-                "seed {seed}, {streams:?}: {got} against {}",
+                "seed {seed}, {extra:?}: {got} against {}",
                 total.ln()
             );
         }
@@ -393,16 +394,57 @@ fn a_weighted_likelihood_is_the_brute_force_sum_with_streams_counted_again() {
             "no weights: the likelihood"
         );
     }
-    // Many repeats of small probabilities: products that need the underflow checks.
-    let m = random_model(4, 6, 2, 1, &[200, 200]);
+    // Many repeats of small probabilities: products that need the underflow checks (200^-120
+    // is 1e-276), of rows near uniform, so that no state's product falls out of f64's range
+    // beside another's and the checked products are exact.
+    let mut v = serde_json::to_value(random_model(4, 6, 2, 1, &[200, 200])).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for table in v["b"].as_array_mut().unwrap() {
+        for row in table.as_array_mut().unwrap() {
+            let p: Vec<f64> = (0..200).map(|_| rng.gen_range(1.0..1.5)).collect();
+            let sum: f64 = p.iter().sum();
+            *row = serde_json::json!(p.iter().map(|x| x / sum).collect::<Vec<_>>());
+        }
+    }
+    let m: DiscreteHmm = serde_json::from_value(v).unwrap();
     let o = random_sequence(4, 300, &[200, 200]);
     let streams: Vec<usize> = std::iter::repeat_n([0, 1], 60).flatten().collect();
-    let doubled = m.marginal(&streams).log_likelihood(&o.select(&streams));
-    let got = m.log_likelihood_weighted(&o, &streams);
+    let want = log_forward_over(&m, &o, &streams);
+    let got = m.log_likelihood_weighted(&o, &streams[2..]);
     assert!(
-        got.is_finite() && (got - doubled).abs() < 1e-6 * doubled.abs(),
-        "{got} against {doubled}"
+        got.is_finite() && (got - want).abs() < 1e-9 * want.abs(),
+        "{got} against {want}"
     );
+}
+
+/// The forward algorithm in the log domain, term by term, with each step's emission the
+/// product over `streams`: slow, and free of underflow.
+fn log_forward_over(m: &DiscreteHmm, o: &Observations, streams: &[usize]) -> f64 {
+    let n = m.n();
+    let ln_sum = |v: &[f64]| {
+        let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if max == f64::NEG_INFINITY {
+            max
+        } else {
+            max + v.iter().map(|x| (x - max).exp()).sum::<f64>().ln()
+        }
+    };
+    let ln_e = |t: usize, j: usize| -> f64 { streams.iter().map(|&s| m.b(s, j, o.step(t)[s] as usize).ln()).sum() };
+    let mut alpha: Vec<f64> = (0..n).map(|j| m.pi(j).ln() + ln_e(0, j)).collect();
+    for t in 1..o.len() {
+        alpha = (0..n)
+            .map(|j| ln_sum(&(0..n).map(|i| alpha[i] + m.a(i, j).ln()).collect::<Vec<_>>()) + ln_e(t, j))
+            .collect();
+    }
+    let e = m.topology().end_states.min(n);
+    let end = |i: usize| {
+        if e == 0 || i >= n - e {
+            0.0
+        } else {
+            gestured::core::hmm::END_PENALTY.ln()
+        }
+    };
+    ln_sum(&(0..n).map(|i| alpha[i] + end(i)).collect::<Vec<_>>())
 }
 
 #[test]

@@ -358,16 +358,16 @@ fn channel_groups_feed_their_own_codebooks() {
     let back: Encoder = serde_json::from_str(&serde_json::to_string(&encoder).unwrap()).unwrap();
     let encoder = Arc::new(encoder);
     assert_eq!(Arc::new(back).encode(&train[0]), encoder.encode(&train[0]));
-    assert!(encoder.rank_streams().is_empty(), "every weight 1: plain ranking");
-    // A rank weight repeats each of the spec's codebooks; 0 and above 8 are refused.
-    c.streams[1].rank_weight = 3;
+    assert!(encoder.rank_weights().is_empty(), "every weight 1: plain ranking");
+    // A spec's rank weight is each of its codebooks'; 0 and above 8 are refused.
+    c.streams[0].rank_weight = 3;
     let (weighted, _) = Encoder::fit(&c, &refs, &LbgOptions::default(), |_, _| {}).unwrap();
-    assert_eq!(weighted.rank_streams(), [0, 1, 2, 2, 2]);
+    assert_eq!(weighted.rank_weights(), [3, 3, 1]);
     for bad in [0, 9] {
-        c.streams[1].rank_weight = bad;
+        c.streams[0].rank_weight = bad;
         assert!(c.check().unwrap_err().to_string().contains("rank_weight"), "{bad}");
     }
-    c.streams[1].rank_weight = 1;
+    c.streams[0].rank_weight = 1;
     // A config in which no stream judges the fit is refused.
     c.streams[0].judges_fit = false;
     assert!(c.check().is_err());

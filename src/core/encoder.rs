@@ -284,15 +284,13 @@ impl Encoder {
         (0..specs.len()).filter(|&i| specs[i].judges_fit).collect()
     }
 
-    /// Every stream as often as its spec's rank weight, or none when every weight is 1.
-    pub fn rank_streams(&self) -> Vec<usize> {
+    /// Each stream's rank weight (its spec's), or none when every weight is 1.
+    pub fn rank_weights(&self) -> Vec<u32> {
         let specs = self.config.codebook_specs(self.channels);
         if specs.iter().all(|s| s.rank_weight == 1) {
             return Vec::new();
         }
-        (0..specs.len())
-            .flat_map(|i| std::iter::repeat_n(i, specs[i].rank_weight as usize))
-            .collect()
+        specs.iter().map(|s| s.rank_weight).collect()
     }
 
     /// A streaming preprocessor.

@@ -13,7 +13,7 @@ pub struct CandidateMsg {
     /// Gesture name.
     pub gesture: String,
     /// ln P(O | λ), each stream counted as often as its rank weight (see
-    /// [`crate::core::bank::RankStreams`]).
+    /// [`crate::core::bank::RankWeights`]).
     pub log_likelihood: f64,
     /// What candidates are ranked by: the log-likelihood less the breadth penalty (equal to
     /// it for gestures no broader than the bank's mean). Absent from older servers' lines.

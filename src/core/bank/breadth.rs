@@ -18,7 +18,7 @@
 
 use std::collections::{BTreeMap, HashSet};
 
-use super::{per_symbol, Example, Gesture, RankStreams};
+use super::{per_symbol, Example, Gesture, RankWeights};
 
 /// Newest examples of each gesture in the cohort.
 pub const COHORT_PER_GESTURE: usize = 2;
@@ -62,7 +62,7 @@ impl Breadth {
     /// [`Self::remove`] for the ones that changed): computes the missing ones, drops the
     /// ones whose example left the cohort, and recomputes every excess.
     /// Values are what the bank ranks by, `rank`'s weighted log-likelihoods.
-    pub(super) fn refresh(&mut self, gestures: &[Gesture], rank: &RankStreams) {
+    pub(super) fn refresh(&mut self, gestures: &[Gesture], rank: &RankWeights) {
         self.cross.resize_with(gestures.len(), BTreeMap::new);
         let cohort = cohort(gestures);
         let mut members: Vec<(u64, usize)> = cohort.iter().map(|&(owner, e)| (e.id, owner)).collect();

@@ -115,7 +115,7 @@ impl Bank {
             decision: self.decision,
             alphabet: self.alphabet.clone(),
             fit_streams: self.fit_streams.clone(),
-            rank_streams: self.rank_streams.clone(),
+            rank_weights: self.rank_weights.clone(),
             gestures: self.get(name).cloned().into_iter().collect(),
             kernels: self.kernels.clone(),
             auto_learn: self.auto_learn,

@@ -15,7 +15,7 @@ mod learn;
 mod streams;
 pub use breadth::{COHORT_MAX, COHORT_PER_GESTURE};
 pub use learn::{Drift, LearningConfig, Revision, Trained, Update};
-pub use streams::{FitModel, FitStreams, RankStreams};
+pub use streams::{FitModel, FitStreams, RankWeights};
 
 /// Format tag of a bank file.
 pub const BANK_FORMAT: &str = "gestured-bank";
@@ -330,7 +330,7 @@ pub struct Bank {
     /// The streams the unknown decision's fit test uses.
     fit_streams: FitStreams,
     /// The streams gestures are ranked by, with their weights.
-    rank_streams: RankStreams,
+    rank_weights: RankWeights,
     gestures: Vec<Gesture>,
     /// Emission smoothing kernels (derived from the encoder; not stored).
     kernels: Kernels,
@@ -354,8 +354,8 @@ struct BankFile {
     alphabet: Vec<usize>,
     #[serde(default, skip_serializing_if = "FitStreams::is_all")]
     fit_streams: FitStreams,
-    #[serde(default, skip_serializing_if = "RankStreams::is_plain")]
-    rank_streams: RankStreams,
+    #[serde(default, skip_serializing_if = "RankWeights::is_plain")]
+    rank_weights: RankWeights,
     gestures: Vec<Gesture>,
     #[serde(default = "crate::core::yes")]
     auto_learn: bool,
@@ -372,7 +372,7 @@ impl From<Bank> for BankFile {
             decision: b.decision,
             alphabet: b.alphabet,
             fit_streams: b.fit_streams,
-            rank_streams: b.rank_streams,
+            rank_weights: b.rank_weights,
             gestures: b.gestures,
             auto_learn: b.auto_learn,
             next_id: b.next_id,
@@ -397,7 +397,7 @@ impl TryFrom<BankFile> for Bank {
         }
         f.model.check()?;
         f.fit_streams.check(f.alphabet.len())?;
-        f.rank_streams.check(f.alphabet.len())?;
+        f.rank_weights.check(f.alphabet.len())?;
         let mut seen = std::collections::HashSet::new();
         for g in &f.gestures {
             check_name(&g.name)?;
@@ -442,7 +442,7 @@ impl TryFrom<BankFile> for Bank {
             decision: f.decision,
             alphabet: f.alphabet,
             fit_streams: f.fit_streams,
-            rank_streams: f.rank_streams,
+            rank_weights: f.rank_weights,
             gestures: f.gestures,
             kernels: None,
             auto_learn: f.auto_learn,
@@ -483,7 +483,7 @@ impl Bank {
             decision,
             alphabet: alphabet.to_vec(),
             fit_streams: FitStreams::default(),
-            rank_streams: RankStreams::default(),
+            rank_weights: RankWeights::default(),
             gestures: Vec::new(),
             kernels,
             auto_learn: true,
@@ -498,7 +498,7 @@ impl Bank {
     pub fn for_encoder(model: ModelConfig, decision: DecisionConfig, encoder: &Encoder) -> Result<Self, BankError> {
         let mut bank = Self::new(model, decision, &encoder.alphabet(), &encoder.all_codeword_distances())?;
         bank.fit_streams = FitStreams::of(encoder);
-        bank.rank_streams = RankStreams::of(encoder);
+        bank.rank_weights = RankWeights::of(encoder);
         Ok(bank)
     }
 
@@ -595,20 +595,20 @@ impl Bank {
     }
 
     /// ln P(O | λ) of every gesture, in bank order, with each stream counted as often as
-    /// its rank weight (see [`RankStreams`]).
+    /// its rank weight (see [`RankWeights`]).
     ///
     /// # Panics
     /// If `o` does not fit the alphabet; see [`Self::check_observation`].
     pub fn log_likelihoods(&self, o: &Observations) -> Vec<f64> {
         self.gestures
             .iter()
-            .map(|g| self.rank_streams.log_likelihood(&g.hmm, o))
+            .map(|g| self.rank_weights.log_likelihood(&g.hmm, o))
             .collect()
     }
 
     /// The streams gestures are ranked by.
-    pub fn rank_streams(&self) -> &RankStreams {
-        &self.rank_streams
+    pub fn rank_weights(&self) -> &RankWeights {
+        &self.rank_weights
     }
 
     /// What gestures are ranked by, from their log-likelihoods for `o`: each less the
@@ -646,7 +646,7 @@ impl Bank {
     /// Brings the breadths up to date with the gestures; a no-op while the penalty is off.
     fn refresh_breadth(&mut self) {
         if self.decision.breadth_penalty > 0.0 {
-            self.breadth.refresh(&self.gestures, &self.rank_streams);
+            self.breadth.refresh(&self.gestures, &self.rank_weights);
         }
     }
 

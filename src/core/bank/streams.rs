@@ -76,38 +76,57 @@ impl FitModel<'_> {
     }
 }
 
-/// The streams gestures are ranked by, each as often as its weight (see
+/// How many times each stream counts when gestures are ranked (see
 /// [`crate::core::features::StreamSpec::rank_weight`]); empty when every stream counts
-/// once, so that ranking is by ln P(O | λ) itself.
+/// once, so that ranking is by ln P(O | λ) itself. Stored as the weights, one per stream.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(transparent)]
-pub struct RankStreams(Vec<usize>);
+#[serde(from = "Vec<u32>", into = "Vec<u32>")]
+pub struct RankWeights {
+    weights: Vec<u32>,
+    /// Each stream of weight w, named w - 1 times: what ranking multiplies in again.
+    extra: Vec<usize>,
+}
 
-impl RankStreams {
+impl From<Vec<u32>> for RankWeights {
+    fn from(weights: Vec<u32>) -> Self {
+        let extra = weights
+            .iter()
+            .enumerate()
+            .flat_map(|(s, &w)| std::iter::repeat_n(s, w.saturating_sub(1) as usize))
+            .collect();
+        Self { weights, extra }
+    }
+}
+
+impl From<RankWeights> for Vec<u32> {
+    fn from(r: RankWeights) -> Self {
+        r.weights
+    }
+}
+
+impl RankWeights {
     /// The weights an encoder's stream specs give.
     pub fn of(encoder: &Encoder) -> Self {
-        Self(encoder.rank_streams())
+        Self::from(encoder.rank_weights())
     }
 
     /// Whether every stream counts once.
     pub fn is_plain(&self) -> bool {
-        self.0.is_empty()
+        self.extra.is_empty()
     }
 
     /// What gestures are ranked by before the breadth penalty: ln P(O | λ) with each
     /// stream's probabilities counted as often as its weight.
     pub fn log_likelihood(&self, hmm: &DiscreteHmm, o: &Observations) -> f64 {
-        hmm.log_likelihood_weighted(o, &self.0)
+        hmm.log_likelihood_weighted(o, &self.extra)
     }
 
     pub(super) fn check(&self, streams: usize) -> Result<(), BankError> {
-        let weight = |s: usize| self.0.iter().filter(|&&r| r == s).count();
-        let weights_fit = self.0.iter().all(|&s| s < streams)
-            && (0..streams).all(|s| (1..=MAX_RANK_WEIGHT as usize).contains(&weight(s)));
-        if !self.0.is_empty() && !weights_fit {
+        let fits = self.weights.len() == streams && self.weights.iter().all(|w| (1..=MAX_RANK_WEIGHT).contains(w));
+        if !self.weights.is_empty() && !fits {
             return Err(BankError::File(format!(
-                "rank streams {:?} do not name each of the {streams} streams 1 to {MAX_RANK_WEIGHT} times",
-                self.0
+                "rank weights {:?} are not one of 1 to {MAX_RANK_WEIGHT} for each of the {streams} streams",
+                self.weights
             )));
         }
         Ok(())

@@ -195,9 +195,11 @@ impl Emissions {
         self.unchecked = self.ln_least.iter().sum::<f64>() >= LN_UNCHECKED_FLOOR;
     }
 
-    /// Whether [`Self::product_weighted`] over `streams` may skip its underflow checks.
-    pub(super) fn unchecked_over(&self, streams: &[usize]) -> bool {
-        self.unchecked && streams.iter().map(|&s| self.ln_least[s]).sum::<f64>() >= LN_UNCHECKED_FLOOR
+    /// Whether a product of every stream and, once more, each of `extra` (see
+    /// [`Self::product_with`]) may skip its underflow checks.
+    pub(super) fn unchecked_with(&self, extra: &[usize]) -> bool {
+        let ln_floor = self.ln_least.iter().sum::<f64>() + extra.iter().map(|&s| self.ln_least[s]).sum::<f64>();
+        self.unchecked && ln_floor >= LN_UNCHECKED_FLOOR
     }
 
     /// A table of zeros in this layout, for expected counts (see [`Self::reestimate`]).
@@ -296,16 +298,37 @@ impl Emissions {
     /// hold [`Self::stride`] entries; those past N are overwritten with junk.
     #[inline]
     pub(super) fn product(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
-        let terms = step.iter().enumerate().map(|(s, &k)| (s, k));
-        self.product_of(terms, self.unchecked, out)
+        assert!(out.len() >= self.stride, "the product needs stride entries");
+        if self.unchecked {
+            self.product_unchecked(step, &[], out);
+            0.0
+        } else {
+            self.product_checked(step, out)
+        }
     }
 
-    /// [`Self::product`] over `streams` (indices into `step`, each as often as it should
-    /// count), with `unchecked` from [`Self::unchecked_over`] for the same streams.
+    /// [`Self::product`] with the columns of the `extra` streams' symbols multiplied in
+    /// again, once for each time a stream is named; `unchecked` is [`Self::unchecked_with`]
+    /// for the same streams.
     #[inline]
-    pub(super) fn product_weighted(&self, step: &[Symbol], streams: &[usize], unchecked: bool, out: &mut [f64]) -> f64 {
-        let terms = streams.iter().map(|&s| (s, step[s]));
-        self.product_of(terms, unchecked, out)
+    pub(super) fn product_with(&self, step: &[Symbol], extra: &[usize], unchecked: bool, out: &mut [f64]) -> f64 {
+        assert!(out.len() >= self.stride, "the product needs stride entries");
+        if unchecked {
+            self.product_unchecked(step, extra, out);
+            return 0.0;
+        }
+        let mut offset = self.product_checked(step, out);
+        let out = &mut out[..self.n];
+        for &s in extra {
+            let col = &self.p[self.column_start(s, step[s] as usize)..][..self.n];
+            out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
+            let max = out.iter().copied().fold(0.0, f64::max);
+            if max > 0.0 && max < RESCALE_BELOW {
+                out.iter_mut().for_each(|x| *x /= max);
+                offset += max.ln();
+            }
+        }
+        offset
     }
 
     /// The column of a single-stream model for one symbol: its emissions, with no copy.
@@ -314,79 +337,58 @@ impl Emissions {
         &self.p[self.column_start(0, symbol as usize)..][..self.n]
     }
 
-    /// The product of the columns `terms` name, (stream, symbol) pairs, at least one.
-    #[inline(always)]
-    fn product_of<I>(&self, terms: I, unchecked: bool, out: &mut [f64]) -> f64
-    where
-        I: Iterator<Item = (usize, Symbol)> + Clone,
-    {
-        assert!(out.len() >= self.stride, "the product needs stride entries");
-        if unchecked {
-            self.product_unchecked(terms, out);
-            0.0
-        } else {
-            self.product_checked(terms, out)
-        }
-    }
-
-    fn product_unchecked<I>(&self, terms: I, out: &mut [f64])
-    where
-        I: Iterator<Item = (usize, Symbol)> + Clone,
-    {
+    fn product_unchecked(&self, step: &[Symbol], extra: &[usize], out: &mut [f64]) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2.
-            unsafe { self.product_unchecked_avx2(terms, out) };
+            unsafe { self.product_unchecked_avx2(step, extra, out) };
             return;
         }
-        self.product_unchecked_portable(terms, out);
+        self.product_unchecked_portable(step, extra, out);
     }
 
     /// The portable loop compiled for AVX2: four-lane multiplies where the baseline x86-64
     /// target has two (a tenth off scoring in `cargo bench --bench scaling`).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn product_unchecked_avx2<I>(&self, terms: I, out: &mut [f64])
-    where
-        I: Iterator<Item = (usize, Symbol)> + Clone,
-    {
-        self.product_unchecked_portable(terms, out);
+    unsafe fn product_unchecked_avx2(&self, step: &[Symbol], extra: &[usize], out: &mut [f64]) {
+        self.product_unchecked_portable(step, extra, out);
     }
 
     #[inline(always)]
-    fn product_unchecked_portable<I>(&self, terms: I, out: &mut [f64])
-    where
-        I: Iterator<Item = (usize, Symbol)> + Clone,
-    {
+    fn product_unchecked_portable(&self, step: &[Symbol], extra: &[usize], out: &mut [f64]) {
         let mut from = 0;
         while from + BLOCK <= self.stride {
-            self.block::<BLOCK, I>(terms.clone(), from, out);
+            self.block::<BLOCK>(step, extra, from, out);
             from += BLOCK;
         }
         match self.stride - from {
             0 => {}
-            4 => self.block::<4, I>(terms, from, out),
-            8 => self.block::<8, I>(terms, from, out),
-            12 => self.block::<12, I>(terms, from, out),
+            4 => self.block::<4>(step, extra, from, out),
+            8 => self.block::<8>(step, extra, from, out),
+            12 => self.block::<12>(step, extra, from, out),
             _ => unreachable!("strides are multiples of {LANES}"),
         }
     }
 
-    /// States from..from + L: the product over the terms' columns, accumulated in registers.
+    /// States from..from + L: the product over all streams and, again, the `extra` ones,
+    /// accumulated in registers.
     #[inline(always)]
-    fn block<const L: usize, I>(&self, mut terms: I, from: usize, out: &mut [f64])
-    where
-        I: Iterator<Item = (usize, Symbol)>,
-    {
+    fn block<const L: usize>(&self, step: &[Symbol], extra: &[usize], from: usize, out: &mut [f64]) {
         let column = |s: usize, sym: Symbol| -> &[f64; L] {
             self.p[self.column_start(s, sym as usize) + from..][..L]
                 .try_into()
                 .expect("L entries")
         };
-        let (s, sym) = terms.next().expect("a product of at least one stream");
-        let mut acc = *column(s, sym);
-        for (s, sym) in terms {
+        let mut acc = *column(0, step[0]);
+        for (s, &sym) in step.iter().enumerate().skip(1) {
             let col = column(s, sym);
+            for l in 0..L {
+                acc[l] *= col[l];
+            }
+        }
+        for &s in extra {
+            let col = column(s, step[s]);
             for l in 0..L {
                 acc[l] *= col[l];
             }
@@ -398,16 +400,15 @@ impl Emissions {
     /// one step (a hundred streams at 1e-3 each, or a model trained with no emission
     /// prior): every [`RESCALE_STREAMS`] streams a product that has fallen below
     /// [`RESCALE_BELOW`] is scaled back up and the scale returned.
-    fn product_checked(&self, mut terms: impl Iterator<Item = (usize, Symbol)>, out: &mut [f64]) -> f64 {
+    fn product_checked(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
         let n = self.n;
         let out = &mut out[..n];
-        let (s, sym) = terms.next().expect("a product of at least one stream");
-        out.copy_from_slice(&self.p[self.column_start(s, sym as usize)..][..n]);
+        out.copy_from_slice(&self.p[self.column_start(0, step[0] as usize)..][..n]);
         let mut offset = 0.0;
-        for (i, (s, sym)) in terms.enumerate() {
+        for (s, &sym) in step.iter().enumerate().skip(1) {
             let col = &self.p[self.column_start(s, sym as usize)..][..n];
             out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
-            if (i + 1) % RESCALE_STREAMS == 0 {
+            if s % RESCALE_STREAMS == 0 {
                 let max = out.iter().copied().fold(0.0, f64::max);
                 if max > 0.0 && max < RESCALE_BELOW {
                     out.iter_mut().for_each(|x| *x /= max);
@@ -464,7 +465,7 @@ mod tests {
             let mut fast = [f64::NAN; MAX_STATES];
             let mut portable = [f64::NAN; MAX_STATES];
             assert_eq!(e.product(&step, &mut fast), 0.0);
-            e.product_unchecked_portable(step.iter().enumerate().map(|(s, &k)| (s, k)), &mut portable);
+            e.product_unchecked_portable(&step, &[], &mut portable);
             for j in 0..n {
                 let want = ln_product(&e, &step, j);
                 assert!((fast[j].ln() - want).abs() < 1e-12, "state {j} of {n}");
@@ -474,35 +475,35 @@ mod tests {
     }
 
     #[test]
-    fn a_weighted_product_counts_each_stream_as_often_as_named() {
+    fn a_product_with_extra_streams_counts_them_again() {
         let mut rng = StdRng::seed_from_u64(5);
         for n in [1, 5, 16, 23] {
             let e = random(n, &[6, 6, 64, 32], 0.05, &mut rng);
             let step = random_step(&e, &mut rng);
-            for streams in [vec![0, 1, 2, 3], vec![0, 1, 2, 2, 3], vec![3, 3, 3], vec![2]] {
-                let unchecked = e.unchecked_over(&streams);
-                assert!(unchecked, "moderate probabilities need no checks");
+            for extra in [vec![], vec![2], vec![3, 3], vec![0, 2, 2]] {
+                assert!(e.unchecked_with(&extra), "moderate probabilities need no checks");
                 for checked in [false, true] {
                     let mut out = [f64::NAN; MAX_STATES];
-                    let offset = e.product_weighted(&step, &streams, !checked, &mut out);
+                    let offset = e.product_with(&step, &extra, !checked, &mut out);
                     for j in 0..n {
-                        let want: f64 = streams.iter().map(|&s| e.get(s, j, step[s] as usize).ln()).sum();
+                        let again: f64 = extra.iter().map(|&s| e.get(s, j, step[s] as usize).ln()).sum();
+                        let want = ln_product(&e, &step, j) + again;
                         let got = out[j].ln() + offset;
                         assert!(
                             (got - want).abs() < 1e-12,
-                            "{streams:?}, state {j} of {n}, checked {checked}"
+                            "{extra:?}, state {j} of {n}, checked {checked}"
                         );
                     }
                 }
             }
         }
-        // Counting a stream twice can take a product below the floor that the whole set of
-        // streams stays above once each.
+        // Counting a stream again can take a product below the floor that every stream
+        // once stays above.
         let mut e = random(3, &[6, 6], 0.05, &mut rng);
         e.set_row(0, 0, &[1e-130, 0.2, 0.2, 0.2, 0.2, 0.2 - 1e-130]);
         e.refresh();
-        assert!(e.unchecked && e.unchecked_over(&[0, 1]));
-        assert!(!e.unchecked_over(&[0, 0, 1]));
+        assert!(e.unchecked && e.unchecked_with(&[]));
+        assert!(!e.unchecked_with(&[0]));
     }
 
     #[test]

@@ -318,10 +318,10 @@ const MIN_VISITS: f64 = 1e-12;
 /// The widest band (jump + 1) the fast forward pass handles; wider jumps take the dense path.
 const MAX_BAND: usize = 4;
 
-/// The streams a weighted forward pass multiplies (see
-/// [`DiscreteHmm::log_likelihood_weighted`]), and whether their product needs no checks.
+/// The streams a weighted forward pass counts again (see
+/// [`DiscreteHmm::log_likelihood_weighted`]), and whether the product needs no checks.
 #[derive(Clone, Copy)]
-struct Weights<'a> {
+struct Extra<'a> {
     streams: &'a [usize],
     unchecked: bool,
 }
@@ -575,20 +575,20 @@ impl DiscreteHmm {
         self.b.product(step, out)
     }
 
-    /// b_j(o_t) for every state, as [`Self::emissions`] gives them (or, with `weights`,
-    /// the product over its streams): a column of B for one stream, else the product in
-    /// `buf`.
+    /// b_j(o_t) for every state, as [`Self::emissions`] gives them, with the `extra`
+    /// streams multiplied in again: a column of B for one stream and no extra, else the
+    /// product in `buf`.
     #[inline]
     fn emissions_at<'a>(
         &'a self,
         step: &[Symbol],
-        weights: Option<Weights>,
+        extra: Option<Extra>,
         buf: &'a mut [f64; MAX_STATES],
     ) -> (&'a [f64], f64) {
-        let offset = match (weights, step) {
+        let offset = match (extra, step) {
             (None, [sym]) => return (self.b.column(*sym), 0.0),
             (None, _) => self.emissions(step, buf),
-            (Some(w), _) => self.b.product_weighted(step, w.streams, w.unchecked, buf),
+            (Some(x), _) => self.b.product_with(step, x.streams, x.unchecked, buf),
         };
         (&buf[..self.n()], offset)
     }
@@ -608,27 +608,33 @@ impl DiscreteHmm {
     }
 
     /// ln of the forward algorithm's value when each step's emission probability is the
-    /// product over `streams` (stream indices; one named twice counts twice, as if its
-    /// probabilities were squared) instead of over every stream once: how the bank ranks
-    /// gestures with streams of a weight above 1. No longer a probability when a stream
-    /// repeats. Empty `streams` is [`Self::log_likelihood`].
+    /// product over every stream once and over each stream of `extra` once more for each
+    /// time it is named (a stream of weight 2 named once has its probabilities squared):
+    /// how the bank ranks gestures with streams of a weight above 1. Not a probability
+    /// unless `extra` is empty, when it is [`Self::log_likelihood`].
     ///
     /// # Panics
-    /// As [`Self::log_likelihood`], and if a stream in `streams` is not the model's.
-    pub fn log_likelihood_weighted(&self, o: &Observations, streams: &[usize]) -> f64 {
-        if streams.is_empty() {
+    /// As [`Self::log_likelihood`], and if a stream in `extra` is not the model's.
+    pub fn log_likelihood_weighted(&self, o: &Observations, extra: &[usize]) -> f64 {
+        if extra.is_empty() {
             return self.log_likelihood(o);
         }
-        let model_streams = self.symbols().len();
+        let streams = self.symbols().len();
         assert!(
-            streams.iter().all(|&s| s < model_streams),
-            "weighted streams {streams:?} beyond the model's {model_streams}"
+            extra.iter().all(|&s| s < streams),
+            "extra streams {extra:?} beyond the model's {streams}"
         );
-        let unchecked = self.b.unchecked_over(streams);
-        self.forward(o, Some(Weights { streams, unchecked }))
+        let unchecked = self.b.unchecked_with(extra);
+        self.forward(
+            o,
+            Some(Extra {
+                streams: extra,
+                unchecked,
+            }),
+        )
     }
 
-    fn forward(&self, o: &Observations, weights: Option<Weights>) -> f64 {
+    fn forward(&self, o: &Observations, extra: Option<Extra>) -> f64 {
         if o.is_empty() {
             return 0.0;
         }
@@ -638,24 +644,24 @@ impl DiscreteHmm {
             "observation streams differ from the model's"
         );
         match self.band_width() {
-            1 => self.forward_band::<1>(o, weights),
-            2 => self.forward_band::<2>(o, weights),
-            3 => self.forward_band::<3>(o, weights),
-            4 => self.forward_band::<4>(o, weights),
-            _ => self.log_likelihood_dense(o, weights),
+            1 => self.forward_band::<1>(o, extra),
+            2 => self.forward_band::<2>(o, extra),
+            3 => self.forward_band::<3>(o, extra),
+            4 => self.forward_band::<4>(o, extra),
+            _ => self.log_likelihood_dense(o, extra),
         }
     }
 
     /// The forward pass for a band of width W = jump + 1, fixed at compile time so that the
     /// band's dot product unrolls.
-    fn forward_band<const W: usize>(&self, o: &Observations, weights: Option<Weights>) -> f64 {
+    fn forward_band<const W: usize>(&self, o: &Observations, extra: Option<Extra>) -> f64 {
         let n = self.n();
         let jump = W - 1;
         let band = &self.band[..n * W];
         // alpha[jump + i] holds state i; the first `jump` entries stay zero as padding.
         let mut alpha = [0.0f64; MAX_STATES + MAX_BAND];
         let mut e = [0.0f64; MAX_STATES];
-        let (e0, mut log_scale) = self.emissions_at(o.step(0), weights, &mut e);
+        let (e0, mut log_scale) = self.emissions_at(o.step(0), extra, &mut e);
         for j in 0..n {
             alpha[jump + j] = self.pi[j] * e0[j];
         }
@@ -668,7 +674,7 @@ impl DiscreteHmm {
                 alpha[jump..jump + n].iter_mut().for_each(|x| *x /= sum);
                 log_scale += sum.ln();
             }
-            let (et, offset) = self.emissions_at(o.step(t), weights, &mut e);
+            let (et, offset) = self.emissions_at(o.step(t), extra, &mut e);
             log_scale += offset;
             sum = 0.0;
             // Descending j updates alpha in place: state j reads only states j-jump..=j.
@@ -692,12 +698,12 @@ impl DiscreteHmm {
     }
 
     /// The forward algorithm over the full band, for jumps wider than [`MAX_BAND`] allows.
-    fn log_likelihood_dense(&self, o: &Observations, weights: Option<Weights>) -> f64 {
+    fn log_likelihood_dense(&self, o: &Observations, extra: Option<Extra>) -> f64 {
         let n = self.n();
         let jump = self.topology.max_jump;
         let mut alpha = [0.0f64; MAX_STATES];
         let mut e = [0.0f64; MAX_STATES];
-        let (e0, mut log_scale) = self.emissions_at(o.step(0), weights, &mut e);
+        let (e0, mut log_scale) = self.emissions_at(o.step(0), extra, &mut e);
         for j in 0..n {
             alpha[j] = self.pi[j] * e0[j];
         }
@@ -708,7 +714,7 @@ impl DiscreteHmm {
             }
             alpha[..n].iter_mut().for_each(|x| *x /= sum);
             log_scale += sum.ln();
-            let (et, offset) = self.emissions_at(o.step(t), weights, &mut e);
+            let (et, offset) = self.emissions_at(o.step(t), extra, &mut e);
             log_scale += offset;
             for j in (0..n).rev() {
                 let s: f64 = (j.saturating_sub(jump)..=j).map(|i| alpha[i] * self.a[i * n + j]).sum();
