@@ -1,4 +1,4 @@
-//! Features of one analysis window (paper section 5, Figure 1 [d]-[f]).
+//! Features of one analysis window (paper section 5, Figure 1 (d)-(f)).
 //!
 //! A window is W consecutive resampled frames of C channels. Each [`Feature`] gives a block
 //! of values per channel; blocks are laid out feature by feature, channel by channel.

@@ -1,5 +1,5 @@
 //! The preprocessor up to the quantiser, as a streaming filter: readings in, one feature
-//! vector out per analysis window (paper Figure 1 [c]-[f]).
+//! vector out per analysis window (paper Figure 1 (c)-(f)).
 //!
 //! reading → per-channel normalisation → cubic resampling → ring of the last W frames →
 //! every `hop` frames, the window's features. Under [`Normalization::Take`] the resampled
@@ -78,7 +78,7 @@ pub struct StreamSpec {
     pub judges_fit: bool,
     /// How many times gestures are ranked by this stream's emission probabilities (an
     /// exponent on them, 1 to [`MAX_RANK_WEIGHT`]). Training and the unknown decision
-    /// count every stream once; see [`crate::core::bank::RankStreams`].
+    /// count every stream once; see [`crate::core::bank::RankWeights`].
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub rank_weight: u32,
 }

@@ -1,5 +1,5 @@
 //! Streaming cubic resampling of irregularly timed multichannel readings to a fixed rate
-//! (paper section 5, Figure 1 [c]).
+//! (paper section 5, Figure 1 (c)).
 //!
 //! Each interval [t_i, t_i+1] is a cubic Hermite segment whose tangents are the
 //! finite-difference slopes of the neighbouring readings (Catmull–Rom on non-uniform

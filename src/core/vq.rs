@@ -1,4 +1,4 @@
-//! Vector quantisation (paper section 5, Figure 1 [g]): a codebook of K vectors, the
+//! Vector quantisation (paper section 5, Figure 1 (g)): a codebook of K vectors, the
 //! nearest codeword in L2, and the LBG algorithm (Linde, Buzo and Gray 1980) that trains it.
 
 use serde::{Deserialize, Serialize};

@@ -172,7 +172,7 @@ pub struct SplitResult {
     pub correct: usize,
     /// V of each test take against its true class.
     pub v: Vec<f64>,
-    /// Test takes of class i that gestured took for class j, at [i][j].
+    /// Test takes of class i that gestured took for class j, at `[i][j]`.
     pub confusion: Vec<Vec<usize>>,
     /// Correctly classified by 1-NN DTW.
     pub dtw_correct: Option<usize>,
@@ -292,7 +292,7 @@ pub struct KResult {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub dtw_accuracy: Option<f64>,
     /// Test takes of class i (in the order of the report's `class_names`) that gestured
-    /// took for class j, at [i][j], summed over repeats.
+    /// took for class j, at `[i][j]`, summed over repeats.
     pub confusion: Vec<Vec<usize>>,
 }
 

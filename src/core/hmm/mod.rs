@@ -223,7 +223,7 @@ pub struct TrainReport {
 
 /// A discrete HMM with a Bakis topology.
 ///
-/// Internally the emission matrices are stored transposed (see [`Emissions`]), so that the
+/// Internally the emission matrices are stored transposed (see `Emissions`), so that the
 /// column of emission probabilities for one symbol is contiguous: the forward pass reads
 /// one column per stream and time step. The serialised form uses the natural (N, K_s)
 /// layout.
@@ -598,7 +598,7 @@ impl DiscreteHmm {
     ///
     /// This is the recogniser's hot path: it walks only the Bakis band (N·(jump+1)
     /// multiply-adds per symbol, not N²) and takes a logarithm only when the forward
-    /// variables have shrunk by [`RESCALE_BELOW`], not at every step.
+    /// variables have shrunk by `RESCALE_BELOW` (1e-50), not at every step.
     ///
     /// # Panics
     /// If `o` does not fit the model (see [`Self::check_observation`]); callers that take
