@@ -5,10 +5,11 @@
 //! symbols of two quite different performances, or dwell on postures every gesture passes
 //! through. It then explains takes of other gestures nearly as well as their own models do
 //! and wins some of them (on UWave at k = 2, two of eight gestures drew 72 of the 159
-//! errors, seed 1). The measure is the cohort normalisation of speaker verification: a gesture's
-//! breadth is the mean log-likelihood per symbol (as the bank ranks by it) that its model gives a cohort of other
-//! gestures' examples (the newest [`COHORT_PER_GESTURE`] of each gesture, at most
-//! [`COHORT_MAX`] in all, gestures in bank order). A gesture broader than the bank's mean
+//! errors, seed 1). The measure is the cohort normalisation of speaker verification: a
+//! gesture's breadth is the mean log-likelihood per symbol (weighted as the bank ranks by
+//! it) that its model gives a cohort of other gestures' examples (the newest
+//! [`COHORT_PER_GESTURE`] of each gesture, at most [`COHORT_MAX`] in all, gestures in
+//! bank order). A gesture broader than the bank's mean
 //! breadth is ranked by its log-likelihood less `penalty` × the excess × the symbols of
 //! the take; narrower ones pay nothing.
 //!

@@ -322,11 +322,7 @@ impl Emissions {
         for &s in extra {
             let col = &self.p[self.column_start(s, step[s] as usize)..][..self.n];
             out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
-            let max = out.iter().copied().fold(0.0, f64::max);
-            if max > 0.0 && max < RESCALE_BELOW {
-                out.iter_mut().for_each(|x| *x /= max);
-                offset += max.ln();
-            }
+            offset += rescale_if_small(out);
         }
         offset
     }
@@ -409,14 +405,22 @@ impl Emissions {
             let col = &self.p[self.column_start(s, sym as usize)..][..n];
             out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
             if s % RESCALE_STREAMS == 0 {
-                let max = out.iter().copied().fold(0.0, f64::max);
-                if max > 0.0 && max < RESCALE_BELOW {
-                    out.iter_mut().for_each(|x| *x /= max);
-                    offset += max.ln();
-                }
+                offset += rescale_if_small(out);
             }
         }
         offset
+    }
+}
+
+/// Divides a partial product by its largest entry when that has fallen below
+/// [`RESCALE_BELOW`]; returns the logarithm of what it divided by (0 if nothing).
+fn rescale_if_small(out: &mut [f64]) -> f64 {
+    let max = out.iter().copied().fold(0.0, f64::max);
+    if max > 0.0 && max < RESCALE_BELOW {
+        out.iter_mut().for_each(|x| *x /= max);
+        max.ln()
+    } else {
+        0.0
     }
 }
 
