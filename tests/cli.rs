@@ -131,6 +131,29 @@ fn protocols_that_measure_nothing_are_refused() {
     );
 }
 
+/// A configuration file that parses but fails its checks is refused with the file's name
+/// and the reason, by every command that reads one.
+#[test]
+fn a_configuration_that_fails_its_checks_is_refused_by_name() {
+    let data = two_classes_of_five();
+    let dir = tempfile::tempdir().unwrap();
+    let mut config: serde_json::Value = serde_json::to_value(gestured::core::config::Preset::Default.config()).unwrap();
+    config["preprocess"]["streams"][2]["rank_weight"] = 0.into();
+    let file = dir.path().join("weightless.json");
+    std::fs::write(&file, config.to_string()).unwrap();
+    let bank = dir.path().join("bank");
+    let (file, bank) = (file.to_str().unwrap(), bank.to_str().unwrap());
+    let data = data.path().to_str().unwrap();
+    for args in [
+        &["eval", "--no-dtw", "--data", data, "--config", file][..],
+        &["serve", "--listen", "127.0.0.1:0", "--bank", bank, "--config", file],
+    ] {
+        let stderr = refused(args, "weightless.json is not a valid configuration");
+        assert!(stderr.contains("rank_weight 0 is outside 1..=8"), "{stderr}");
+    }
+    assert!(!dir.path().join("bank").exists(), "serve made its bank before refusing");
+}
+
 /// `serve` with a setting that would leave it unable to work says so and stops before it
 /// listens: a NaN stillness (no gesture would ever end), a threshold of 0, a bank path
 /// that is a file.

@@ -54,10 +54,10 @@ pub fn load(preset: &str, file: Option<&PathBuf>) -> anyhow::Result<Config> {
 
 fn from_file(path: &Path) -> anyhow::Result<Config> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let config: Config =
-        serde_json::from_str(&text).with_context(|| format!("{} is not a valid configuration", path.display()))?;
-    config.preprocess.check()?;
-    config.model.check()?;
+    let invalid = || format!("{} is not a valid configuration", path.display());
+    let config: Config = serde_json::from_str(&text).with_context(invalid)?;
+    config.preprocess.check().with_context(invalid)?;
+    config.model.check().with_context(invalid)?;
     Ok(config)
 }
 
