@@ -56,14 +56,6 @@ fn for_each_path(m: &DiscreteHmm, o: &Observations, visit: impl FnMut(&[usize], 
 fn for_each_path_over(m: &DiscreteHmm, o: &Observations, streams: &[usize], mut visit: impl FnMut(&[usize], f64)) {
     let n = m.n();
     let t_len = o.len();
-    let end = |i: usize| {
-        let e = m.topology().end_states.min(n);
-        if e == 0 || i >= n - e {
-            1.0
-        } else {
-            gestured::core::hmm::END_PENALTY
-        }
-    };
     let mut path = vec![0usize; t_len];
     loop {
         let mut p = m.pi(path[0]);
@@ -75,7 +67,7 @@ fn for_each_path_over(m: &DiscreteHmm, o: &Observations, streams: &[usize], mut 
                 p *= m.b(s, path[t], o.step(t)[s] as usize);
             }
         }
-        p *= end(path[t_len - 1]);
+        p *= ln_end(m, path[t_len - 1]).exp();
         visit(&path, p);
         // Next path in lexicographic order.
         let mut i = t_len;
@@ -127,6 +119,166 @@ fn brute_force_counts(m: &DiscreteHmm, seqs: &[&Observations]) -> (Vec<f64>, Vec
     (trans, emit)
 }
 
+/// Checks that one Baum-Welch iteration without a prior turns `m` into the maximum
+/// likelihood estimate from `counts` (transitions (N, N), emissions per stream (N, K)).
+fn assert_one_step_gives(m: &DiscreteHmm, seqs: &[&Observations], counts: (Vec<f64>, Vec<Vec<f64>>)) {
+    let (trans, emit) = counts;
+    let mut trained = m.clone();
+    let opts = TrainOptions {
+        max_iterations: 1,
+        tolerance: f64::NEG_INFINITY,
+        emission_prior: 0.0,
+    };
+    trained.baum_welch(seqs, &opts).expect("train");
+    let n = m.n();
+    for i in 0..n {
+        let row = &trans[i * n..(i + 1) * n];
+        let sum: f64 = row.iter().sum();
+        // Rows with (next to) no expected visits keep their old values by design.
+        if sum > 1e-6 {
+            for (j, count) in row.iter().enumerate() {
+                assert!((trained.a(i, j) - count / sum).abs() < 1e-9, "a[{i}][{j}]");
+            }
+        }
+        for (s, counts) in emit.iter().enumerate() {
+            let k = m.symbols()[s];
+            let row = &counts[i * k..(i + 1) * k];
+            let sum: f64 = row.iter().sum();
+            if sum > 1e-6 {
+                for (sym, count) in row.iter().enumerate() {
+                    assert!((trained.b(s, i, sym) - count / sum).abs() < 1e-9, "b{s}[{i}][{sym}]");
+                }
+            }
+        }
+    }
+}
+
+/// ln Σ exp(v), for the log-domain oracles.
+fn ln_sum(v: &[f64]) -> f64 {
+    let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if max == f64::NEG_INFINITY {
+        max
+    } else {
+        max + v.iter().map(|x| (x - max).exp()).sum::<f64>().ln()
+    }
+}
+
+/// ln of a sequence's end weight in state i.
+fn ln_end(m: &DiscreteHmm, i: usize) -> f64 {
+    let (n, e) = (m.n(), m.topology().end_states.min(m.n()));
+    if e == 0 || i >= n - e {
+        0.0
+    } else {
+        gestured::core::hmm::END_PENALTY.ln()
+    }
+}
+
+/// The expected counts of [`brute_force_counts`] by forward-backward in the log domain,
+/// term by term: slow, free of underflow, and sharing no code with the library.
+fn log_domain_counts(m: &DiscreteHmm, seqs: &[&Observations]) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let n = m.n();
+    let mut trans = vec![0.0; n * n];
+    let mut emit: Vec<Vec<f64>> = m.symbols().iter().map(|&k| vec![0.0; n * k]).collect();
+    for o in seqs {
+        let t_len = o.len();
+        let ln_e =
+            |t: usize, j: usize| -> f64 { (0..o.streams()).map(|s| m.b(s, j, o.step(t)[s] as usize).ln()).sum() };
+        let ln_a = |i: usize, j: usize| m.a(i, j).ln();
+        let mut alpha = vec![vec![0.0; n]; t_len];
+        alpha[0] = (0..n).map(|j| m.pi(j).ln() + ln_e(0, j)).collect();
+        for t in 1..t_len {
+            alpha[t] = (0..n)
+                .map(|j| ln_sum(&(0..n).map(|i| alpha[t - 1][i] + ln_a(i, j)).collect::<Vec<_>>()) + ln_e(t, j))
+                .collect();
+        }
+        let mut beta = vec![vec![0.0; n]; t_len];
+        beta[t_len - 1] = (0..n).map(|i| ln_end(m, i)).collect();
+        for t in (0..t_len - 1).rev() {
+            beta[t] = (0..n)
+                .map(|i| {
+                    ln_sum(
+                        &(0..n)
+                            .map(|j| ln_a(i, j) + ln_e(t + 1, j) + beta[t + 1][j])
+                            .collect::<Vec<_>>(),
+                    )
+                })
+                .collect();
+        }
+        let ln_p = ln_sum(&(0..n).map(|i| alpha[t_len - 1][i] + ln_end(m, i)).collect::<Vec<_>>());
+        for t in 0..t_len {
+            for i in 0..n {
+                let gamma = (alpha[t][i] + beta[t][i] - ln_p).exp();
+                for (s, &sym) in o.step(t).iter().enumerate() {
+                    emit[s][i * m.symbols()[s] + sym as usize] += gamma;
+                }
+                if t + 1 < t_len {
+                    for j in 0..n {
+                        trans[i * n + j] += (alpha[t][i] + ln_a(i, j) + ln_e(t + 1, j) + beta[t + 1][j] - ln_p).exp();
+                    }
+                }
+            }
+        }
+    }
+    (trans, emit)
+}
+
+#[test]
+fn baum_welch_on_long_sequences_equals_log_domain_forward_backward() {
+    // Sequences long enough that the forward and backward variables must be rescaled many
+    // times (each step costs a factor of about 1/12): the counts must not depend on where.
+    let alphabet = [4usize, 3];
+    for (seed, states, jump, end_states) in [(1, 5, 2, 2), (2, 4, 1, 0), (3, 7, 6, 1), (4, 16, 2, 2)] {
+        let m = random_model(seed, states, jump, end_states, &alphabet);
+        let seqs: Vec<Observations> = [300, 120, 650]
+            .iter()
+            .enumerate()
+            .map(|(i, &len)| random_sequence(seed * 10 + i as u64, len, &alphabet))
+            .collect();
+        let refs: Vec<&Observations> = seqs.iter().collect();
+        assert_one_step_gives(&m, &refs, log_domain_counts(&m, &refs));
+    }
+}
+
+#[test]
+fn baum_welch_keeps_posteriors_where_forward_and_backward_disagree() {
+    // Eight streams of five symbols, state i emitting symbol i with probability 0.9 in each.
+    // The sequence runs the model backwards (23 steps of symbol 4, then 23 of symbol 0),
+    // so at the turn the forward variables sit on state 4 and the backward ones on state
+    // 0: the posteriors' normaliser is some 1e-270 even with both vectors at sum 1, and
+    // below f64's range if they are left to shrink as they may between rescalings.
+    let (n, k, streams) = (5usize, 5usize, 8usize);
+    let topology = Topology {
+        states: n,
+        max_jump: 2,
+        end_states: 0,
+    };
+    let a: Vec<Vec<f64>> = (0..n)
+        .map(|i| {
+            let allowed: Vec<usize> = (i..(i + 3).min(n)).collect();
+            (0..n)
+                .map(|j| {
+                    if allowed.contains(&j) {
+                        1.0 / allowed.len() as f64
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let row = |i: usize| -> Vec<f64> { (0..k).map(|s| if s == i { 0.9 } else { 0.025 }).collect() };
+    let b: Vec<Vec<Vec<f64>>> = (0..streams).map(|_| (0..n).map(row).collect()).collect();
+    let mut pi = vec![0.0; n];
+    pi[0] = 1.0;
+    let json = serde_json::json!({ "topology": topology, "a": a, "pi": pi, "b": b });
+    let m: DiscreteHmm = serde_json::from_value(json).expect("valid model");
+    let symbols: Vec<u16> = (0..46)
+        .flat_map(|t| vec![if t < 23 { 4 } else { 0 }; streams])
+        .collect();
+    let o = Observations::new(streams, symbols).expect("whole steps");
+    assert_one_step_gives(&m, &[&o], log_domain_counts(&m, &[&o]));
+}
+
 fn random_model(seed: u64, states: usize, jump: usize, end_states: usize, alphabet: &[usize]) -> DiscreteHmm {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let topology = Topology {
@@ -171,39 +323,17 @@ proptest! {
     #[test]
     fn one_baum_welch_step_equals_brute_force_expected_counts(
         seed in any::<u64>(),
-        states in 2usize..=4,
+        states in 2usize..=6,
+        // Bands of width 2-4 (unrolled) and wider ones (a width known at run time).
+        jump in 1usize..=5,
         end_states in 0usize..=2,
         two_streams in any::<bool>(),
     ) {
         let alphabet: Vec<usize> = if two_streams { vec![3, 2] } else { vec![4] };
-        let m = random_model(seed, states, 2, end_states, &alphabet);
+        let m = random_model(seed, states, jump, end_states, &alphabet);
         let seqs: Vec<Observations> = (0..2).map(|i| random_sequence(seed.wrapping_add(i), 4 + i as usize, &alphabet)).collect();
         let refs: Vec<&Observations> = seqs.iter().collect();
-        let (trans, emit) = brute_force_counts(&m, &refs);
-        let mut trained = m.clone();
-        let opts = TrainOptions { max_iterations: 1, tolerance: f64::NEG_INFINITY, emission_prior: 0.0 };
-        trained.baum_welch(&refs, &opts).expect("train");
-        let n = m.n();
-        for i in 0..n {
-            let row = &trans[i * n..(i + 1) * n];
-            let sum: f64 = row.iter().sum();
-            // Rows with (next to) no expected visits keep their old values by design.
-            if sum > 1e-6 {
-                for (j, count) in row.iter().enumerate() {
-                    prop_assert!((trained.a(i, j) - count / sum).abs() < 1e-9, "a[{}][{}]", i, j);
-                }
-            }
-            for (s, counts) in emit.iter().enumerate() {
-                let k = alphabet[s];
-                let row = &counts[i * k..(i + 1) * k];
-                let sum: f64 = row.iter().sum();
-                if sum > 1e-6 {
-                    for (sym, count) in row.iter().enumerate() {
-                        prop_assert!((trained.b(s, i, sym) - count / sum).abs() < 1e-9, "b{}[{}][{}]", s, i, sym);
-                    }
-                }
-            }
-        }
+        assert_one_step_gives(&m, &refs, brute_force_counts(&m, &refs));
     }
 
     #[test]
@@ -421,14 +551,6 @@ fn a_weighted_likelihood_is_the_brute_force_sum_with_streams_counted_again() {
 /// product over `streams`: slow, and free of underflow.
 fn log_forward_over(m: &DiscreteHmm, o: &Observations, streams: &[usize]) -> f64 {
     let n = m.n();
-    let ln_sum = |v: &[f64]| {
-        let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        if max == f64::NEG_INFINITY {
-            max
-        } else {
-            max + v.iter().map(|x| (x - max).exp()).sum::<f64>().ln()
-        }
-    };
     let ln_e = |t: usize, j: usize| -> f64 { streams.iter().map(|&s| m.b(s, j, o.step(t)[s] as usize).ln()).sum() };
     let mut alpha: Vec<f64> = (0..n).map(|j| m.pi(j).ln() + ln_e(0, j)).collect();
     for t in 1..o.len() {
@@ -436,15 +558,7 @@ fn log_forward_over(m: &DiscreteHmm, o: &Observations, streams: &[usize]) -> f64
             .map(|j| ln_sum(&(0..n).map(|i| alpha[i] + m.a(i, j).ln()).collect::<Vec<_>>()) + ln_e(t, j))
             .collect();
     }
-    let e = m.topology().end_states.min(n);
-    let end = |i: usize| {
-        if e == 0 || i >= n - e {
-            0.0
-        } else {
-            gestured::core::hmm::END_PENALTY.ln()
-        }
-    };
-    ln_sum(&(0..n).map(|i| alpha[i] + end(i)).collect::<Vec<_>>())
+    ln_sum(&(0..n).map(|i| alpha[i] + ln_end(m, i)).collect::<Vec<_>>())
 }
 
 #[test]

@@ -145,11 +145,6 @@ impl Emissions {
         self.refresh();
     }
 
-    /// N rounded up to whole register blocks: the entries [`Self::product`] writes.
-    pub(super) fn stride(&self) -> usize {
-        self.stride
-    }
-
     /// Where the column of `symbol` in `stream` starts: N entries, one per state, in `p`
     /// and in a table from [`Self::zeros`].
     #[inline]

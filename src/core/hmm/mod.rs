@@ -11,10 +11,12 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 mod alphabet;
+mod band;
 mod emissions;
 mod train;
 
 use alphabet::UsedSymbols;
+use band::{with_width, Width};
 use emissions::{Emissions, RESCALE_BELOW};
 use train::Accumulator;
 
@@ -314,9 +316,6 @@ const SUM_TOLERANCE: f64 = 1e-6;
 
 /// Expected visits below which a row is left as it was rather than re-estimated from noise.
 const MIN_VISITS: f64 = 1e-12;
-
-/// The widest band (jump + 1) the fast forward pass handles; wider jumps take the dense path.
-const MAX_BAND: usize = 4;
 
 /// The streams a weighted forward pass counts again (see
 /// [`DiscreteHmm::log_likelihood_weighted`]), and whether the product needs no checks.
@@ -643,23 +642,17 @@ impl DiscreteHmm {
             self.symbols().len(),
             "observation streams differ from the model's"
         );
-        match self.band_width() {
-            1 => self.forward_band::<1>(o, extra),
-            2 => self.forward_band::<2>(o, extra),
-            3 => self.forward_band::<3>(o, extra),
-            4 => self.forward_band::<4>(o, extra),
-            _ => self.log_likelihood_dense(o, extra),
-        }
+        with_width!(self.band_width(), |width| self.forward_band(o, extra, width))
     }
 
-    /// The forward pass for a band of width W = jump + 1, fixed at compile time so that the
-    /// band's dot product unrolls.
-    fn forward_band<const W: usize>(&self, o: &Observations, extra: Option<Extra>) -> f64 {
+    /// The forward pass over the transition band (of a width fixed at compile time, so
+    /// that the band's dot product unrolls, or not).
+    fn forward_band<B: Width>(&self, o: &Observations, extra: Option<Extra>, width: B) -> f64 {
         let n = self.n();
-        let jump = W - 1;
-        let band = &self.band[..n * W];
-        // alpha[jump + i] holds state i; the first `jump` entries stay zero as padding.
-        let mut alpha = [0.0f64; MAX_STATES + MAX_BAND];
+        let jump = width.get() - 1;
+        let band = &self.band[..n * width.get()];
+        let mut padded = width.padded();
+        let alpha = padded.as_mut();
         let mut e = [0.0f64; MAX_STATES];
         let (e0, mut log_scale) = self.emissions_at(o.step(0), extra, &mut e);
         for j in 0..n {
@@ -676,52 +669,9 @@ impl DiscreteHmm {
             }
             let (et, offset) = self.emissions_at(o.step(t), extra, &mut e);
             log_scale += offset;
-            sum = 0.0;
-            // Descending j updates alpha in place: state j reads only states j-jump..=j.
-            for j in (0..n).rev() {
-                let src: &[f64; W] = alpha[j..j + W].try_into().expect("W entries");
-                let into: &[f64; W] = band[j * W..j * W + W].try_into().expect("W entries");
-                let mut s = 0.0;
-                for k in 0..W {
-                    s += src[k] * into[k];
-                }
-                let v = s * et[j];
-                alpha[jump + j] = v;
-                sum += v;
-            }
+            sum = band::forward(width, alpha, band, et, n);
         }
         let end: f64 = alpha[jump..jump + n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
-        if end <= 0.0 {
-            return f64::NEG_INFINITY;
-        }
-        log_scale + end.ln()
-    }
-
-    /// The forward algorithm over the full band, for jumps wider than [`MAX_BAND`] allows.
-    fn log_likelihood_dense(&self, o: &Observations, extra: Option<Extra>) -> f64 {
-        let n = self.n();
-        let jump = self.topology.max_jump;
-        let mut alpha = [0.0f64; MAX_STATES];
-        let mut e = [0.0f64; MAX_STATES];
-        let (e0, mut log_scale) = self.emissions_at(o.step(0), extra, &mut e);
-        for j in 0..n {
-            alpha[j] = self.pi[j] * e0[j];
-        }
-        for t in 1..o.len() {
-            let sum: f64 = alpha[..n].iter().sum();
-            if sum <= 0.0 {
-                return f64::NEG_INFINITY;
-            }
-            alpha[..n].iter_mut().for_each(|x| *x /= sum);
-            log_scale += sum.ln();
-            let (et, offset) = self.emissions_at(o.step(t), extra, &mut e);
-            log_scale += offset;
-            for j in (0..n).rev() {
-                let s: f64 = (j.saturating_sub(jump)..=j).map(|i| alpha[i] * self.a[i * n + j]).sum();
-                alpha[j] = s * et[j];
-            }
-        }
-        let end: f64 = alpha[..n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
         if end <= 0.0 {
             return f64::NEG_INFINITY;
         }
@@ -814,7 +764,7 @@ impl DiscreteHmm {
             converged: false,
         };
         for iteration in 1..=opts.max_iterations {
-            acc.clear();
+            acc.begin(self);
             let total: f64 = sequences.iter().map(|o| acc.add(self, o)).sum();
             report.log_likelihood = total;
             if total.is_finite() && previous.is_finite() && (total - previous) < opts.tolerance * sequences.len() as f64

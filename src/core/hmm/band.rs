@@ -1,0 +1,124 @@
+//! The Bakis band of A: one step of the forward and backward recursions over the w = jump
+//! + 1 transitions each state allows, not all N.
+//!
+//! A band's width is either fixed at compile time ([`Fixed`]), so that its loops unroll,
+//! or known only at run time (`usize`, for jumps wider than the fixed widths cover). Both
+//! run the same code.
+
+use super::MAX_STATES;
+
+/// The widest band the fixed widths cover; wider ones run with a width known at run time.
+pub(super) const MAX_FIXED: usize = 4;
+
+/// The width of a transition band.
+pub(super) trait Width: Copy {
+    /// A state vector with room for N states and the band's padding (zeros where the band
+    /// reaches past the states), no longer than it must be: a pass clears one per call.
+    type Padded: AsMut<[f64]>;
+    fn get(self) -> usize;
+    fn padded(self) -> Self::Padded;
+}
+
+/// Evaluates `$body` with `$width` bound to the band width `$w` as a [`Width`]: fixed at
+/// compile time up to [`MAX_FIXED`], known at run time beyond.
+macro_rules! with_width {
+    ($w:expr, |$width:ident| $body:expr) => {
+        match $w {
+            1 => {
+                let $width = $crate::core::hmm::band::Fixed::<1>;
+                $body
+            }
+            2 => {
+                let $width = $crate::core::hmm::band::Fixed::<2>;
+                $body
+            }
+            3 => {
+                let $width = $crate::core::hmm::band::Fixed::<3>;
+                $body
+            }
+            4 => {
+                let $width = $crate::core::hmm::band::Fixed::<4>;
+                $body
+            }
+            w => {
+                let $width: usize = w;
+                $body
+            }
+        }
+    };
+}
+pub(super) use with_width;
+
+/// A width fixed at compile time, at most [`MAX_FIXED`].
+#[derive(Clone, Copy)]
+pub(super) struct Fixed<const W: usize>;
+
+impl<const W: usize> Width for Fixed<W> {
+    type Padded = [f64; MAX_STATES + MAX_FIXED];
+    #[inline(always)]
+    fn get(self) -> usize {
+        const { assert!(W >= 1 && W <= MAX_FIXED) };
+        W
+    }
+    #[inline(always)]
+    fn padded(self) -> Self::Padded {
+        [0.0; MAX_STATES + MAX_FIXED]
+    }
+}
+
+impl Width for usize {
+    type Padded = [f64; 2 * MAX_STATES];
+    #[inline(always)]
+    fn get(self) -> usize {
+        self
+    }
+    #[inline(always)]
+    fn padded(self) -> Self::Padded {
+        [0.0; 2 * MAX_STATES]
+    }
+}
+
+/// One forward step in place: alpha_t(j) = e_t(j) Σ_i alpha_{t-1}(i) a_ij over the band,
+/// with `into[j·w + k]` = a_{j-jump+k, j} (the incoming band) and state j at
+/// `alpha[jump + j]`, zeros before. Returns Σ_j alpha_t(j).
+#[inline(always)]
+pub(super) fn forward<B: Width>(width: B, alpha: &mut [f64], into: &[f64], e: &[f64], n: usize) -> f64 {
+    let w = width.get();
+    let jump = w - 1;
+    let mut sum = 0.0;
+    // Descending j updates alpha in place: state j reads only states j-jump..=j.
+    for j in (0..n).rev() {
+        let mut s = 0.0;
+        for (a, b) in alpha[j..j + w].iter().zip(&into[j * w..j * w + w]) {
+            s += a * b;
+        }
+        let v = s * e[j];
+        alpha[jump + j] = v;
+        sum += v;
+    }
+    sum
+}
+
+/// One backward step: beta_t(i) = Σ_d a_{i,i+d} f(i+d), where f = e_{t+1} ⊙ beta_{t+1}
+/// (zeros past N) and `out[i·w + d]` = a_{i,i+d} (the outgoing band, zero past N).
+#[inline(always)]
+pub(super) fn backward<B: Width>(width: B, f: &[f64], out: &[f64], beta: &mut [f64]) {
+    let w = width.get();
+    for (i, b) in beta.iter_mut().enumerate() {
+        *b = out[i * w..i * w + w].iter().zip(&f[i..i + w]).map(|(a, f)| a * f).sum();
+    }
+}
+
+/// Adds the expected transitions of step t → t+1 to `xi` (in band form, as `out`): the
+/// terms of [`backward`] for state i, times `weight(i)` (alpha_t(i) over the posteriors'
+/// normaliser).
+#[inline(always)]
+pub(super) fn transitions<B: Width>(width: B, f: &[f64], out: &[f64], xi: &mut [f64], weight: impl Fn(usize) -> f64) {
+    let w = width.get();
+    for (i, counts) in xi.chunks_exact_mut(w).enumerate() {
+        let wi = weight(i);
+        for ((c, a), f) in counts.iter_mut().zip(&out[i * w..i * w + w]).zip(&f[i..i + w]) {
+            *c += wi * a * f;
+        }
+    }
+}
