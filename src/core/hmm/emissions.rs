@@ -226,14 +226,18 @@ impl Emissions {
     pub(super) fn reestimate(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
         assert_eq!(counts.len(), self.p.len(), "counts in another layout");
         let (n, stride) = (self.n, self.stride);
+        // Per-state sums, cleared for each stream over its stride only: a model may have
+        // dozens of streams and a few states.
+        let (mut visits, mut total, mut least) = ([0.0f64; MAX_STATES], [0.0f64; MAX_STATES], [0.0f64; MAX_STATES]);
+        let (visits, total, least) = (&mut visits[..stride], &mut total[..stride], &mut least[..stride]);
         for (s, (&base, &k)) in self.base.iter().zip(&self.symbols).enumerate() {
             let table = base..base + k * stride;
             // The prior mass of the unused symbols beyond the lumped column's own.
             let extra = prior * self.lumped[s].saturating_sub(1) as f64;
             // Column by column, so that every loop runs over contiguous states (and
             // vectorises); each state's sums still add its symbols in order.
-            let mut visits = [0.0f64; MAX_STATES];
-            let mut total = [extra; MAX_STATES];
+            visits.fill(0.0);
+            total.fill(extra);
             for column in counts[table.clone()].chunks_exact(stride) {
                 for j in 0..stride {
                     visits[j] += column[j];
@@ -250,8 +254,8 @@ impl Emissions {
             // One minimum per state, not a chain of dependent ones. Every step is a select
             // or a comparison the vector units do lane by lane (f64::min's NaN rules would
             // keep it scalar; no value here is NaN), so the loop vectorises.
-            let mut least = [1.0f64; MAX_STATES];
-            let (update, total, least_row) = (&update[..stride], &total[..stride], &mut least[..stride]);
+            least.fill(1.0);
+            let update = &update[..stride];
             for (p, c) in self.p[table.clone()]
                 .chunks_exact_mut(stride)
                 .zip(counts[table.clone()].chunks_exact(stride))
@@ -261,7 +265,7 @@ impl Emissions {
                     let v = if update[j] { fresh } else { p[j] };
                     p[j] = v;
                     let v = if v > 0.0 { v } else { 1.0 };
-                    least_row[j] = if v < least_row[j] { v } else { least_row[j] };
+                    least[j] = if v < least[j] { v } else { least[j] };
                 }
             }
             if extra > 0.0 {
@@ -271,7 +275,7 @@ impl Emissions {
                     self.p[last + j] = (counts[last + j] + prior + extra) / total[j];
                 }
             }
-            self.ln_least[s] = least.iter().copied().fold(1.0, f64::min).ln();
+            self.ln_least[s] = least[..n].iter().copied().fold(1.0, f64::min).ln();
         }
         self.unchecked = self.ln_least.iter().sum::<f64>() >= LN_UNCHECKED_FLOOR;
     }
