@@ -38,8 +38,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let config = a.configuration.load()?;
-    let data =
-        gestured::dataset::load(&a.data).with_context(|| format!("cannot load data set {}", a.data.display()))?;
+    let data = super::recordings::load_data_set(&a.data)?;
     let options = Options {
         initial: a.initial,
         test_per_class: a.test_per_class,

@@ -47,8 +47,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let config = a.configuration.load()?;
-    let data =
-        gestured::dataset::load(&a.data).with_context(|| format!("cannot load data set {}", a.data.display()))?;
+    let data = super::recordings::load_data_set(&a.data)?;
     if let Some(max) = a.curve {
         if max == 0 {
             anyhow::bail!("--curve needs at least 1 example per gesture");

@@ -6,6 +6,11 @@ use std::path::Path;
 use anyhow::Context;
 use gestured::core::recording::Recording;
 
+/// The data set in the folder `path`, its errors prefixed with the folder's name.
+pub fn load_data_set(path: &Path) -> anyhow::Result<gestured::dataset::Dataset> {
+    gestured::dataset::load(path).with_context(|| format!("cannot load data set {}", path.display()))
+}
+
 /// All recordings at `path`.
 pub fn load(path: &Path) -> anyhow::Result<Vec<Recording>> {
     if path.is_dir() {

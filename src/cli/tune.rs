@@ -47,8 +47,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         Some(spec) => Grid::parse(spec).map_err(|e| anyhow::anyhow!("--grid: {e}"))?,
         None => Grid::around_default(),
     };
-    let data =
-        gestured::dataset::load(&a.data).with_context(|| format!("cannot load data set {}", a.data.display()))?;
+    let data = super::recordings::load_data_set(&a.data)?;
     let protocol = Protocol {
         ks: a.examples.clone(),
         test_per_class: a.test_per_class,
