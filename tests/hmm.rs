@@ -227,7 +227,14 @@ fn baum_welch_on_long_sequences_equals_log_domain_forward_backward() {
     // Sequences long enough that the forward and backward variables must be rescaled many
     // times (each step costs a factor of about 1/12): the counts must not depend on where.
     let alphabet = [4usize, 3];
-    for (seed, states, jump, end_states) in [(1, 5, 2, 2), (2, 4, 1, 0), (3, 7, 6, 1), (4, 16, 2, 2)] {
+    for (seed, states, jump, end_states) in [
+        (1, 5, 2, 2),
+        (2, 4, 1, 0),
+        (3, 7, 6, 1),
+        (4, 16, 2, 2),
+        (5, 1, 1, 0),
+        (6, 9, 3, 2),
+    ] {
         let m = random_model(seed, states, jump, end_states, &alphabet);
         let seqs: Vec<Observations> = [300, 120, 650]
             .iter()
