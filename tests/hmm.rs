@@ -590,3 +590,50 @@ fn a_marginal_sums_out_the_dropped_streams() {
     v["b"] = serde_json::json!([v["b"][0].clone(), v["b"][2].clone()]);
     assert_eq!(marginal, serde_json::from_value::<DiscreteHmm>(v).unwrap());
 }
+
+#[test]
+fn smoothing_blends_each_row_with_its_image_under_the_kernel() {
+    // The definition, row by row: row_j ← normalised((1 - w) row_j + w row_j · K).
+    let alphabet = [6usize, 4];
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let m = random_model(21, 7, 2, 1, &alphabet);
+    let kernels: Vec<Vec<f64>> = alphabet
+        .iter()
+        .map(|&k| {
+            let mut kernel: Vec<f64> = (0..k * k).map(|_| rng.gen_range(0.0..1.0)).collect();
+            for row in kernel.chunks_exact_mut(k) {
+                let sum: f64 = row.iter().sum();
+                row.iter_mut().for_each(|x| *x /= sum);
+            }
+            kernel
+        })
+        .collect();
+    let weight = 0.35;
+    let mut smoothed = m.clone();
+    smoothed.smooth_emissions(&kernels, weight);
+    for (s, (&k, kernel)) in alphabet.iter().zip(&kernels).enumerate() {
+        for j in 0..m.n() {
+            let row = m.emission_row(s, j);
+            let mut want: Vec<f64> = (0..k)
+                .map(|to| {
+                    (1.0 - weight) * row[to]
+                        + weight * (0..k).map(|from| row[from] * kernel[from * k + to]).sum::<f64>()
+                })
+                .collect();
+            let sum: f64 = want.iter().sum();
+            want.iter_mut().for_each(|x| *x /= sum);
+            for (to, w) in want.iter().enumerate() {
+                let got = smoothed.b(s, j, to);
+                assert!((got - w).abs() < 1e-14, "b{s}[{j}][{to}]: {got} against {w}");
+            }
+        }
+    }
+    smoothed.check().expect("rows still sum to one");
+    // The other parameters are untouched.
+    for i in 0..m.n() {
+        assert_eq!(smoothed.pi(i), m.pi(i));
+        for j in 0..m.n() {
+            assert_eq!(smoothed.a(i, j), m.a(i, j));
+        }
+    }
+}

@@ -177,15 +177,61 @@ impl Emissions {
         self.unchecked = false;
     }
 
+    /// Blends each state's distribution over stream s's symbols with its image under the
+    /// row-stochastic (K, K) `kernel`: row_j ← normalised((1 - weight) row_j + weight
+    /// row_j·K). Column by column over the states, which are contiguous here, with the
+    /// additions of each entry in the order of the row-by-row definition (so the same
+    /// values to the last bit); [`Self::refresh`] re-enables the unchecked product after.
+    pub(super) fn smooth(&mut self, stream: usize, kernel: &[f64], weight: f64) {
+        let (n, k, stride) = (self.n, self.symbols[stream], self.stride);
+        assert_eq!(kernel.len(), k * k, "kernel must be K x K");
+        let table = &mut self.p[self.base[stream]..][..k * stride];
+        let old = table.to_vec();
+        for (out, col) in table.chunks_exact_mut(stride).zip(old.chunks_exact(stride)) {
+            for j in 0..n {
+                out[j] = (1.0 - weight) * col[j];
+            }
+        }
+        for (col, row) in old.chunks_exact(stride).zip(kernel.chunks_exact(k)) {
+            for (out, &kv) in table.chunks_exact_mut(stride).zip(row) {
+                for j in 0..n {
+                    out[j] += weight * col[j] * kv;
+                }
+            }
+        }
+        let mut sums = [0.0f64; MAX_STATES];
+        for out in table.chunks_exact(stride) {
+            for j in 0..n {
+                sums[j] += out[j];
+            }
+        }
+        for out in table.chunks_exact_mut(stride) {
+            for j in 0..n {
+                // As `normalize`: a row summing to zero is left alone.
+                if sums[j] > 0.0 && sums[j].is_finite() {
+                    out[j] /= sums[j];
+                }
+            }
+        }
+        self.unchecked = false;
+    }
+
     /// Recomputes what the tables' values decide: whether products need underflow checks.
     pub(super) fn refresh(&mut self) {
         for s in 0..self.symbols.len() {
             let table = &self.p[self.base[s]..][..self.symbols[s] * self.stride];
             // Zeros (padding, and symbols a state cannot emit) make a product 0, which
-            // is exact, so only the least positive entry bounds it. Branch-free, as
-            // this runs after every Baum-Welch iteration.
-            let least = table.iter().map(|&p| if p > 0.0 { p } else { 1.0 }).fold(1.0, f64::min);
-            self.ln_least[s] = least.ln();
+            // is exact, so only the least positive entry bounds it. Branch-free and one
+            // minimum per lane of a column, not one chain through the table: this runs
+            // after every smoothing.
+            let mut lanes = [1.0f64; LANES];
+            for chunk in table.chunks_exact(LANES) {
+                for (l, &p) in lanes.iter_mut().zip(chunk) {
+                    let v = if p > 0.0 { p } else { 1.0 };
+                    *l = if v < *l { v } else { *l };
+                }
+            }
+            self.ln_least[s] = lanes.iter().copied().fold(1.0, f64::min).ln();
         }
         self.unchecked = self.ln_least.iter().sum::<f64>() >= LN_UNCHECKED_FLOOR;
     }

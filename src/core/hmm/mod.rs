@@ -796,29 +796,9 @@ impl DiscreteHmm {
     pub fn smooth_emissions(&mut self, kernels: &[Vec<f64>], weight: f64) {
         assert_eq!(kernels.len(), self.symbols().len(), "one kernel per stream");
         for (stream, kernel) in kernels.iter().enumerate() {
-            self.smooth_stream(stream, kernel, weight);
+            self.b.smooth(stream, kernel, weight);
         }
         self.sync();
-    }
-
-    fn smooth_stream(&mut self, stream: usize, kernel: &[f64], weight: f64) {
-        let (n, k) = (self.n(), self.symbols()[stream]);
-        assert_eq!(kernel.len(), k * k, "kernel must be K x K");
-        for j in 0..n {
-            let row = self.emission_row(stream, j);
-            let mut out: Vec<f64> = row.iter().map(|p| (1.0 - weight) * p).collect();
-            for (from, &p) in row.iter().enumerate() {
-                if p == 0.0 {
-                    continue;
-                }
-                let w = weight * p;
-                for (o, &kv) in out.iter_mut().zip(&kernel[from * k..(from + 1) * k]) {
-                    *o += w * kv;
-                }
-            }
-            normalize(&mut out);
-            self.set_emission_row(stream, j, &out);
-        }
     }
 }
 
