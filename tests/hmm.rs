@@ -246,13 +246,11 @@ fn baum_welch_on_long_sequences_equals_log_domain_forward_backward() {
     }
 }
 
-#[test]
-fn baum_welch_keeps_posteriors_where_forward_and_backward_disagree() {
-    // Eight streams of five symbols, state i emitting symbol i with probability 0.9 in each.
-    // The sequence runs the model backwards (23 steps of symbol 4, then 23 of symbol 0),
-    // so at the turn the forward variables sit on state 4 and the backward ones on state
-    // 0: the posteriors' normaliser is some 1e-270 even with both vectors at sum 1, and
-    // below f64's range if they are left to shrink as they may between rescalings.
+/// A model of eight streams of five symbols, state i emitting symbol i with probability
+/// 0.9 in each, and a sequence that runs it backwards: `half` steps of symbol 4, then
+/// `half` of symbol 0. At the turn the forward variables sit on state 4 and the backward
+/// ones on state 0, and their overlap shrinks by some 1e-12 with every step of `half`.
+fn run_backwards(half: usize) -> (DiscreteHmm, Observations) {
     let (n, k, streams) = (5usize, 5usize, 8usize);
     let topology = Topology {
         states: n,
@@ -279,11 +277,45 @@ fn baum_welch_keeps_posteriors_where_forward_and_backward_disagree() {
     pi[0] = 1.0;
     let json = serde_json::json!({ "topology": topology, "a": a, "pi": pi, "b": b });
     let m: DiscreteHmm = serde_json::from_value(json).expect("valid model");
-    let symbols: Vec<u16> = (0..46)
-        .flat_map(|t| vec![if t < 23 { 4 } else { 0 }; streams])
+    let symbols: Vec<u16> = (0..2 * half)
+        .flat_map(|t| vec![if t < half { 4 } else { 0 }; streams])
         .collect();
-    let o = Observations::new(streams, symbols).expect("whole steps");
+    (m, Observations::new(streams, symbols).expect("whole steps"))
+}
+
+#[test]
+fn baum_welch_keeps_posteriors_where_forward_and_backward_disagree() {
+    // With 23 steps each way the posteriors' normaliser is some 1e-270 even with both
+    // vectors at sum 1, and below f64's range if they are left to shrink as they may
+    // between rescalings.
+    let (m, o) = run_backwards(23);
     assert_one_step_gives(&m, &[&o], log_domain_counts(&m, &[&o]));
+}
+
+#[test]
+fn baum_welch_stays_finite_where_the_posteriors_leave_f64s_range() {
+    // With 30 steps each way the normaliser at the turn is below f64's normal range even
+    // at sum 1: those steps cannot be weighed, but they must not turn the model into NaN.
+    let (mut m, o) = run_backwards(30);
+    let opts = TrainOptions {
+        max_iterations: 3,
+        tolerance: f64::NEG_INFINITY,
+        emission_prior: 0.01,
+    };
+    m.baum_welch(&[&o], &opts).expect("train");
+    for i in 0..m.n() {
+        assert!(m.pi(i).is_finite());
+        for j in 0..m.n() {
+            assert!(m.a(i, j).is_finite(), "a[{i}][{j}] = {}", m.a(i, j));
+        }
+        for s in 0..o.streams() {
+            for sym in 0..m.symbols()[s] {
+                assert!(m.b(s, i, sym).is_finite(), "b{s}[{i}][{sym}] = {}", m.b(s, i, sym));
+            }
+        }
+    }
+    m.check().expect("still a valid model");
+    assert!(!m.log_likelihood(&o).is_nan());
 }
 
 fn random_model(seed: u64, states: usize, jump: usize, end_states: usize, alphabet: &[usize]) -> DiscreteHmm {

@@ -147,7 +147,9 @@ impl Accumulator {
                 }
                 norm = al.iter().zip(be.iter()).map(|(a, b)| a * b).sum();
             }
-            if norm > 0.0 && norm.is_finite() {
+            // A subnormal normaliser would make 1 / norm infinite, and the counts NaN: such
+            // a step (forward and backward disagree beyond f64's range) adds nothing.
+            if norm >= f64::MIN_POSITIVE && norm.is_finite() {
                 let inv = 1.0 / norm;
                 for i in 0..n {
                     gamma[i] = al[i] * be[i] * inv;
