@@ -642,12 +642,25 @@ impl DiscreteHmm {
             self.symbols().len(),
             "observation streams differ from the model's"
         );
-        with_width!(self.band_width(), |width| self.forward_band(o, extra, width))
+        with_width!(self.band_width(), |width| self.forward_band(
+            o,
+            extra,
+            width,
+            |_, _, _| {}
+        ))
     }
 
     /// The forward pass over the transition band (of a width fixed at compile time, so
-    /// that the band's dot product unrolls, or not).
-    fn forward_band<B: Width>(&self, o: &Observations, extra: Option<Extra>, width: B) -> f64 {
+    /// that the band's dot product unrolls, or not). Calls `visit(t, e_t, alpha_t)` with
+    /// each step's emissions and forward variables (the latter at whatever scale the
+    /// pass holds them, which posteriors do not depend on), for Baum-Welch.
+    fn forward_band<B: Width>(
+        &self,
+        o: &Observations,
+        extra: Option<Extra>,
+        width: B,
+        mut visit: impl FnMut(usize, &[f64], &[f64]),
+    ) -> f64 {
         let n = self.n();
         let jump = width.get() - 1;
         let band = &self.band[..n * width.get()];
@@ -658,6 +671,7 @@ impl DiscreteHmm {
         for j in 0..n {
             alpha[jump + j] = self.pi[j] * e0[j];
         }
+        visit(0, e0, &alpha[jump..jump + n]);
         let mut sum: f64 = alpha[jump..jump + n].iter().sum();
         for t in 1..o.len() {
             if sum < RESCALE_BELOW {
@@ -670,6 +684,7 @@ impl DiscreteHmm {
             let (et, offset) = self.emissions_at(o.step(t), extra, &mut e);
             log_scale += offset;
             sum = band::forward(width, alpha, band, et, n);
+            visit(t, et, &alpha[jump..jump + n]);
         }
         let end: f64 = alpha[jump..jump + n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
         if end <= 0.0 {

@@ -5,7 +5,7 @@ use super::band::{self, with_width, Width};
 use super::{normalize, DiscreteHmm, Observations, MAX_STATES, MIN_VISITS, RESCALE_BELOW};
 
 /// A step's posterior normaliser below which alpha_t and beta_t are brought back to sum 1
-/// first. Each may have shrunk to RESCALE_BELOW (1e-50) before it is rescaled, and their
+/// first. Each may have shrunk past RESCALE_BELOW (1e-50) before it is rescaled, and their
 /// overlap is smaller still where the model explains the sequence badly; from sum 1 the
 /// overlap alone has all of f64's range.
 const NORM_BELOW: f64 = 1e-150;
@@ -72,47 +72,17 @@ impl Accumulator {
         if t_len == 0 {
             return 0.0;
         }
-        let jump = width.get() - 1;
         self.alpha.resize(t_len * n, 0.0);
         self.e.resize(t_len * n, 0.0);
-        // A step's emission scale is common to all states, so it cancels from the
-        // posteriors and only the log-likelihood needs it.
-        let mut log_p = 0.0;
-        let mut buf = [0.0f64; MAX_STATES];
-        for t in 0..t_len {
-            let (e, offset) = m.emissions_at(o.step(t), None, &mut buf);
-            self.e[t * n..(t + 1) * n].copy_from_slice(e);
-            log_p += offset;
+        // Forward, keeping each step's emissions and variables for the backward pass.
+        let (alpha, emissions) = (&mut self.alpha, &mut self.e);
+        let log_p = m.forward_band(o, None, width, |t, e, a| {
+            emissions[t * n..(t + 1) * n].copy_from_slice(e);
+            alpha[t * n..(t + 1) * n].copy_from_slice(a);
+        });
+        if !log_p.is_finite() {
+            return log_p;
         }
-        // Forward. The variables are divided by their sum only when it falls below
-        // RESCALE_BELOW, so a step's chain of dependent work has no division in it.
-        let mut padded = width.padded();
-        let alpha = padded.as_mut();
-        let into = &m.band[..n * width.get()];
-        for t in 0..t_len {
-            let e = &self.e[t * n..(t + 1) * n];
-            let sum = if t == 0 {
-                for j in 0..n {
-                    alpha[jump + j] = m.pi[j] * e[j];
-                }
-                alpha[jump..jump + n].iter().sum()
-            } else {
-                band::forward(width, alpha, into, e, n)
-            };
-            if !(sum > 0.0 && sum.is_finite()) {
-                return f64::NEG_INFINITY;
-            }
-            if sum < RESCALE_BELOW {
-                alpha[jump..jump + n].iter_mut().for_each(|x| *x /= sum);
-                log_p += sum.ln();
-            }
-            self.alpha[t * n..(t + 1) * n].copy_from_slice(&alpha[jump..jump + n]);
-        }
-        let z: f64 = alpha[jump..jump + n].iter().zip(&m.end).map(|(a, w)| a * w).sum();
-        if z <= 0.0 {
-            return f64::NEG_INFINITY;
-        }
-        log_p += z.ln();
         // Backward from the end weights, with the posteriors of each step taken on the
         // way: gamma_t(i) = alpha_t(i) beta_t(i) / norm_t and xi_t(i, j) = alpha_t(i) a_ij
         // e_{t+1}(j) beta_{t+1}(j) / norm_t, where norm_t = Σ_i alpha_t(i) beta_t(i) serves
