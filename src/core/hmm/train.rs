@@ -25,7 +25,8 @@ pub(super) struct Accumulator {
     emit: Vec<f64>,
     /// (N, w) the outgoing band of the model's A: entry (i, d) is a_{i,i+d}, zero past N.
     out: Vec<f64>,
-    /// (T, N) forward variables, rescaled when they grow small.
+    /// (T, N) forward variables as the forward pass hands them over, each step at its own
+    /// scale (the pass rescales before the next step, when they have grown small).
     alpha: Vec<f64>,
     /// (T, N) emission probabilities.
     e: Vec<f64>,
