@@ -65,6 +65,7 @@ fn decode_reading(line: &[u8]) -> Option<Envelope> {
         stream: String,
         seq: u64,
         t_ms: f64,
+        #[serde(deserialize_with = "reading_values")]
         values: Vec<f64>,
     }
     let r: ReadingLine = serde_json::from_slice(line).ok()?;
@@ -76,6 +77,29 @@ fn decode_reading(line: &[u8]) -> Option<Envelope> {
     };
     (r.kind == "reading" && r.id.as_ref().is_none_or(|v| v.is_string() || v.is_number()) && validate(&request).is_ok())
         .then_some(Envelope { id: r.id, request })
+}
+
+/// Room made at once for a reading's values: a CyberGlove sends 18 or 22.
+const VALUES_CAPACITY: usize = 32;
+
+/// A reading's values, into a vector made once with room for a glove's: serde's own
+/// vector starts empty (JSON gives no length) and grows four times for 22 values.
+fn reading_values<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    struct Values;
+    impl<'de> serde::de::Visitor<'de> for Values {
+        type Value = Vec<f64>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("an array of numbers")
+        }
+        fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<f64>, A::Error> {
+            let mut values = Vec::with_capacity(seq.size_hint().unwrap_or(VALUES_CAPACITY).min(MAX_CHANNELS));
+            while let Some(x) = seq.next_element()? {
+                values.push(x);
+            }
+            Ok(values)
+        }
+    }
+    d.deserialize_seq(Values)
 }
 
 /// Decodes a line step by step, so that whatever is wrong gets its own error code.
@@ -249,6 +273,21 @@ mod tests {
         assert!(decode_fast(br#"{"type":"ping","extra":1}"#).is_none());
         assert!(decode_fast(br#"{"type":"ping","id":[1]}"#).is_none());
         assert_eq!(decode_fast(reading), decode_carefully(reading).ok());
+    }
+
+    #[test]
+    fn the_fast_path_reads_any_number_of_values() {
+        // Below, at and past the room made at once, and the protocol's limit.
+        for n in [1, 22, VALUES_CAPACITY, VALUES_CAPACITY + 1, 100, MAX_CHANNELS] {
+            let values: Vec<f64> = (0..n).map(|i| i as f64 * 0.5 - 3.25).collect();
+            let line = reading_line("g", 3, 1.5, &values);
+            let fast = decode_reading(line.as_bytes()).expect("a well-formed reading");
+            assert_eq!(Some(&fast), decode_carefully(line.as_bytes()).ok().as_ref());
+            assert!(matches!(fast.request, Request::Reading { values: v, .. } if v == values));
+        }
+        let too_many = reading_line("g", 3, 1.5, &vec![1.0; MAX_CHANNELS + 1]);
+        assert!(decode_reading(too_many.as_bytes()).is_none());
+        assert!(decode_reading(br#"{"type":"reading","stream":"g","seq":1,"t_ms":0,"values":[1,"x"]}"#).is_none());
     }
 
     #[test]
