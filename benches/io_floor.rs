@@ -41,12 +41,13 @@ fn main() {
     println!(
         "{gloves} gloves at 100 Hz for {seconds} s, the hand still: gestured serve {:.2} µs of CPU per reading \
          ({} readings in the window; {} sent in all, {ingested} ingested); bare tokio server {:.2} µs ({} in the \
-         window); ratio {:.2}",
+         window; {} sent in all); ratio {:.2}",
         ours.cpu_us,
         ours.in_window,
         ours.sent,
         floor.cpu_us,
         floor.in_window,
+        floor.sent,
         ours.cpu_us / floor.cpu_us
     );
     let least = ours.cpu_s.min(floor.cpu_s);
