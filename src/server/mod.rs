@@ -305,6 +305,10 @@ async fn connection(
     };
     let close = 'conn: loop {
         tokio::select! {
+            // The read first: woken by a reading, the loop polls nothing else before it.
+            // The other branches are polled whenever the read waits, and tokio's budget
+            // makes it wait after 128 reads in a row, so a flood cannot starve them.
+            biased;
             read = reader.read(&mut buf) => {
                 last_read = tokio::time::Instant::now();
                 let n = match read {
