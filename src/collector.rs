@@ -123,9 +123,12 @@ pub async fn run(config: CollectorConfig) -> anyhow::Result<CollectorStats> {
         queue: Mutex::new(Queue::default()),
         wake: Notify::new(),
     });
-    let reader = tokio::spawn(read_glove(config.clone(), Arc::clone(&shared)));
+    // In a JoinSet, which aborts it when dropped: should this future be cancelled, the
+    // reader must not go on reading the port on its own.
+    let mut reader = tokio::task::JoinSet::new();
+    reader.spawn(read_glove(config.clone(), Arc::clone(&shared)));
     let sender = send_loop(&config, &shared).await;
-    reader.abort();
+    reader.abort_all();
     sender?;
     let stats = shared.queue.lock().expect("queue").stats;
     Ok(stats)
@@ -403,9 +406,11 @@ async fn send_loop(config: &CollectorConfig, shared: &Shared) -> anyhow::Result<
         let (read, mut write) = conn.into_split();
         // Read (and log) what the server says; notice when it goes away.
         let closed = Arc::new(Notify::new());
-        let reader = {
+        // In a JoinSet, as the glove's reader: aborted however this future ends.
+        let mut reader = tokio::task::JoinSet::new();
+        {
             let closed = Arc::clone(&closed);
-            tokio::spawn(async move {
+            reader.spawn(async move {
                 let mut lines = BufReader::new(read).lines();
                 while let Ok(Some(line)) = lines.next_line().await {
                     if line.contains("\"type\":\"error\"") {
@@ -413,8 +418,8 @@ async fn send_loop(config: &CollectorConfig, shared: &Shared) -> anyhow::Result<
                     }
                 }
                 closed.notify_one();
-            })
-        };
+            });
+        }
         let hello = json!({"type":"hello","proto":1,"role":"collector","name":config.stream,"token":config.token,"wall_ms":wall_ms()}).to_string();
         let mut resend: Vec<String> = {
             let mut q = shared.queue.lock().expect("queue");
@@ -466,12 +471,12 @@ async fn send_loop(config: &CollectorConfig, shared: &Shared) -> anyhow::Result<
                 };
                 if done {
                     let _ = write.shutdown().await;
-                    let _ = tokio::time::timeout(Duration::from_secs(2), reader).await;
+                    let _ = tokio::time::timeout(Duration::from_secs(2), reader.join_next()).await;
                     return Ok(());
                 }
             }
         }
-        reader.abort();
+        reader.abort_all();
         tracing::warn!(server = %config.server, "lost the recognizer; buffering and reconnecting");
     }
 }

@@ -290,9 +290,11 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
             }
         }
     };
+    // The collector first, and waited for: with the glove gone first it would warn that
+    // the glove was unplugged.
     collector.abort();
-    emu.abort();
     let _ = collector.await;
+    emu.abort();
     let _ = emu.await;
     let _ = stop_tx.send(());
     let _ = server.await;

@@ -141,6 +141,40 @@ async fn garbage_and_an_unplugged_glove_are_survived() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cancelled_collector_leaves_the_glove_to_the_next() {
+    let dir = tempfile::tempdir().unwrap();
+    let _emu = start_emulator(link(&dir), &[]).await;
+    let (addr, got) = sink(None).await;
+    let first = tokio::spawn(collector::run(CollectorConfig::new(link(&dir), addr)));
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while got.lock().unwrap().len() < 50 {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the first collector sent nothing"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    first.abort();
+    assert!(first.await.unwrap_err().is_cancelled());
+    // A reader left behind would share the port's bytes with the next collector's.
+    let (addr, got) = sink(None).await;
+    let mut config = CollectorConfig::new(link(&dir), addr);
+    config.max_readings = 300;
+    let stats = tokio::time::timeout(Duration::from_secs(20), collector::run(config))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!((stats.sent, stats.bad_records), (300, 0), "{stats:?}");
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let times: Vec<f64> = got.lock().unwrap().iter().map(|r| r.1).collect();
+    let mean_dt = (times[299] - times[0]) / 299.0;
+    assert!(
+        (mean_dt - 10.0).abs() < 2.0,
+        "mean period {mean_dt} ms for 100 Hz: every record"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_server_restart_loses_no_reading_within_the_buffer() {
     let dir = tempfile::tempdir().unwrap();
     let _emu = start_emulator(link(&dir), &["B"]).await;
