@@ -78,21 +78,35 @@ async fn start_emulator(link: PathBuf, script: &[&str]) -> mpsc::Sender<Command>
     tx
 }
 
+/// Runs a collector on the glove at `link` until it has sent `readings` to `addr`.
+async fn collect(link: PathBuf, addr: String, readings: u64) -> collector::CollectorStats {
+    let mut config = CollectorConfig::new(link, addr);
+    config.max_readings = readings;
+    tokio::time::timeout(Duration::from_secs(20), collector::run(config))
+        .await
+        .expect("the collector finishes")
+        .unwrap()
+}
+
+/// Asserts that the first 300 readings the sink got came 10 ms apart on average, as every
+/// record of a 100 Hz glove does.
+fn assert_100_hz(got: &Got) {
+    let times: Vec<f64> = got.lock().unwrap().iter().map(|r| r.1).collect();
+    let mean_dt = (times[299] - times[0]) / 299.0;
+    assert!((mean_dt - 10.0).abs() < 2.0, "mean period {mean_dt} ms for 100 Hz");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn readings_arrive_complete_in_order_and_on_time() {
     let dir = tempfile::tempdir().unwrap();
     let _emu = start_emulator(link(&dir), &["A", "L"]).await;
     let (addr, got) = sink(None).await;
-    let mut config = CollectorConfig::new(link(&dir), addr);
-    config.max_readings = 300;
-    let stats = tokio::time::timeout(Duration::from_secs(20), collector::run(config))
-        .await
-        .unwrap()
-        .unwrap();
+    let stats = collect(link(&dir), addr, 300).await;
     assert_eq!(stats.sent, 300);
     assert_eq!(stats.taken, stats.sent + stats.buffered + stats.dropped, "{stats:?}");
     assert_eq!(stats.dropped, 0);
     tokio::time::sleep(Duration::from_millis(100)).await;
+    assert_100_hz(&got);
     let got = got.lock().unwrap().clone();
     assert!(got.len() >= 300);
     let seqs: Vec<u64> = got.iter().map(|r| r.0).collect();
@@ -102,10 +116,7 @@ async fn readings_arrive_complete_in_order_and_on_time() {
         "every reading, in order"
     );
     assert!(got.iter().all(|r| r.2 == 22), "22 joint angles each");
-    let times: Vec<f64> = got.iter().map(|r| r.1).collect();
-    assert!(times.windows(2).all(|w| w[1] > w[0]), "timestamps strictly increase");
-    let mean_dt = (times[299] - times[0]) / 299.0;
-    assert!((mean_dt - 10.0).abs() < 2.0, "mean period {mean_dt} ms for 100 Hz");
+    assert!(got.windows(2).all(|w| w[1].1 > w[0].1), "timestamps strictly increase");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -158,20 +169,10 @@ async fn a_cancelled_collector_leaves_the_glove_to_the_next() {
     assert!(first.await.unwrap_err().is_cancelled());
     // A reader left behind would share the port's bytes with the next collector's.
     let (addr, got) = sink(None).await;
-    let mut config = CollectorConfig::new(link(&dir), addr);
-    config.max_readings = 300;
-    let stats = tokio::time::timeout(Duration::from_secs(20), collector::run(config))
-        .await
-        .unwrap()
-        .unwrap();
+    let stats = collect(link(&dir), addr, 300).await;
     assert_eq!((stats.sent, stats.bad_records), (300, 0), "{stats:?}");
     tokio::time::sleep(Duration::from_millis(100)).await;
-    let times: Vec<f64> = got.lock().unwrap().iter().map(|r| r.1).collect();
-    let mean_dt = (times[299] - times[0]) / 299.0;
-    assert!(
-        (mean_dt - 10.0).abs() < 2.0,
-        "mean period {mean_dt} ms for 100 Hz: every record"
-    );
+    assert_100_hz(&got);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
