@@ -176,9 +176,12 @@ pub async fn run(
             move || recognizer.run(rx, waker)
         })
         .context("cannot start the recognizer thread")?;
-    let ticker = {
+    // Spawned tasks live in JoinSets, which abort them when dropped: should this future be
+    // cancelled, none goes on by itself (the ticker would keep the recognizer alive).
+    let mut ticker = JoinSet::new();
+    {
         let events = events.clone();
-        tokio::spawn(async move {
+        ticker.spawn(async move {
             let mut every = tokio::time::interval(Duration::from_millis(200));
             loop {
                 every.tick().await;
@@ -186,8 +189,8 @@ pub async fn run(
                     break;
                 }
             }
-        })
-    };
+        });
+    }
     let shared = Arc::new(Shared {
         config: config.clone(),
         events: events.clone(),
@@ -237,7 +240,7 @@ pub async fn run(
     if tokio::time::timeout(Duration::from_secs(5), drain).await.is_err() {
         tracing::warn!("some connections did not close in 5 s");
     }
-    ticker.abort();
+    ticker.abort_all();
     let _ = events.send(Event::Shutdown).await;
     drop(events);
     drop(shared);
@@ -283,7 +286,8 @@ async fn connection(
         return;
     }
     tracing::debug!(client, %peer, "connected");
-    let write_task = tokio::spawn(write_loop(writer, rx, config.write_timeout));
+    let mut write_task = JoinSet::new();
+    write_task.spawn(write_loop(writer, rx, config.write_timeout));
     let mut framer = LineFramer::new(config.max_line);
     let mut authed = config.token.is_none();
     let mut buf = vec![0u8; 16 * 1024];
@@ -382,14 +386,17 @@ async fn connection(
     drop(tx);
     match close {
         Close::Eof | Close::Fatal(..) => {
-            if tokio::time::timeout(config.write_timeout, write_task).await.is_err() {
+            if tokio::time::timeout(config.write_timeout, write_task.join_next())
+                .await
+                .is_err()
+            {
                 tracing::debug!(client, "gave up flushing to a closing client");
             }
         }
         Close::Killed => {
             // Its queue is full: it is not reading. Drop what is queued.
             tracing::debug!(client, "closing a slow consumer");
-            write_task.abort();
+            write_task.abort_all();
         }
     }
 }
