@@ -310,8 +310,9 @@ async fn connection(
     let close = 'conn: loop {
         tokio::select! {
             // The read first: woken by a reading, the loop polls nothing else before it.
-            // The other branches are polled whenever the read waits, and tokio's budget
-            // makes it wait after 128 reads in a row, so a flood cannot starve them.
+            // The other branches are polled whenever the read waits, and tokio's
+            // cooperative budget makes even a flooded socket's read wait after some 128
+            // operations of one poll of the task, so a flood cannot starve them.
             biased;
             read = reader.read(&mut buf) => {
                 last_read = tokio::time::Instant::now();
