@@ -152,11 +152,17 @@ fn snapshots_keep_a_generation_to_fall_back_on() {
 fn snapshots_written_in_the_background_lose_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let (mut store, mut bank) = open(dir.path(), 2).unwrap();
-    for i in 0..12u16 {
-        learn(&mut store, &mut bank, &format!("g{i}"), vec![i, i + 1, i + 2]);
+    // Twelve changes at least, and on until a second snapshot has begun: the snapshot
+    // thread runs at low priority, and on a busy machine the first may still be writing
+    // after twelve (a snapshot does not begin while one is being written).
+    let mut i = 0u16;
+    while i < 12 || (store.generation() < 2 && i < 2000) {
+        let s = i % 14;
+        learn(&mut store, &mut bank, &format!("g{i}"), vec![s, s + 1, s + 2]);
         if store.wants_snapshot() {
             store.snapshot_in_background(bank.clone()).unwrap();
         }
+        i += 1;
     }
     assert!(store.generation() >= 2, "snapshots were started");
     drop(store);
