@@ -31,7 +31,10 @@ fn main() {
     let seconds = arg("--seconds", 10);
     let dir = tempfile::tempdir().unwrap();
     let max_connections = (gloves + 16).to_string();
-    let server = ServerChild::start(dir.path(), &["--max-connections", &max_connections]);
+    let server = ServerChild::start(
+        dir.path(),
+        &["--max-connections", &max_connections, "--max-streams", &max_connections],
+    );
     let ours = drive(server.socket_addr(), server.pid(), gloves, seconds);
     let ingested = stats_readings(server.socket_addr());
     drop(server);

@@ -153,7 +153,8 @@ fn run(load: Load) -> Outcome {
     let rt = common::runtime();
     let dir = tempfile::tempdir().unwrap();
     let max_connections = (gloves + clients + 16).to_string();
-    let mut flags = vec!["--max-connections", &max_connections];
+    // One stream per glove: the limits grow with them.
+    let mut flags = vec!["--max-connections", &max_connections, "--max-streams", &max_connections];
     let learn_cpu = (learn_cpu_pct as f64 / 100.0).to_string();
     if learn_cpu_pct > 0 {
         flags.extend(["--learn-cpu", &learn_cpu]);

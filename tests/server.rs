@@ -535,3 +535,45 @@ async fn renaming_a_gesture_to_its_own_name_changes_nothing() {
     );
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn streams_past_the_limit_are_refused_until_idle_ones_are_forgotten() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::new(dir.path().to_path_buf());
+    config.recognizer.max_streams = 3;
+    config.recognizer.stream_idle = Duration::from_millis(600);
+    let server = TestServer::start_with(config).await;
+    let (mut c, hello) = Client::connect(server.addr).await;
+    let values = vec![0.0; hello["channels"].as_u64().unwrap() as usize];
+    let reading =
+        |stream: &str, id: &str| json!({"type":"reading","stream":stream,"seq":1,"t_ms":0.0,"values":values,"id":id});
+    // Readings are answered only when refused: a ping after them tells that none was.
+    for s in ["g0", "g1", "g2"] {
+        c.send(reading(s, s)).await;
+    }
+    assert_eq!(c.call(json!({"type":"ping"}), "p1").await["type"], "ok");
+    let refused = c.call(reading("g3", "g3"), "g3").await;
+    assert_eq!(
+        (refused["type"].as_str(), refused["code"].as_str()),
+        (Some("error"), Some("too_many_streams")),
+        "{refused}"
+    );
+    // A stream already followed still takes readings, and the connection goes on.
+    c.send(reading("g1", "g1-again")).await;
+    let stats = c.call(json!({"type":"stats"}), "s1").await;
+    assert_eq!(stats["streams"], 3, "{stats}");
+    // Silent for longer than stream_idle (and a 200 ms tick): all three are forgotten.
+    tokio::time::sleep(Duration::from_millis(1200)).await;
+    let stats = c.call(json!({"type":"stats"}), "s2").await;
+    assert_eq!(stats["streams"], 0, "{stats}");
+    c.send(reading("g3", "g3-again")).await;
+    assert_eq!(c.call(json!({"type":"ping"}), "p2").await["type"], "ok");
+    let stats = c.call(json!({"type":"stats"}), "s3").await;
+    assert_eq!(stats["streams"], 1, "{stats}");
+    assert!(
+        c.pending().is_empty(),
+        "no reading but g3's first was refused: {:?}",
+        c.pending()
+    );
+    server.stop().await;
+}

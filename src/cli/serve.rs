@@ -35,6 +35,10 @@ pub struct Args {
     /// Most simultaneous connections.
     #[arg(long, default_value_t = 1024)]
     max_connections: usize,
+    /// Most glove streams followed at once; a reading that would start one more is refused
+    /// (`too_many_streams`). A stream is forgotten after 600 s without readings.
+    #[arg(long, default_value_t = RecognizerConfig::default().max_streams)]
+    max_streams: usize,
     /// Longest accepted line, bytes.
     #[arg(long, default_value_t = gestured::protocol::DEFAULT_MAX_LINE)]
     max_line: usize,
@@ -103,6 +107,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     // unable to do its work (a reading line of 22 values is some 200-500 bytes).
     for (flag, value, least) in [
         ("--max-connections", a.max_connections, 1),
+        ("--max-streams", a.max_streams, 1),
         ("--max-line", a.max_line, MIN_MAX_LINE),
         ("--snapshot-every", a.snapshot_every, 1),
         ("--query-ttl-s", a.query_ttl_s as usize, 1),
@@ -114,6 +119,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     config.max_connections = a.max_connections;
     config.max_line = a.max_line;
+    config.recognizer.max_streams = a.max_streams;
     config.idle_timeout = (a.idle_timeout_s > 0).then(|| Duration::from_secs(a.idle_timeout_s));
     config.snapshot_every = a.snapshot_every;
     config.recognizer.query_ttl = Duration::from_secs(a.query_ttl_s);

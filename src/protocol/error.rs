@@ -23,6 +23,8 @@ pub enum ErrorCode {
     BadLabel,
     /// No such gesture, query or stream.
     NotFound,
+    /// A reading would start a stream beyond the server's limit of streams it follows.
+    TooManyStreams,
     /// A gesture of that name exists already.
     Exists,
     /// The query was answered already: the first answer won.

@@ -138,6 +138,11 @@ impl Client {
         }
     }
 
+    /// Messages read while looking for others and not taken yet, oldest first.
+    pub fn pending(&self) -> &std::collections::VecDeque<Value> {
+        &self.backlog
+    }
+
     /// The next message of type `t`, keeping others for later.
     pub async fn recv_type(&mut self, t: &str) -> Value {
         self.find(&format!("{t} message"), |m| m["type"] == t).await

@@ -126,6 +126,12 @@ pub struct RecognizerConfig {
     pub learning: LearningConfig,
     /// Recognitions and answers remembered for undo.
     pub undo_depth: usize,
+    /// Most streams followed at once (each has a segmenter, and may hold a gesture of up
+    /// to `segmenter.max_readings` readings); a reading that would start one more is
+    /// refused with `too_many_streams`.
+    pub max_streams: usize,
+    /// A stream with no reading for this long is forgotten, with any gesture it had begun.
+    pub stream_idle: Duration,
 }
 
 impl Default for RecognizerConfig {
@@ -143,6 +149,8 @@ impl Default for RecognizerConfig {
             learn_cpu: 0.25,
             learning: LearningConfig::default(),
             undo_depth: 64,
+            max_streams: 1024,
+            stream_idle: Duration::from_secs(600),
         }
     }
 }
@@ -603,6 +611,7 @@ impl Recognizer {
 
     fn tick(&mut self) {
         self.expire_queries();
+        self.forget_idle_streams();
         // While nobody is gesturing, try batch training from random starts on one changed
         // gesture per tick (paper section 7); keep it only if it explains the examples better.
         if self.last_reading.elapsed() >= self.config.idle_retrain_after && self.store.failed().is_none() {

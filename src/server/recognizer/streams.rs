@@ -13,6 +13,8 @@ use super::{proto_err, ActionLine, Recognizer};
 pub(super) struct StreamState {
     pub(super) segmenter: Segmenter,
     pub(super) last_seq: Option<u64>,
+    /// When its latest reading arrived.
+    last_seen: Instant,
 }
 
 const MAX_CANDIDATES: usize = 5;
@@ -39,19 +41,34 @@ impl Recognizer {
                 ),
             ));
         }
-        self.last_reading = Instant::now();
         if !self.streams.contains_key(stream) {
+            if self.streams.len() >= self.config.max_streams {
+                self.stats.readings_refused += items.len() as u64;
+                return Err(proto_err(
+                    ErrorCode::TooManyStreams,
+                    format!(
+                        "the server follows {} streams already, its limit; one is forgotten after {} s without \
+                         readings",
+                        self.streams.len(),
+                        self.config.stream_idle.as_secs()
+                    ),
+                ));
+            }
             let scale = self.encoder.channel_scale().to_vec();
             self.streams.insert(
                 stream.to_string(),
                 StreamState {
                     segmenter: Segmenter::new(self.config.segmenter.clone(), &scale),
                     last_seq: None,
+                    last_seen: Instant::now(),
                 },
             );
         }
+        let now = Instant::now();
+        self.last_reading = now;
         let mut finished = Vec::new();
         let state = self.streams.get_mut(stream).expect("inserted");
+        state.last_seen = now;
         for item in items {
             if let Some(last) = state.last_seq {
                 if item.seq <= last {
@@ -70,6 +87,13 @@ impl Recognizer {
             self.gesture(stream, rec);
         }
         Ok(())
+    }
+
+    /// Forgets the streams that have had no reading for `stream_idle`: a glove that went
+    /// away must not hold its segmenter, and a slot of `max_streams`, for good.
+    pub(super) fn forget_idle_streams(&mut self) {
+        let (now, idle) = (Instant::now(), self.config.stream_idle);
+        self.streams.retain(|_, s| now.duration_since(s.last_seen) < idle);
     }
 
     /// Classifies a segmented gesture, pushes the result and acts or asks. Returns the qid
