@@ -127,7 +127,10 @@ pub async fn run(config: CollectorConfig) -> anyhow::Result<CollectorStats> {
     // reader must not go on reading the port on its own.
     let mut reader = tokio::task::JoinSet::new();
     reader.spawn(read_glove(config.clone(), Arc::clone(&shared)));
-    let sender = send_loop(&config, &shared).await;
+    // Names this run in every hello: the recognizer tells a reconnection (same run, whose
+    // resent readings are duplicates) from a restart (seq and clock begin again).
+    let session = format!("{:016x}", rand::random::<u64>());
+    let sender = send_loop(&config, &shared, &session).await;
     reader.abort_all();
     sender?;
     let stats = shared.queue.lock().expect("queue").stats;
@@ -380,7 +383,7 @@ fn enqueue(config: &CollectorConfig, shared: &Shared, lines: Vec<(u64, String)>,
     shared.wake.notify_one();
 }
 
-async fn send_loop(config: &CollectorConfig, shared: &Shared) -> anyhow::Result<()> {
+async fn send_loop(config: &CollectorConfig, shared: &Shared, session: &str) -> anyhow::Result<()> {
     let mut record = match &config.record {
         Some(p) => Some(std::fs::File::create(p).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display()))?),
         None => None,
@@ -420,7 +423,7 @@ async fn send_loop(config: &CollectorConfig, shared: &Shared) -> anyhow::Result<
                 closed.notify_one();
             });
         }
-        let hello = json!({"type":"hello","proto":1,"role":"collector","name":config.stream,"token":config.token,"wall_ms":wall_ms()}).to_string();
+        let hello = json!({"type":"hello","proto":1,"role":"collector","name":config.stream,"token":config.token,"wall_ms":wall_ms(),"session":session}).to_string();
         let mut resend: Vec<String> = {
             let mut q = shared.queue.lock().expect("queue");
             q.stats.server_connects += 1;

@@ -577,3 +577,36 @@ async fn streams_past_the_limit_are_refused_until_idle_ones_are_forgotten() {
     );
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_collector_is_heard_from_its_first_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(dir.path()).await;
+    let hello = |session: &str| json!({"type":"hello","proto":1,"role":"collector","name":"glove-9","session":session});
+    // One connection of a collector's run: hello, readings `seqs`, and a ping to be sure
+    // the server has them.
+    async fn run_of(addr: std::net::SocketAddr, hello: Value, seqs: std::ops::RangeInclusive<u64>) {
+        let (mut c, h) = Client::connect(addr).await;
+        assert_eq!(c.call(hello, "h").await["type"], "ok");
+        let values = vec![0.0; h["channels"].as_u64().unwrap() as usize];
+        for seq in seqs {
+            c.send(json!({"type":"reading","stream":"glove-9","seq":seq,"t_ms":seq as f64 * 10.0,"values":values}))
+                .await;
+        }
+        assert_eq!(c.call(json!({"type":"ping"}), "p").await["type"], "ok");
+    }
+    run_of(server.addr, hello("run-1"), 1..=100).await;
+    // The same run reconnects and resends its last ten before going on.
+    run_of(server.addr, hello("run-1"), 91..=110).await;
+    // The collector restarts: a new run, from seq 1 and its clock at 0.
+    run_of(server.addr, hello("run-2"), 1..=50).await;
+    let (mut c, _) = Client::connect(server.addr).await;
+    let stats = c.call(json!({"type":"stats"}), "s").await;
+    assert_eq!(
+        (stats["readings"].as_u64(), stats["readings_duplicate"].as_u64()),
+        (Some(160), Some(10)),
+        "{stats}"
+    );
+    assert_eq!(stats["streams"], 1, "{stats}");
+    server.stop().await;
+}

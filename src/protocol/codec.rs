@@ -214,7 +214,10 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
         Request::Confirm { qid } | Request::Correct { qid, .. } => check_id("qid", qid),
         Request::Hello { proto, .. } if *proto == 0 => bad("proto must be at least 1".into()),
         // The name goes into every log line about the connection.
-        Request::Hello { name: Some(name), .. } => check_id("name", name),
+        Request::Hello { name, session, .. } => {
+            name.iter().try_for_each(|n| check_id("name", n))?;
+            session.iter().try_for_each(|s| check_id("session", s))
+        }
         _ => Ok(()),
     }
 }

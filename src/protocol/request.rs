@@ -74,6 +74,11 @@ pub enum Request {
         /// Wall-clock time at the collector, ms since the Unix epoch.
         #[serde(default)]
         wall_ms: Option<f64>,
+        /// A collector's run, the same on each of its reconnections: a collector that
+        /// greets its stream (`name`) with another one has restarted, and its `seq` and
+        /// clock begin again.
+        #[serde(default)]
+        session: Option<String>,
         /// Ignored by the server (a server hello echoed back is harmless).
         #[serde(default, rename = "server")]
         _server: Option<Value>,

@@ -604,6 +604,12 @@ impl Recognizer {
                 }
                 Ok(json!({ "topics": topics }))
             }
+            Request::Hello {
+                role: Role::Collector,
+                name: Some(stream),
+                session: Some(session),
+                ..
+            } => self.collector_hello(&stream, &session).map(|()| json!({})),
             Request::Hello { .. } => Ok(json!({})),
         };
         Some(result)

@@ -15,6 +15,8 @@ pub(super) struct StreamState {
     pub(super) last_seq: Option<u64>,
     /// When its latest reading arrived.
     last_seen: Instant,
+    /// The run of the collector that greeted it (see [`Recognizer::collector_hello`]).
+    session: Option<String>,
 }
 
 const MAX_CANDIDATES: usize = 5;
@@ -42,27 +44,10 @@ impl Recognizer {
             ));
         }
         if !self.streams.contains_key(stream) {
-            if self.streams.len() >= self.config.max_streams {
+            if let Err(e) = self.open_stream(stream, None) {
                 self.stats.readings_refused += items.len() as u64;
-                return Err(proto_err(
-                    ErrorCode::TooManyStreams,
-                    format!(
-                        "the server follows {} streams already, its limit; one is forgotten after {} s without \
-                         readings",
-                        self.streams.len(),
-                        self.config.stream_idle.as_secs()
-                    ),
-                ));
+                return Err(e);
             }
-            let scale = self.encoder.channel_scale().to_vec();
-            self.streams.insert(
-                stream.to_string(),
-                StreamState {
-                    segmenter: Segmenter::new(self.config.segmenter.clone(), &scale),
-                    last_seq: None,
-                    last_seen: Instant::now(),
-                },
-            );
         }
         let now = Instant::now();
         self.last_reading = now;
@@ -87,6 +72,40 @@ impl Recognizer {
             self.gesture(stream, rec);
         }
         Ok(())
+    }
+
+    /// Starts following `stream` afresh, within `max_streams`.
+    fn open_stream(&mut self, stream: &str, session: Option<String>) -> Result<(), ProtoError> {
+        if self.streams.len() >= self.config.max_streams && !self.streams.contains_key(stream) {
+            return Err(proto_err(
+                ErrorCode::TooManyStreams,
+                format!(
+                    "the server follows {} streams already, its limit; one is forgotten after {} s without readings",
+                    self.streams.len(),
+                    self.config.stream_idle.as_secs()
+                ),
+            ));
+        }
+        let scale = self.encoder.channel_scale().to_vec();
+        let state = StreamState {
+            segmenter: Segmenter::new(self.config.segmenter.clone(), &scale),
+            last_seq: None,
+            last_seen: Instant::now(),
+            session,
+        };
+        self.streams.insert(stream.to_string(), state);
+        Ok(())
+    }
+
+    /// A collector's hello naming its stream and run. The same run again is a reconnection:
+    /// what it resends is dropped by `seq`. Another run is a restarted collector, whose
+    /// `seq` and clock begin again: the stream starts afresh (a gesture it had begun is
+    /// dropped), or its new readings would all count as duplicates of the old run's.
+    pub(super) fn collector_hello(&mut self, stream: &str, session: &str) -> Result<(), ProtoError> {
+        match self.streams.get(stream) {
+            Some(s) if s.session.as_deref() == Some(session) => Ok(()),
+            _ => self.open_stream(stream, Some(session.to_string())),
+        }
     }
 
     /// Forgets the streams that have had no reading for `stream_idle`: a glove that went
