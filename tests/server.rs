@@ -610,3 +610,22 @@ async fn a_restarted_collector_is_heard_from_its_first_reading() {
     assert_eq!(stats["streams"], 1, "{stats}");
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn gaps_in_seq_are_counted_without_overflow() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(dir.path()).await;
+    let (mut c, h) = Client::connect(server.addr).await;
+    let values = vec![0.0; h["channels"].as_u64().unwrap() as usize];
+    // Two streams, each from seq 1 to the largest: gaps of u64::MAX - 1 twice.
+    for stream in ["a", "b"] {
+        for seq in [1, u64::MAX] {
+            c.send(json!({"type":"reading","stream":stream,"seq":seq,"t_ms":seq as f64 / 1e5,"values":values}))
+                .await;
+        }
+    }
+    let stats = c.call(json!({"type":"stats"}), "s").await;
+    assert_eq!(stats["readings_missing"].as_u64(), Some(u64::MAX), "saturated: {stats}");
+    assert_eq!(stats["readings"], 4, "{stats}");
+    server.stop().await;
+}

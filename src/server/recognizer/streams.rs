@@ -60,7 +60,9 @@ impl Recognizer {
                     self.stats.readings_duplicate += 1;
                     continue;
                 }
-                self.stats.readings_missing += item.seq - last - 1;
+                // Saturating: a client can make the gaps sum past u64 (seq 1, then u64::MAX on two
+                // streams), which would panic in a debug build.
+                self.stats.readings_missing = self.stats.readings_missing.saturating_add(item.seq - last - 1);
             }
             state.last_seq = Some(item.seq);
             self.stats.readings += 1;
