@@ -281,6 +281,7 @@ async fn connection(
         kill: Arc::clone(&kill),
         topics: Topic::ALL.into_iter().collect(),
         role: Role::Client,
+        session: None,
     };
     if shared.events.send(Event::Connect { client, handle }).await.is_err() {
         return;

@@ -48,6 +48,8 @@ pub struct ClientHandle {
     pub topics: HashSet<Topic>,
     /// Collector or client.
     pub role: Role,
+    /// The run a collector named in its hello: a stream its readings start belongs to it.
+    pub session: Option<String>,
 }
 
 /// Input to the recognizer.
@@ -461,11 +463,11 @@ impl Recognizer {
                 values,
             } => {
                 return self
-                    .readings(&stream, &[ReadingItem { seq, t_ms, values }])
+                    .readings(client, &stream, &[ReadingItem { seq, t_ms, values }])
                     .err()
                     .map(Err)
             }
-            Request::Readings { stream, items } => return self.readings(&stream, &items).err().map(Err),
+            Request::Readings { stream, items } => return self.readings(client, &stream, &items).err().map(Err),
             Request::End { stream } => {
                 let segment = self.streams.get_mut(&stream).and_then(|s| s.segmenter.flush());
                 let found = segment.is_some();
@@ -609,7 +611,10 @@ impl Recognizer {
                 name: Some(stream),
                 session: Some(session),
                 ..
-            } => self.collector_hello(&stream, &session).map(|()| json!({})),
+            } => {
+                self.collector_hello(client, &stream, session);
+                Ok(json!({}))
+            }
             Request::Hello { .. } => Ok(json!({})),
         };
         Some(result)

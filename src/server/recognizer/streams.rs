@@ -8,7 +8,7 @@ use crate::core::recording::Recording;
 use crate::core::segment::Segmenter;
 use crate::protocol::{CandidateMsg, ErrorCode, Message, ProtoError, QueryReason, ReadingItem};
 
-use super::{proto_err, ActionLine, Recognizer};
+use super::{proto_err, ActionLine, ClientId, Recognizer};
 
 pub(super) struct StreamState {
     pub(super) segmenter: Segmenter,
@@ -31,7 +31,7 @@ fn finite(ll: f64) -> f64 {
 }
 
 impl Recognizer {
-    pub(super) fn readings(&mut self, stream: &str, items: &[ReadingItem]) -> Result<(), ProtoError> {
+    pub(super) fn readings(&mut self, client: ClientId, stream: &str, items: &[ReadingItem]) -> Result<(), ProtoError> {
         let channels = self.encoder.channels();
         if let Some(item) = items.iter().find(|i| i.values.len() != channels) {
             self.stats.readings_refused += items.len() as u64;
@@ -44,7 +44,11 @@ impl Recognizer {
             ));
         }
         if !self.streams.contains_key(stream) {
-            if let Err(e) = self.open_stream(stream, None) {
+            // Its collector's run, if the connection named one: the stream may have been
+            // forgotten while the collector was quiet, and its next reconnection must not
+            // look like a restart.
+            let session = self.clients.get(&client).and_then(|c| c.session.clone());
+            if let Err(e) = self.open_stream(stream, session) {
                 self.stats.readings_refused += items.len() as u64;
                 return Err(e);
             }
@@ -76,9 +80,9 @@ impl Recognizer {
         Ok(())
     }
 
-    /// Starts following `stream` afresh, within `max_streams`.
+    /// Starts following `stream`, a new one, within `max_streams`.
     fn open_stream(&mut self, stream: &str, session: Option<String>) -> Result<(), ProtoError> {
-        if self.streams.len() >= self.config.max_streams && !self.streams.contains_key(stream) {
+        if self.streams.len() >= self.config.max_streams {
             return Err(proto_err(
                 ErrorCode::TooManyStreams,
                 format!(
@@ -99,14 +103,22 @@ impl Recognizer {
         Ok(())
     }
 
-    /// A collector's hello naming its stream and run. The same run again is a reconnection:
-    /// what it resends is dropped by `seq`. Another run is a restarted collector, whose
-    /// `seq` and clock begin again: the stream starts afresh (a gesture it had begun is
-    /// dropped), or its new readings would all count as duplicates of the old run's.
-    pub(super) fn collector_hello(&mut self, stream: &str, session: &str) -> Result<(), ProtoError> {
-        match self.streams.get(stream) {
-            Some(s) if s.session.as_deref() == Some(session) => Ok(()),
-            _ => self.open_stream(stream, Some(session.to_string())),
+    /// A collector's hello naming its stream and run (kept with the connection: streams
+    /// its readings start belong to that run). The same run again is a reconnection, whose
+    /// resent readings are dropped by `seq`. Another run is a restarted collector, whose
+    /// `seq` and clock begin again: the stream is forgotten, to start afresh with the new
+    /// run's first reading (a gesture it had begun is dropped), or every new reading would
+    /// count as a duplicate of the old run's.
+    pub(super) fn collector_hello(&mut self, client: ClientId, stream: &str, session: String) {
+        if self
+            .streams
+            .get(stream)
+            .is_some_and(|s| s.session.as_ref() != Some(&session))
+        {
+            self.streams.remove(stream);
+        }
+        if let Some(c) = self.clients.get_mut(&client) {
+            c.session = Some(session);
         }
     }
 
