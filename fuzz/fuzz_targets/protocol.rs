@@ -3,11 +3,10 @@
 //! recognizer with a bank directory on disk.
 #![no_main]
 
-use std::collections::HashSet;
 use std::sync::{Arc, Mutex, OnceLock};
 
+use gestured::protocol::decode;
 use gestured::protocol::framing::{Frame, LineFramer};
-use gestured::protocol::{decode, Role, Topic};
 use gestured::server::recognizer::{ClientHandle, Event, Recognizer};
 use gestured::server::{outbox, ServerConfig};
 use libfuzzer_sys::fuzz_target;
@@ -45,12 +44,7 @@ fuzz_target!(|data: &[u8]| {
     let (tx, _inbox) = outbox::outbox(1 << 20);
     r.handle(Event::Connect {
         client: 1,
-        handle: ClientHandle {
-            tx,
-            kill: Arc::new(tokio::sync::Notify::new()),
-            topics: Topic::ALL.iter().copied().collect::<HashSet<_>>(),
-            role: Role::Client,
-        },
+        handle: ClientHandle::new(tx, Arc::new(tokio::sync::Notify::new())),
     });
     for line in lines {
         match decode(&line) {

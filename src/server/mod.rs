@@ -31,7 +31,7 @@ use crate::core::bank::Bank;
 use crate::core::config::Config;
 use crate::core::encoder::Encoder;
 use crate::protocol::framing::{Frame, LineFramer};
-use crate::protocol::{decode, ErrorCode, Message, ProtoError, Request, Role, Topic, PROTO_VERSION};
+use crate::protocol::{decode, ErrorCode, Message, ProtoError, Request, PROTO_VERSION};
 use recognizer::{ClientHandle, Event, Recognizer, RecognizerConfig};
 use store::Store;
 
@@ -276,13 +276,7 @@ async fn connection(
     let (mut reader, writer) = socket.into_split();
     let (tx, rx) = outbox::outbox(config.send_queue_bytes);
     let kill = Arc::new(Notify::new());
-    let handle = ClientHandle {
-        tx: tx.clone(),
-        kill: Arc::clone(&kill),
-        topics: Topic::ALL.into_iter().collect(),
-        role: Role::Client,
-        session: None,
-    };
+    let handle = ClientHandle::new(tx.clone(), Arc::clone(&kill));
     if shared.events.send(Event::Connect { client, handle }).await.is_err() {
         return;
     }

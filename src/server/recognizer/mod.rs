@@ -52,6 +52,19 @@ pub struct ClientHandle {
     pub session: Option<String>,
 }
 
+impl ClientHandle {
+    /// A new connection's: every topic, a client until its hello says otherwise.
+    pub fn new(tx: super::outbox::Outbox, kill: Arc<Notify>) -> Self {
+        Self {
+            tx,
+            kill,
+            topics: Topic::ALL.into_iter().collect(),
+            role: Role::Client,
+            session: None,
+        }
+    }
+}
+
 /// Input to the recognizer.
 #[derive(Debug)]
 pub enum Event {
