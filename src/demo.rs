@@ -86,11 +86,42 @@ async fn call(
     }
 }
 
-/// Queues the letter of a `perform` event of the emulator.
-fn note_performed(event: &str, performed: &mut VecDeque<String>) {
-    if let Ok(v) = serde_json::from_str::<Value>(event) {
-        if v["event"] == "perform" {
-            performed.push_back(v["letter"].as_str().unwrap_or("?").to_string());
+/// The letters the glove performed and has not had a gesture paired with yet, oldest
+/// first, from the emulator's `perform` and `done` events.
+#[derive(Debug, Default)]
+struct Performed {
+    /// Each letter and whether its performance has ended.
+    letters: VecDeque<(String, bool)>,
+}
+
+impl Performed {
+    /// Takes in an event line of the emulator.
+    fn note(&mut self, event: &str) {
+        let Ok(v) = serde_json::from_str::<Value>(event) else {
+            return;
+        };
+        let letter = v["letter"].as_str().unwrap_or("?");
+        match v["event"].as_str() {
+            Some("perform") => self.letters.push_back((letter.to_string(), false)),
+            Some("done") => {
+                if let Some(l) = self.letters.iter_mut().find(|(_, done)| !done) {
+                    l.1 = true;
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The letter a gesture just classified was, or `None` for a gesture no letter is
+    /// left for. A segment ends only after the hand has been still a while, so a whole
+    /// performance is classified after its `done` event: a gesture that comes while the
+    /// oldest letter is still being performed is a piece of it cut off early, and the
+    /// letter waits for the gesture of the rest (pairing by order alone would give the
+    /// piece the letter and every later gesture the one before its own).
+    fn pair(&mut self) -> Option<String> {
+        match self.letters.front() {
+            Some((_, true)) => self.letters.pop_front().map(|(l, _)| l),
+            _ => None,
         }
     }
 }
@@ -161,7 +192,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
     write
         .write_all(b"{\"type\":\"subscribe\",\"topics\":[\"classified\",\"learned\"]}\n")
         .await?;
-    let mut performed: VecDeque<String> = VecDeque::new();
+    let mut performed = Performed::default();
     let mut taught = std::collections::HashSet::new();
     let mut report = DemoReport::default();
     let mut n = 0usize;
@@ -174,7 +205,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
             None => tokio::select! {
                 e = events_rx.recv() => {
                     let Some(e) = e else { break };
-                    note_performed(&e, &mut performed);
+                    performed.note(&e);
                     continue;
                 }
                 line = lines.next_line() => match line? {
@@ -188,7 +219,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         };
         // Letters announced while this line waited are known before it is paired.
         while let Ok(e) = events_rx.try_recv() {
-            note_performed(&e, &mut performed);
+            performed.note(&e);
         }
         let m: Value = serde_json::from_str(&line)?;
         if m["type"] != "classified" {
@@ -199,7 +230,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         let guess = m["gesture"].as_str().map(String::from);
         let decision = m["decision"].as_str().unwrap_or("?").to_string();
         let v = m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
-        let Some(truth) = performed.pop_front() else {
+        let Some(truth) = performed.pair() else {
             report.unperformed += 1;
             let answer = match m["qid"].as_str() {
                 Some(_) => "(left open)".to_string(),
@@ -327,4 +358,33 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         stats["train_ms_total"].as_f64().unwrap_or(0.0) / stats["learned"].as_f64().unwrap_or(1.0).max(1.0)
     );
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn event(kind: &str, letter: &str) -> String {
+        json!({"event": kind, "letter": letter}).to_string()
+    }
+
+    #[test]
+    fn a_piece_cut_off_a_letter_does_not_shift_the_pairing() {
+        let mut p = Performed::default();
+        p.note(&event("perform", "A"));
+        assert_eq!(p.pair(), None, "a gesture during A's performance is a piece of it");
+        p.note(&event("done", "A"));
+        assert_eq!(p.pair().as_deref(), Some("A"), "the rest of A");
+        assert_eq!(p.pair(), None, "a second piece after A: no letter is left for it");
+        p.note(&event("perform", "B"));
+        p.note(&event("done", "B"));
+        p.note(&event("perform", "C"));
+        // A slow pipeline: B's gesture comes while C is being performed.
+        assert_eq!(p.pair().as_deref(), Some("B"));
+        assert_eq!(p.pair(), None, "C is still being performed");
+        p.note(&event("done", "C"));
+        p.note(r#"{"event":"pty","path":"/dev/pts/9"}"#);
+        p.note("not json");
+        assert_eq!(p.pair().as_deref(), Some("C"));
+    }
 }
