@@ -43,21 +43,25 @@ impl Recognizer {
                 ),
             ));
         }
-        if !self.streams.contains_key(stream) {
-            // Its collector's run, if the connection named one: the stream may have been
-            // forgotten while the collector was quiet, and its next reconnection must not
-            // look like a restart.
-            let session = self.clients.get(&client).and_then(|c| c.session.clone());
-            if let Err(e) = self.open_stream(stream, session) {
-                self.stats.readings_refused += items.len() as u64;
-                return Err(e);
-            }
-        }
         let now = Instant::now();
+        // One lookup for a stream already followed, as nearly every reading's is.
+        let state = match self.streams.get_mut(stream) {
+            Some(state) => state,
+            None => {
+                // Its collector's run, if the connection named one: the stream may have
+                // been forgotten while the collector was quiet, and its next reconnection
+                // must not look like a restart.
+                let session = self.clients.get(&client).and_then(|c| c.session.clone());
+                if let Err(e) = self.open_stream(stream, session) {
+                    self.stats.readings_refused += items.len() as u64;
+                    return Err(e);
+                }
+                self.streams.get_mut(stream).expect("just opened")
+            }
+        };
+        state.last_seen = now;
         self.last_reading = now;
         let mut finished = Vec::new();
-        let state = self.streams.get_mut(stream).expect("inserted");
-        state.last_seen = now;
         for item in items {
             if let Some(last) = state.last_seq {
                 if item.seq <= last {
