@@ -15,7 +15,8 @@ pub(super) struct StreamState {
     pub(super) last_seq: Option<u64>,
     /// When its latest reading arrived.
     last_seen: Instant,
-    /// The run of the collector that greeted it (see [`Recognizer::collector_hello`]).
+    /// The run of the collector whose readings started it, from its connection's hello
+    /// (see [`Recognizer::collector_hello`]).
     session: Option<String>,
 }
 
