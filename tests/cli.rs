@@ -91,6 +91,55 @@ fn eval_says_which_ks_it_left_out_and_at_what_rate_it_resampled() {
     assert!(stdout.contains("resampled at 40.0 Hz, not 30 Hz"), "{stdout}");
 }
 
+/// `gestured eval --write-splits` names the takes of every split as the files are named,
+/// k per class to train on and the rest (up to --test-per-class) to test on, disjoint, and
+/// the same splits for the same seed: what another tool needs to evaluate on them.
+#[test]
+fn eval_writes_its_splits_by_take_name() {
+    let dir = two_classes_of_five();
+    let out_dir = tempfile::tempdir().unwrap();
+    let write = |seed: &str, file: &str| {
+        let path = out_dir.path().join(file);
+        let out = Command::new(env!("CARGO_BIN_EXE_gestured"))
+            .args(["eval", "--examples", "1,2", "--repeats", "3", "--test-per-class", "2"])
+            .args(["--seed", seed, "--write-splits"])
+            .arg(&path)
+            .arg("--data")
+            .arg(dir.path())
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(out.stdout.is_empty(), "it writes the splits and stops");
+        serde_json::from_slice::<serde_json::Value>(&std::fs::read(path).unwrap()).unwrap()
+    };
+    let doc = write("4", "a.json");
+    let splits = doc["splits"].as_array().unwrap();
+    assert_eq!(splits.len(), 3 * 2);
+    let names = |v: &serde_json::Value| -> Vec<String> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|n| n.as_str().unwrap().to_string())
+            .collect()
+    };
+    for split in splits {
+        let k = split["k"].as_u64().unwrap() as usize;
+        let (train, test) = (names(&split["train"]), names(&split["test"]));
+        for (list, per_class) in [(&train, k), (&test, 2)] {
+            for class in ["c0", "c1"] {
+                let n = list.iter().filter(|n| n.starts_with(&format!("{class}__"))).count();
+                assert_eq!(n, per_class, "{split}");
+            }
+        }
+        for name in train.iter().chain(&test) {
+            assert!(dir.path().join(format!("{name}.csv")).is_file(), "{name}");
+        }
+        assert!(train.iter().all(|n| !test.contains(n)), "{split}");
+    }
+    assert_eq!(write("4", "b.json"), doc);
+    assert_ne!(write("5", "c.json")["splits"], doc["splits"]);
+}
+
 /// A protocol that would measure nothing (no repeats, no test takes, k = 0, a fraction of
 /// wrong answers above 1) is refused with a word, and `tune` refuses it before it starts a
 /// progress file that a corrected run would then be held to.

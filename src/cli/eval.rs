@@ -40,6 +40,11 @@ pub struct Args {
     /// fit and score times on each, as JSON for tools/peer (single-stream presets only).
     #[arg(long, value_name = "FILE")]
     export_splits: Option<PathBuf>,
+    /// Write which takes each split trains and tests on (named CLASS__ID, as the files
+    /// are), as JSON, and stop: for evaluating another tool on exactly these splits
+    /// (tools/study does).
+    #[arg(long, value_name = "FILE")]
+    write_splits: Option<PathBuf>,
     /// With --curve: also draw mean V against examples seen (.svg or .png; repeatable).
     #[arg(long, value_name = "FILE")]
     plot: Vec<PathBuf>,
@@ -62,6 +67,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         dtw: !a.no_dtw,
         ..Protocol::default()
     };
+    if let Some(path) = &a.write_splits {
+        let splits = gestured::eval::splits(&data, &protocol)?;
+        let named: Vec<_> = splits.iter().map(|s| s.named(&data)).collect();
+        let doc = serde_json::json!({"dataset": data.name, "seed": a.seed, "splits": named});
+        std::fs::write(path, serde_json::to_string(&doc)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!("wrote {} splits to {}", named.len(), path.display());
+        return Ok(());
+    }
     if let Some(path) = &a.export_splits {
         let doc = gestured::eval::peers::export_splits(&data, &config, &protocol)?;
         std::fs::write(path, serde_json::to_string(&doc)?)

@@ -94,6 +94,39 @@ pub struct Split {
     pub test: Vec<Vec<usize>>,
 }
 
+/// A split with each take named by its file stem (`CLASS__ID`), for tools outside gestured
+/// that evaluate on the same splits (`gestured eval --write-splits`).
+#[derive(Clone, Debug, Serialize)]
+pub struct NamedSplit {
+    /// Repeat number.
+    pub repeat: usize,
+    /// Training takes per class.
+    pub k: usize,
+    /// Training takes, class by class, in the order they are learnt.
+    pub train: Vec<String>,
+    /// Test takes, class by class.
+    pub test: Vec<String>,
+}
+
+impl Split {
+    /// This split with its takes named.
+    pub fn named(&self, data: &Dataset) -> NamedSplit {
+        let names = |per_class: &[Vec<usize>]| {
+            per_class
+                .iter()
+                .flatten()
+                .map(|&i| format!("{}__{}", data.takes[i].class, data.takes[i].id))
+                .collect()
+        };
+        NamedSplit {
+            repeat: self.repeat,
+            k: self.k,
+            train: names(&self.train),
+            test: names(&self.test),
+        }
+    }
+}
+
 /// The class with the fewest takes, and their number (`None` for an empty data set).
 pub fn smallest_class(data: &Dataset) -> Option<(String, usize)> {
     data.classes()
