@@ -70,22 +70,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(path) = &a.write_splits {
         let splits = gestured::eval::splits(&data, &protocol)?;
         let named: Vec<_> = splits.iter().map(|s| s.named(&data)).collect();
-        let doc = serde_json::json!({"dataset": data.name, "seed": a.seed, "splits": named});
-        std::fs::write(path, serde_json::to_string(&doc)?)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        eprintln!("wrote {} splits to {}", named.len(), path.display());
-        return Ok(());
+        return write_splits(
+            path,
+            &serde_json::json!({"dataset": data.name, "seed": a.seed, "splits": named}),
+        );
     }
     if let Some(path) = &a.export_splits {
-        let doc = gestured::eval::peers::export_splits(&data, &config, &protocol)?;
-        std::fs::write(path, serde_json::to_string(&doc)?)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        eprintln!(
-            "wrote {} splits to {}",
-            doc["splits"].as_array().map_or(0, Vec::len),
-            path.display()
-        );
-        return Ok(());
+        return write_splits(path, &gestured::eval::peers::export_splits(&data, &config, &protocol)?);
     }
     let bar = indicatif::ProgressBar::new(0).with_style(
         indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} splits, {elapsed}")
@@ -126,6 +117,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     println!(
         "time: {:.1} s total; codebooks {:.2} s, training {:.2} s, scoring {:.2} s (summed over splits)",
         t.total_s, t.codebook_s, t.train_s, t.score_s
+    );
+    Ok(())
+}
+
+/// Writes a document of splits (its `splits` array) for a tool outside gestured, and says
+/// how many on stderr.
+fn write_splits(path: &std::path::Path, doc: &serde_json::Value) -> anyhow::Result<()> {
+    std::fs::write(path, serde_json::to_string(doc)?).with_context(|| format!("cannot write {}", path.display()))?;
+    eprintln!(
+        "wrote {} splits to {}",
+        doc["splits"].as_array().map_or(0, Vec::len),
+        path.display()
     );
     Ok(())
 }
