@@ -10,18 +10,10 @@
 # Env: GESTURED_PEER_VENV (default tools/peer/.venv), PRESET (default paper-b), REPEATS (5).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
-root="$(cd "$here/../.." && pwd)"
-shared="$root/../shared"
-venv="${GESTURED_PEER_VENV:-$here/.venv}"
+source "$here/../common.sh"
 preset="${PRESET:-paper-b}"
 repeats="${REPEATS:-5}"
-if [ ! -x "$venv/bin/python" ]; then
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet "hmmlearn==0.3.3" "numpy>=1.24" "scikit-learn>=1.3"
-fi
-py="$venv/bin/python"
-cargo build --release --quiet --manifest-path "$root/Cargo.toml"
-gestured="$root/target/release/gestured"
+python_venv "${GESTURED_PEER_VENV:-$here/.venv}" "hmmlearn==0.3.3" "numpy>=1.24" "scikit-learn>=1.3"
 # One core, one thread each, so that neither gets help the other does not.
 pin=""
 if command -v taskset >/dev/null; then pin="taskset -c 0"; fi
@@ -52,10 +44,7 @@ PY
 
 echo
 echo "## Few-shot protocol, preset $preset, same codebooks, symbols, topology and splits"
-sets=("$@")
-if [ ${#sets[@]} -eq 0 ]; then
-  for d in "$shared"/data/*/; do [ -f "$d/INFO.json" ] && sets+=("$d"); done
-fi
+data_sets "$@"
 echo "| data set | k | accuracy gestured / hmmlearn | fit µs gestured / hmmlearn (ratio) | score µs gestured / hmmlearn (ratio) |"
 echo "|---|---|---|---|---|"
 for d in "${sets[@]}"; do

@@ -8,29 +8,19 @@
 #      INCREMENTAL=1 (the replica learns each class's takes one at a time).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
-root="$(cd "$here/../.." && pwd)"
-shared="$root/../shared"
-venv="${GESTURED_STUDY_VENV:-$here/.venv}"
+source "$here/../common.sh"
 seeds="${SEEDS:-1}"
-if [ ! -x "$venv/bin/python" ]; then
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet "numpy>=1.24"
-fi
-cargo build --release --quiet --manifest-path "$root/Cargo.toml"
-gestured="$root/target/release/gestured"
+python_venv "${GESTURED_STUDY_VENV:-$here/.venv}" "numpy>=1.24"
 incremental=()
 if [ "${INCREMENTAL:-}" = 1 ]; then incremental=(--incremental); fi
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
-sets=("$@")
-if [ ${#sets[@]} -eq 0 ]; then
-  for d in "$shared"/data/*/; do [ -f "$d/INFO.json" ] && sets+=("$d"); done
-fi
+data_sets "$@"
 for set in "${sets[@]}"; do
   for seed in $seeds; do
     out="$work/$(basename "$set").$seed"
     "$gestured" eval --data "$set" --seed "$seed" --write-splits "$out.splits.json" 2>/dev/null
-    "$venv/bin/python" "$here/replica.py" "$set" "$out.splits.json" "${incremental[@]}" >"$out.replica.json"
+    "$py" "$here/replica.py" "$set" "$out.splits.json" "${incremental[@]}" >"$out.replica.json"
     "$gestured" eval --data "$set" --seed "$seed" --json 2>/dev/null >"$out.gestured.json"
   done
 done
