@@ -455,7 +455,9 @@ impl DiscreteHmm {
     fn sync_band(&mut self) {
         let (n, w) = (self.n(), self.band_width());
         let jump = w - 1;
-        self.band = vec![0.0; n * w];
+        // Every iteration of Baum-Welch comes here: reuse the allocation.
+        self.band.clear();
+        self.band.resize(n * w, 0.0);
         for j in 0..n {
             for k in 0..w {
                 if let Some(i) = (j + k).checked_sub(jump) {

@@ -28,7 +28,7 @@ pub(super) struct Accumulator {
     /// (T, N) forward variables as the forward pass hands them over, each step at its own
     /// scale (the pass rescales before the next step, when they have grown small).
     alpha: Vec<f64>,
-    /// (T, N) emission probabilities.
+    /// (T, N) emission probabilities, for sequences of more than one stream.
     e: Vec<f64>,
     /// Per stream, bit j set once the M-step has re-estimated state j's emissions.
     pub(super) updated: Vec<u64>,
@@ -74,11 +74,17 @@ impl Accumulator {
             return 0.0;
         }
         self.alpha.resize(t_len * n, 0.0);
-        self.e.resize(t_len * n, 0.0);
-        // Forward, keeping each step's emissions and variables for the backward pass.
+        // Forward, keeping each step's variables for the backward pass, and its emissions
+        // where they are a product over streams (one stream's are a column of its table).
+        let single = o.streams() == 1;
+        if !single {
+            self.e.resize(t_len * n, 0.0);
+        }
         let (alpha, emissions) = (&mut self.alpha, &mut self.e);
         let log_p = m.forward_band(o, None, width, |t, e, a| {
-            emissions[t * n..(t + 1) * n].copy_from_slice(e);
+            if !single {
+                emissions[t * n..(t + 1) * n].copy_from_slice(e);
+            }
             alpha[t * n..(t + 1) * n].copy_from_slice(a);
         });
         if !log_p.is_finite() {
@@ -139,7 +145,11 @@ impl Accumulator {
             if be.iter().sum::<f64>() < RESCALE_BELOW {
                 normalize(be);
             }
-            let e = &self.e[t * n..(t + 1) * n];
+            let e = if single {
+                m.b.column(o.step(t)[0])
+            } else {
+                &self.e[t * n..(t + 1) * n]
+            };
             for j in 0..n {
                 f[j] = e[j] * be[j];
             }
