@@ -220,7 +220,9 @@ mod tests {
         let s = 1.5f64.sqrt();
         let expected = (s - 1.0).powi(2) + 1.0 + (s - 1.0).powi(2);
         assert!((distance(&a, &b) - expected).abs() < 1e-12);
-        assert_eq!(distances_below(&a, &[&b], expected - 1e-9), [None; LANES]);
-        assert_eq!(distances_below(&a, &[&b], expected + 1e-9)[0], Some(distance(&a, &b)));
+        // Reaching the bound is enough to abandon; staying below it is not.
+        let d = distance(&a, &b);
+        assert_eq!(distances_below(&a, &[&b], d), [None; LANES]);
+        assert_eq!(distances_below(&a, &[&b], d + 1e-9)[0], Some(d));
     }
 }
