@@ -21,6 +21,8 @@ export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
+"$py" -c 'import hmmlearn, numpy, scipy, sklearn; print(f"hmmlearn {hmmlearn.__version__}, numpy {numpy.__version__}, scipy {scipy.__version__}, scikit-learn {sklearn.__version__}")'
+echo
 echo "## The peers' workload (../shared/peers)"
 (cd "$work" && "$py" "$shared/peers/gen_workload.py" workload.txt >/dev/null)
 $pin "$gestured" peers --workload "$work/workload.txt" --json >"$work/ours.json"
