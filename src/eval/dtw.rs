@@ -153,17 +153,23 @@ mod tests {
         DtwSeries::new(&Recording::new(2, t, values).unwrap())
     }
 
+    /// A random query and 1 to `most` random candidates, each of 1-29 readings.
+    fn query_and_candidates(rng: &mut rand_chacha::ChaCha8Rng, most: usize) -> (DtwSeries, Vec<DtwSeries>) {
+        let draw = |rng: &mut rand_chacha::ChaCha8Rng| {
+            let len = rng.gen_range(1..30);
+            series(rng, len)
+        };
+        let query = draw(rng);
+        let count = rng.gen_range(1..=most);
+        (query, (0..count).map(|_| draw(rng)).collect())
+    }
+
     #[test]
     fn abandoning_candidates_finds_the_brute_force_nearest() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         for _ in 0..200 {
-            let len = rng.gen_range(1..30);
-            let query = series(&mut rng, len);
-            let mut train = Vec::new();
-            for _ in 0..rng.gen_range(1..8) {
-                let len = rng.gen_range(1..30);
-                train.push(series(&mut rng, len));
-            }
+            // Up to three groups of lanes, so that later groups are abandoned too.
+            let (query, train) = query_and_candidates(&mut rng, 3 * LANES);
             let d: Vec<f64> = train.iter().map(|t| textbook(&query, t)).collect();
             let brute = (0..d.len()).fold(0, |b, i| if d[i] < d[b] { i } else { b });
             assert_eq!(nearest(&query, &train), brute);
@@ -188,14 +194,7 @@ mod tests {
     fn every_lane_gives_the_textbook_distance_to_the_bit() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         for _ in 0..100 {
-            let len = rng.gen_range(1..25);
-            let query = series(&mut rng, len);
-            let group: Vec<DtwSeries> = (0..rng.gen_range(1..=LANES))
-                .map(|_| {
-                    let len = rng.gen_range(1..25);
-                    series(&mut rng, len)
-                })
-                .collect();
+            let (query, group) = query_and_candidates(&mut rng, LANES);
             let refs: Vec<&DtwSeries> = group.iter().collect();
             let got = distances_below(&query, &refs, f64::INFINITY);
             for (l, b) in group.iter().enumerate() {
