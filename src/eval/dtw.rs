@@ -43,14 +43,14 @@ const LANES: usize = 8;
 
 /// Full (unconstrained) DTW distance with squared Euclidean local cost.
 pub fn distance(a: &DtwSeries, b: &DtwSeries) -> f64 {
-    distances_below(a, &[b], f64::INFINITY)[0].unwrap_or(f64::INFINITY)
+    distances_below(a, std::slice::from_ref(b), f64::INFINITY)[0].unwrap_or(f64::INFINITY)
 }
 
 /// The distances from `a` to up to [`LANES`] candidates (`None` for an empty one, and for
 /// every one once all are sure to reach `bound` or more: every warping path crosses every
 /// row, and costs are not negative, so once a whole row of the cost matrix is at `bound` or
 /// above, so is the end). Each lane computes what one candidate alone would, to the bit.
-fn distances_below(a: &DtwSeries, group: &[&DtwSeries], bound: f64) -> [Option<f64>; LANES] {
+fn distances_below(a: &DtwSeries, group: &[DtwSeries], bound: f64) -> [Option<f64>; LANES] {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2.
@@ -63,12 +63,12 @@ fn distances_below(a: &DtwSeries, group: &[&DtwSeries], bound: f64) -> [Option<f
 /// x86-64 target has two.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn distances_below_avx2(a: &DtwSeries, group: &[&DtwSeries], bound: f64) -> [Option<f64>; LANES] {
+unsafe fn distances_below_avx2(a: &DtwSeries, group: &[DtwSeries], bound: f64) -> [Option<f64>; LANES] {
     distances_below_portable(a, group, bound)
 }
 
 #[inline(always)]
-fn distances_below_portable(a: &DtwSeries, group: &[&DtwSeries], bound: f64) -> [Option<f64>; LANES] {
+fn distances_below_portable(a: &DtwSeries, group: &[DtwSeries], bound: f64) -> [Option<f64>; LANES] {
     debug_assert!(group.len() <= LANES);
     let (c, n) = (a.channels, a.len());
     let lens: [usize; LANES] = std::array::from_fn(|l| group.get(l).map_or(0, |b| b.len()));
@@ -131,8 +131,7 @@ fn distances_below_portable(a: &DtwSeries, group: &[&DtwSeries], bound: f64) -> 
 pub fn nearest(query: &DtwSeries, train: &[DtwSeries]) -> usize {
     let mut best = (0, f64::INFINITY);
     for (g, group) in train.chunks(LANES).enumerate() {
-        let group: Vec<&DtwSeries> = group.iter().collect();
-        for (l, d) in distances_below(query, &group, best.1).into_iter().enumerate() {
+        for (l, d) in distances_below(query, group, best.1).into_iter().enumerate() {
             match d {
                 Some(d) if d < best.1 => best = (g * LANES + l, d),
                 _ => {}
@@ -195,8 +194,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         for _ in 0..100 {
             let (query, group) = query_and_candidates(&mut rng, LANES);
-            let refs: Vec<&DtwSeries> = group.iter().collect();
-            let got = distances_below(&query, &refs, f64::INFINITY);
+            let got = distances_below(&query, &group, f64::INFINITY);
             for (l, b) in group.iter().enumerate() {
                 assert_eq!(got[l], Some(textbook(&query, b)), "lane {l}");
             }
@@ -221,7 +219,7 @@ mod tests {
         assert!((distance(&a, &b) - expected).abs() < 1e-12);
         // Reaching the bound is enough to abandon; staying below it is not.
         let d = distance(&a, &b);
-        assert_eq!(distances_below(&a, &[&b], d), [None; LANES]);
-        assert_eq!(distances_below(&a, &[&b], d + 1e-9)[0], Some(d));
+        assert_eq!(distances_below(&a, std::slice::from_ref(&b), d), [None; LANES]);
+        assert_eq!(distances_below(&a, std::slice::from_ref(&b), d + 1e-9)[0], Some(d));
     }
 }
