@@ -88,7 +88,7 @@ fn eval_says_which_ks_it_left_out_and_at_what_rate_it_resampled() {
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("resampled at 40.0 Hz, not 30 Hz"), "{stdout}");
+    assert!(stdout.contains("resampled at 40 Hz, not 30 Hz"), "{stdout}");
 }
 
 /// `gestured eval --write-splits` names the takes of every split as the files are named,

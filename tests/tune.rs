@@ -64,14 +64,16 @@ fn tune_picks_the_rate_that_is_right_by_construction_and_resumes() {
     assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
     let best: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     assert_eq!(best["preprocess"]["resample_hz"], 32.0, "{stdout}");
-    // The table is sorted: the right rate first, well above chance; the blind one near
-    // chance. (10 of the 12 test takes at the right rate: counting the joint slope stream
-    // twice in ranking, as the default does, costs this two-channel fixture two of the 12
-    // it had; README.md, "Accuracy on real recordings".)
+    // The table is sorted: the right rate first, above chance and above the blind one;
+    // the blind one near chance. (8 of the 12 test takes at the right rate. This
+    // two-channel fixture is hard for the default at k = 2: counting the joint slope
+    // stream twice in ranking cost it 2 of the 12 it had, one spread shared by the
+    // channels 2 more; README.md, "Accuracy on real recordings".)
     let rows: Vec<&str> = stdout.lines().filter(|l| l.contains("rate=")).collect();
     assert!(rows[0].contains("rate=32"), "{stdout}");
     let accuracy = |row: &str| row.split_whitespace().nth(1).unwrap().parse::<f64>().unwrap();
-    assert!(accuracy(rows[0]) >= 0.8, "{stdout}");
+    assert!(accuracy(rows[0]) >= 0.65, "{stdout}");
+    assert!(accuracy(rows[0]) > accuracy(rows[1]), "{stdout}");
     assert!(accuracy(rows[1]) <= 0.75, "{stdout}");
     // The file is a configuration that eval accepts.
     let eval = Command::new(env!("CARGO_BIN_EXE_gestured"))

@@ -65,10 +65,13 @@ fn from_file(path: &Path) -> anyhow::Result<Config> {
 /// `min_frames`): `fitted` is the lowest and highest, `what` names the recordings.
 pub fn raised_rate_note(fitted: [f64; 2], config: &PreprocessConfig, what: &str) -> Option<String> {
     let [lo, hi] = fitted;
+    // To the millihertz, and no more: a rate raised by a hair must not print as the
+    // configured one.
+    let hz = |r: f64| (r * 1000.0).round() / 1000.0;
     let rates = if lo == hi {
-        format!("{hi:.1}")
+        format!("{}", hz(hi))
     } else {
-        format!("{lo:.1}-{hi:.1}")
+        format!("{}-{}", hz(lo), hz(hi))
     };
     (hi > config.resample_hz).then(|| {
         format!(

@@ -107,7 +107,7 @@ fn default_config() -> Config {
             resample_hz: 30.0,
             window: 2,
             hop: 1,
-            normalization: Normalization::Take,
+            normalization: Normalization::TakeShared,
             // Measured over seeds 1-6: CagliariMidAir3D +.02-.04, NATOPS +.004-.022, UWave
             // +.001-.007, BasicMotions -.006-.017 (README.md, "Accuracy on real recordings").
             trim: Some(Trim {

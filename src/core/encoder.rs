@@ -340,7 +340,7 @@ fn channel_stats(normalization: Normalization, recordings: &[&Recording], channe
         let first = r.readings().next().map(|(_, v)| v.to_vec());
         for (_, v) in r.readings() {
             let centre: &[f64] = match normalization {
-                Normalization::Global | Normalization::None | Normalization::Take => &mean,
+                Normalization::Global | Normalization::None | Normalization::Take | Normalization::TakeShared => &mean,
                 Normalization::Start => first.as_deref().unwrap_or(&mean),
             };
             for ((q, x), c) in sq.iter_mut().zip(v).zip(centre) {

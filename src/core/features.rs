@@ -2,9 +2,9 @@
 //! vector out per analysis window (paper Figure 1 (c)-(f)).
 //!
 //! reading → per-channel normalisation → cubic resampling → ring of the last W frames →
-//! every `hop` frames, the window's features. Under [`Normalization::Take`] the resampled
-//! frames wait for the gesture's end, are normalised over the whole gesture, and only then
-//! go through the windows.
+//! every `hop` frames, the window's features. Under [`Normalization::Take`] and
+//! [`Normalization::TakeShared`] the resampled frames wait for the gesture's end, are
+//! normalised over the whole gesture, and only then go through the windows.
 
 use serde::{Deserialize, Serialize};
 
@@ -32,9 +32,22 @@ pub enum Normalization {
     /// z-normalisation does that). It needs the whole gesture, so windows are emitted when
     /// the gesture ends, not as it arrives.
     Take,
+    /// As [`Normalization::Take`], but every channel is divided by one spread, the
+    /// largest channel's (in units of its fitted scale, floored as there): the channels
+    /// keep their sizes relative to one another, so a move mostly along x with a little
+    /// along y stays so, where `Take` would blow the y up to the x's size. The default.
+    TakeShared,
 }
 
-/// The floor of a channel's spread under [`Normalization::Take`], in units of the
+impl Normalization {
+    /// Whether the whole gesture is held and normalised at its end.
+    pub fn holds_gesture(self) -> bool {
+        matches!(self, Normalization::Take | Normalization::TakeShared)
+    }
+}
+
+/// The floor of a channel's spread under [`Normalization::Take`] (of the shared spread
+/// under [`Normalization::TakeShared`]), in units of the
 /// channel's fitted scale (measured: 0.3 and 0.6 lose on NATOPS, which has channels
 /// that barely move, and gain nothing elsewhere).
 pub const TAKE_SPREAD_FLOOR: f64 = 1.0;
@@ -53,8 +66,9 @@ pub const MAX_MIN_FRAMES: usize = 10_000;
 pub struct Trim {
     /// A frame moves when its speed exceeds this fraction of the gesture's 90th-percentile
     /// frame speed. Speed is the root sum of squares of the channels' changes, each in
-    /// units of the channel's spread over the gesture, floored at [`TAKE_SPREAD_FLOOR`] as
-    /// the normalisation floors it (so a channel that barely moves adds no noise).
+    /// units of the spread the normalisation divides it by (floored at
+    /// [`TAKE_SPREAD_FLOOR`], and shared under [`Normalization::TakeShared`]), so a channel
+    /// that barely moves adds no noise.
     pub fraction: f64,
     /// Still frames kept before the first moving frame and after the last.
     pub margin: usize,
@@ -105,8 +119,8 @@ pub struct PreprocessConfig {
     pub hop: usize,
     /// How channels are centred.
     pub normalization: Normalization,
-    /// Trim each gesture's still ends (needs [`Normalization::Take`], which holds the whole
-    /// gesture); `None`: keep every frame.
+    /// Trim each gesture's still ends (needs a normalisation that holds the whole gesture,
+    /// [`Normalization::holds_gesture`]); `None`: keep every frame.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trim: Option<Trim>,
     /// Frames the median training recording must span. When a codebook is fitted,
@@ -142,8 +156,8 @@ impl PreprocessConfig {
             return bad(format!("hop {} is outside 1..=window", self.hop));
         }
         if let Some(t) = self.trim {
-            if self.normalization != Normalization::Take {
-                return bad("trim needs the take normalization, which holds the whole gesture".into());
+            if !self.normalization.holds_gesture() {
+                return bad("trim needs the take or take_shared normalization, which holds the whole gesture".into());
             }
             if !(t.fraction.is_finite() && (0.0..1.0).contains(&t.fraction)) {
                 return bad(format!("trim fraction {} is outside [0, 1)", t.fraction));
@@ -249,7 +263,7 @@ pub struct FeatureStream {
     inv_scale: Vec<f64>,
     /// First reading of the gesture, for [`Normalization::Start`].
     start: Option<Vec<f64>>,
-    /// (frames, C) the gesture's resampled frames so far, for [`Normalization::Take`]: as
+    /// (frames, C) the gesture's resampled frames so far, for [`Normalization::holds_gesture`]: as
     /// long as the gesture, which the segmenter bounds.
     take: Vec<f64>,
     normalized: Vec<f64>,
@@ -329,14 +343,16 @@ impl FeatureStream {
     pub fn push(&mut self, t_ms: f64, values: &[f64], mut emit: impl FnMut(&[f64])) {
         assert_eq!(values.len(), self.channels, "wrong channel count");
         let offset: &[f64] = match self.normalization {
-            Normalization::Global | Normalization::None | Normalization::Take => &self.offset,
+            Normalization::Global | Normalization::None | Normalization::Take | Normalization::TakeShared => {
+                &self.offset
+            }
             Normalization::Start => self.start.get_or_insert_with(|| values.to_vec()),
         };
         for (((n, v), o), s) in self.normalized.iter_mut().zip(values).zip(offset).zip(&self.inv_scale) {
             *n = (v - o) * s;
         }
         let (windows, take) = (&mut self.windows, &mut self.take);
-        if self.normalization == Normalization::Take {
+        if self.normalization.holds_gesture() {
             self.resampler
                 .push(t_ms, &self.normalized, |frame| take.extend_from_slice(frame));
         } else {
@@ -349,12 +365,13 @@ impl FeatureStream {
     /// padded with its last frame, so that every gesture gives at least one vector.
     pub fn finish(&mut self, mut emit: impl FnMut(&[f64])) {
         let (windows, take) = (&mut self.windows, &mut self.take);
-        if self.normalization == Normalization::Take {
+        if self.normalization.holds_gesture() {
             self.resampler.finish(|frame| take.extend_from_slice(frame));
+            let shared = self.normalization == Normalization::TakeShared;
             if let Some(trim) = self.trim {
-                trim_still_ends(take, self.channels, trim);
+                trim_still_ends(take, self.channels, trim, shared);
             }
-            normalize_over_gesture(take, self.channels);
+            normalize_over_gesture(take, self.channels, shared);
             take.chunks_exact(self.channels)
                 .for_each(|frame| windows.push_frame(frame, &mut emit));
             take.clear();
@@ -364,6 +381,19 @@ impl FeatureStream {
         windows.finish(&mut emit);
         self.start = None;
     }
+}
+
+/// The spread each channel of (frames, C) `frames` is divided by over the whole gesture,
+/// and each channel's mean. The spread is the channel's standard deviation floored at
+/// [`TAKE_SPREAD_FLOOR`], or with `shared` the largest of those, for every channel.
+fn gesture_spreads(frames: &[f64], channels: usize, shared: bool) -> (Vec<f64>, Vec<f64>) {
+    let (mut spread, mean) = channel_moments(frames, channels);
+    spread.iter_mut().for_each(|s| *s = s.max(TAKE_SPREAD_FLOOR));
+    if shared {
+        let largest = spread.iter().copied().fold(TAKE_SPREAD_FLOOR, f64::max);
+        spread.fill(largest);
+    }
+    (spread, mean)
 }
 
 /// Each channel's standard deviation over (frames, C) `frames`, and their mean.
@@ -382,13 +412,13 @@ fn channel_moments(frames: &[f64], channels: usize) -> (Vec<f64>, Vec<f64>) {
 /// Drops the still frames before the gesture's first moving frame and after its last,
 /// but for `trim.margin` on each side (see [`Trim`]). A gesture that would keep 3 frames
 /// or fewer is left whole.
-fn trim_still_ends(frames: &mut Vec<f64>, channels: usize, trim: Trim) {
+fn trim_still_ends(frames: &mut Vec<f64>, channels: usize, trim: Trim, shared: bool) {
     let n = frames.len() / channels;
     if n < 4 {
         return;
     }
-    let (spread, _) = channel_moments(frames, channels);
-    let inv: Vec<f64> = spread.iter().map(|s| 1.0 / s.max(TAKE_SPREAD_FLOOR)).collect();
+    let (spread, _) = gesture_spreads(frames, channels, shared);
+    let inv: Vec<f64> = spread.iter().map(|s| 1.0 / s).collect();
     // speed[t]: from frame t to t + 1.
     let speed: Vec<f64> = frames
         .chunks_exact(channels)
@@ -421,11 +451,11 @@ fn trim_still_ends(frames: &mut Vec<f64>, channels: usize, trim: Trim) {
 }
 
 /// Normalises each channel of (frames, C) `frames` in place: centred on its mean and
-/// divided by its spread floored at [`TAKE_SPREAD_FLOOR`].
-fn normalize_over_gesture(frames: &mut [f64], channels: usize) {
-    let (spread, mean) = channel_moments(frames, channels);
+/// divided by its spread from [`gesture_spreads`].
+fn normalize_over_gesture(frames: &mut [f64], channels: usize, shared: bool) {
+    let (spread, mean) = gesture_spreads(frames, channels, shared);
     for c in 0..channels {
-        let inv = 1.0 / spread[c].max(TAKE_SPREAD_FLOOR);
+        let inv = 1.0 / spread[c];
         frames
             .iter_mut()
             .skip(c)
@@ -481,54 +511,74 @@ mod tests {
             .collect()
     }
 
+    fn trim(frames: &mut Vec<f64>, margin: usize, shared: bool) {
+        let trim = Trim { fraction: 0.3, margin };
+        trim_still_ends(frames, 2, trim, shared);
+    }
+
     #[test]
     fn trimming_keeps_the_moving_frames_and_the_margin() {
-        let mut f = ramp(40);
-        trim_still_ends(
-            &mut f,
-            2,
-            Trim {
-                fraction: 0.3,
-                margin: 3,
-            },
-        );
-        // The first step is from frame 9 to 10 and the last from 29 to 30: frames 9..=30,
-        // and 3 on each side.
-        assert_eq!(f, ramp(40)[6 * 2..34 * 2].to_vec());
-        let mut f = ramp(40);
-        trim_still_ends(
-            &mut f,
-            2,
-            Trim {
-                fraction: 0.3,
-                margin: 0,
-            },
-        );
-        assert_eq!(f, ramp(40)[9 * 2..31 * 2].to_vec());
+        // The two channels move alike in units of their own spread, and one moves twice
+        // the other's in units of a shared one: the same frames move either way.
+        for shared in [false, true] {
+            let mut f = ramp(40);
+            trim(&mut f, 3, shared);
+            // The first step is from frame 9 to 10 and the last from 29 to 30: frames
+            // 9..=30, and 3 on each side.
+            assert_eq!(f, ramp(40)[6 * 2..34 * 2].to_vec());
+            let mut f = ramp(40);
+            trim(&mut f, 0, shared);
+            assert_eq!(f, ramp(40)[9 * 2..31 * 2].to_vec());
+        }
     }
 
     #[test]
     fn a_still_or_tiny_gesture_is_left_whole() {
-        let mut still = vec![1.0; 2 * 20];
-        trim_still_ends(
-            &mut still,
-            2,
-            Trim {
-                fraction: 0.3,
-                margin: 0,
-            },
+        for shared in [false, true] {
+            let mut still = vec![1.0; 2 * 20];
+            trim(&mut still, 0, shared);
+            assert_eq!(still.len(), 40);
+            let mut tiny = ramp(40)[9 * 2..12 * 2].to_vec();
+            trim(&mut tiny, 0, shared);
+            assert_eq!(tiny.len(), 6);
+        }
+    }
+
+    /// Channel x = 0, 2, 4 has spread √(8/3) ≈ 1.633, above the floor of 1; channel
+    /// y = 0, 0.5, 1 has 0.408, below it.
+    fn two_channels() -> Vec<f64> {
+        vec![0.0, 0.0, 2.0, 0.5, 4.0, 1.0]
+    }
+
+    fn assert_close(got: &[f64], want: &[f64]) {
+        assert_eq!(got.len(), want.len());
+        assert!(
+            got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-12),
+            "{got:?} != {want:?}"
         );
-        assert_eq!(still.len(), 40);
-        let mut tiny = ramp(40)[9 * 2..12 * 2].to_vec();
-        trim_still_ends(
-            &mut tiny,
-            2,
-            Trim {
-                fraction: 0.3,
-                margin: 0,
-            },
-        );
-        assert_eq!(tiny.len(), 6);
+    }
+
+    #[test]
+    fn each_channel_is_divided_by_its_own_floored_spread() {
+        let mut f = two_channels();
+        normalize_over_gesture(&mut f, 2, false);
+        let x = 2.0 / (8.0f64 / 3.0).sqrt();
+        let want = [-x, -0.5, 0.0, 0.0, x, 0.5];
+        assert_close(&f, &want);
+    }
+
+    #[test]
+    fn a_shared_spread_keeps_the_channels_relative_sizes() {
+        let mut f = two_channels();
+        normalize_over_gesture(&mut f, 2, true);
+        let s = (8.0f64 / 3.0).sqrt();
+        let want = [-2.0 / s, -0.5 / s, 0.0, 0.0, 2.0 / s, 0.5 / s];
+        assert_close(&f, &want);
+        // Channels that all barely move share the floor.
+        let mut f = vec![0.0, 0.0, 0.2, 0.1, 0.4, 0.2];
+        normalize_over_gesture(&mut f, 2, true);
+        let want = [-0.2, -0.1, 0.0, 0.0, 0.2, 0.1];
+        assert_close(&f, &want);
     }
 
     #[test]
@@ -554,8 +604,13 @@ mod tests {
         let mut c = crate::core::config::Preset::Default.config().preprocess;
         assert!(c.check().is_ok());
         c.normalization = Normalization::Global;
-        assert!(c.check().unwrap_err().0.contains("trim needs the take normalization"));
+        let err = c.check().unwrap_err().0;
+        assert!(
+            err.contains("trim needs the take or take_shared normalization"),
+            "{err}"
+        );
         c.normalization = Normalization::Take;
+        assert!(c.check().is_ok());
         c.trim = Some(Trim {
             fraction: 1.0,
             margin: 0,
