@@ -13,7 +13,7 @@ here="$(cd "$(dirname "$0")" && pwd)"
 source "$here/../common.sh"
 preset="${PRESET:-paper-b}"
 repeats="${REPEATS:-5}"
-python_venv "${GESTURED_PEER_VENV:-$here/.venv}" "hmmlearn==0.3.3" "numpy>=1.24" "scikit-learn>=1.3"
+python_venv "${GESTURED_PEER_VENV:-$here/.venv}" "$here/requirements.txt"
 # One core, one thread each, so that neither gets help the other does not.
 pin=""
 if command -v taskset >/dev/null; then pin="taskset -c 0"; fi

@@ -10,7 +10,7 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 source "$here/../common.sh"
 seeds="${SEEDS:-1}"
-python_venv "${GESTURED_STUDY_VENV:-$here/.venv}" "numpy>=1.24"
+python_venv "${GESTURED_STUDY_VENV:-$here/.venv}" "$here/requirements.txt"
 incremental=()
 if [ "${INCREMENTAL:-}" = 1 ]; then incremental=(--incremental); fi
 work="$(mktemp -d)"
