@@ -568,6 +568,21 @@ mod tests {
     }
 
     #[test]
+    fn files_name_both_whole_gesture_normalisations() {
+        // Codebook and bank files written before the shared spread say "take" and keep
+        // meaning one spread per channel.
+        let parse = |s: &str| serde_json::from_str::<Normalization>(s).unwrap();
+        assert_eq!(parse("\"take\""), Normalization::Take);
+        assert_eq!(parse("\"take_shared\""), Normalization::TakeShared);
+        assert_eq!(
+            serde_json::to_string(&Normalization::TakeShared).unwrap(),
+            "\"take_shared\""
+        );
+        assert!(Normalization::Take.holds_gesture() && Normalization::TakeShared.holds_gesture());
+        assert!(!Normalization::Global.holds_gesture() && !Normalization::Start.holds_gesture());
+    }
+
+    #[test]
     fn a_shared_spread_keeps_the_channels_relative_sizes() {
         let mut f = two_channels();
         normalize_over_gesture(&mut f, 2, true);
