@@ -107,6 +107,8 @@ fn default_config() -> Config {
             resample_hz: 30.0,
             window: 2,
             hop: 1,
+            // One spread for all channels: over seeds 1-12, NATOPS +.011-.021,
+            // CagliariMidAir3D +.002-.015, UWave and BasicMotions within .006 (README.md).
             normalization: Normalization::TakeShared,
             // Measured over seeds 1-6: CagliariMidAir3D +.02-.04, NATOPS +.004-.022, UWave
             // +.001-.007, BasicMotions -.006-.017 (README.md, "Accuracy on real recordings").
