@@ -9,17 +9,20 @@ use rand::{Rng, SeedableRng};
 
 /// Two classes that differ only by an 8 Hz wobble. Resampled at 4 Hz, every sample falls on
 /// a zero of the wobble, so the classes look the same; at 32 Hz they do not. The right rate
-/// is 32 by construction.
+/// is 32 by construction. Blind exactly: the wobble is 0.0 at the 4 Hz sample times (sin
+/// leaves residues of 1e-15 there, which a codebook fitted on near-identical vectors can
+/// tell apart), and both classes' takes have the same slopes (their sizes cannot tell them
+/// apart either).
 fn write_fixture(dir: &Path) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let slopes: Vec<f64> = (0..6).map(|_| rng.gen_range(0.5..1.5)).collect();
     let channels = vec!["x".to_string(), "y".to_string()];
     for class in ["flat", "wobble"] {
-        for take in 0..6 {
-            let slope = rng.gen_range(0.5..1.5);
+        for (take, &slope) in slopes.iter().enumerate() {
             let (mut t, mut v) = (Vec::new(), Vec::new());
             for i in 0..=100 {
                 let s = i as f64 / 100.0;
-                let wobble = if class == "wobble" {
+                let wobble = if class == "wobble" && i % 25 != 0 {
                     (2.0 * std::f64::consts::PI * 8.0 * s).sin()
                 } else {
                     0.0
@@ -64,17 +67,14 @@ fn tune_picks_the_rate_that_is_right_by_construction_and_resumes() {
     assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
     let best: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     assert_eq!(best["preprocess"]["resample_hz"], 32.0, "{stdout}");
-    // The table is sorted: the right rate first, above chance and above the blind one;
-    // the blind one near chance. (8 of the 12 test takes at the right rate. This
-    // two-channel fixture is hard for the default at k = 2: counting the joint slope
-    // stream twice in ranking cost it 2 of the 12 it had, one spread shared by the
-    // channels 2 more; README.md, "Accuracy on real recordings".)
+    // The table is sorted: the right rate first, well above chance; the blind one at
+    // chance or below (its takes of the two classes come out the same). 11 of the 12
+    // test takes at the right rate.
     let rows: Vec<&str> = stdout.lines().filter(|l| l.contains("rate=")).collect();
     assert!(rows[0].contains("rate=32"), "{stdout}");
     let accuracy = |row: &str| row.split_whitespace().nth(1).unwrap().parse::<f64>().unwrap();
-    assert!(accuracy(rows[0]) >= 0.65, "{stdout}");
-    assert!(accuracy(rows[0]) > accuracy(rows[1]), "{stdout}");
-    assert!(accuracy(rows[1]) <= 0.75, "{stdout}");
+    assert!(accuracy(rows[0]) >= 0.8, "{stdout}");
+    assert!(accuracy(rows[1]) <= 0.6, "{stdout}");
     // The file is a configuration that eval accepts.
     let eval = Command::new(env!("CARGO_BIN_EXE_gestured"))
         .args([
