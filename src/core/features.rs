@@ -33,7 +33,8 @@ pub enum Normalization {
     /// the gesture ends, not as it arrives.
     Take,
     /// As [`Normalization::Take`], but every channel is divided by one spread, the
-    /// largest channel's (in units of its fitted scale, floored as there): the channels
+    /// largest channel's (in units of its fitted scale, floored at
+    /// [`SHARED_SPREAD_FLOOR`]): the channels
     /// keep their sizes relative to one another, so a move mostly along x with a little
     /// along y stays so, where `Take` would blow the y up to the x's size. The default.
     TakeShared,
@@ -46,11 +47,18 @@ impl Normalization {
     }
 }
 
-/// The floor of a channel's spread under [`Normalization::Take`] (of the shared spread
-/// under [`Normalization::TakeShared`]), in units of the
+/// The floor of a channel's spread under [`Normalization::Take`], in units of the
 /// channel's fitted scale (measured: 0.3 and 0.6 lose on NATOPS, which has channels
 /// that barely move, and gain nothing elsewhere).
 pub const TAKE_SPREAD_FLOOR: f64 = 1.0;
+
+/// The floor of the one spread under [`Normalization::TakeShared`], in units of the
+/// largest channel's fitted scale. Lower than [`TAKE_SPREAD_FLOOR`]: with one spread a
+/// still channel is never blown up on its own, and the floor only keeps a gesture that
+/// barely moves at all from being, so small and slow performances are sized like the
+/// rest (measured against 1.0: CagliariMidAir3D +.02 to +.035 at k = 1 to 4, the other
+/// sets within ±.01; 0.25 costs BasicMotions, whose resting class barely moves, .03-.05).
+pub const SHARED_SPREAD_FLOOR: f64 = 0.5;
 
 /// The highest resampling rate a config may ask for, in Hz.
 pub const MAX_RESAMPLE_HZ: f64 = 10_000.0;
@@ -67,8 +75,8 @@ pub struct Trim {
     /// A frame moves when its speed exceeds this fraction of the gesture's 90th-percentile
     /// frame speed. Speed is the root sum of squares of the channels' changes, each in
     /// units of the spread the normalisation divides it by (floored at
-    /// [`TAKE_SPREAD_FLOOR`], and shared under [`Normalization::TakeShared`]), so a channel
-    /// that barely moves adds no noise.
+    /// [`TAKE_SPREAD_FLOOR`], or shared and floored at [`SHARED_SPREAD_FLOOR`] under
+    /// [`Normalization::TakeShared`]), so a channel that barely moves adds no noise.
     pub fraction: f64,
     /// Still frames kept before the first moving frame and after the last.
     pub margin: usize,
@@ -385,13 +393,15 @@ impl FeatureStream {
 
 /// The spread each channel of (frames, C) `frames` is divided by over the whole gesture,
 /// and each channel's mean. The spread is the channel's standard deviation floored at
-/// [`TAKE_SPREAD_FLOOR`], or with `shared` the largest of those, for every channel.
+/// [`TAKE_SPREAD_FLOOR`], or with `shared` the largest channel's floored at
+/// [`SHARED_SPREAD_FLOOR`], for every channel.
 fn gesture_spreads(frames: &[f64], channels: usize, shared: bool) -> (Vec<f64>, Vec<f64>) {
     let (mut spread, mean) = channel_moments(frames, channels);
-    spread.iter_mut().for_each(|s| *s = s.max(TAKE_SPREAD_FLOOR));
     if shared {
-        let largest = spread.iter().copied().fold(TAKE_SPREAD_FLOOR, f64::max);
+        let largest = spread.iter().copied().fold(SHARED_SPREAD_FLOOR, f64::max);
         spread.fill(largest);
+    } else {
+        spread.iter_mut().for_each(|s| *s = s.max(TAKE_SPREAD_FLOOR));
     }
     (spread, mean)
 }
@@ -592,8 +602,15 @@ mod tests {
         // Channels that all barely move share the floor.
         let mut f = vec![0.0, 0.0, 0.2, 0.1, 0.4, 0.2];
         normalize_over_gesture(&mut f, 2, true);
-        let want = [-0.2, -0.1, 0.0, 0.0, 0.2, 0.1];
+        let want = [-0.2, -0.1, 0.0, 0.0, 0.2, 0.1].map(|x| x / SHARED_SPREAD_FLOOR);
         assert_close(&f, &want);
+        // A spread under the per-channel floor but over the shared one still sizes the
+        // gesture: ±a has spread a·√(2/3), here 0.8.
+        let a = 0.8 * 1.5f64.sqrt();
+        let mut f = vec![-a, 0.0, 0.0, 0.0, a, 0.0];
+        normalize_over_gesture(&mut f, 2, true);
+        let x = 1.5f64.sqrt();
+        assert_close(&f, &[-x, 0.0, 0.0, 0.0, x, 0.0]);
     }
 
     #[test]
