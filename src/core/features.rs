@@ -34,9 +34,9 @@ pub enum Normalization {
     Take,
     /// As [`Normalization::Take`], but every channel is divided by one spread, the
     /// largest channel's (in units of its fitted scale, floored at
-    /// [`SHARED_SPREAD_FLOOR`]): the channels
-    /// keep their sizes relative to one another, so a move mostly along x with a little
-    /// along y stays so, where `Take` would blow the y up to the x's size. The default.
+    /// [`SHARED_SPREAD_FLOOR`]): the channels keep their sizes relative to one another,
+    /// so a move mostly along x with a little along y stays so, where `Take` would blow
+    /// the y up to the x's size. The default.
     TakeShared,
 }
 
@@ -53,11 +53,12 @@ impl Normalization {
 pub const TAKE_SPREAD_FLOOR: f64 = 1.0;
 
 /// The floor of the one spread under [`Normalization::TakeShared`], in units of the
-/// largest channel's fitted scale. Lower than [`TAKE_SPREAD_FLOOR`]: with one spread a
-/// still channel is never blown up on its own, and the floor only keeps a gesture that
-/// barely moves at all from being, so small and slow performances are sized like the
-/// rest (measured against 1.0: CagliariMidAir3D +.02 to +.035 at k = 1 to 4, the other
-/// sets within ±.01; 0.25 costs BasicMotions, whose resting class barely moves, .03-.05).
+/// fitted scale of the channel it is taken from. Lower than [`TAKE_SPREAD_FLOOR`]: with
+/// one spread a still channel is never blown up on its own, and the floor only keeps a
+/// gesture that barely moves at all from being, so small and slow performances are sized
+/// like the rest (measured against 1.0: CagliariMidAir3D +.02 to +.035 at k = 1 to 4, the
+/// other sets within ±.01; 0.25 costs BasicMotions, whose resting class barely moves,
+/// .03-.05; 0.75 keeps a third less of CagliariMidAir3D's gain).
 pub const SHARED_SPREAD_FLOOR: f64 = 0.5;
 
 /// The highest resampling rate a config may ask for, in Hz.
