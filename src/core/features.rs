@@ -58,7 +58,7 @@ pub const TAKE_SPREAD_FLOOR: f64 = 1.0;
 /// gesture that barely moves at all from being, so small and slow performances are sized
 /// like the rest (measured against 1.0: CagliariMidAir3D +.02 to +.035 at k = 1 to 4, the
 /// other sets within ±.01; 0.25 costs BasicMotions, whose resting class barely moves,
-/// .03-.05; 0.75 keeps a third less of CagliariMidAir3D's gain).
+/// .03-.05; 0.75 gives back .009-.014 of CagliariMidAir3D's gain at k = 1 to 4).
 pub const SHARED_SPREAD_FLOOR: f64 = 0.5;
 
 /// The highest resampling rate a config may ask for, in Hz.
