@@ -3,8 +3,18 @@
 
 mod common;
 
+use std::path::Path;
+
 use common::{letter_stream, send_readings, Client, TestServer};
+use gestured::core::bank::LearningConfig;
+use gestured::server::ServerConfig;
 use serde_json::{json, Value};
+
+fn server_config(bank: &Path, learning: LearningConfig) -> ServerConfig {
+    let mut config = ServerConfig::new(bank.to_path_buf());
+    config.recognizer.learning = learning;
+    config
+}
 
 /// Streams one take of `letter` on "glove-1" and returns the classified push and the next seq.
 async fn perform(glove: &mut Client, user: &mut Client, letter: &str, take: u64, seq: u64) -> (Value, u64) {
@@ -37,8 +47,13 @@ struct Taught {
 }
 
 async fn two_gestures() -> Taught {
+    two_gestures_learning(LearningConfig::default()).await
+}
+
+/// [`two_gestures`] on a server with these learning settings.
+async fn two_gestures_learning(learning: LearningConfig) -> Taught {
     let dir = tempfile::tempdir().unwrap();
-    let server = TestServer::start(dir.path()).await;
+    let server = TestServer::start_with(server_config(dir.path(), learning)).await;
     let (mut glove, _) = Client::connect(server.addr).await;
     let (mut user, _) = Client::connect(server.addr).await;
     let seq = teach(&mut glove, &mut user, "L", "halt", 10, 0).await;
@@ -61,6 +76,16 @@ async fn halt_recognised_again() -> (Taught, Value) {
     assert_eq!(classified["gesture"], "halt", "{classified}");
     t.seq = seq;
     (t, halt)
+}
+
+/// Undoes the newest recognition and checks which gesture it was and what was restored.
+async fn undo_restores(c: &mut Client, gesture: &str, restored: &str) {
+    let r = c.call(json!({"type":"undo"}), "undo").await;
+    assert_eq!(
+        (&r["gesture"], &r["restored"]),
+        (&json!(gesture), &json!(restored)),
+        "{r}"
+    );
 }
 
 async fn show(c: &mut Client, name: &str) -> Value {
@@ -190,13 +215,18 @@ async fn undo_with_new_names_a_gesture_that_was_taken_for_a_known_one() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn auto_learning_can_be_switched_off_per_gesture_and_for_the_bank() {
+    // The switches alone: the admission gate could refuse the recognition of go.
     let Taught {
         dir: _dir,
         server,
         mut glove,
         mut user,
         seq,
-    } = two_gestures().await;
+    } = two_gestures_learning(LearningConfig {
+        admit_margin: None,
+        ..LearningConfig::default()
+    })
+    .await;
     let r = user
         .call(json!({"type":"auto_learn","gesture":"halt","on":false}), "a")
         .await;
@@ -227,11 +257,51 @@ async fn auto_learning_can_be_switched_off_per_gesture_and_for_the_bank() {
     // halt, which added nothing and so changes nothing.
     let r = user.call(json!({"type":"undo"}), "u").await;
     assert_eq!((&r["gesture"], &r["restored"]), (&json!("go"), &json!("exact")), "{r}");
-    let r = user.call(json!({"type":"undo"}), "u2").await;
+    undo_restores(&mut user, "halt", "nothing").await;
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recognition_the_admission_gate_refuses_changes_nothing_and_is_counted() {
+    // A margin of 0: a take must fit the model of halt's one example as well as that
+    // example itself does, which a new take (almost) never does.
+    let learning = LearningConfig {
+        admit_margin: Some(0.0),
+        ..LearningConfig::default()
+    };
+    let Taught {
+        dir,
+        server,
+        mut glove,
+        mut user,
+        seq,
+    } = two_gestures_learning(learning).await;
+    let before = show(&mut user, "halt").await;
+    let (classified, _) = perform(&mut glove, &mut user, "L", 11, seq).await;
+    assert_eq!(classified["decision"], "certain", "{classified}");
+    // `show` waits for every earlier recognition to be learned (or refused).
+    let after = show(&mut user, "halt").await;
+    assert_eq!(after["examples"], before["examples"]);
+    assert_eq!(after["model"], before["model"]);
+    let stats = user.call(json!({"type":"stats"}), "st").await;
     assert_eq!(
-        (&r["gesture"], &r["restored"]),
-        (&json!("halt"), &json!("nothing")),
-        "{r}"
+        (&stats["auto_refused"], &stats["auto_learned"]),
+        (&json!(1), &json!(0)),
+        "{stats}"
     );
+    assert_eq!(stats["admit_margin"], 0.0);
+    assert!(
+        user.pending().iter().all(|m| m["type"] != "learned"),
+        "nothing learned, nothing pushed: {:?}",
+        user.pending()
+    );
+    undo_restores(&mut user, "halt", "nothing").await;
+    server.stop().await;
+    // Nothing was journaled: a restart finds halt as it was.
+    let server = TestServer::start_with(server_config(dir.path(), learning)).await;
+    let (mut user, _) = Client::connect(server.addr).await;
+    let restarted = show(&mut user, "halt").await;
+    assert_eq!(restarted["examples"], before["examples"]);
+    assert_eq!(restarted["model"], before["model"]);
     server.stop().await;
 }

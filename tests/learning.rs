@@ -1,5 +1,6 @@
 //! A bank that keeps learning: examples added from certain recognitions, the bound on
-//! examples per gesture, the drift safeguard, and revising a gesture's examples.
+//! examples per gesture, the drift safeguard, the admission gate, and revising a gesture's
+//! examples.
 
 use gestured::core::bank::{Bank, DecisionConfig, Example, LearningConfig, Origin, Revision};
 use gestured::core::config::Preset;
@@ -74,6 +75,7 @@ fn the_bound_holds_and_drops_the_oldest_auto_added_example_first() {
     let mut b = bank(LearningConfig {
         max_examples: 5,
         drift_margin: None,
+        admit_margin: None,
         ..LearningConfig::default()
     });
     b.learn("up", example(&UP, Origin::Named)).unwrap();
@@ -110,9 +112,12 @@ fn the_bound_holds_and_drops_the_oldest_auto_added_example_first() {
 #[test]
 fn the_drift_safeguard_fires_on_wrong_examples_and_not_on_right_ones() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
+    // The drift safeguard alone: the admission gate would refuse the wrong examples
+    // before they could make the model drift.
     let learning = LearningConfig {
         max_examples: 100,
         readmit_margin: None,
+        admit_margin: None,
         ..LearningConfig::default()
     };
     // Clean: many right recognitions added automatically never trip it.
@@ -187,6 +192,51 @@ fn the_drift_safeguard_fires_on_wrong_examples_and_not_on_right_ones() {
     for _ in 0..=after {
         assert_eq!(unguarded.learn("up", example(&DOWN, Origin::Auto)).unwrap().drift, None);
     }
+}
+
+#[test]
+fn the_admission_gate_refuses_auto_examples_unlike_the_users_and_changes_nothing() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let gated = bank(LearningConfig {
+        max_examples: 100,
+        drift_margin: None,
+        ..LearningConfig::default()
+    });
+    let mut b = gated.clone();
+    b.learn("up", example(&UP, Origin::Named)).unwrap();
+    b.learn("up", example(&noisy(&UP, &mut rng), Origin::Confirmed))
+        .unwrap();
+    b.learn("down", example(&DOWN, Origin::Named)).unwrap();
+    // Performances of up taken for up: most are admitted.
+    let mut admitted = 0;
+    for _ in 0..30 {
+        let learned = b.learn("up", example(&noisy(&UP, &mut rng), Origin::Auto)).unwrap();
+        admitted += usize::from(learned.refused.is_none());
+    }
+    assert!(admitted >= 25, "{admitted} of 30 right examples admitted");
+    assert_eq!(b.get("up").unwrap().examples.len(), 2 + admitted);
+    // Performances of down taken for up: every one refused, and the gesture is left
+    // exactly as it was.
+    let before = b.clone();
+    for _ in 0..20 {
+        let learned = b.learn("up", example(&noisy(&DOWN, &mut rng), Origin::Auto)).unwrap();
+        let refusal = learned.refused.expect("refused");
+        assert!(refusal.fit < refusal.floor);
+        assert_eq!((learned.examples, learned.removed.len()), (2 + admitted, 0));
+    }
+    assert_eq!(b, before);
+    // The gate judges only what the bank adds itself: a user's word is taken.
+    let learned = b.learn("up", example(&DOWN, Origin::Corrected)).unwrap();
+    assert_eq!(learned.refused, None);
+    assert_eq!(b.get("up").unwrap().examples.len(), 3 + admitted);
+    // Without the gate the same wrong examples go in.
+    let mut open = before.clone();
+    open.set_learning(LearningConfig {
+        admit_margin: None,
+        ..*gated.learning()
+    });
+    assert_eq!(open.learn("up", example(&DOWN, Origin::Auto)).unwrap().refused, None);
+    assert_eq!(open.get("up").unwrap().examples.len(), 3 + admitted);
 }
 
 #[test]

@@ -1,5 +1,5 @@
 //! `gestured continual`: a bank left running and learning from its own recognitions, with
-//! and without the drift safeguard, on a recorded data set.
+//! and without its safeguards (the drift safeguard, the admission gate), on a recorded data set.
 
 use std::path::PathBuf;
 
@@ -95,8 +95,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     for arm in &report.arms {
         println!(
-            "{}: {} certain recognitions offered as examples ({} wrong; the recogniser had {} wrong), {} queries answered, {} drift resets",
-            arm.arm.name, arm.auto_offered, arm.auto_wrong, arm.natural_wrong, arm.answered, arm.drift_resets
+            "{}: {} certain recognitions offered as examples ({} wrong; the recogniser had {} wrong), {} refused by the gate ({} of them wrong), {} queries answered, {} drift resets",
+            arm.arm.name,
+            arm.auto_offered,
+            arm.auto_wrong,
+            arm.natural_wrong,
+            arm.refused,
+            arm.refused_wrong,
+            arm.answered,
+            arm.drift_resets
         );
         let per: Vec<String> = arm.answered_per_interval.iter().map(usize::to_string).collect();
         println!("  queries between scoring points: {}", per.join(", "));

@@ -43,7 +43,7 @@ enum Command {
     /// Run the few-shot evaluation protocol on a recorded data set, beside 1-NN DTW.
     Eval(eval::Args),
     /// Leave a bank learning from its own recognitions on a recorded data set, some of them
-    /// wrong, and follow its accuracy with and without the drift safeguard.
+    /// wrong, and follow its accuracy with and without its safeguards.
     Continual(continual::Args),
     /// Time gestured's HMM on the peers' fixed workload (../shared/peers), for tools/peer.
     Peers(peers::Args),

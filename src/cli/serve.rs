@@ -72,6 +72,14 @@ pub struct Args {
     /// Turn the drift safeguard off.
     #[arg(long)]
     no_drift_guard: bool,
+    /// Admission gate: refuse an auto-added example that a model of the gesture's
+    /// user-given examples alone explains worse than the worst of them by more than this
+    /// (nats per symbol).
+    #[arg(long, default_value_t = LearningConfig::default().admit_margin.unwrap_or(1.0))]
+    admit_margin: f64,
+    /// Turn the admission gate off.
+    #[arg(long)]
+    no_admit_gate: bool,
     /// Snapshot the bank after this many changes.
     #[arg(long, default_value_t = 100)]
     snapshot_every: usize,
@@ -130,6 +138,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.recognizer.learning = LearningConfig {
         max_examples: a.max_examples,
         drift_margin: (!a.no_drift_guard).then_some(a.drift_margin),
+        admit_margin: (!a.no_admit_gate).then_some(a.admit_margin),
         ..LearningConfig::default()
     };
     config
@@ -139,6 +148,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("segmenter: {e} (see --still-ms, --accel-threshold)"))?;
     super::finite_non_negative("--learn-cpu", a.learn_cpu)?;
     super::finite_non_negative("--drift-margin", a.drift_margin)?;
+    super::finite_non_negative("--admit-margin", a.admit_margin)?;
     // Before listening: a client must not reach a server that is about to stop.
     if config.bank_dir.exists() && !config.bank_dir.is_dir() {
         bail!("the bank {} is not a directory", config.bank_dir.display());

@@ -4,9 +4,9 @@
 //! controls how many of those are wrong: each goes to the likeliest wrong gesture with
 //! probability `wrong`, to the true one otherwise, so that the error rate is the one asked
 //! for whatever the recogniser's own (reported beside it as `natural_wrong`).
-//! Accuracy on held-out takes is followed over the stream, side by side for three arms on the
-//! same stream: no learning from recognitions, learning without the drift safeguard, and
-//! learning with it.
+//! Accuracy on held-out takes is followed over the stream, side by side for four arms on the
+//! same stream: no learning from recognitions, learning with no safeguard, with the drift
+//! safeguard alone, and with the admission gate too (the default).
 
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -55,25 +55,36 @@ pub struct Arm {
     /// Learn from certain recognitions.
     pub auto_learn: bool,
     /// With the drift safeguard.
-    pub guard: bool,
+    pub drift: bool,
+    /// With the admission gate.
+    pub gate: bool,
 }
 
-/// The three arms compared.
-pub const ARMS: [Arm; 3] = [
+/// The four arms compared.
+pub const ARMS: [Arm; 4] = [
     Arm {
         name: "answers only",
         auto_learn: false,
-        guard: false,
+        drift: false,
+        gate: false,
     },
     Arm {
         name: "auto, no safeguard",
         auto_learn: true,
-        guard: false,
+        drift: false,
+        gate: false,
     },
     Arm {
-        name: "auto + safeguard",
+        name: "auto + drift",
         auto_learn: true,
-        guard: true,
+        drift: true,
+        gate: false,
+    },
+    Arm {
+        name: "auto + drift + gate",
+        auto_learn: true,
+        drift: true,
+        gate: true,
     },
 ];
 
@@ -84,10 +95,14 @@ pub struct ArmReport {
     pub arm: Arm,
     /// Held-out accuracy after each scoring point (the first before the stream).
     pub accuracy: Vec<f64>,
-    /// Certain recognitions offered as examples (some refused by the safeguard).
+    /// Certain recognitions offered as examples (some refused by the safeguards).
     pub auto_offered: usize,
     /// Of those, how many went to the wrong gesture.
     pub auto_wrong: usize,
+    /// Of those offered, how many the admission gate refused.
+    pub refused: usize,
+    /// Of those refused, how many went to the wrong gesture.
+    pub refused_wrong: usize,
     /// Of those, how many the recogniser itself had got wrong.
     pub natural_wrong: usize,
     /// Queries the user answered.
@@ -199,8 +214,11 @@ fn name(c: usize) -> String {
 fn run_arm(p: &Prepared, config: &Config, arm: Arm, every: usize) -> Result<ArmReport, EvalError> {
     let mut bank = p.bank.clone();
     let mut learning = config.learning;
-    if !arm.guard {
+    if !arm.drift {
         learning.drift_margin = None;
+    }
+    if !arm.gate {
+        learning.admit_margin = None;
     }
     bank.set_learning(learning);
     let mut report = ArmReport {
@@ -208,6 +226,8 @@ fn run_arm(p: &Prepared, config: &Config, arm: Arm, every: usize) -> Result<ArmR
         accuracy: vec![accuracy(&bank, &p.tests)],
         auto_offered: 0,
         auto_wrong: 0,
+        refused: 0,
+        refused_wrong: 0,
         natural_wrong: 0,
         answered: 0,
         answered_per_interval: Vec::new(),
@@ -247,6 +267,10 @@ fn run_arm(p: &Prepared, config: &Config, arm: Arm, every: usize) -> Result<ArmR
             if origin == Origin::Auto {
                 report.auto_offered += 1;
                 report.auto_wrong += usize::from(is_wrong);
+                if learned.refused.is_some() {
+                    report.refused += 1;
+                    report.refused_wrong += usize::from(is_wrong);
+                }
             }
             report.drift_resets += usize::from(learned.drift.is_some());
         }

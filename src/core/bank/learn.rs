@@ -1,6 +1,6 @@
 //! Learning: adding an example and retraining (paper section 4), the bound on examples per
-//! gesture, the drift safeguard for examples the bank added itself, and revising a
-//! gesture's examples (undo, removal).
+//! gesture, the two safeguards for examples the bank adds itself (the admission gate and
+//! the drift safeguard), and revising a gesture's examples (undo, removal).
 //!
 //! Every change is split in two: a pure `prepare_*` that trains and says what would change,
 //! and an `apply_*` that changes the bank with no training. The server journals the prepared
@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{check_name, mean_user_fit, Bank, BankError, Example, Gesture, Learned, Origin};
+use super::{check_name, mean_user_fit, Bank, BankError, Example, FitModel, Gesture, Learned, Origin};
 use crate::core::hmm::{DiscreteHmm, Observations, TrainReport};
 
 /// The bound on examples per gesture and the drift safeguard.
@@ -29,6 +29,14 @@ pub struct LearningConfig {
     /// user-given ones explains within this many nats per symbol of the worst user-given
     /// example are kept; `None`: all are dropped.
     pub readmit_margin: Option<f64>,
+    /// Admission gate: an auto-added example is refused unless a model of the gesture's
+    /// user-given examples alone explains it within this many nats per symbol of the worst
+    /// of them (the test of `readmit_margin`, made on every auto-added example as it
+    /// comes); `None`: every one is admitted. At 3 (`gestured continual`, README.md) it
+    /// refused almost only wrong examples and cost nothing where few were wrong; at 1 and
+    /// 2 it gained more where many were wrong but refused right ones too, and cost
+    /// CagliariMidAir3D up to .02 (at 1 NATOPS too) where few were.
+    pub admit_margin: Option<f64>,
 }
 
 impl Default for LearningConfig {
@@ -37,6 +45,7 @@ impl Default for LearningConfig {
             max_examples: 40,
             drift_margin: Some(1.0),
             readmit_margin: Some(1.0),
+            admit_margin: Some(3.0),
         }
     }
 }
@@ -50,6 +59,15 @@ pub struct Drift {
     pub fit: f64,
     /// Auto-added examples dropped (the new one included).
     pub dropped: usize,
+}
+
+/// The admission gate refused an auto-added example: nothing changes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Refusal {
+    /// The example's ln-likelihood per symbol under the model of the user-given examples.
+    pub fit: f64,
+    /// The least it needed: the worst user-given example's, less the margin.
+    pub floor: f64,
 }
 
 /// What learning changes in a gesture, as journaled and applied: no training needed to
@@ -81,6 +99,28 @@ pub struct Update {
     pub created: bool,
     /// Baum-Welch's report.
     pub report: TrainReport,
+    /// Set when the admission gate refused the example: then `trained` leaves the
+    /// gesture as it was, and nothing need be journaled or applied.
+    pub refused: Option<Refusal>,
+}
+
+/// How a model of a gesture's user-given examples alone judges other examples of it: by
+/// their fit against the worst user-given example's, less a margin.
+struct UserYardstick<'a> {
+    model: FitModel<'a>,
+    floor: f64,
+}
+
+impl UserYardstick<'_> {
+    /// The example's fit, if it reaches the floor; its refusal otherwise.
+    fn judge(&self, e: &Example) -> Result<f64, Refusal> {
+        let fit = self.model.fit(&e.symbols);
+        if fit >= self.floor {
+            Ok(fit)
+        } else {
+            Err(Refusal { fit, floor: self.floor })
+        }
+    }
 }
 
 impl Bank {
@@ -92,9 +132,13 @@ impl Bank {
             trained,
             created,
             report,
+            refused,
         } = self.prepare_learn(name, example)?;
         let (removed, drift) = (trained.removed.clone(), trained.drift.clone());
-        let index = self.apply_trained(name, trained)?;
+        let index = match refused {
+            Some(_) => self.find(name).expect("only a known gesture's example is refused"),
+            None => self.apply_trained(name, trained)?,
+        };
         Ok(Learned {
             index,
             created,
@@ -102,6 +146,7 @@ impl Bank {
             report,
             removed,
             drift,
+            refused,
         })
     }
 
@@ -146,9 +191,28 @@ impl Bank {
                 },
                 created: true,
                 report,
+                refused: None,
             });
         };
         let g = &self.gestures[index];
+        let users: Vec<&Example> = g.examples.iter().filter(|e| e.origin.is_user()).collect();
+        if let (Origin::Auto, Some(margin), false) = (example.origin, self.learning.admit_margin, users.is_empty()) {
+            let (hmm, _) = self.model.train_new(&self.alphabet, &symbols(&users), &self.kernels)?;
+            if let Err(refusal) = self.user_yardstick(&hmm, &users, margin).judge(&example) {
+                return Ok(Update {
+                    trained: Trained {
+                        example: None,
+                        hmm: g.hmm.clone(),
+                        removed: Vec::new(),
+                        drift: None,
+                        reference: None,
+                    },
+                    created: false,
+                    report: TrainReport::none(),
+                    refused: Some(refusal),
+                });
+            }
+        }
         let evicted = evictions(&g.examples, self.learning.max_examples);
         let kept: Vec<&Example> = g
             .examples
@@ -167,12 +231,10 @@ impl Bank {
             let readmitted: Vec<&Example> = match self.learning.readmit_margin {
                 None => Vec::new(),
                 Some(margin) => {
-                    let model = self.fit_streams.model(&hmm);
-                    let fit = |e: &Example| model.fit(&e.symbols);
-                    let floor = users.iter().map(|e| fit(e)).fold(f64::INFINITY, f64::min) - margin;
+                    let yardstick = self.user_yardstick(&hmm, &users, margin);
                     kept.iter()
                         .copied()
-                        .filter(|e| !e.origin.is_user() && fit(e) >= floor)
+                        .filter(|e| !e.origin.is_user() && yardstick.judge(e).is_ok())
                         .collect()
                 }
             };
@@ -200,6 +262,7 @@ impl Bank {
                 },
                 created: false,
                 report,
+                refused: None,
             });
         }
         // A user-given example moves the reference; an auto-added one is measured against it.
@@ -218,7 +281,22 @@ impl Bank {
             },
             created: false,
             report,
+            refused: None,
         })
+    }
+
+    /// Judges examples by `hmm`, a model of the user-given examples `users` alone: the
+    /// floor is the worst of their fits, less `margin` nats per symbol.
+    fn user_yardstick<'a>(&'a self, hmm: &'a DiscreteHmm, users: &[&Example], margin: f64) -> UserYardstick<'a> {
+        let model = self.fit_streams.model(hmm);
+        let worst = users
+            .iter()
+            .map(|e| model.fit(&e.symbols))
+            .fold(f64::INFINITY, f64::min);
+        UserYardstick {
+            model,
+            floor: worst - margin,
+        }
     }
 
     /// The drift reference of a gesture with these examples, whose model `hmm` was just

@@ -14,7 +14,7 @@ mod breadth;
 mod learn;
 mod streams;
 pub use breadth::{COHORT_MAX, COHORT_PER_GESTURE};
-pub use learn::{Drift, LearningConfig, Revision, Trained, Update};
+pub use learn::{Drift, LearningConfig, Refusal, Revision, Trained, Update};
 pub use streams::{FitModel, FitStreams, RankWeights};
 
 /// Format tag of a bank file.
@@ -317,6 +317,8 @@ pub struct Learned {
     pub removed: Vec<u64>,
     /// Set when the drift safeguard fired (and the new example was not kept).
     pub drift: Option<Drift>,
+    /// Set when the admission gate refused the example (and nothing changed).
+    pub refused: Option<Refusal>,
 }
 
 /// The bank of gesture models over one alphabet.

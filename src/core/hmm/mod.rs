@@ -223,6 +223,17 @@ pub struct TrainReport {
     pub converged: bool,
 }
 
+impl TrainReport {
+    /// The report of training that did not run.
+    pub fn none() -> Self {
+        Self {
+            iterations: 0,
+            log_likelihood: 0.0,
+            converged: true,
+        }
+    }
+}
+
 /// A discrete HMM with a Bakis topology.
 ///
 /// Internally the emission matrices are stored transposed (see `Emissions`), so that the

@@ -15,7 +15,7 @@ pub(super) type LearnResult = Result<(Value, Option<LearnedChange>), ProtoError>
 
 impl Recognizer {
     /// Trains, makes the change durable, applies it, and pushes `learned` (or `drift`, when
-    /// the safeguard refused the example). Returns the reply's detail and what undo needs.
+    /// the drift safeguard dropped the example; nothing, when the admission gate refused it).
     pub(super) fn learn(&mut self, label: &str, example: Example, stream: &str) -> LearnResult {
         let t0 = Instant::now();
         let origin = example.origin;
@@ -34,6 +34,14 @@ impl Recognizer {
         train_ms: f64,
     ) -> LearnResult {
         self.stats.train_ms_total += train_ms;
+        if let Some(r) = update.refused {
+            // Nothing changes, so nothing is journaled or pushed; only an auto-added
+            // example is ever refused, and nobody waits on it.
+            self.stats.auto_refused += 1;
+            tracing::info!(gesture = %label, fit = r.fit, floor = r.floor, "admission gate: recognition not learned");
+            let detail = json!({ "gesture": label, "refused": { "fit": r.fit, "floor": r.floor } });
+            return Ok((detail, None));
+        }
         let before = self.bank.get(label).map(|g| {
             let removed = g
                 .examples

@@ -87,6 +87,7 @@ impl Recognizer {
         v["auto_learn"] = json!(self.config.auto_learn && self.bank.auto_learn());
         v["max_examples"] = json!(self.bank.learning().max_examples);
         v["drift_margin"] = json!(self.bank.learning().drift_margin);
+        v["admit_margin"] = json!(self.bank.learning().admit_margin);
         v
     }
 }

@@ -137,7 +137,7 @@ pub struct RecognizerConfig {
     /// spare, training at full speed even at the lowest priority slows classification
     /// (cache, memory and the scheduler are shared); measured in BENCHMARKS.md.
     pub learn_cpu: f64,
-    /// The example bound and the drift safeguard.
+    /// The example bound and the safeguards (drift, admission gate).
     pub learning: LearningConfig,
     /// Recognitions and answers remembered for undo.
     pub undo_depth: usize,
@@ -197,6 +197,9 @@ pub struct Stats {
     pub learned: u64,
     /// Of those, added automatically after a certain recognition.
     pub auto_learned: u64,
+    /// Certain recognitions the admission gate did not learn: the model of the gesture's
+    /// user-given examples found them too unlikely.
+    pub auto_refused: u64,
     /// Certain recognitions not learned because too many waited (the recognizer was busy).
     pub auto_skipped: u64,
     /// Examples removed by the bound on examples per gesture.
