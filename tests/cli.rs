@@ -283,3 +283,87 @@ fn collect_and_demo_refuse_settings_that_cannot_work() {
         "script.jsonl:2: not JSON",
     );
 }
+
+/// `serve` takes its example bound and safeguards from the configuration's `learning`
+/// section, a flag given beside it wins, and settings out of range are refused by name.
+#[test]
+fn serve_learns_as_its_configuration_says_unless_a_flag_overrides_it() {
+    use std::io::{BufRead, BufReader, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = serde_json::to_value(gestured::core::config::Preset::Default.config()).unwrap();
+    config["learning"]["max_examples"] = 7.into();
+    config["learning"]["admit_margin"] = serde_json::Value::Null;
+    let file = dir.path().join("learning.json");
+    std::fs::write(&file, config.to_string()).unwrap();
+    let file = file.to_str().unwrap();
+    let stats = |flags: &[&str]| -> serde_json::Value {
+        let bank = tempfile::tempdir().unwrap();
+        let mut server = Command::new(env!("CARGO_BIN_EXE_gestured"))
+            .args(["serve", "--listen", "127.0.0.1:0", "--config", file, "--bank"])
+            .arg(bank.path())
+            .args(flags)
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut log = BufReader::new(server.stderr.take().unwrap());
+        let addr = loop {
+            let mut line = String::new();
+            assert!(log.read_line(&mut line).unwrap() > 0, "serve ended before listening");
+            if let Some(a) = line.trim().strip_prefix("gestured: listening on ") {
+                break a.to_string();
+            }
+        };
+        let mut conn = std::net::TcpStream::connect(addr).unwrap();
+        conn.write_all(
+            b"{\"type\":\"hello\",\"proto\":1,\"role\":\"client\",\"id\":\"h\"}\n{\"type\":\"stats\",\"id\":\"s\"}\n",
+        )
+        .unwrap();
+        let replies = BufReader::new(conn.try_clone().unwrap());
+        let stats = replies
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(&l.unwrap()).unwrap())
+            .find(|m| m["re"] == "s")
+            .expect("a reply to stats");
+        server.kill().unwrap();
+        server.wait().unwrap();
+        stats
+    };
+    let from_file = stats(&[]);
+    assert_eq!(from_file["max_examples"], 7, "{from_file}");
+    assert_eq!(from_file["admit_margin"], serde_json::Value::Null, "{from_file}");
+    assert_eq!(from_file["drift_margin"], 1.0, "{from_file}");
+    let overridden = stats(&["--admit-margin", "2.5", "--max-examples", "9", "--no-drift-guard"]);
+    assert_eq!(overridden["max_examples"], 9, "{overridden}");
+    assert_eq!(overridden["admit_margin"], 2.5, "{overridden}");
+    assert_eq!(overridden["drift_margin"], serde_json::Value::Null, "{overridden}");
+
+    let bank = dir.path().join("bank");
+    let bank = bank.to_str().unwrap();
+    for (args, says) in [
+        (vec!["--admit-margin=-1"], "--admit-margin must be a finite number"),
+        (vec!["--drift-margin", "NaN"], "--drift-margin must be a finite number"),
+        (vec!["--max-examples", "1"], "max_examples must be at least 2"),
+    ] {
+        refused(
+            &[&["serve", "--listen", "127.0.0.1:0", "--bank", bank][..], &args].concat(),
+            says,
+        );
+    }
+    config["learning"]["admit_margin"] = (-1.0).into();
+    let bad = dir.path().join("negative.json");
+    std::fs::write(&bad, config.to_string()).unwrap();
+    let stderr = refused(
+        &[
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--bank",
+            bank,
+            "--config",
+            bad.to_str().unwrap(),
+        ],
+        "negative.json is not a valid configuration",
+    );
+    assert!(stderr.contains("admit_margin must be a finite number"), "{stderr}");
+    assert!(!Path::new(bank).exists(), "a refused start made the bank");
+}

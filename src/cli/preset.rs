@@ -58,6 +58,11 @@ fn from_file(path: &Path) -> anyhow::Result<Config> {
     let config: Config = serde_json::from_str(&text).with_context(invalid)?;
     config.preprocess.check().with_context(invalid)?;
     config.model.check().with_context(invalid)?;
+    config
+        .learning
+        .check()
+        .map_err(anyhow::Error::msg)
+        .with_context(invalid)?;
     Ok(config)
 }
 

@@ -62,23 +62,26 @@ pub struct Args {
     /// stays for readings and replies when the machine is busy.
     #[arg(long, default_value_t = RecognizerConfig::default().learn_cpu)]
     learn_cpu: f64,
-    /// Most examples a gesture keeps; past it the oldest auto-added one goes first.
-    #[arg(long, default_value_t = LearningConfig::default().max_examples)]
-    max_examples: usize,
-    /// Drift safeguard: drop a gesture's auto-added examples when they lower its user-given
-    /// examples' mean log-likelihood per symbol by more than this (nats).
-    #[arg(long, default_value_t = LearningConfig::default().drift_margin.unwrap_or(1.0))]
-    drift_margin: f64,
-    /// Turn the drift safeguard off.
+    /// Most examples a gesture keeps; past it the oldest auto-added one goes first
+    /// [default: the configuration's `learning.max_examples`, 40 in the presets].
     #[arg(long)]
+    max_examples: Option<usize>,
+    /// Drift safeguard: drop a gesture's auto-added examples when they lower its user-given
+    /// examples' mean log-likelihood per symbol by more than this, nats [default: the
+    /// configuration's `learning.drift_margin`, 1 in the presets].
+    #[arg(long)]
+    drift_margin: Option<f64>,
+    /// Turn the drift safeguard off.
+    #[arg(long, conflicts_with = "drift_margin")]
     no_drift_guard: bool,
     /// Admission gate: refuse an auto-added example that a model of the gesture's
-    /// user-given examples alone explains worse than the worst of them by more than this
-    /// (nats per symbol).
-    #[arg(long, default_value_t = LearningConfig::default().admit_margin.unwrap_or(1.0))]
-    admit_margin: f64,
-    /// Turn the admission gate off.
+    /// user-given examples alone explains worse than the worst of them by more than this,
+    /// nats per symbol [default: the configuration's `learning.admit_margin`, 3 in the
+    /// presets].
     #[arg(long)]
+    admit_margin: Option<f64>,
+    /// Turn the admission gate off.
+    #[arg(long, conflicts_with = "admit_margin")]
     no_admit_gate: bool,
     /// Snapshot the bank after this many changes.
     #[arg(long, default_value_t = 100)]
@@ -96,6 +99,39 @@ pub fn load_encoder(path: Option<&PathBuf>) -> anyhow::Result<Encoder> {
     }
 }
 
+/// The configuration's learning settings, with the flags that were given in their place.
+fn learning(a: &Args, mut learning: LearningConfig) -> anyhow::Result<LearningConfig> {
+    if let Some(n) = a.max_examples {
+        learning.max_examples = n;
+    }
+    for (flag, value, off, setting) in [
+        (
+            "--drift-margin",
+            a.drift_margin,
+            a.no_drift_guard,
+            &mut learning.drift_margin,
+        ),
+        (
+            "--admit-margin",
+            a.admit_margin,
+            a.no_admit_gate,
+            &mut learning.admit_margin,
+        ),
+    ] {
+        if let Some(m) = value {
+            super::finite_non_negative(flag, m)?;
+            *setting = Some(m);
+        }
+        if off {
+            *setting = None;
+        }
+    }
+    learning
+        .check()
+        .map_err(|e| anyhow::anyhow!("{e} (see --max-examples)"))?;
+    Ok(learning)
+}
+
 /// The shortest `--max-line` accepted, bytes.
 const MIN_MAX_LINE: usize = 1024;
 
@@ -107,6 +143,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         );
     }
     let model = a.configuration.load()?;
+    let learning = learning(&a, model.learning)?;
     let encoder = Arc::new(load_encoder(a.codebook.as_ref())?);
     let mut config = ServerConfig::new(a.bank.unwrap_or_else(server::default_bank_dir));
     config.token = a.token.filter(|t| !t.is_empty());
@@ -119,7 +156,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         ("--max-line", a.max_line, MIN_MAX_LINE),
         ("--snapshot-every", a.snapshot_every, 1),
         ("--query-ttl-s", a.query_ttl_s as usize, 1),
-        ("--max-examples", a.max_examples, 2),
     ] {
         if value < least {
             bail!("{flag} must be at least {least} (got {value})");
@@ -135,20 +171,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.recognizer.segmenter.accel_threshold = a.accel_threshold;
     config.recognizer.auto_learn = !a.no_auto_learn;
     config.recognizer.learn_cpu = a.learn_cpu.clamp(0.05, 1.0);
-    config.recognizer.learning = LearningConfig {
-        max_examples: a.max_examples,
-        drift_margin: (!a.no_drift_guard).then_some(a.drift_margin),
-        admit_margin: (!a.no_admit_gate).then_some(a.admit_margin),
-        ..LearningConfig::default()
-    };
+    config.recognizer.learning = learning;
     config
         .recognizer
         .segmenter
         .check()
         .map_err(|e| anyhow::anyhow!("segmenter: {e} (see --still-ms, --accel-threshold)"))?;
     super::finite_non_negative("--learn-cpu", a.learn_cpu)?;
-    super::finite_non_negative("--drift-margin", a.drift_margin)?;
-    super::finite_non_negative("--admit-margin", a.admit_margin)?;
     // Before listening: a client must not reach a server that is about to stop.
     if config.bank_dir.exists() && !config.bank_dir.is_dir() {
         bail!("the bank {} is not a directory", config.bank_dir.display());

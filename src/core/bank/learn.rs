@@ -50,6 +50,25 @@ impl Default for LearningConfig {
     }
 }
 
+impl LearningConfig {
+    /// Checks every setting's range.
+    pub fn check(&self) -> Result<(), String> {
+        if self.max_examples < 2 {
+            return Err(format!("max_examples must be at least 2 (got {})", self.max_examples));
+        }
+        for (name, margin) in [
+            ("drift_margin", self.drift_margin),
+            ("readmit_margin", self.readmit_margin),
+            ("admit_margin", self.admit_margin),
+        ] {
+            if margin.is_some_and(|m| !(m.is_finite() && m >= 0.0)) {
+                return Err(format!("{name} must be a finite number, 0 or more, or null (off)"));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The drift safeguard fired: what it saw and what it did.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Drift {

@@ -340,7 +340,7 @@ pub struct Bank {
     auto_learn: bool,
     /// The id the next example gets.
     next_id: u64,
-    /// The example bound and the drift safeguard (a run-time setting; not stored).
+    /// The example bound and the safeguards (a run-time setting; not stored).
     learning: LearningConfig,
     /// Each gesture's breadth (derived from the models and examples; not stored). Kept up
     /// to date only when the breadth penalty is on.
