@@ -178,7 +178,7 @@ fn the_learning_curve_improves_with_examples() {
     );
 }
 
-/// The continual experiment on a fixture: the three arms start from the same bank, every
+/// The continual experiment on a fixture: the four arms start from the same bank, every
 /// scoring point has an accuracy, and the queries per interval add up to the total.
 #[test]
 fn the_continual_stream_counts_its_queries_interval_by_interval() {
@@ -192,6 +192,7 @@ fn the_continual_stream_counts_its_queries_interval_by_interval() {
         wrong: 0.0,
         every: 4,
         seed: 3,
+        natural: false,
     };
     let r = run(&d, &Preset::Default.config(), &o).unwrap();
     assert_eq!(r.streamed, 3 * 9);

@@ -26,6 +26,11 @@ pub struct Args {
     /// Seed of the shuffles and of the wrong recognitions.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Learn the other certain recognitions under the label the recogniser gave, its own
+    /// mistakes included (as in use), not under the true one. With --wrong 0: the bank
+    /// exactly as it would run.
+    #[arg(long)]
+    natural: bool,
     #[command(flatten)]
     configuration: super::preset::Choice,
     /// Print one JSON object instead of a table.
@@ -45,6 +50,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         wrong: a.wrong,
         every: a.every,
         seed: a.seed,
+        natural: a.natural,
     };
     let report = continual::run(&data, &config, &options)?;
     for path in &a.plot {

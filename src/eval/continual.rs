@@ -33,6 +33,10 @@ pub struct Options {
     pub every: usize,
     /// Shuffles and the wrong recognitions.
     pub seed: u64,
+    /// Certain recognitions not made wrong keep the recogniser's own label, its mistakes
+    /// included, as in use; otherwise they go to the true gesture, so that `wrong` is the
+    /// whole error rate.
+    pub natural: bool,
 }
 
 impl Default for Options {
@@ -43,6 +47,7 @@ impl Default for Options {
             wrong: 0.1,
             every: 50,
             seed: 1,
+            natural: false,
         }
     }
 }
@@ -135,9 +140,11 @@ struct Prepared {
     tests: Vec<(usize, Observations)>,
     /// Per stream position: whether a certain recognition there is made wrong.
     flip: Vec<bool>,
+    /// See [`Options::natural`].
+    natural: bool,
 }
 
-/// Runs the three arms on the same stream.
+/// Runs the four arms on the same stream.
 pub fn run(data: &Dataset, config: &Config, o: &Options) -> Result<Report, EvalError> {
     let bad = |what: &str| Err(EvalError::Protocol(what.to_string()));
     if o.initial == 0 {
@@ -194,6 +201,7 @@ pub fn run(data: &Dataset, config: &Config, o: &Options) -> Result<Report, EvalE
         stream: encode(&pool),
         tests: encode(&tests),
         flip,
+        natural: o.natural,
     };
     let every = o.every.max(1);
     let arms = parallel_map(&ARMS, ARMS.len(), |arm| run_arm(&prepared, config, *arm, every))?;
@@ -247,6 +255,7 @@ fn run_arm(p: &Prepared, config: &Config, arm: Arm, every: usize) -> Result<ArmR
                 let likeliest_wrong = c.candidates.iter().map(|k| k.index).find(|&i| i != true_index);
                 let target = match (flip, likeliest_wrong) {
                     (true, Some(w)) => w,
+                    _ if p.natural => best,
                     _ => true_index,
                 };
                 (Some(bank.gestures()[target].name.clone()), Origin::Auto)

@@ -35,7 +35,9 @@ pub struct LearningConfig {
     /// comes); `None`: every one is admitted. At 3 (`gestured continual`, README.md) it
     /// refused almost only wrong examples and cost nothing where few were wrong; at 1 and
     /// 2 it gained more where many were wrong but refused right ones too, and cost
-    /// CagliariMidAir3D up to .02 (at 1 NATOPS too) where few were.
+    /// CagliariMidAir3D up to .02 (at 1 NATOPS too) where few were. It guards against
+    /// examples the recogniser's certainty did not vouch for (a model drifted by earlier
+    /// ones); its own confident mistakes fit as well as right examples, and pass.
     pub admit_margin: Option<f64>,
 }
 
