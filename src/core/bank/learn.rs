@@ -216,10 +216,8 @@ impl Bank {
             });
         };
         let g = &self.gestures[index];
-        let users: Vec<&Example> = g.examples.iter().filter(|e| e.origin.is_user()).collect();
-        if let (Origin::Auto, Some(margin), false) = (example.origin, self.learning.admit_margin, users.is_empty()) {
-            let (hmm, _) = self.model.train_new(&self.alphabet, &symbols(&users), &self.kernels)?;
-            if let Err(refusal) = self.user_yardstick(&hmm, &users, margin).judge(&example) {
+        if let (Origin::Auto, Some(margin)) = (example.origin, self.learning.admit_margin) {
+            if let Some(refusal) = self.admission(g, &example, margin)? {
                 return Ok(Update {
                     trained: Trained {
                         example: None,
@@ -304,6 +302,18 @@ impl Bank {
             report,
             refused: None,
         })
+    }
+
+    /// The admission gate's verdict on `example` for gesture `g`: refused when a model of
+    /// its user-given examples alone explains it worse than the worst of them by more than
+    /// `margin` (a gesture with no user-given example admits anything).
+    fn admission(&self, g: &Gesture, example: &Example, margin: f64) -> Result<Option<Refusal>, BankError> {
+        let users: Vec<&Example> = g.examples.iter().filter(|e| e.origin.is_user()).collect();
+        if users.is_empty() {
+            return Ok(None);
+        }
+        let (hmm, _) = self.model.train_new(&self.alphabet, &symbols(&users), &self.kernels)?;
+        Ok(self.user_yardstick(&hmm, &users, margin).judge(example).err())
     }
 
     /// Judges examples by `hmm`, a model of the user-given examples `users` alone: the
