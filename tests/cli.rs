@@ -201,6 +201,15 @@ fn a_configuration_that_fails_its_checks_is_refused_by_name() {
         assert!(stderr.contains("rank_weight 0 is outside 1..=8"), "{stderr}");
     }
     assert!(!dir.path().join("bank").exists(), "serve made its bank before refusing");
+    let mut config: serde_json::Value = serde_json::to_value(gestured::core::config::Preset::Default.config()).unwrap();
+    config["model"]["pace"] = 0.into();
+    let file = dir.path().join("paceless.json");
+    std::fs::write(&file, config.to_string()).unwrap();
+    let stderr = refused(
+        &["eval", "--no-dtw", "--data", data, "--config", file.to_str().unwrap()],
+        "paceless.json is not a valid configuration",
+    );
+    assert!(stderr.contains("pace must be a number above 0"), "{stderr}");
 }
 
 /// `serve` with a setting that would leave it unable to work says so and stops before it

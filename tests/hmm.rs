@@ -20,6 +20,7 @@ fn two_state() -> DiscreteHmm {
             states: 2,
             max_jump: 1,
             end_states: 0,
+            pace: None,
         },
         &[&[0.6, 0.4], &[0.0, 1.0]],
         &[1.0, 0.0],
@@ -45,6 +46,49 @@ fn forward_matches_hand_computation() {
     assert!((lp - 0.0064f64.ln()).abs() < 1e-12);
 }
 
+#[test]
+fn a_pace_band_closes_the_states_it_says_it_does() {
+    // Three states in a line (stay or move one on), emitting symbol 0 with .9, .5 and .2.
+    // O = (0, 0, 0). Paths: 0-0-0: .9 · .5 · .9 · .5 · .9 = .18225; 0-0-1: .9 · .5 · .9 ·
+    // .5 · .5 = .10125; 0-1-1: .9 · .5 · .5 · 1/2 · .5 = .05625; 0-1-2: .9 · .5 · .5 · .5 ·
+    // .2 = .0225. The narrowest band (1.5 states) around the diagonal 0, 1, 2 closes state
+    // 0 at the last step (centre 2) and nothing else, so 0-0-0 is gone.
+    let paced = |pace| {
+        model(
+            Topology {
+                states: 3,
+                max_jump: 1,
+                end_states: 0,
+                pace,
+            },
+            &[&[0.5, 0.5, 0.0], &[0.0, 0.5, 0.5], &[0.0, 0.0, 1.0]],
+            &[1.0, 0.0, 0.0],
+            &[&[0.9, 0.1], &[0.5, 0.5], &[0.2, 0.8]],
+        )
+    };
+    let o = Observations::single(vec![0, 0, 0]);
+    let free = paced(None);
+    assert!((free.log_likelihood(&o) - 0.36225f64.ln()).abs() < 1e-12);
+    assert_eq!(free.viterbi(&o).0, vec![0, 0, 0]);
+    let m = paced(Some(0.01));
+    assert!((m.log_likelihood(&o) - 0.18f64.ln()).abs() < 1e-12);
+    let (path, lp) = m.viterbi(&o);
+    assert_eq!(path, vec![0, 0, 1]);
+    assert!((lp - 0.10125f64.ln()).abs() < 1e-12);
+    // A band as wide as the model closes nothing.
+    assert!((paced(Some(1.0)).log_likelihood(&o) - 0.36225f64.ln()).abs() < 1e-12);
+}
+
+#[test]
+fn a_pace_band_outside_its_range_is_refused() {
+    for pace in [0.0, -0.5] {
+        let topology = serde_json::json!({ "states": 2, "max_jump": 1, "end_states": 0, "pace": pace });
+        let json = serde_json::json!({ "topology": topology, "a": [[0.5, 0.5], [0.0, 1.0]], "pi": [1.0, 0.0], "b": [[[1.0], [1.0]]] });
+        let err = serde_json::from_value::<DiscreteHmm>(json).expect_err("refused");
+        assert!(err.to_string().contains("pace must be a number above 0"), "{err}");
+    }
+}
+
 /// Calls `visit(path, P(path, O))` for every state path.
 fn for_each_path(m: &DiscreteHmm, o: &Observations, visit: impl FnMut(&[usize], f64)) {
     let every_stream: Vec<usize> = (0..o.streams()).collect();
@@ -60,6 +104,9 @@ fn for_each_path_over(m: &DiscreteHmm, o: &Observations, streams: &[usize], mut 
     loop {
         let mut p = m.pi(path[0]);
         for t in 0..t_len {
+            if !open(m, t, t_len, path[t]) {
+                p = 0.0;
+            }
             if t > 0 {
                 p *= m.a(path[t - 1], path[t]);
             }
@@ -83,6 +130,25 @@ fn for_each_path_over(m: &DiscreteHmm, o: &Observations, streams: &[usize], mut 
             path[i] = 0;
         }
     }
+}
+
+/// Whether the model's pace band (if any) leaves state j open at step t of `t_len`, from
+/// the rule as `Topology::pace` states it: within the fraction × N states (at least 1.5) of
+/// the diagonal t (N - 1) / (T - 1), the band's lower edge never above the furthest state
+/// the chain can have reached (max_jump × t).
+fn open(m: &DiscreteHmm, t: usize, t_len: usize, j: usize) -> bool {
+    let Some(fraction) = m.topology().pace else {
+        return true;
+    };
+    let n = m.n() as f64;
+    let centre = if t_len > 1 {
+        t as f64 * (n - 1.0) / (t_len - 1) as f64
+    } else {
+        0.0
+    };
+    let radius = (fraction * n).max(1.5);
+    let j_ = j as f64;
+    j_ <= centre + radius && (j_ >= centre - radius || j >= m.topology().max_jump * t)
 }
 
 /// Sum over every state path of P(path, O), and the best path's probability.
@@ -181,8 +247,13 @@ fn log_domain_counts(m: &DiscreteHmm, seqs: &[&Observations]) -> (Vec<f64>, Vec<
     let mut emit: Vec<Vec<f64>> = m.symbols().iter().map(|&k| vec![0.0; n * k]).collect();
     for o in seqs {
         let t_len = o.len();
-        let ln_e =
-            |t: usize, j: usize| -> f64 { (0..o.streams()).map(|s| m.b(s, j, o.step(t)[s] as usize).ln()).sum() };
+        // A closed state emits nothing: no path passes through it.
+        let ln_e = |t: usize, j: usize| -> f64 {
+            if !open(m, t, t_len, j) {
+                return f64::NEG_INFINITY;
+            }
+            (0..o.streams()).map(|s| m.b(s, j, o.step(t)[s] as usize).ln()).sum()
+        };
         let ln_a = |i: usize, j: usize| m.a(i, j).ln();
         let mut alpha = vec![vec![0.0; n]; t_len];
         alpha[0] = (0..n).map(|j| m.pi(j).ln() + ln_e(0, j)).collect();
@@ -227,15 +298,17 @@ fn baum_welch_on_long_sequences_equals_log_domain_forward_backward() {
     // Sequences long enough that the forward and backward variables must be rescaled many
     // times (each step costs a factor of about 1/12): the counts must not depend on where.
     let alphabet = [4usize, 3];
-    for (seed, states, jump, end_states) in [
-        (1, 5, 2, 2),
-        (2, 4, 1, 0),
-        (3, 7, 6, 1),
-        (4, 16, 2, 2),
-        (5, 1, 1, 0),
-        (6, 9, 3, 2),
+    for (seed, states, jump, end_states, pace) in [
+        (1, 5, 2, 2, None),
+        (2, 4, 1, 0, None),
+        (3, 7, 6, 1, None),
+        (4, 16, 2, 2, None),
+        (5, 1, 1, 0, None),
+        (6, 9, 3, 2, None),
+        (7, 16, 2, 2, Some(0.2)),
+        (8, 40, 2, 2, Some(0.05)),
     ] {
-        let m = random_model(seed, states, jump, end_states, &alphabet);
+        let m = random_paced_model(seed, states, jump, end_states, pace, &alphabet);
         let seqs: Vec<Observations> = [300, 120, 650]
             .iter()
             .enumerate()
@@ -256,6 +329,7 @@ fn run_backwards(half: usize) -> (DiscreteHmm, Observations) {
         states: n,
         max_jump: 2,
         end_states: 0,
+        pace: None,
     };
     let a: Vec<Vec<f64>> = (0..n)
         .map(|i| {
@@ -319,11 +393,23 @@ fn baum_welch_stays_finite_where_the_posteriors_leave_f64s_range() {
 }
 
 fn random_model(seed: u64, states: usize, jump: usize, end_states: usize, alphabet: &[usize]) -> DiscreteHmm {
+    random_paced_model(seed, states, jump, end_states, None, alphabet)
+}
+
+fn random_paced_model(
+    seed: u64,
+    states: usize,
+    jump: usize,
+    end_states: usize,
+    pace: Option<f64>,
+    alphabet: &[usize],
+) -> DiscreteHmm {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let topology = Topology {
         states,
         max_jump: jump,
         end_states,
+        pace,
     };
     DiscreteHmm::random(topology, alphabet, &mut rng).expect("model")
 }
@@ -342,14 +428,22 @@ proptest! {
     #[test]
     fn forward_and_viterbi_equal_brute_force(
         seed in any::<u64>(),
-        states in 1usize..=4,
+        states in 1usize..=5,
         jump in 1usize..=2,
         end_states in 0usize..=2,
         len in 1usize..=6,
         two_streams in any::<bool>(),
+        pace in prop::option::of(0.05f64..0.7),
+        start_anywhere in any::<bool>(),
     ) {
         let alphabet: Vec<usize> = if two_streams { vec![3, 2] } else { vec![4] };
-        let m = random_model(seed, states, jump, end_states, &alphabet);
+        let mut m = random_paced_model(seed, states, jump, end_states, pace, &alphabet);
+        if start_anywhere {
+            // A model file may start in any state, and the band then closes some starts.
+            let mut json = serde_json::to_value(&m).unwrap();
+            json["pi"] = serde_json::json!(vec![1.0 / states as f64; states]);
+            m = serde_json::from_value(json).expect("valid model");
+        }
         let o = random_sequence(seed, len, &alphabet);
         let (total, best) = brute_force(&m, &o);
         let ll = m.log_likelihood(&o);
@@ -367,9 +461,10 @@ proptest! {
         jump in 1usize..=5,
         end_states in 0usize..=2,
         two_streams in any::<bool>(),
+        pace in prop::option::of(0.05f64..0.7),
     ) {
         let alphabet: Vec<usize> = if two_streams { vec![3, 2] } else { vec![4] };
-        let m = random_model(seed, states, jump, end_states, &alphabet);
+        let m = random_paced_model(seed, states, jump, end_states, pace, &alphabet);
         let seqs: Vec<Observations> = (0..2).map(|i| random_sequence(seed.wrapping_add(i), 4 + i as usize, &alphabet)).collect();
         let refs: Vec<&Observations> = seqs.iter().collect();
         assert_one_step_gives(&m, &refs, brute_force_counts(&m, &refs));
@@ -380,9 +475,10 @@ proptest! {
         seed in any::<u64>(),
         states in 2usize..=6,
         n_seqs in 1usize..=4,
+        pace in prop::option::of(0.05f64..0.7),
     ) {
         let alphabet = [5usize];
-        let mut m = random_model(seed, states, 2, 0, &alphabet);
+        let mut m = random_paced_model(seed, states, 2, 0, pace, &alphabet);
         let seqs: Vec<Observations> = (0..n_seqs).map(|i| random_sequence(seed.wrapping_add(i as u64), 4 + i * 3, &alphabet)).collect();
         let refs: Vec<&Observations> = seqs.iter().collect();
         let opts = TrainOptions { max_iterations: 1, tolerance: 0.0, emission_prior: 0.0 };
@@ -405,11 +501,38 @@ proptest! {
     }
 
     #[test]
-    fn serde_round_trip(seed in any::<u64>(), states in 1usize..=8) {
-        let m = random_model(seed, states, 2, 1, &[7, 3]);
+    fn serde_round_trip(seed in any::<u64>(), states in 1usize..=8, pace in prop::option::of(0.05f64..1.0)) {
+        let m = random_paced_model(seed, states, 2, 1, pace, &[7, 3]);
         let json = serde_json::to_string(&m).unwrap();
         let back: DiscreteHmm = serde_json::from_str(&json).unwrap();
         prop_assert_eq!(back, m);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// However narrow the band and however many states for how few steps, every sequence
+    /// keeps a path, so what the free model gives a finite likelihood the paced one does
+    /// too, and training on it stays finite.
+    #[test]
+    fn a_pace_band_never_leaves_a_sequence_without_a_path(
+        seed in any::<u64>(),
+        states in 1usize..=40,
+        jump in 1usize..=3,
+        len in 1usize..=30,
+        pace in 0.001f64..1.0,
+    ) {
+        let alphabet = [6usize];
+        let m = random_paced_model(seed, states, jump, 2, Some(pace), &alphabet);
+        let o = random_sequence(seed, len, &alphabet);
+        let ll = m.log_likelihood(&o);
+        prop_assert!(ll.is_finite(), "{} states, {} steps: {}", states, len, ll);
+        prop_assert!(ll <= random_model(seed, states, jump, 2, &alphabet).log_likelihood(&o) + 1e-9);
+        prop_assert!(m.viterbi(&o).1.is_finite());
+        let mut trained = m.clone();
+        let r = trained.baum_welch(&[&o], &TrainOptions::default()).expect("train");
+        prop_assert!(r.log_likelihood.is_finite() && trained.log_likelihood(&o).is_finite());
     }
 }
 
@@ -438,6 +561,7 @@ fn no_underflow_within_one_step_of_many_streams() {
         states: 4,
         max_jump: 2,
         end_states: 0,
+        pace: None,
     };
     let m = DiscreteHmm::uniform(topology, &alphabet).unwrap();
     let o = random_sequence(3, 30, &alphabet);
@@ -458,6 +582,7 @@ fn one_example_with_prior_gives_finite_likelihood_to_unseen_symbols() {
         states: 3,
         max_jump: 2,
         end_states: 0,
+        pace: None,
     };
     let train = Observations::single(vec![0, 0, 1, 1, 2, 2]);
     let unseen = Observations::single(vec![5, 6, 7]);

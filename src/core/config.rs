@@ -92,6 +92,7 @@ fn paper(symbols: usize, rate: f64, window: usize) -> Config {
             states: StateRule::Fixed { states: 5 },
             max_jump: 2,
             end_states: 0,
+            pace: None,
             train: TrainOptions::default(),
             smoothing: Smoothing::OFF,
             restarts: 5,
@@ -149,6 +150,10 @@ fn default_config() -> Config {
             },
             max_jump: 2,
             end_states: 2,
+            // Paths keep within 0.35 × N states of the diagonal: over seeds 1-12, UWave
+            // +.025 / +.018 / +.009 / +.003 at k = 1 / 2 / 4 / 8, CagliariMidAir3D +.015 /
+            // +.013 / +.008 / +.007, NATOPS and BasicMotions within .002 (README.md).
+            pace: Some(0.35),
             train: TrainOptions {
                 max_iterations: 20,
                 tolerance: 1e-4,

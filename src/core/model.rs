@@ -106,6 +106,10 @@ pub struct ModelConfig {
     pub max_jump: usize,
     /// Sequences should end in one of the last this-many states (0: anywhere).
     pub end_states: usize,
+    /// Paths keep within this fraction of the states of the diagonal (see
+    /// [`Topology::pace`]); absent: no such band, as in the paper.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pace: Option<f64>,
     /// Baum-Welch options.
     pub train: TrainOptions,
     /// Emission smoothing over neighbouring codewords.
@@ -140,6 +144,9 @@ impl ModelConfig {
         if self.max_jump == 0 {
             return bad("max_jump must be at least 1");
         }
+        if self.pace.is_some_and(|p| !(p.is_finite() && p > 0.0)) {
+            return bad("pace must be a number above 0");
+        }
         let s = &self.smoothing;
         if !(s.weight.is_finite() && (0.0..=1.0).contains(&s.weight) && s.decay.is_finite() && s.width > 0.0) {
             return bad("smoothing weight must be in [0, 1] and width positive");
@@ -155,6 +162,7 @@ impl ModelConfig {
             states: self.states.states(len),
             max_jump: self.max_jump,
             end_states: self.end_states,
+            pace: self.pace,
         }
     }
 

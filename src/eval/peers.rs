@@ -119,6 +119,7 @@ pub fn fit(w: &Workload, train: &[&Observations]) -> DiscreteHmm {
         states: w.states,
         max_jump: 2,
         end_states: 0,
+        pace: None,
     };
     let opts = TrainOptions {
         max_iterations: UPDATES,
@@ -306,6 +307,8 @@ pub fn export_splits(
                     states: config.model.states.states(refs[0].len()),
                     max_jump: config.model.max_jump,
                     end_states: config.model.end_states,
+                    // CategoricalHMM has no such band.
+                    pace: None,
                 },
                 &alphabet,
                 &refs,

@@ -5,6 +5,8 @@
 //! or known only at run time (`usize`, for jumps wider than the fixed widths cover). Both
 //! run the same code.
 
+use std::ops::Range;
+
 use super::MAX_STATES;
 
 /// The widest band the fixed widths cover; wider ones run with a width known at run time.
@@ -80,14 +82,18 @@ impl Width for usize {
 
 /// One forward step in place: alpha_t(j) = e_t(j) Σ_i alpha_{t-1}(i) a_ij over the band,
 /// with `into[j·w + k]` = a_{j-jump+k, j} (the incoming band) and state j at
-/// `alpha[jump + j]`, zeros before. Returns Σ_j alpha_t(j).
+/// `alpha[jump + j]`, zeros before. States outside `open` (see [`super::pace`]) are set to
+/// zero. Returns Σ_j alpha_t(j).
 #[inline(always)]
-pub(super) fn forward<B: Width>(width: B, alpha: &mut [f64], into: &[f64], e: &[f64], n: usize) -> f64 {
+pub(super) fn forward<B: Width>(width: B, alpha: &mut [f64], into: &[f64], e: &[f64], open: Range<usize>) -> f64 {
     let w = width.get();
     let jump = w - 1;
+    // The band only moves up, so the states above it were closed at the step before as
+    // well and are zero already. Descending j updates alpha in place: state j reads only
+    // states j-jump..=j, so those below the band are cleared once the open ones have read
+    // them.
     let mut sum = 0.0;
-    // Descending j updates alpha in place: state j reads only states j-jump..=j.
-    for j in (0..n).rev() {
+    for j in open.clone().rev() {
         let mut s = 0.0;
         for (a, b) in alpha[j..j + w].iter().zip(&into[j * w..j * w + w]) {
             s += a * b;
@@ -96,16 +102,20 @@ pub(super) fn forward<B: Width>(width: B, alpha: &mut [f64], into: &[f64], e: &[
         alpha[jump + j] = v;
         sum += v;
     }
+    alpha[jump..jump + open.start].fill(0.0);
     sum
 }
 
 /// One backward step: beta_t(i) = Σ_d a_{i,i+d} f(i+d), where f = e_{t+1} ⊙ beta_{t+1}
-/// (zeros past N) and `out[i·w + d]` = a_{i,i+d} (the outgoing band, zero past N).
+/// (zeros past N) and `out[i·w + d]` = a_{i,i+d} (the outgoing band, zero past N); zero
+/// for the states outside `open`.
 #[inline(always)]
-pub(super) fn backward<B: Width>(width: B, f: &[f64], out: &[f64], beta: &mut [f64]) {
+pub(super) fn backward<B: Width>(width: B, f: &[f64], out: &[f64], beta: &mut [f64], open: Range<usize>) {
     let w = width.get();
-    for (i, b) in beta.iter_mut().enumerate() {
-        *b = out[i * w..i * w + w].iter().zip(&f[i..i + w]).map(|(a, f)| a * f).sum();
+    beta[..open.start].fill(0.0);
+    beta[open.end..].fill(0.0);
+    for i in open {
+        beta[i] = out[i * w..i * w + w].iter().zip(&f[i..i + w]).map(|(a, f)| a * f).sum();
     }
 }
 

@@ -13,11 +13,13 @@ use serde::{Deserialize, Serialize};
 mod alphabet;
 mod band;
 mod emissions;
+mod pace;
 mod train;
 
 use alphabet::UsedSymbols;
 use band::{with_width, Width};
 use emissions::{Emissions, RESCALE_BELOW};
+use pace::Pace;
 use train::Accumulator;
 
 /// One quantised observation symbol.
@@ -152,6 +154,12 @@ pub struct Topology {
     /// The constraint is soft (see [`END_PENALTY`]) so that every sequence keeps a finite
     /// likelihood, however short it is.
     pub end_states: usize,
+    /// Paths keep pace with the sequence: at step t of T a path may be only within this
+    /// fraction of N states of the diagonal t (N - 1) / (T - 1) (at least 1.5 states), in
+    /// training as in scoring (see `pace.rs`). `None`: anywhere the jumps allow, as in the
+    /// paper.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pace: Option<f64>,
 }
 
 /// Weight of ending outside the last `end_states` states: small, but never zero.
@@ -163,6 +171,7 @@ impl Topology {
         states: 5,
         max_jump: 2,
         end_states: 0,
+        pace: None,
     };
 
     fn check(&self) -> Result<(), HmmError> {
@@ -172,7 +181,17 @@ impl Topology {
                 self.states
             )));
         }
+        if let Some(p) = self.pace {
+            if !(p.is_finite() && p > 0.0) {
+                return Err(HmmError::Invalid(format!("pace must be a number above 0 (got {p})")));
+            }
+        }
         Ok(())
+    }
+
+    /// The open states of each step of a sequence of `t_len` steps.
+    fn pace_for(&self, t_len: usize) -> Option<Pace> {
+        Pace::new(self.pace, self.states, self.max_jump, t_len)
     }
 
     /// Whether the topology allows the transition i → j.
@@ -680,9 +699,11 @@ impl DiscreteHmm {
         let mut padded = width.padded();
         let alpha = padded.as_mut();
         let mut e = [0.0f64; MAX_STATES];
+        let pace = self.topology.pace_for(o.len());
         let (e0, mut log_scale) = self.emissions_at(o.step(0), extra, &mut e);
+        let open0 = pace::open(pace.as_ref(), 0, n);
         for j in 0..n {
-            alpha[jump + j] = self.pi[j] * e0[j];
+            alpha[jump + j] = if open0.contains(&j) { self.pi[j] * e0[j] } else { 0.0 };
         }
         visit(0, e0, &alpha[jump..jump + n]);
         let mut sum: f64 = alpha[jump..jump + n].iter().sum();
@@ -696,7 +717,7 @@ impl DiscreteHmm {
             }
             let (et, offset) = self.emissions_at(o.step(t), extra, &mut e);
             log_scale += offset;
-            sum = band::forward(width, alpha, band, et, n);
+            sum = band::forward(width, alpha, band, et, pace::open(pace.as_ref(), t, n));
             visit(t, et, &alpha[jump..jump + n]);
         }
         let end: f64 = alpha[jump..jump + n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
@@ -717,14 +738,20 @@ impl DiscreteHmm {
         let mut e = [0.0f64; MAX_STATES];
         let mut delta = vec![f64::NEG_INFINITY; n];
         let mut back = vec![0usize; t_len * n];
+        let pace = self.topology.pace_for(t_len);
         let offset = self.emissions(o.step(0), &mut e);
-        for j in 0..n {
+        for j in pace::open(pace.as_ref(), 0, n) {
             delta[j] = ln(self.pi[j]) + ln(e[j]) + offset;
         }
         let mut next = vec![f64::NEG_INFINITY; n];
         for t in 1..t_len {
             let offset = self.emissions(o.step(t), &mut e);
+            let open = pace::open(pace.as_ref(), t, n);
             for j in 0..n {
+                if !open.contains(&j) {
+                    (next[j], back[t * n + j]) = (f64::NEG_INFINITY, j);
+                    continue;
+                }
                 let (mut best, mut arg) = (f64::NEG_INFINITY, j);
                 for i in j.saturating_sub(self.topology.max_jump)..=j {
                     let v = delta[i] + ln(self.a[i * n + j]);
@@ -855,6 +882,7 @@ mod tests {
                 states,
                 max_jump: 2,
                 end_states: 0,
+                pace: None,
             };
             let m = DiscreteHmm::random(topology, &alphabet, &mut rng).unwrap();
             let seqs: Vec<Observations> = (0..2)

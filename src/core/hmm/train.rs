@@ -2,6 +2,7 @@
 //! re-estimation from them (M-step).
 
 use super::band::{self, with_width, Width};
+use super::pace;
 use super::{normalize, DiscreteHmm, Observations, MAX_STATES, MIN_VISITS, RESCALE_BELOW};
 
 /// A step's posterior normaliser below which alpha_t and beta_t are brought back to sum 1
@@ -96,8 +97,11 @@ impl Accumulator {
         // both because beta_t is computed from beta_{t+1} as it stands. Beta is rescaled
         // by its own sum when it grows small (the forward scales would let it overflow in
         // states the forward pass cannot reach yet, and a left-right model has many).
+        let pace = m.topology.pace_for(t_len);
         let mut beta = [0.0f64; MAX_STATES];
-        beta[..n].copy_from_slice(&m.end);
+        for j in pace::open(pace.as_ref(), t_len - 1, n) {
+            beta[j] = m.end[j];
+        }
         normalize(&mut beta[..n]);
         // f = e_{t+1} ⊙ beta_{t+1}, zero past N for the band.
         let mut f = width.padded();
@@ -107,7 +111,7 @@ impl Accumulator {
         for t in (0..t_len).rev() {
             let last = t + 1 == t_len;
             if !last {
-                band::backward(width, f, &self.out, &mut beta[..n]);
+                band::backward(width, f, &self.out, &mut beta[..n], pace::open(pace.as_ref(), t, n));
             }
             let al = &mut self.alpha[t * n..(t + 1) * n];
             let be = &mut beta[..n];
