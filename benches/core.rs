@@ -54,6 +54,21 @@ fn scoring(c: &mut Criterion) {
     c.bench_function("forward, 5 states, 10 symbols", |b| {
         b.iter(|| black_box(m.log_likelihood(black_box(&o))))
     });
+    // The default's shape for a gesture of 40 frames (one state per 2.5), with and
+    // without its pace band.
+    let long = sequence(&mut rng, 40);
+    for (name, pace) in [("free", None), ("paced 0.35", Some(0.35))] {
+        let topology = Topology {
+            states: 16,
+            end_states: 2,
+            pace,
+            ..Topology::PAPER
+        };
+        let m = DiscreteHmm::random(topology, &[K], &mut rng).unwrap();
+        c.bench_function(&format!("forward, 16 states, 40 symbols, {name}"), |b| {
+            b.iter(|| black_box(m.log_likelihood(black_box(&long))))
+        });
+    }
 }
 
 fn training(c: &mut Criterion) {
