@@ -668,8 +668,9 @@ fn batch_restarts_do_not_all_start_alike() {
 fn a_weighted_likelihood_is_the_brute_force_sum_with_streams_counted_again() {
     let alphabet = [3usize, 4, 2];
     // Jumps of 1-2 run the band's forward pass, 5 the dense one.
-    for (seed, states, jump) in [(1, 4, 1), (2, 4, 2), (3, 5, 5)] {
-        let m = random_model(seed, states, jump, 1, &alphabet);
+    // A pace band of 0.1 (1.5 states either side) closes some states at most steps.
+    for (seed, states, jump, pace) in [(1, 4, 1, None), (2, 4, 2, None), (3, 5, 5, None), (5, 5, 2, Some(0.1))] {
+        let m = random_paced_model(seed, states, jump, 1, pace, &alphabet);
         let o = random_sequence(seed, 5, &alphabet);
         for extra in [vec![1], vec![2, 2, 0], vec![0, 1, 2]] {
             let streams: Vec<usize> = [0, 1, 2].iter().chain(&extra).copied().collect();
@@ -691,7 +692,13 @@ fn a_weighted_likelihood_is_the_brute_force_sum_with_streams_counted_again() {
     // Many repeats of small probabilities: products that need the underflow checks (200^-120
     // is 1e-276), of rows near uniform, so that no state's product falls out of f64's range
     // beside another's and the checked products are exact.
-    let mut v = serde_json::to_value(random_model(4, 6, 2, 1, &[200, 200])).unwrap();
+    for pace in [None, Some(0.1)] {
+        weighted_checked_products_equal_the_log_domain(pace);
+    }
+}
+
+fn weighted_checked_products_equal_the_log_domain(pace: Option<f64>) {
+    let mut v = serde_json::to_value(random_paced_model(4, 6, 2, 1, pace, &[200, 200])).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     for table in v["b"].as_array_mut().unwrap() {
         for row in table.as_array_mut().unwrap() {
@@ -715,7 +722,12 @@ fn a_weighted_likelihood_is_the_brute_force_sum_with_streams_counted_again() {
 /// product over `streams`: slow, and free of underflow.
 fn log_forward_over(m: &DiscreteHmm, o: &Observations, streams: &[usize]) -> f64 {
     let n = m.n();
-    let ln_e = |t: usize, j: usize| -> f64 { streams.iter().map(|&s| m.b(s, j, o.step(t)[s] as usize).ln()).sum() };
+    let ln_e = |t: usize, j: usize| -> f64 {
+        if !open(m, t, o.len(), j) {
+            return f64::NEG_INFINITY;
+        }
+        streams.iter().map(|&s| m.b(s, j, o.step(t)[s] as usize).ln()).sum()
+    };
     let mut alpha: Vec<f64> = (0..n).map(|j| m.pi(j).ln() + ln_e(0, j)).collect();
     for t in 1..o.len() {
         alpha = (0..n)

@@ -8,6 +8,8 @@
 //! the product can run over whole blocks of states held in registers, one column load
 //! per stream and block.
 
+use std::ops::Range;
+
 use super::alphabet::UsedSymbols;
 use super::{Symbol, MAX_STATES};
 
@@ -338,17 +340,18 @@ impl Emissions {
         e
     }
 
-    /// Emission probabilities of every state for one step's symbols, as `out[..N]` ·
+    /// Emission probabilities of the `states` for one step's symbols, as `out[states]` ·
     /// e^offset; returns the offset (0 unless the product had to be rescaled). `out` must
-    /// hold [`Self::stride`] entries; those past N are overwritten with junk.
+    /// hold [`Self::stride`] entries; other entries are left as they were or overwritten
+    /// with junk (those of the lanes the states share, and those past N).
     #[inline]
-    pub(super) fn product(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
+    pub(super) fn product(&self, step: &[Symbol], states: Range<usize>, out: &mut [f64]) -> f64 {
         assert!(out.len() >= self.stride, "the product needs stride entries");
         if self.unchecked {
-            self.product_unchecked(step, &[], out);
+            self.product_unchecked(step, &[], states, out);
             0.0
         } else {
-            self.product_checked(step, out)
+            self.product_checked(step, states, out)
         }
     }
 
@@ -356,16 +359,23 @@ impl Emissions {
     /// again, once for each time a stream is named; `unchecked` is [`Self::unchecked_with`]
     /// for the same streams.
     #[inline]
-    pub(super) fn product_with(&self, step: &[Symbol], extra: &[usize], unchecked: bool, out: &mut [f64]) -> f64 {
+    pub(super) fn product_with(
+        &self,
+        step: &[Symbol],
+        extra: &[usize],
+        unchecked: bool,
+        states: Range<usize>,
+        out: &mut [f64],
+    ) -> f64 {
         assert!(out.len() >= self.stride, "the product needs stride entries");
         if unchecked {
-            self.product_unchecked(step, extra, out);
+            self.product_unchecked(step, extra, states, out);
             return 0.0;
         }
-        let mut offset = self.product_checked(step, out);
-        let out = &mut out[..self.n];
+        let mut offset = self.product_checked(step, states.clone(), out);
+        let out = &mut out[states.clone()];
         for &s in extra {
-            let col = &self.p[self.column_start(s, step[s] as usize)..][..self.n];
+            let col = &self.p[self.column_start(s, step[s] as usize)..][states.clone()];
             out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
             offset += rescale_if_small(out);
         }
@@ -378,32 +388,35 @@ impl Emissions {
         &self.p[self.column_start(0, symbol as usize)..][..self.n]
     }
 
-    fn product_unchecked(&self, step: &[Symbol], extra: &[usize], out: &mut [f64]) {
+    fn product_unchecked(&self, step: &[Symbol], extra: &[usize], states: Range<usize>, out: &mut [f64]) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2.
-            unsafe { self.product_unchecked_avx2(step, extra, out) };
+            unsafe { self.product_unchecked_avx2(step, extra, states, out) };
             return;
         }
-        self.product_unchecked_portable(step, extra, out);
+        self.product_unchecked_portable(step, extra, states, out);
     }
 
     /// The portable loop compiled for AVX2: four-lane multiplies where the baseline x86-64
     /// target has two (a tenth off scoring in `cargo bench --bench scaling`).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn product_unchecked_avx2(&self, step: &[Symbol], extra: &[usize], out: &mut [f64]) {
-        self.product_unchecked_portable(step, extra, out);
+    unsafe fn product_unchecked_avx2(&self, step: &[Symbol], extra: &[usize], states: Range<usize>, out: &mut [f64]) {
+        self.product_unchecked_portable(step, extra, states, out);
     }
 
+    /// Whole lanes from the one holding the first of the `states` to the one holding the
+    /// last.
     #[inline(always)]
-    fn product_unchecked_portable(&self, step: &[Symbol], extra: &[usize], out: &mut [f64]) {
-        let mut from = 0;
-        while from + BLOCK <= self.stride {
+    fn product_unchecked_portable(&self, step: &[Symbol], extra: &[usize], states: Range<usize>, out: &mut [f64]) {
+        let mut from = states.start / LANES * LANES;
+        let end = states.end.div_ceil(LANES) * LANES;
+        while from + BLOCK <= end {
             self.block::<BLOCK>(step, extra, from, out);
             from += BLOCK;
         }
-        match self.stride - from {
+        match end - from {
             0 => {}
             4 => self.block::<4>(step, extra, from, out),
             8 => self.block::<8>(step, extra, from, out),
@@ -441,13 +454,12 @@ impl Emissions {
     /// one step (a hundred streams at 1e-3 each, or a model trained with no emission
     /// prior): every [`RESCALE_STREAMS`] streams a product that has fallen below
     /// [`RESCALE_BELOW`] is scaled back up and the scale returned.
-    fn product_checked(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
-        let n = self.n;
-        let out = &mut out[..n];
-        out.copy_from_slice(&self.p[self.column_start(0, step[0] as usize)..][..n]);
+    fn product_checked(&self, step: &[Symbol], states: Range<usize>, out: &mut [f64]) -> f64 {
+        let out = &mut out[states.clone()];
+        out.copy_from_slice(&self.p[self.column_start(0, step[0] as usize)..][states.clone()]);
         let mut offset = 0.0;
         for (s, &sym) in step.iter().enumerate().skip(1) {
-            let col = &self.p[self.column_start(s, sym as usize)..][..n];
+            let col = &self.p[self.column_start(s, sym as usize)..][states.clone()];
             out.iter_mut().zip(col).for_each(|(x, &p)| *x *= p);
             if s % RESCALE_STREAMS == 0 {
                 offset += rescale_if_small(out);
@@ -513,8 +525,8 @@ mod tests {
             let step = random_step(&e, &mut rng);
             let mut fast = [f64::NAN; MAX_STATES];
             let mut portable = [f64::NAN; MAX_STATES];
-            assert_eq!(e.product(&step, &mut fast), 0.0);
-            e.product_unchecked_portable(&step, &[], &mut portable);
+            assert_eq!(e.product(&step, 0..e.n, &mut fast), 0.0);
+            e.product_unchecked_portable(&step, &[], 0..e.n, &mut portable);
             for j in 0..n {
                 let want = ln_product(&e, &step, j);
                 assert!((fast[j].ln() - want).abs() < 1e-12, "state {j} of {n}");
@@ -533,7 +545,7 @@ mod tests {
                 assert!(e.unchecked_with(&extra), "moderate probabilities need no checks");
                 for checked in [false, true] {
                     let mut out = [f64::NAN; MAX_STATES];
-                    let offset = e.product_with(&step, &extra, !checked, &mut out);
+                    let offset = e.product_with(&step, &extra, !checked, 0..e.n, &mut out);
                     for j in 0..n {
                         let again: f64 = extra.iter().map(|&s| e.get(s, j, step[s] as usize).ln()).sum();
                         let want = ln_product(&e, &step, j) + again;
@@ -565,7 +577,7 @@ mod tests {
         for _ in 0..20 {
             let step = random_step(&e, &mut rng);
             let mut out = [0.0; MAX_STATES];
-            let offset = e.product(&step, &mut out);
+            let offset = e.product(&step, 0..e.n, &mut out);
             assert!(offset < -500.0, "rescaled: {offset}");
             for j in 0..7 {
                 let want = ln_product(&e, &step, j);

@@ -7,6 +7,8 @@
 //!
 //! Everything here is pure computation: no I/O, no logging.
 
+use std::ops::Range;
+
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -599,14 +601,15 @@ impl DiscreteHmm {
         o.check_alphabet(self.symbols())
     }
 
-    /// Emission probabilities b_j(o_t) of every state for the observation at one time step,
-    /// as `out[..N]` · e^offset; returns the offset (see [`Emissions::product`]).
+    /// Emission probabilities b_j(o_t) of the open `states` for the observation at one
+    /// time step, as `out[states]` · e^offset; returns the offset (see
+    /// [`Emissions::product`]). Closed states' entries are stale or junk, but finite.
     #[inline]
-    fn emissions(&self, step: &[Symbol], out: &mut [f64]) -> f64 {
-        self.b.product(step, out)
+    fn emissions(&self, step: &[Symbol], states: Range<usize>, out: &mut [f64]) -> f64 {
+        self.b.product(step, states, out)
     }
 
-    /// b_j(o_t) for every state, as [`Self::emissions`] gives them, with the `extra`
+    /// b_j(o_t) for the open `states`, as [`Self::emissions`] gives them, with the `extra`
     /// streams multiplied in again: a column of B for one stream and no extra, else the
     /// product in `buf`.
     #[inline]
@@ -614,12 +617,13 @@ impl DiscreteHmm {
         &'a self,
         step: &[Symbol],
         extra: Option<Extra>,
+        states: Range<usize>,
         buf: &'a mut [f64; MAX_STATES],
     ) -> (&'a [f64], f64) {
         let offset = match (extra, step) {
             (None, [sym]) => return (self.b.column(*sym), 0.0),
-            (None, _) => self.emissions(step, buf),
-            (Some(x), _) => self.b.product_with(step, x.streams, x.unchecked, buf),
+            (None, _) => self.emissions(step, states, buf),
+            (Some(x), _) => self.b.product_with(step, x.streams, x.unchecked, states, buf),
         };
         (&buf[..self.n()], offset)
     }
@@ -684,8 +688,9 @@ impl DiscreteHmm {
 
     /// The forward pass over the transition band (of a width fixed at compile time, so
     /// that the band's dot product unrolls, or not). Calls `visit(t, e_t, alpha_t)` with
-    /// each step's emissions and forward variables (the latter at whatever scale the
-    /// pass holds them, which posteriors do not depend on), for Baum-Welch.
+    /// each step's emissions (valid for that step's open states, finite elsewhere) and
+    /// forward variables (at whatever scale the pass holds them, which posteriors do not
+    /// depend on), for Baum-Welch.
     fn forward_band<B: Width>(
         &self,
         o: &Observations,
@@ -700,8 +705,10 @@ impl DiscreteHmm {
         let alpha = padded.as_mut();
         let mut e = [0.0f64; MAX_STATES];
         let pace = self.topology.pace_for(o.len());
-        let (e0, mut log_scale) = self.emissions_at(o.step(0), extra, &mut e);
         let open0 = pace::open(pace.as_ref(), 0, n);
+        // Only the open states' emissions are worked out: the closed ones' forward
+        // variables are zero whatever they are.
+        let (e0, mut log_scale) = self.emissions_at(o.step(0), extra, open0.clone(), &mut e);
         for j in 0..n {
             alpha[jump + j] = if open0.contains(&j) { self.pi[j] * e0[j] } else { 0.0 };
         }
@@ -715,9 +722,10 @@ impl DiscreteHmm {
                 alpha[jump..jump + n].iter_mut().for_each(|x| *x /= sum);
                 log_scale += sum.ln();
             }
-            let (et, offset) = self.emissions_at(o.step(t), extra, &mut e);
+            let open = pace::open(pace.as_ref(), t, n);
+            let (et, offset) = self.emissions_at(o.step(t), extra, open.clone(), &mut e);
             log_scale += offset;
-            sum = band::forward(width, alpha, band, et, pace::open(pace.as_ref(), t, n));
+            sum = band::forward(width, alpha, band, et, open);
             visit(t, et, &alpha[jump..jump + n]);
         }
         let end: f64 = alpha[jump..jump + n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
@@ -739,14 +747,15 @@ impl DiscreteHmm {
         let mut delta = vec![f64::NEG_INFINITY; n];
         let mut back = vec![0usize; t_len * n];
         let pace = self.topology.pace_for(t_len);
-        let offset = self.emissions(o.step(0), &mut e);
-        for j in pace::open(pace.as_ref(), 0, n) {
+        let open0 = pace::open(pace.as_ref(), 0, n);
+        let offset = self.emissions(o.step(0), open0.clone(), &mut e);
+        for j in open0 {
             delta[j] = ln(self.pi[j]) + ln(e[j]) + offset;
         }
         let mut next = vec![f64::NEG_INFINITY; n];
         for t in 1..t_len {
-            let offset = self.emissions(o.step(t), &mut e);
             let open = pace::open(pace.as_ref(), t, n);
+            let offset = self.emissions(o.step(t), open.clone(), &mut e);
             for j in 0..n {
                 if !open.contains(&j) {
                     (next[j], back[t * n + j]) = (f64::NEG_INFINITY, j);
