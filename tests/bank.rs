@@ -188,6 +188,19 @@ fn the_default_bank_judges_the_fit_by_its_joint_codebooks_and_ranks_the_joint_sl
     assert_eq!(json["fit_streams"], serde_json::json!([6, 7]));
     let back: Bank = serde_json::from_value(json.clone()).unwrap();
     assert_eq!(back.fit_streams(), b.fit_streams());
+    // Its models keep the default's pace band through the file, and so does the marginal
+    // model the unknown decision uses; a file from before the band loads as free models.
+    let pace = g.hmm.topology().pace;
+    assert!(pace.is_some() && pace == Preset::Default.config().model.pace);
+    assert_eq!(g.hmm.marginal(&[6, 7]).topology().pace, pace);
+    assert_eq!(back.gestures()[0].hmm.topology().pace, pace);
+    let mut old = json.clone();
+    old["gestures"][0]["hmm"]["topology"]
+        .as_object_mut()
+        .unwrap()
+        .remove("pace");
+    let old: Bank = serde_json::from_value(old).unwrap();
+    assert_eq!(old.gestures()[0].hmm.topology().pace, None);
     for bad in [serde_json::json!([6, 8]), serde_json::json!([7, 6])] {
         let mut v = json.clone();
         v["fit_streams"] = bad;
