@@ -144,9 +144,7 @@ impl ModelConfig {
         if self.max_jump == 0 {
             return bad("max_jump must be at least 1");
         }
-        if self.pace.is_some_and(|p| !(p.is_finite() && p > 0.0)) {
-            return bad("pace must be a number above 0");
-        }
+        Topology::check_pace(self.pace)?;
         let s = &self.smoothing;
         if !(s.weight.is_finite() && (0.0..=1.0).contains(&s.weight) && s.decay.is_finite() && s.width > 0.0) {
             return bad("smoothing weight must be in [0, 1] and width positive");

@@ -183,12 +183,17 @@ impl Topology {
                 self.states
             )));
         }
-        if let Some(p) = self.pace {
-            if !(p.is_finite() && p > 0.0) {
-                return Err(HmmError::Invalid(format!("pace must be a number above 0 (got {p})")));
+        Self::check_pace(self.pace)
+    }
+
+    /// Checks a pace band's fraction: a number above 0, where there is one.
+    pub(crate) fn check_pace(pace: Option<f64>) -> Result<(), HmmError> {
+        match pace {
+            Some(p) if !(p.is_finite() && p > 0.0) => {
+                Err(HmmError::Invalid(format!("pace must be a number above 0 (got {p})")))
             }
+            _ => Ok(()),
         }
-        Ok(())
     }
 
     /// The open states of each step of a sequence of `t_len` steps.
