@@ -34,7 +34,7 @@ struct Probe {
 
 /// Whether class `c` is taught in `round`: every round leaves a different quarter out.
 fn is_taught(c: usize, round: usize) -> bool {
-    (c + round) % ROUNDS != 0
+    !(c + round).is_multiple_of(ROUNDS)
 }
 
 const ROUNDS: usize = 4;

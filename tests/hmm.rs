@@ -462,10 +462,13 @@ proptest! {
         end_states in 0usize..=2,
         two_streams in any::<bool>(),
         pace in prop::option::of(0.05f64..0.7),
+        // Up to 10 sequences of 1-5 steps: the E-step takes them side by side in batches
+        // of 1, 4 and 8, whose sequences end at different steps.
+        lens in prop::collection::vec(1usize..=5, 1..=10),
     ) {
         let alphabet: Vec<usize> = if two_streams { vec![3, 2] } else { vec![4] };
         let m = random_paced_model(seed, states, jump, end_states, pace, &alphabet);
-        let seqs: Vec<Observations> = (0..2).map(|i| random_sequence(seed.wrapping_add(i), 4 + i as usize, &alphabet)).collect();
+        let seqs: Vec<Observations> = lens.iter().enumerate().map(|(i, &len)| random_sequence(seed.wrapping_add(i as u64), len, &alphabet)).collect();
         let refs: Vec<&Observations> = seqs.iter().collect();
         assert_one_step_gives(&m, &refs, brute_force_counts(&m, &refs));
     }

@@ -482,7 +482,7 @@ impl Windower {
         self.head = (self.head + 1) % self.window;
         self.frames += 1;
         let w = self.window as u64;
-        if self.frames >= w && (self.frames - w) % self.hop as u64 == 0 {
+        if self.frames >= w && (self.frames - w).is_multiple_of(self.hop as u64) {
             let (newer, older) = self.ring.split_at(self.head * c);
             self.out.clear();
             self.window_features

@@ -71,7 +71,7 @@ impl TryFrom<CodebookFile> for Codebook {
 impl Codebook {
     /// A codebook from (K, D) row-major codewords.
     pub fn new(dim: usize, words: Vec<f64>) -> Result<Self, VqError> {
-        if dim == 0 || words.len() % dim != 0 {
+        if dim == 0 || !words.len().is_multiple_of(dim) {
             return Err(VqError::Dimension { dim, got: words.len() });
         }
         let k = words.len() / dim;
@@ -188,7 +188,7 @@ impl Scaler {
     /// Fits the mean and standard deviation of each dimension of (n, D) `data`. Dimensions
     /// that do not vary get std 1, so they pass through centred.
     pub fn fit(data: &[f64], dim: usize) -> Result<Self, VqError> {
-        if dim == 0 || data.len() % dim != 0 {
+        if dim == 0 || !data.len().is_multiple_of(dim) {
             return Err(VqError::Dimension { dim, got: data.len() });
         }
         let n = data.len() / dim;
@@ -293,7 +293,7 @@ pub fn train_lbg(
     opts: &LbgOptions,
     mut progress: impl FnMut(&LbgStage),
 ) -> Result<(Codebook, Vec<LbgStage>), VqError> {
-    if dim == 0 || data.len() % dim != 0 {
+    if dim == 0 || !data.len().is_multiple_of(dim) {
         return Err(VqError::Dimension { dim, got: data.len() });
     }
     if opts.size == 0 || opts.size > MAX_CODEBOOK {

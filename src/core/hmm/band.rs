@@ -1,5 +1,5 @@
-//! The Bakis band of A: one step of the forward and backward recursions over the w = jump
-//! + 1 transitions each state allows, not all N.
+//! The Bakis band of A: the scoring forward pass's step over the w = jump + 1
+//! transitions each state allows, not all N, and the band widths that the E-step shares.
 //!
 //! A band's width is either fixed at compile time ([`Fixed`]), so that its loops unroll,
 //! or known only at run time (`usize`, for jumps wider than the fixed widths cover). Both
@@ -104,31 +104,4 @@ pub(super) fn forward<B: Width>(width: B, alpha: &mut [f64], into: &[f64], e: &[
     }
     alpha[jump..jump + open.start].fill(0.0);
     sum
-}
-
-/// One backward step: beta_t(i) = Σ_d a_{i,i+d} f(i+d), where f = e_{t+1} ⊙ beta_{t+1}
-/// (zeros past N) and `out[i·w + d]` = a_{i,i+d} (the outgoing band, zero past N); zero
-/// for the states outside `open`.
-#[inline(always)]
-pub(super) fn backward<B: Width>(width: B, f: &[f64], out: &[f64], beta: &mut [f64], open: Range<usize>) {
-    let w = width.get();
-    beta[..open.start].fill(0.0);
-    beta[open.end..].fill(0.0);
-    for i in open {
-        beta[i] = out[i * w..i * w + w].iter().zip(&f[i..i + w]).map(|(a, f)| a * f).sum();
-    }
-}
-
-/// Adds the expected transitions of step t → t+1 to `xi` (in band form, as `out`): the
-/// terms of [`backward`] for state i, times `weight(i)` (alpha_t(i) over the posteriors'
-/// normaliser).
-#[inline(always)]
-pub(super) fn transitions<B: Width>(width: B, f: &[f64], out: &[f64], xi: &mut [f64], weight: impl Fn(usize) -> f64) {
-    let w = width.get();
-    for (i, counts) in xi.chunks_exact_mut(w).enumerate() {
-        let wi = weight(i);
-        for ((c, a), f) in counts.iter_mut().zip(&out[i * w..i * w + w]).zip(&f[i..i + w]) {
-            *c += wi * a * f;
-        }
-    }
 }

@@ -15,6 +15,8 @@ use serde::{Deserialize, Serialize};
 mod alphabet;
 mod band;
 mod emissions;
+mod estep;
+mod lane;
 mod pace;
 mod train;
 
@@ -54,7 +56,7 @@ pub struct Observations {
 impl Observations {
     /// Builds a sequence from time-major symbols (`symbols.len()` must be a multiple of `streams`).
     pub fn new(streams: usize, symbols: Vec<Symbol>) -> Result<Self, HmmError> {
-        if streams == 0 || symbols.len() % streams != 0 {
+        if streams == 0 || !symbols.len().is_multiple_of(streams) {
             return Err(HmmError::BadObservation(format!(
                 "{} symbols do not split into {streams} streams",
                 symbols.len()
@@ -683,26 +685,13 @@ impl DiscreteHmm {
             self.symbols().len(),
             "observation streams differ from the model's"
         );
-        with_width!(self.band_width(), |width| self.forward_band(
-            o,
-            extra,
-            width,
-            |_, _, _| {}
-        ))
+        with_width!(self.band_width(), |width| self.forward_band(o, extra, width))
     }
 
     /// The forward pass over the transition band (of a width fixed at compile time, so
-    /// that the band's dot product unrolls, or not). Calls `visit(t, e_t, alpha_t)` with
-    /// each step's emissions (valid for that step's open states, finite elsewhere) and
-    /// forward variables (at whatever scale the pass holds them, which posteriors do not
-    /// depend on), for Baum-Welch.
-    fn forward_band<B: Width>(
-        &self,
-        o: &Observations,
-        extra: Option<Extra>,
-        width: B,
-        mut visit: impl FnMut(usize, &[f64], &[f64]),
-    ) -> f64 {
+    /// that the band's dot product unrolls, or not). Baum-Welch's E-step
+    /// (`estep`) runs the same recursion over several sequences side by side.
+    fn forward_band<B: Width>(&self, o: &Observations, extra: Option<Extra>, width: B) -> f64 {
         let n = self.n();
         let jump = width.get() - 1;
         let band = &self.band[..n * width.get()];
@@ -717,7 +706,6 @@ impl DiscreteHmm {
         for j in 0..n {
             alpha[jump + j] = if open0.contains(&j) { self.pi[j] * e0[j] } else { 0.0 };
         }
-        visit(0, e0, &alpha[jump..jump + n]);
         let mut sum: f64 = alpha[jump..jump + n].iter().sum();
         for t in 1..o.len() {
             if sum < RESCALE_BELOW {
@@ -731,7 +719,6 @@ impl DiscreteHmm {
             let (et, offset) = self.emissions_at(o.step(t), extra, open.clone(), &mut e);
             log_scale += offset;
             sum = band::forward(width, alpha, band, et, open);
-            visit(t, et, &alpha[jump..jump + n]);
         }
         let end: f64 = alpha[jump..jump + n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
         if end <= 0.0 {
@@ -834,7 +821,7 @@ impl DiscreteHmm {
         };
         for iteration in 1..=opts.max_iterations {
             acc.begin(self);
-            let total: f64 = sequences.iter().map(|o| acc.add(self, o)).sum();
+            let total = acc.add_all(self, sequences);
             report.log_likelihood = total;
             if total.is_finite() && previous.is_finite() && (total - previous) < opts.tolerance * sequences.len() as f64
             {
