@@ -250,21 +250,18 @@ impl Emissions {
         vec![0.0; self.p.len()]
     }
 
-    /// Adds lane `l` of `weights` (one entry of lanes per state) to the counts, in a table
-    /// from [`Self::zeros`], of the symbols of one step: a contiguous vector per stream.
+    /// Adds `weights` (one per state, zero past N) to the counts, in a table from
+    /// [`Self::zeros`], of the symbols of one step: a contiguous vector per stream.
     #[inline]
-    pub(super) fn accumulate_lane<const L: usize>(
-        &self,
-        counts: &mut [f64],
-        step: &[Symbol],
-        weights: &[[f64; L]],
-        l: usize,
-    ) {
-        let weights = &weights[..self.n];
+    pub(super) fn accumulate(&self, counts: &mut [f64], step: &[Symbol], weights: &[f64; MAX_STATES]) {
+        let weights = &weights[..self.stride];
         for (s, &sym) in step.iter().enumerate() {
             let from = self.column_start(s, sym as usize);
-            for (c, w) in counts[from..from + self.n].iter_mut().zip(weights) {
-                *c += w[l];
+            let column = &mut counts[from..from + self.stride];
+            for (c, w) in column.chunks_exact_mut(LANES).zip(weights.chunks_exact(LANES)) {
+                for l in 0..LANES {
+                    c[l] += w[l];
+                }
             }
         }
     }

@@ -56,6 +56,17 @@ impl Accumulator {
     /// Adds the expected counts of every sequence; returns the sum of their
     /// log-likelihoods (-∞ if the model cannot produce one of them, which then adds none).
     pub(super) fn add_all(&mut self, m: &DiscreteHmm, sequences: &[&Observations]) -> f64 {
+        // Batches of sequences of like lengths: a batch runs as long as its longest, and a
+        // pace band's open states, whose union over the lanes each step visits, follow
+        // each sequence's own diagonal.
+        let mut by_length;
+        let sequences = if sequences.len() > MAX_LANES {
+            by_length = sequences.to_vec();
+            by_length.sort_by_key(|o| o.len());
+            &by_length[..]
+        } else {
+            sequences
+        };
         sequences
             .chunks(MAX_LANES)
             .map(|batch| with_width!(self.w, |width| self.add_batch(m, batch, width)))
@@ -211,11 +222,21 @@ impl Accumulator {
             gamma.as_chunks_mut::<L>().0,
         );
         let out = &self.out[..n * w];
+        // One lane's posteriors; zero past N.
+        let mut gamma_l = [0.0f64; MAX_STATES];
         let mut norms = [0.0f64; L];
         let mut invs = [0.0f64; L];
         for t in (0..t_len).rev() {
             let et = &e[t * n..(t + 1) * n];
-            for ((b, ei), (to, a)) in beta[..n].iter_mut().zip(et).zip(f.windows(w).zip(out.chunks_exact(w))) {
+            // States closed in every lane have beta zero, as their emissions are.
+            let Range { start: lo, end: hi } = open[t];
+            beta[..lo].fill([0.0; L]);
+            beta[hi..n].fill([0.0; L]);
+            let states = beta[lo..hi]
+                .iter_mut()
+                .zip(&et[lo..hi])
+                .zip(f[lo..].windows(w).zip(out[lo * w..].chunks_exact(w)));
+            for ((b, ei), (to, a)) in states {
                 let mut s = V::zero();
                 for (fd, &a) in to.iter().zip(a) {
                     s = s.add(V::splat(a).mul(load(fd)));
@@ -258,7 +279,12 @@ impl Accumulator {
             }
             for (l, o) in batch.iter().enumerate() {
                 if invs[l] != 0.0 {
-                    m.b.accumulate_lane(&mut self.emit, o.step(t), gamma, l);
+                    // The lane's posteriors made contiguous once: a model may have dozens of
+                    // streams, each of which adds them as whole vectors.
+                    for (g, lanes) in gamma_l.iter_mut().zip(gamma.iter()) {
+                        *g = lanes[l];
+                    }
+                    m.b.accumulate(&mut self.emit, o.step(t), &gamma_l);
                 }
             }
             // f holds e_{t+1} ⊙ beta_{t+1}: zero at the last step of every lane.
