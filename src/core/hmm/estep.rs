@@ -53,20 +53,12 @@ pub(super) struct Buffers {
 }
 
 impl Accumulator {
-    /// Adds the expected counts of every sequence; returns the sum of their
-    /// log-likelihoods (-∞ if the model cannot produce one of them, which then adds none).
+    /// Adds the expected counts of every sequence, [`MAX_LANES`] at a time in the order
+    /// given (best by length: a batch runs as long as its longest, and a pace band's open
+    /// states, whose union over the lanes each step visits, follow each sequence's own
+    /// diagonal); returns the sum of their log-likelihoods (-∞ if the model cannot produce
+    /// one of them, which then adds none).
     pub(super) fn add_all(&mut self, m: &DiscreteHmm, sequences: &[&Observations]) -> f64 {
-        // Batches of sequences of like lengths: a batch runs as long as its longest, and a
-        // pace band's open states, whose union over the lanes each step visits, follow
-        // each sequence's own diagonal.
-        let mut by_length;
-        let sequences = if sequences.len() > MAX_LANES {
-            by_length = sequences.to_vec();
-            by_length.sort_by_key(|o| o.len());
-            &by_length[..]
-        } else {
-            sequences
-        };
         sequences
             .chunks(MAX_LANES)
             .map(|batch| with_width!(self.w, |width| self.add_batch(m, batch, width)))
@@ -401,14 +393,10 @@ fn gather_emissions<const L: usize>(
 /// Lane l's backward variables at its last step: its end weights where it may end,
 /// scaled to sum 1.
 fn start_backward<const L: usize>(beta: &mut [[f64; L]], l: usize, end: &[f64], e: &[[f64; L]]) {
-    let mut sum = 0.0;
     for ((b, &w), ej) in beta.iter_mut().zip(end).zip(e) {
         b[l] = if ej[l] != 0.0 { w } else { 0.0 };
-        sum += b[l];
     }
-    if sum > 0.0 && sum.is_finite() {
-        beta.iter_mut().for_each(|b| b[l] /= sum);
-    }
+    normalize_lane(beta, l);
 }
 
 /// Brings lane l's alpha_t and beta_t back to sum 1 (and f, e_{t+1} ⊙ beta_{t+1}, by
@@ -416,16 +404,21 @@ fn start_backward<const L: usize>(beta: &mut [[f64; L]], l: usize, end: &[f64], 
 /// underflows; returns the new normaliser.
 #[cold]
 fn restart<const L: usize>(alpha: &mut [[f64; L]], beta: &mut [[f64; L]], f: &mut [[f64; L]], l: usize) -> f64 {
-    let s: f64 = alpha.iter().map(|a| a[l]).sum();
-    if s > 0.0 && s.is_finite() {
-        alpha.iter_mut().for_each(|a| a[l] /= s);
-    }
-    let s: f64 = beta.iter().map(|b| b[l]).sum();
-    if s > 0.0 && s.is_finite() {
-        beta.iter_mut().for_each(|b| b[l] /= s);
+    normalize_lane(alpha, l);
+    if let Some(s) = normalize_lane(beta, l) {
         f.iter_mut().for_each(|x| x[l] /= s);
     }
     alpha.iter().zip(beta.iter()).map(|(a, b)| a[l] * b[l]).sum()
+}
+
+/// [`super::normalize`] for lane l: scales it to sum 1 and returns the sum it divided by,
+/// or leaves it alone where it sums to zero or beyond f64's range.
+fn normalize_lane<const L: usize>(v: &mut [[f64; L]], l: usize) -> Option<f64> {
+    let s: f64 = v.iter().map(|x| x[l]).sum();
+    (s > 0.0 && s.is_finite()).then(|| {
+        v.iter_mut().for_each(|x| x[l] /= s);
+        s
+    })
 }
 
 #[cfg(test)]

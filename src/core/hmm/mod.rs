@@ -812,6 +812,9 @@ impl DiscreteHmm {
     /// [`Self::baum_welch`] on sequences known to fit; also returns, per stream, the mask
     /// of the states whose emissions it re-estimated.
     fn baum_welch_checked(&mut self, sequences: &[&Observations], opts: &TrainOptions) -> (TrainReport, Vec<u64>) {
+        // The E-step takes sequences side by side, in batches best of like lengths.
+        let mut by_length = sequences.to_vec();
+        by_length.sort_by_key(|o| o.len());
         let mut acc = Accumulator::new(self);
         let mut previous = f64::NEG_INFINITY;
         let mut report = TrainReport {
@@ -821,7 +824,7 @@ impl DiscreteHmm {
         };
         for iteration in 1..=opts.max_iterations {
             acc.begin(self);
-            let total = acc.add_all(self, sequences);
+            let total = acc.add_all(self, &by_length);
             report.log_likelihood = total;
             if total.is_finite() && previous.is_finite() && (total - previous) < opts.tolerance * sequences.len() as f64
             {
