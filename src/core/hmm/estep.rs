@@ -167,11 +167,7 @@ impl Accumulator {
                 .zip(into[lo * w..hi * w].chunks_exact(w))
                 .zip(cur[jump + lo..jump + hi].iter_mut().zip(&et[lo..hi]));
             for ((from, a), (c, ej)) in states.rev() {
-                let mut s = V::zero();
-                for (p, &a) in from.iter().zip(a) {
-                    s = s.add(load(p).mul(V::splat(a)));
-                }
-                let v = s.mul(load(ej));
+                let v = band_dot::<L, V>(from, a).mul(load(ej));
                 v.store(c);
                 sum = sum.add(v);
             }
@@ -229,11 +225,7 @@ impl Accumulator {
                 .zip(&et[lo..hi])
                 .zip(f[lo..].windows(w).zip(out[lo * w..].chunks_exact(w)));
             for ((b, ei), (to, a)) in states {
-                let mut s = V::zero();
-                for (fd, &a) in to.iter().zip(a) {
-                    s = s.add(V::splat(a).mul(load(fd)));
-                }
-                s.unless_zero(load(ei)).store(b);
+                band_dot::<L, V>(to, a).unless_zero(load(ei)).store(b);
             }
             for l in 0..batch.len() {
                 if t + 1 == lens[l] {
@@ -311,6 +303,18 @@ impl Accumulator {
         }
         log_p
     }
+}
+
+/// Σ_d a_d x_d over one state's band, lane by lane: a step of the forward recursion (x the
+/// previous variables, a the state's incoming transitions) or of the backward one (x = e ⊙
+/// beta, a its outgoing transitions).
+#[inline(always)]
+fn band_dot<const L: usize, V: Lanes<L>>(x: &[[f64; L]], a: &[f64]) -> V {
+    let mut s = V::zero();
+    for (x, &a) in x.iter().zip(a) {
+        s = s.add(V::load(x).mul(V::splat(a)));
+    }
+    s
 }
 
 /// Before step t: rescales the forward variables `prev` (of step t - 1) of each lane
