@@ -150,8 +150,13 @@ impl Emissions {
     /// Where the column of `symbol` in `stream` starts: N entries, one per state, in `p`
     /// and in a table from [`Self::zeros`].
     #[inline]
-    fn column_start(&self, stream: usize, symbol: usize) -> usize {
+    pub(super) fn column_start(&self, stream: usize, symbol: usize) -> usize {
         self.base[stream] + symbol * self.stride
+    }
+
+    /// Every stream's table, columns at [`Self::column_start`], `stride` entries apart.
+    pub(super) fn table(&self) -> &[f64] {
+        &self.p
     }
 
     /// Alphabet size of each stream.
@@ -272,58 +277,78 @@ impl Emissions {
     /// no prior. Sets bit j of `updated[s]` for each row j of stream s it re-estimated, and
     /// refreshes the underflow flag on the way, as [`Self::refresh`] would.
     pub(super) fn reestimate(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F.
+            unsafe { self.reestimate_avx512(counts, prior, min_visits, updated) };
+            return;
+        }
+        self.reestimate_portable(counts, prior, min_visits, updated);
+    }
+
+    /// The portable loops compiled for AVX-512: a stride of 8 states is one register.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn reestimate_avx512(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
+        self.reestimate_portable(counts, prior, min_visits, updated);
+    }
+
+    #[inline(always)]
+    fn reestimate_portable(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
         assert_eq!(counts.len(), self.p.len(), "counts in another layout");
         let (n, stride) = (self.n, self.stride);
-        // Per-state sums, cleared for each stream over its stride only: a model may have
-        // dozens of streams and a few states.
-        let (mut visits, mut total, mut least) = ([0.0f64; MAX_STATES], [0.0f64; MAX_STATES], [0.0f64; MAX_STATES]);
-        let (visits, total, least) = (&mut visits[..stride], &mut total[..stride], &mut least[..stride]);
         for (s, (&base, &k)) in self.base.iter().zip(&self.symbols).enumerate() {
             let table = base..base + k * stride;
             // The prior mass of the unused symbols beyond the lumped column's own.
             let extra = prior * self.lumped[s].saturating_sub(1) as f64;
-            // Column by column, so that every loop runs over contiguous states (and
-            // vectorises); each state's sums still add its symbols in order.
-            visits.fill(0.0);
-            total.fill(extra);
-            for column in counts[table.clone()].chunks_exact(stride) {
-                for j in 0..stride {
-                    visits[j] += column[j];
-                    total[j] += column[j] + prior;
+            let mut least = 1.0f64;
+            // LANES states at a time, over every column: each state's sums add its symbols
+            // in order, and the sums stay in registers (a sum kept in memory across columns
+            // and stored under a mask cannot be forwarded to the next column's load).
+            for from in (0..stride).step_by(LANES) {
+                let (mut visits, mut total) = ([0.0f64; LANES], [extra; LANES]);
+                for column in counts[table.clone()].chunks_exact(stride) {
+                    let c = &column[from..from + LANES];
+                    for l in 0..LANES {
+                        visits[l] += c[l];
+                        total[l] += c[l] + prior;
+                    }
                 }
-            }
-            let update: [bool; MAX_STATES] = std::array::from_fn(|j| {
-                j < n && !(visits[j] <= min_visits && prior <= 0.0) && total[j] > 0.0 && total[j].is_finite()
-            });
-            updated[s] |= update[..n]
-                .iter()
-                .enumerate()
-                .fold(0, |m, (j, &u)| m | u64::from(u) << j);
-            // One minimum per state, not a chain of dependent ones. Every step is a select
-            // or a comparison the vector units do lane by lane (f64::min's NaN rules would
-            // keep it scalar; no value here is NaN), so the loop vectorises.
-            least.fill(1.0);
-            let update = &update[..stride];
-            for (p, c) in self.p[table.clone()]
-                .chunks_exact_mut(stride)
-                .zip(counts[table.clone()].chunks_exact(stride))
-            {
-                for j in 0..stride {
-                    let fresh = (c[j] + prior) / total[j];
-                    let v = if update[j] { fresh } else { p[j] };
-                    p[j] = v;
-                    let v = if v > 0.0 { v } else { 1.0 };
-                    least[j] = if v < least[j] { v } else { least[j] };
+                let update: [bool; LANES] = std::array::from_fn(|l| {
+                    from + l < n && !(visits[l] <= min_visits && prior <= 0.0) && total[l] > 0.0 && total[l].is_finite()
+                });
+                updated[s] |= update
+                    .iter()
+                    .enumerate()
+                    .fold(0, |m, (l, &u)| m | u64::from(u) << (from + l));
+                // One minimum per state, not a chain of dependent ones. Every step is a
+                // select or a comparison the vector units do lane by lane (f64::min's NaN
+                // rules would keep it scalar; no value here is NaN), so the loop vectorises.
+                let mut low = [1.0f64; LANES];
+                for (p, c) in self.p[table.clone()]
+                    .chunks_exact_mut(stride)
+                    .zip(counts[table.clone()].chunks_exact(stride))
+                {
+                    let (p, c) = (&mut p[from..from + LANES], &c[from..from + LANES]);
+                    for l in 0..LANES {
+                        let fresh = (c[l] + prior) / total[l];
+                        let v = if update[l] { fresh } else { p[l] };
+                        p[l] = v;
+                        let v = if v > 0.0 { v } else { 1.0 };
+                        low[l] = if v < low[l] { v } else { low[l] };
+                    }
                 }
-            }
-            if extra > 0.0 {
-                // The lumped column, computed above as if it were one symbol.
-                let last = table.end - stride;
-                for j in (0..n).filter(|&j| update[j]) {
-                    self.p[last + j] = (counts[last + j] + prior + extra) / total[j];
+                if extra > 0.0 {
+                    // The lumped column, computed above as if it were one symbol.
+                    let last = table.end - stride + from;
+                    for l in (0..LANES).filter(|&l| update[l]) {
+                        self.p[last + l] = (counts[last + l] + prior + extra) / total[l];
+                    }
                 }
+                // States past N hold zeros, which count as 1.
+                least = low.iter().copied().fold(least, f64::min);
             }
-            self.ln_least[s] = least[..n].iter().copied().fold(1.0, f64::min).ln();
+            self.ln_least[s] = least.ln();
         }
         self.unchecked = self.ln_least.iter().sum::<f64>() >= LN_UNCHECKED_FLOOR;
     }

@@ -16,6 +16,9 @@
 
 use std::ops::Range;
 
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+
 use super::band::{with_width, Width};
 use super::lane::{Array, Lanes};
 use super::pace;
@@ -59,6 +62,15 @@ impl Accumulator {
     /// diagonal); returns the sum of their log-likelihoods (-∞ if the model cannot produce
     /// one of them, which then adds none).
     pub(super) fn add_all(&mut self, m: &DiscreteHmm, sequences: &[&Observations]) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(log_p) = avx512::try_add_all(self, m, sequences) {
+            return log_p;
+        }
+        self.add_all_lanes(m, sequences)
+    }
+
+    /// [`Self::add_all`] with sequences side by side in the lanes of vectors.
+    fn add_all_lanes(&mut self, m: &DiscreteHmm, sequences: &[&Observations]) -> f64 {
         sequences
             .chunks(MAX_LANES)
             .map(|batch| with_width!(self.w, |width| self.add_batch(m, batch, width)))
@@ -456,13 +468,21 @@ mod tests {
     }
 
     /// Sequences side by side give the counts of the same sequences one at a time (one
-    /// lane, plain f64), in AVX2 registers and in the portable arrays alike; and the
-    /// likelihood is the scoring forward pass's.
+    /// lane, plain f64), in AVX2 registers and in the portable arrays alike, and so does
+    /// the E-step with each sequence's states in AVX-512 registers where the CPU has them;
+    /// and the likelihood is the scoring forward pass's.
     #[test]
     fn lanes_give_the_counts_of_one_sequence_at_a_time() {
         let mut rng = StdRng::seed_from_u64(5);
+        let mut registers = 0;
         for case in 0..60 {
-            let alphabet: Vec<usize> = if case % 3 == 0 { vec![5, 3, 2] } else { vec![7] };
+            // A large alphabet makes each step's probabilities small, so that long sequences
+            // take the backward variables past f64's range unless they are rescaled.
+            let alphabet: Vec<usize> = match case % 3 {
+                0 => vec![5, 3, 2],
+                1 => vec![60],
+                _ => vec![7],
+            };
             let topology = Topology {
                 states: rng.gen_range(1..=12),
                 max_jump: rng.gen_range(1..=5),
@@ -500,8 +520,10 @@ mod tests {
                 })
                 .collect();
             let refs: Vec<&Observations> = seqs.iter().collect();
-            let one_by_one = counts_of(&m, &refs, |acc, seqs| seqs.iter().map(|o| acc.add_all(&m, &[o])).sum());
-            let side_by_side = counts_of(&m, &refs, |acc, seqs| acc.add_all(&m, seqs));
+            let one_by_one = counts_of(&m, &refs, |acc, seqs| {
+                seqs.iter().map(|o| acc.add_all_lanes(&m, &[o])).sum()
+            });
+            let side_by_side = counts_of(&m, &refs, |acc, seqs| acc.add_all_lanes(&m, seqs));
             let portable = counts_of(&m, &refs, |acc, seqs| {
                 seqs.chunks(MAX_LANES)
                     .map(|batch| with_width!(acc.w, |width| acc.add_batch_portable(&m, batch, width)))
@@ -515,11 +537,18 @@ mod tests {
                     log_p == scored
                 }
             };
-            for (what, counts) in [
-                ("one by one", &one_by_one),
-                ("side by side", &side_by_side),
-                ("portable", &portable),
-            ] {
+            let mut kernels = vec![
+                ("one by one", one_by_one.clone()),
+                ("side by side", side_by_side),
+                ("portable", portable),
+            ];
+            #[cfg(target_arch = "x86_64")]
+            if avx512::applies(&m) {
+                registers += 1;
+                let counts = counts_of(&m, &refs, |acc, seqs| avx512::try_add_all(acc, &m, seqs).unwrap());
+                kernels.push(("states in registers", counts));
+            }
+            for (what, counts) in &kernels {
                 assert_close("pi", &one_by_one.0, &counts.0);
                 assert_close("trans", &one_by_one.1, &counts.1);
                 assert_close("emit", &one_by_one.2, &counts.2);
@@ -533,5 +562,12 @@ mod tests {
                 );
             }
         }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            assert!(registers >= 30, "the AVX-512 E-step ran on {registers} of 60 models");
+        } else {
+            eprintln!("no AVX-512F on this CPU: the E-step with states in registers is not tested");
+        }
+        let _ = registers;
     }
 }
