@@ -286,14 +286,82 @@ impl Emissions {
         self.reestimate_portable(counts, prior, min_visits, updated);
     }
 
-    /// The portable loops compiled for AVX-512: a stride of 8 states is one register.
+    /// [`Self::reestimate_portable`] eight states to a register, multiplying by each
+    /// state's reciprocal total where it divides (LLVM leaves the portable loop's selects
+    /// and minima scalar).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn reestimate_avx512(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
-        self.reestimate_portable(counts, prior, min_visits, updated);
+    fn reestimate_avx512(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
+        use std::arch::x86_64::*;
+        assert_eq!(counts.len(), self.p.len(), "counts in another layout");
+        let (n, stride) = (self.n, self.stride);
+        let (zero, one, prior_v) = (_mm512_setzero_pd(), _mm512_set1_pd(1.0), _mm512_set1_pd(prior));
+        let (min_visits_v, infinity) = (_mm512_set1_pd(min_visits), _mm512_set1_pd(f64::INFINITY));
+        for (s, (&base, &k)) in self.base.iter().zip(&self.symbols).enumerate() {
+            let extra = prior * self.lumped[s].saturating_sub(1) as f64;
+            let mut least = 1.0f64;
+            for from in (0..stride).step_by(8) {
+                // Lanes inside the stride, and of them the states below N.
+                let inside = ((1u32 << (stride - from).min(8)) - 1) as __mmask8;
+                let states = ((1u32 << n.saturating_sub(from).min(8)) - 1) as __mmask8;
+                let column = |c: usize| base + c * stride + from;
+                let (mut visits, mut total) = (zero, _mm512_set1_pd(extra));
+                for c in 0..k {
+                    // SAFETY: the lanes in `inside` are within the column.
+                    let counted = unsafe { _mm512_maskz_loadu_pd(inside, counts.as_ptr().add(column(c))) };
+                    visits = _mm512_add_pd(visits, counted);
+                    total = _mm512_add_pd(total, _mm512_add_pd(counted, prior_v));
+                }
+                let unvisited = if prior <= 0.0 {
+                    _mm512_cmp_pd_mask::<_CMP_LE_OQ>(visits, min_visits_v)
+                } else {
+                    0
+                };
+                let usable =
+                    _mm512_cmp_pd_mask::<_CMP_GT_OQ>(total, zero) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(total, infinity);
+                let update = states & !unvisited & usable;
+                updated[s] |= u64::from(update) << from;
+                // One division per state, not per entry (a 512-bit division takes 16
+                // cycles): within an ulp of dividing each entry, unless a total is so
+                // small that its reciprocal would overflow.
+                let tiny = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(total, _mm512_set1_pd(1e-290)) & update != 0;
+                let reciprocal = _mm512_div_pd(one, total);
+                let mut low = one;
+                for c in 0..k {
+                    let at = column(c);
+                    // SAFETY: as above, for the table and the counts alike.
+                    unsafe {
+                        let counted = _mm512_maskz_loadu_pd(inside, counts.as_ptr().add(at));
+                        let old = _mm512_maskz_loadu_pd(inside, self.p.as_ptr().add(at));
+                        let fresh = if tiny {
+                            _mm512_div_pd(_mm512_add_pd(counted, prior_v), total)
+                        } else {
+                            _mm512_mul_pd(_mm512_add_pd(counted, prior_v), reciprocal)
+                        };
+                        let v = _mm512_mask_mov_pd(old, update, fresh);
+                        _mm512_mask_storeu_pd(self.p.as_mut_ptr().add(at), inside, v);
+                        // Zeros (and the lanes past N) count as 1.
+                        let positive = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(v, zero) & states;
+                        low = _mm512_min_pd(low, _mm512_mask_mov_pd(one, positive, v));
+                    }
+                }
+                if extra > 0.0 {
+                    // The lumped column, computed above as if it were one symbol.
+                    let mut totals = [0.0f64; 8];
+                    // SAFETY: 8 f64, an unaligned store's width.
+                    unsafe { _mm512_storeu_pd(totals.as_mut_ptr(), total) };
+                    let last = column(k - 1);
+                    for l in (0..8).filter(|&l| update >> l & 1 == 1) {
+                        self.p[last + l] = (counts[last + l] + prior + extra) / totals[l];
+                    }
+                }
+                least = least.min(_mm512_reduce_min_pd(low));
+            }
+            self.ln_least[s] = least.ln();
+        }
+        self.unchecked = self.ln_least.iter().sum::<f64>() >= LN_UNCHECKED_FLOOR;
     }
 
-    #[inline(always)]
     fn reestimate_portable(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
         assert_eq!(counts.len(), self.p.len(), "counts in another layout");
         let (n, stride) = (self.n, self.stride);
@@ -639,11 +707,72 @@ mod tests {
                 assert!((row.iter().sum::<f64>() - 1.0).abs() < 1e-12);
                 let count = |sym: usize| counts[e.column_start(s, sym) + 2];
                 let want = count(2) / (0..k).map(count).sum::<f64>();
-                assert_eq!(row[2], want);
+                assert!(
+                    (row[2] - want).abs() <= 2.0 * f64::EPSILON * want,
+                    "{} vs {want}",
+                    row[2]
+                );
                 assert_eq!(
                     e.row(s, 5),
                     vec![1.0 / k as f64; k],
                     "an unvisited row keeps its values"
+                );
+            }
+        }
+    }
+
+    /// The M-step in AVX-512 registers gives the portable loop's tables (to an ulp or
+    /// two: it multiplies by reciprocals), masks and underflow flag: states 1-20 (strides
+    /// of one to five blocks of four), lumped columns, unvisited and barely visited rows,
+    /// with and without a prior.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_m_step_in_registers_gives_the_portable_tables() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("no AVX-512F on this CPU: the M-step in registers is not tested");
+            return;
+        }
+        let mut rng = StdRng::seed_from_u64(17);
+        for case in 0..200 {
+            let n = 1 + case % 20;
+            let symbols: Vec<usize> = (0..1 + case % 4).map(|_| rng.gen_range(1..12)).collect();
+            let mut e = random(n, &symbols, 0.0, &mut rng);
+            if case % 2 == 0 {
+                e.lumped = symbols
+                    .iter()
+                    .map(|&k| rng.gen_range(0..3) * usize::from(k > 1))
+                    .collect();
+            }
+            let mut counts = e.zeros();
+            for (s, &k) in symbols.iter().enumerate() {
+                for sym in 0..k {
+                    let from = e.column_start(s, sym);
+                    for j in 0..n {
+                        counts[from + j] = match rng.gen_range(0..4) {
+                            0 => 0.0,
+                            1 => rng.gen_range(0.0..1e-11),
+                            _ => rng.gen_range(0.0..3.0),
+                        };
+                    }
+                }
+            }
+            let prior = [0.0, 0.1, 1e-3][case % 3];
+            let (mut portable, mut registers) = (e.clone(), e.clone());
+            let (mut want, mut got) = (vec![0; symbols.len()], vec![0; symbols.len()]);
+            portable.reestimate_portable(&counts, prior, 1e-12, &mut want);
+            // SAFETY: the CPU has AVX-512F.
+            unsafe { registers.reestimate_avx512(&counts, prior, 1e-12, &mut got) };
+            assert_eq!(got, want, "case {case}: rows re-estimated");
+            for (i, (x, y)) in registers.p.iter().zip(&portable.p).enumerate() {
+                assert!(
+                    (x - y).abs() <= 4.0 * f64::EPSILON * y.abs(),
+                    "case {case}, entry {i}: {x} vs {y}"
+                );
+            }
+            for (x, y) in registers.ln_least.iter().zip(&portable.ln_least) {
+                assert!(
+                    (x - y).abs() <= 1e-12 * y.abs().max(1.0),
+                    "case {case}: ln least {x} vs {y}"
                 );
             }
         }

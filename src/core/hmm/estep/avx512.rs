@@ -245,6 +245,52 @@ fn store(v: __m512d, x: &mut [f64; LANES]) {
     unsafe { _mm512_storeu_pd(x.as_mut_ptr(), v) }
 }
 
+/// ln of a product of positive factors, with a logarithm taken every 150 orders of
+/// magnitude or so rather than for every factor.
+struct LnProduct {
+    ln: f64,
+    product: f64,
+}
+
+impl LnProduct {
+    fn new() -> Self {
+        Self { ln: 0.0, product: 1.0 }
+    }
+
+    #[inline]
+    fn mul(&mut self, x: f64) {
+        if x < RESCALE_BELOW {
+            // A rescaling sum (rare, and perhaps subnormal): its own logarithm.
+            self.ln += x.ln();
+            return;
+        }
+        // From 1e-200 or more, a factor of 1e-50 or more cannot underflow.
+        self.product *= x;
+        if self.product < 1e-200 {
+            self.ln += self.product.ln();
+            self.product = 1.0;
+        }
+    }
+
+    fn value(&self) -> f64 {
+        self.ln + self.product.ln()
+    }
+}
+
+/// Whether every lane is below [`RESCALE_BELOW`]: one comparison per register where a
+/// sum over the lanes would take a chain of shuffles. Only then can their sum be below
+/// it, or zero.
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn all_small<const R: usize>(x: &[__m512d; R]) -> bool {
+    let limit = _mm512_set1_pd(RESCALE_BELOW);
+    let mut large: __mmask8 = 0;
+    for v in x {
+        large |= _mm512_cmp_pd_mask::<_CMP_GE_OQ>(*v, limit);
+    }
+    large == 0
+}
+
 /// Adds the expected counts of every sequence, one at a time, to `acc` (as
 /// [`Accumulator::add_all`] does); returns the sum of their log-likelihoods.
 ///
@@ -269,25 +315,39 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
     let (mut xi, mut pi) = ([zero; MAX_WIDTH], zero);
     let table = m.b.table();
     let streams = m.symbols().len();
-    let mut log_p = 0.0;
+    let mut log_p = LnProduct::new();
+    let mut impossible = false;
     for o in sequences {
         let t_len = o.len();
         if t_len == 0 {
             continue;
         }
         let pace = m.topology.pace_for(t_len);
+        // Every entry a pass reads it writes first: the buffers only grow.
         let buffers = &mut acc.lanes;
-        buffers.alpha.clear();
-        buffers.alpha.resize(t_len * R * LANES, 0.0);
-        buffers.e.clear();
-        buffers.e.resize(t_len * R * LANES, 0.0);
+        for buf in [&mut buffers.alpha, &mut buffers.e] {
+            if buf.len() < t_len * R * LANES {
+                buf.resize(t_len * R * LANES, 0.0);
+            }
+        }
         let (alpha, e) = (
             buffers.alpha.as_chunks_mut::<LANES>().0,
             buffers.e.as_chunks_mut::<LANES>().0,
         );
 
-        // Emissions: the product of each stream's column, zero in closed states.
-        for t in 0..t_len {
+        // Emissions: the product of each stream's column, zero in closed states; with one
+        // stream and no pace band, read from the table's columns as they stand.
+        let direct = streams == 1 && pace.is_none();
+        let column_of = |t: usize| table.as_ptr().wrapping_add(m.b.column_start(0, o.step(t)[0] as usize));
+        let emission = |e: &[[f64; LANES]], t: usize, r: usize| {
+            if direct {
+                // SAFETY: the mask holds states below N, inside the column.
+                unsafe { _mm512_maskz_loadu_pd(valid[r], column_of(t).wrapping_add(LANES * r)) }
+            } else {
+                load(&e[t * R + r])
+            }
+        };
+        for t in (0..t_len).filter(|_| !direct) {
             let open = pace::open(pace.as_ref(), t, n);
             for r in 0..R {
                 let mask = lane_mask(&open, r) & valid[r];
@@ -304,18 +364,19 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
         }
 
         // Forward, keeping every step's variables for the backward pass.
-        let mut a: [__m512d; R] = each(|r| _mm512_mul_pd(start[r], load(&e[r])));
-        let mut log_scale = 0.0;
-        let mut sum = total(&a);
+        let mut a: [__m512d; R] = each(|r| _mm512_mul_pd(start[r], emission(e, 0, r)));
         let mut alive = true;
         for t in 1..t_len {
-            if sum < RESCALE_BELOW {
+            if all_small(&a) {
+                let sum = total(&a);
                 if sum <= 0.0 {
                     alive = false;
                     break;
                 }
-                log_scale += sum.ln();
-                divide(&mut a, sum);
+                if sum < RESCALE_BELOW {
+                    log_p.mul(sum);
+                    divide(&mut a, sum);
+                }
             }
             for r in 0..R {
                 store(a[r], &mut alpha[(t - 1) * R + r]);
@@ -325,10 +386,9 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
                 for (k, column) in into[..w].iter().enumerate() {
                     s = _mm512_add_pd(s, _mm512_mul_pd(shifts.up(&a, r, jump - k), column[r]));
                 }
-                _mm512_mul_pd(s, load(&e[t * R + r]))
+                _mm512_mul_pd(s, emission(e, t, r))
             });
             a = next;
-            sum = total(&a);
         }
         let last = t_len - 1;
         for r in 0..R {
@@ -336,15 +396,15 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
         }
         let end_sum = dot(&a, &end);
         if !alive || end_sum <= 0.0 {
-            log_p = f64::NEG_INFINITY;
+            impossible = true;
             continue;
         }
-        log_p += log_scale + end_sum.ln();
+        log_p.mul(end_sum);
 
         // Backward, with the posteriors of each step (see `Accumulator::add_lanes`).
         let mut f = zero;
         // At the last step: the end weights where the emissions are not zero, sum 1.
-        let e_last: [__m512d; R] = each(|r| load(&e[last * R + r]));
+        let e_last: [__m512d; R] = each(|r| emission(e, last, r));
         let mut beta: [__m512d; R] = each(|r| {
             let emits = _mm512_cmp_pd_mask::<_CMP_NEQ_OQ>(e_last[r], _mm512_setzero_pd());
             _mm512_maskz_mov_pd(emits, end[r])
@@ -354,7 +414,7 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
             divide(&mut beta, s);
         }
         for t in (0..t_len).rev() {
-            let et: [__m512d; R] = each(|r| load(&e[t * R + r]));
+            let et: [__m512d; R] = each(|r| emission(e, t, r));
             if t != last {
                 beta = each(|r| {
                     let mut s = _mm512_setzero_pd();
@@ -402,9 +462,11 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
             if t == 0 {
                 break;
             }
-            let s = total(&beta);
-            if s > 0.0 && s < RESCALE_BELOW {
-                divide(&mut beta, s);
+            if all_small(&beta) {
+                let s = total(&beta);
+                if s > 0.0 && s < RESCALE_BELOW {
+                    divide(&mut beta, s);
+                }
             }
             f = each(|r| _mm512_mul_pd(et[r], beta[r]));
         }
@@ -422,7 +484,11 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
             }
         }
     }
-    log_p
+    if impossible {
+        f64::NEG_INFINITY
+    } else {
+        log_p.value()
+    }
 }
 
 /// Brings alpha_t and beta_t back to sum 1 (and f by beta's factor) before their overlap
