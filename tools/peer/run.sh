@@ -7,12 +7,14 @@
 # Builds its own virtual environment (hmmlearn, numpy, scikit-learn) on first use.
 #
 #   tools/peer/run.sh [DATA_SET...]      (default: the four sets in ../shared/data)
-# Env: GESTURED_PEER_VENV (default tools/peer/.venv), PRESET (default paper-b), REPEATS (5).
+# Env: GESTURED_PEER_VENV (default tools/peer/.venv), PRESET (default paper-b), REPEATS (5),
+#      RUNS (3: runs of the workload part, each side's fastest reported).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 source "$here/../common.sh"
 preset="${PRESET:-paper-b}"
 repeats="${REPEATS:-5}"
+runs="${RUNS:-3}"
 python_venv "${GESTURED_PEER_VENV:-$here/.venv}" "$here/requirements.txt"
 # One core, one thread each, so that neither gets help the other does not.
 pin=""
@@ -25,23 +27,48 @@ trap 'rm -rf "$work"' EXIT
 echo
 echo "## The peers' workload (../shared/peers)"
 (cd "$work" && "$py" "$shared/peers/gen_workload.py" workload.txt >/dev/null)
-$pin "$gestured" peers --workload "$work/workload.txt" --json >"$work/ours.json"
-$pin "$py" "$here/hmm_peer.py" workload "$work/workload.txt" >"$work/theirs.json"
-"$py" - "$work/ours.json" "$work/theirs.json" <<'PY'
+# The VM's speed moves by up to 2x within minutes: the two sides run in turn, RUNS times,
+# and each figure is the fastest of its runs (the range is printed under the tables).
+for i in $(seq "$runs"); do
+  $pin "$gestured" peers --workload "$work/workload.txt" --json >"$work/ours.$i.json"
+  $pin "$py" "$here/hmm_peer.py" workload "$work/workload.txt" >"$work/theirs.$i.json"
+done
+"$py" - "$work" "$runs" <<'PY'
 import json, sys
-ours, theirs = (json.load(open(p)) for p in sys.argv[1:3])
+work, runs = sys.argv[1], int(sys.argv[2])
+all_ours = [json.load(open(f"{work}/ours.{i}.json")) for i in range(1, runs + 1)]
+all_theirs = [json.load(open(f"{work}/theirs.{i}.json")) for i in range(1, runs + 1)]
+
+def fastest(runs_, section, key, match):
+    """The run-by-run values of `key` for the entry that `match` picks, and the least."""
+    values = [next(e for e in r[section] if match(e))[key] for r in runs_]
+    return min(values), values
+
+def fit(side, k, impl=None):
+    return fastest(side, "fit", "fit_us", lambda e: e["k"] == k and (impl is None or e["implementation"] == impl))
+
+ours, theirs = all_ours[0], all_theirs[0]
+ranges = []
 print("| fit one class model, 30 updates | k | gestured µs | hmmlearn scaling µs | hmmlearn log (default) µs | ratio scaling | ratio log | accuracy gestured / hmmlearn |")
 print("|---|---|---|---|---|---|---|---|")
 for f in ours["fit"]:
-    s = next(t for t in theirs["fit"] if t["k"] == f["k"] and t["implementation"] == "scaling")
-    l = next(t for t in theirs["fit"] if t["k"] == f["k"] and t["implementation"] == "log")
-    print(f"| | {f['k']} | {f['fit_us']:.1f} | {s['fit_us']:.0f} | {l['fit_us']:.0f} | {s['fit_us']/f['fit_us']:.0f}x | {l['fit_us']/f['fit_us']:.0f}x | {f['accuracy']:.3f} / {s['accuracy']:.3f} |")
+    k = f["k"]
+    (g, gs), (s, ss), (l, _) = fit(all_ours, k), fit(all_theirs, k, "scaling"), fit(all_theirs, k, "log")
+    acc = next(t for t in theirs["fit"] if t["k"] == k and t["implementation"] == "scaling")["accuracy"]
+    print(f"| | {k} | {g:.1f} | {s:.0f} | {l:.0f} | {s/g:.0f}x | {l/g:.0f}x | {f['accuracy']:.3f} / {acc:.3f} |")
+    ranges.append(f"fit k = {k}: gestured {min(gs):.1f}-{max(gs):.1f} µs, hmmlearn scaling {min(ss):.0f}-{max(ss):.0f} µs")
 print()
 print("| score one sequence against all models | models | gestured µs | hmmlearn score() µs | hmmlearn C forward alone µs | ratio score() | ratio forward |")
 print("|---|---|---|---|---|---|---|")
 for o in ours["score"]:
-    t = next(t for t in theirs["score"] if t["models"] == o["models"])
-    print(f"| | {o['models']} | {o['score_us']:.2f} | {t['score_us']:.0f} | {t['forward_only_us']:.1f} | {t['score_us']/o['score_us']:.0f}x | {t['forward_only_us']/o['score_us']:.0f}x |")
+    n = o["models"]
+    g, gs = fastest(all_ours, "score", "score_us", lambda e: e["models"] == n)
+    t, ts = fastest(all_theirs, "score", "score_us", lambda e: e["models"] == n)
+    c, _ = fastest(all_theirs, "score", "forward_only_us", lambda e: e["models"] == n)
+    print(f"| | {n} | {g:.2f} | {t:.0f} | {c:.1f} | {t/g:.0f}x | {c/g:.0f}x |")
+    ranges.append(f"score {n} models: gestured {min(gs):.2f}-{max(gs):.2f} µs, hmmlearn score() {min(ts):.0f}-{max(ts):.0f} µs")
+print()
+print(f"(Each figure the fastest of {runs} runs, the two sides in turn; their ranges: " + "; ".join(ranges) + ".)")
 PY
 
 echo
