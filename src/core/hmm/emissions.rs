@@ -154,6 +154,11 @@ impl Emissions {
         self.base[stream] + symbol * self.stride
     }
 
+    /// Entries per column: N rounded up to a multiple of 4, zero past N.
+    pub(super) fn stride(&self) -> usize {
+        self.stride
+    }
+
     /// Every stream's table, columns at [`Self::column_start`], `stride` entries apart.
     pub(super) fn table(&self) -> &[f64] {
         &self.p

@@ -225,8 +225,14 @@ fn states<const R: usize>(v: &[f64]) -> [__m512d; R] {
 #[target_feature(enable = "avx512f")]
 fn add_into(v: &mut [f64], x: __m512d, r: usize, mask: __mmask8) {
     let at = v.as_mut_ptr().wrapping_add(LANES * r);
-    // SAFETY: `mask` holds only lanes of states below N, inside `v`.
-    unsafe { _mm512_mask_storeu_pd(at, mask, _mm512_add_pd(_mm512_maskz_loadu_pd(mask, at), x)) };
+    // SAFETY: `mask` holds only lanes inside `v`.
+    unsafe {
+        if mask == !0 {
+            _mm512_storeu_pd(at, _mm512_add_pd(_mm512_loadu_pd(at), x));
+        } else {
+            _mm512_mask_storeu_pd(at, mask, _mm512_add_pd(_mm512_maskz_loadu_pd(mask, at), x));
+        }
+    }
 }
 
 /// One register from 8 values.
@@ -308,6 +314,11 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
     let jump = w - 1;
     let shifts = Shifts::new();
     let valid: [__mmask8; R] = std::array::from_fn(|r| lane_mask(&(0..n), r));
+    // Counts are added over a column's whole stride (the posteriors past N are zero): a
+    // step's store under a mask cannot be forwarded to the next step's load of the same
+    // column, which a stream's symbol often repeats; a whole register's can.
+    let stride = m.b.stride();
+    let whole: [__mmask8; R] = std::array::from_fn(|r| lane_mask(&(0..stride), r));
     let into = band_columns::<R>(&m.band, n, w);
     let out = band_columns::<R>(&acc.out, n, w);
     let (start, end) = (states::<R>(&m.pi), states::<R>(&m.end));
@@ -351,14 +362,27 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
             let open = pace::open(pace.as_ref(), t, n);
             for r in 0..R {
                 let mask = lane_mask(&open, r) & valid[r];
-                let mut v = _mm512_set1_pd(1.0);
-                for (s, &sym) in o.step(t).iter().enumerate().take(streams) {
-                    let column = table
-                        .as_ptr()
-                        .wrapping_add(m.b.column_start(s, sym as usize) + LANES * r);
+                // Four partial products, streams s, s + 4, ...: one chain of dependent
+                // multiplies over dozens of streams would wait on each in turn.
+                let step = o.step(t);
+                let column = |s: usize| {
+                    let at = m.b.column_start(s, step[s] as usize) + LANES * r;
                     // SAFETY: the mask holds states below N, inside the column.
-                    v = _mm512_mul_pd(v, _mm512_maskz_loadu_pd(mask, column));
+                    _mm512_maskz_loadu_pd(mask, table.as_ptr().wrapping_add(at))
+                };
+                let one = _mm512_set1_pd(1.0);
+                let (mut v0, mut v1, mut v2, mut v3) = (one, one, one, one);
+                let quads = streams / 4 * 4;
+                for s in (0..quads).step_by(4) {
+                    v0 = _mm512_mul_pd(v0, column(s));
+                    v1 = _mm512_mul_pd(v1, column(s + 1));
+                    v2 = _mm512_mul_pd(v2, column(s + 2));
+                    v3 = _mm512_mul_pd(v3, column(s + 3));
                 }
+                for s in quads..streams {
+                    v0 = _mm512_mul_pd(v0, column(s));
+                }
+                let v = _mm512_mul_pd(_mm512_mul_pd(v0, v1), _mm512_mul_pd(v2, v3));
                 store(_mm512_maskz_mov_pd(mask, v), &mut e[t * R + r]);
             }
         }
@@ -447,7 +471,7 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
                 for (s, &sym) in o.step(t).iter().enumerate().take(streams) {
                     let at = m.b.column_start(s, sym as usize);
                     for r in 0..R {
-                        add_into(&mut acc.emit[at..at + n], gamma[r], r, valid[r]);
+                        add_into(&mut acc.emit[at..at + stride], gamma[r], r, whole[r]);
                     }
                 }
             }

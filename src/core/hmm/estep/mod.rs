@@ -62,9 +62,16 @@ impl Accumulator {
     /// diagonal); returns the sum of their log-likelihoods (-∞ if the model cannot produce
     /// one of them, which then adds none).
     pub(super) fn add_all(&mut self, m: &DiscreteHmm, sequences: &[&Observations]) -> f64 {
+        // One sequence at a time with its states across AVX-512 registers is the faster
+        // where there are too few sequences to fill the lanes, or one stream (whose
+        // emissions it reads from the table as they stand); with many streams and eight
+        // sequences or more, the lanes share each step's emission products and counts
+        // (`cargo bench --bench scaling`: 4.5 against 4.8 ms at 20 examples).
         #[cfg(target_arch = "x86_64")]
-        if let Some(log_p) = avx512::try_add_all(self, m, sequences) {
-            return log_p;
+        if m.symbols().len() == 1 || sequences.len() < MAX_LANES {
+            if let Some(log_p) = avx512::try_add_all(self, m, sequences) {
+                return log_p;
+            }
         }
         self.add_all_lanes(m, sequences)
     }
