@@ -282,8 +282,13 @@ impl Emissions {
     /// no prior. Sets bit j of `updated[s]` for each row j of stream s it re-estimated, and
     /// refreshes the underflow flag on the way, as [`Self::refresh`] would.
     pub(super) fn reestimate(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
+        // In registers for one stream, whose columns are many and long passes: on the
+        // peers' workload a fit takes 6-10% less time. The default's dozens of streams
+        // have a few columns each, and `cargo bench --bench scaling` taught them no faster
+        // so (teaching 20-100 examples of a glove gesture measured 4-10% dearer, within
+        // this VM's spread of a run or two).
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        if self.symbols.len() == 1 && std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has AVX-512F.
             unsafe { self.reestimate_avx512(counts, prior, min_visits, updated) };
             return;
