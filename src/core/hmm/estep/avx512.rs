@@ -122,17 +122,14 @@ const fn shift_indices(up: bool) -> [[i64; LANES]; MAX_WIDTH] {
     while s < MAX_WIDTH {
         let mut i = 0;
         while i < LANES {
-            let (i64_, s64) = (i as i64, s as i64);
-            idx[s][i] = if up {
-                if i64_ >= s64 {
-                    i64_ - s64
-                } else {
-                    lanes | (lanes + i64_ - s64)
-                }
-            } else if i64_ + s64 < lanes {
-                i64_ + s64
+            // The state lane i takes, counted from the first lane of this register.
+            let from = if up { i as i64 - s as i64 } else { i as i64 + s as i64 };
+            idx[s][i] = if from < 0 {
+                lanes | (from + lanes)
+            } else if from >= lanes {
+                lanes | (from - lanes)
             } else {
-                lanes | (i64_ + s64 - lanes)
+                from
             };
             i += 1;
         }
@@ -358,13 +355,13 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
                 load(&e[t * R + r])
             }
         };
-        for t in (0..t_len).filter(|_| !direct) {
-            let open = pace::open(pace.as_ref(), t, n);
+        let gathered = if direct { 0..0 } else { 0..t_len };
+        for t in gathered {
+            let (open, step) = (pace::open(pace.as_ref(), t, n), o.step(t));
             for r in 0..R {
                 let mask = lane_mask(&open, r) & valid[r];
                 // Four partial products, streams s, s + 4, ...: one chain of dependent
                 // multiplies over dozens of streams would wait on each in turn.
-                let step = o.step(t);
                 let column = |s: usize| {
                     let at = m.b.column_start(s, step[s] as usize) + LANES * r;
                     // SAFETY: the mask holds states below N, inside the column.
