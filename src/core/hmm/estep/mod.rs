@@ -36,7 +36,9 @@ pub(super) const MAX_LANES: usize = 8;
 const NORM_BELOW: f64 = 1e-150;
 
 /// Work buffers of the E-step, reused across batches and iterations. Each holds L lanes
-/// per entry, entry-major.
+/// per entry, entry-major; the E-step in AVX-512 registers (`avx512`) keeps one
+/// sequence's emissions in `e` and its forward variables in `alpha`, (T, ⌈N / 8⌉)
+/// registers of eight states each.
 #[derive(Default)]
 pub(super) struct Buffers {
     /// (T, N) emissions: zero for closed states and past a lane's end.
@@ -56,8 +58,9 @@ pub(super) struct Buffers {
 }
 
 impl Accumulator {
-    /// Adds the expected counts of every sequence, [`MAX_LANES`] at a time in the order
-    /// given (best by length: a batch runs as long as its longest, and a pace band's open
+    /// Adds the expected counts of every sequence, one at a time in AVX-512 registers or
+    /// [`MAX_LANES`] at a time side by side (which, is chosen below), in the order given
+    /// (best by length for the lanes: a batch runs as long as its longest, and a pace band's open
     /// states, whose union over the lanes each step visits, follow each sequence's own
     /// diagonal); returns the sum of their log-likelihoods (-∞ if the model cannot produce
     /// one of them, which then adds none).
