@@ -7,9 +7,11 @@
 //! variables shifted by 0..jump states (a two-register permute) by one column of the band,
 //! and the posteriors and counts of a step are whole-register products. Nothing is
 //! gathered lane by lane: the emissions of a step are columns of the tables, loaded
-//! masked to the open states. Each state's arithmetic is the one-lane recursion's of
-//! [`super`], operation for operation; sums over states (the rescaling and normalising
-//! sums) are taken in another order, so a last bit can differ.
+//! masked to the open states. The arithmetic is the one-lane recursion's of [`super`] but
+//! for its order: the band's terms are fused multiply-adds, the unshifted one first (the
+//! recursions are chains of dependent steps, and these shorten each step), the transition
+//! multiplies a state's expected transitions once at the end rather than at every step,
+//! and sums over states are taken in another order, so the last bits can differ.
 
 use std::arch::x86_64::*;
 use std::ops::Range;
@@ -183,6 +185,17 @@ impl Shifts {
         let above = if r + 1 < R { x[r + 1] } else { _mm512_setzero_pd() };
         _mm512_permutex2var_pd(x[r], self.down[d], above)
     }
+}
+
+/// `f` shifted down by 0..w states: entry d holds state i + d in lane i.
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn shifted_down<const R: usize>(shifts: &Shifts, f: &[__m512d; R], w: usize) -> [[__m512d; R]; MAX_WIDTH] {
+    let mut shifted = [[_mm512_setzero_pd(); R]; MAX_WIDTH];
+    for (d, column) in shifted.iter_mut().enumerate().take(w) {
+        *column = each(|r| shifts.down(f, r, d));
+    }
+    shifted
 }
 
 /// (w, R) registers from a (N, w) band: register (k, r) holds entry k of states 8r..8r + 8
@@ -403,9 +416,11 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
                 store(a[r], &mut alpha[(t - 1) * R + r]);
             }
             let next: [__m512d; R] = each(|r| {
-                let mut s = _mm512_setzero_pd();
-                for (k, column) in into[..w].iter().enumerate() {
-                    s = _mm512_add_pd(s, _mm512_mul_pd(shifts.up(&a, r, jump - k), column[r]));
+                // The unshifted term first: it needs no permute, so the chain of fused
+                // multiply-adds, the recursion's critical path, starts sooner.
+                let mut s = _mm512_mul_pd(a[r], into[jump][r]);
+                for (k, column) in into[..jump].iter().enumerate() {
+                    s = _mm512_fmadd_pd(shifts.up(&a, r, jump - k), column[r], s);
                 }
                 _mm512_mul_pd(s, emission(e, t, r))
             });
@@ -436,11 +451,13 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
         }
         for t in (0..t_len).rev() {
             let et: [__m512d; R] = each(|r| emission(e, t, r));
+            // f shifted down by 0..w states, for beta and for the transitions' counts.
+            let mut shifted = shifted_down(&shifts, &f, w);
             if t != last {
                 beta = each(|r| {
-                    let mut s = _mm512_setzero_pd();
-                    for (d, column) in out[..w].iter().enumerate() {
-                        s = _mm512_add_pd(s, _mm512_mul_pd(shifts.down(&f, r, d), column[r]));
+                    let mut s = _mm512_mul_pd(f[r], out[0][r]);
+                    for (d, column) in out[..w].iter().enumerate().skip(1) {
+                        s = _mm512_fmadd_pd(shifted[d][r], column[r], s);
                     }
                     let emits = _mm512_cmp_pd_mask::<_CMP_NEQ_OQ>(et[r], _mm512_setzero_pd());
                     _mm512_maskz_mov_pd(emits, s)
@@ -450,6 +467,7 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
             let mut norm = dot(&a, &beta);
             if norm < NORM_BELOW {
                 norm = restart(&mut a, &mut beta, &mut f);
+                shifted = shifted_down(&shifts, &f, w);
             }
             // See `add_lanes`: a subnormal normaliser adds nothing.
             let inv = if norm >= f64::MIN_POSITIVE && norm.is_finite() {
@@ -472,12 +490,12 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
                     }
                 }
             }
-            // f holds e_{t+1} ⊙ beta_{t+1}: zero at the last step.
+            // f holds e_{t+1} ⊙ beta_{t+1}: zero at the last step. The transition itself,
+            // the same at every step, multiplies the sums once at the end.
             for r in 0..R {
                 let wi = _mm512_mul_pd(a[r], inv_v);
-                for (d, column) in out[..w].iter().enumerate() {
-                    let term = _mm512_mul_pd(_mm512_mul_pd(wi, column[r]), shifts.down(&f, r, d));
-                    xi[d][r] = _mm512_add_pd(xi[d][r], term);
+                for (d, column) in xi[..w].iter_mut().enumerate() {
+                    column[r] = _mm512_fmadd_pd(wi, shifted[d][r], column[r]);
                 }
             }
             if t == 0 {
@@ -499,7 +517,7 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
     let mut lanes = [0.0f64; LANES];
     for (d, column) in xi[..w].iter().enumerate() {
         for (r, &v) in column.iter().enumerate() {
-            _mm512_storeu_pd(lanes.as_mut_ptr(), v);
+            _mm512_storeu_pd(lanes.as_mut_ptr(), _mm512_mul_pd(v, out[d][r]));
             for (i, &x) in lanes.iter().enumerate().take(n.saturating_sub(LANES * r)) {
                 acc.trans[(LANES * r + i) * w + d] += x;
             }

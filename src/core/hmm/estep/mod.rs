@@ -477,6 +477,68 @@ mod tests {
         }
     }
 
+    /// A sequence of symbol 1 then symbol 2 under a model whose state 0 emits 1, state 1
+    /// emits 2 (each at 1e-10, so that the variables shrink by 1e-10 a step and are
+    /// rescaled at their own phases) and whose only way from one to the other is a
+    /// transition of 1e-230: at the switch, a step's forward and backward variables overlap
+    /// below f64's range unless they are brought back to sum 1 first (the restart), and
+    /// the posteriors of that step would be lost. The oracle needs no kernel: a step's
+    /// posteriors sum to 1, so the counts of emissions sum to the sequences' lengths, of
+    /// transitions to one fewer each, of starts to the number of sequences.
+    #[test]
+    fn posteriors_survive_an_overlap_below_f64s_range() {
+        let topology = Topology {
+            states: 2,
+            max_jump: 1,
+            end_states: 0,
+            pace: None,
+        };
+        let mut m = DiscreteHmm::random(topology, &[3], &mut StdRng::seed_from_u64(11)).unwrap();
+        m.a.copy_from_slice(&[1.0 - 1e-230, 1e-230, 0.0, 1.0]);
+        m.sync_band();
+        m.pi.copy_from_slice(&[1.0, 0.0]);
+        // Symbol 0, never seen, takes the rest of each state's share.
+        m.b.set_row(0, 0, &[1.0 - 1e-10, 1e-10, 1e-300]);
+        m.b.set_row(0, 1, &[1.0 - 1e-10, 1e-300, 1e-10]);
+        // Every phase of the two rescalings at the switch.
+        let seqs: Vec<Observations> = (1..=12)
+            .flat_map(|ones| (1..=12).map(move |twos| [vec![1; ones], vec![2; twos]].concat()))
+            .map(|symbols| Observations::new(1, symbols).unwrap())
+            .collect();
+        let refs: Vec<&Observations> = seqs.iter().collect();
+        let mut kernels = vec![
+            (
+                "one by one",
+                counts_of(&m, &refs, |acc, seqs| {
+                    seqs.iter().map(|o| acc.add_all_lanes(&m, &[o])).sum()
+                }),
+            ),
+            (
+                "side by side",
+                counts_of(&m, &refs, |acc, seqs| acc.add_all_lanes(&m, seqs)),
+            ),
+        ];
+        #[cfg(target_arch = "x86_64")]
+        if avx512::applies(&m) {
+            let counts = counts_of(&m, &refs, |acc, seqs| avx512::try_add_all(acc, &m, seqs).unwrap());
+            kernels.push(("states in registers", counts));
+        }
+        let steps: usize = seqs.iter().map(|o| o.len()).sum();
+        let close = |x: f64, want: usize| (x - want as f64).abs() <= 1e-9 * want as f64;
+        for (what, (pi, trans, emit, log_p)) in &kernels {
+            let sums = (
+                pi.iter().sum::<f64>(),
+                trans.iter().sum::<f64>(),
+                emit.iter().sum::<f64>(),
+            );
+            assert!(
+                close(sums.0, seqs.len()) && close(sums.1, steps - seqs.len()) && close(sums.2, steps),
+                "{what}: starts, transitions, emissions sum to {sums:?}"
+            );
+            assert!(log_p.is_finite(), "{what}: {log_p}");
+        }
+    }
+
     /// Sequences side by side give the counts of the same sequences one at a time (one
     /// lane, plain f64), in AVX2 registers and in the portable arrays alike, and so does
     /// the E-step with each sequence's states in AVX-512 registers where the CPU has them;
