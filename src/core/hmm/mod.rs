@@ -864,8 +864,12 @@ impl DiscreteHmm {
 /// Scales a non-negative vector to sum to one (left alone if it sums to zero).
 pub(crate) fn normalize(v: &mut [f64]) {
     let s: f64 = v.iter().sum();
-    // Divide rather than multiply by 1/s: for a subnormal sum 1/s overflows.
-    if s > 0.0 && s.is_finite() {
+    if s >= f64::MIN_POSITIVE && s.is_finite() {
+        // One division, not one per entry (each within an ulp of the quotient).
+        let inv = 1.0 / s;
+        v.iter_mut().for_each(|x| *x *= inv);
+    } else if s > 0.0 && s < f64::MIN_POSITIVE {
+        // A subnormal sum, whose reciprocal overflows.
         v.iter_mut().for_each(|x| *x /= s);
     }
 }
@@ -874,6 +878,25 @@ pub(crate) fn normalize(v: &mut [f64]) {
 mod tests {
     use super::*;
     use rand::{rngs::StdRng, SeedableRng};
+
+    #[test]
+    fn normalize_scales_to_one_and_leaves_what_it_cannot_scale() {
+        let mut v = vec![1.0, 2.0, 7.0];
+        normalize(&mut v);
+        for (x, want) in v.iter().zip([0.1, 0.2, 0.7]) {
+            assert!((x - want).abs() <= 2.0 * f64::EPSILON * want, "{x} vs {want}");
+        }
+        // A subnormal sum, whose reciprocal would overflow to infinity.
+        let tiny = f64::MIN_POSITIVE / 8.0;
+        let mut v = vec![tiny, 3.0 * tiny];
+        normalize(&mut v);
+        assert_eq!(v, [0.25, 0.75]);
+        for (mut v, what) in [(vec![0.0, 0.0], "zero"), (vec![f64::MAX, f64::MAX], "overflowing")] {
+            let before = v.clone();
+            normalize(&mut v);
+            assert_eq!(v, before, "a {what} sum leaves the vector as it was");
+        }
+    }
 
     /// Training on tables restricted to the symbols in use gives the model that training
     /// on the whole tables gives: the oracle is the unrestricted loop itself.
