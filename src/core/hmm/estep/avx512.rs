@@ -356,14 +356,20 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
             buffers.e.as_chunks_mut::<LANES>().0,
         );
 
+        // With one stream, each step's column, found once for both passes.
+        let columns = &mut buffers.columns;
+        if streams == 1 {
+            columns.clear();
+            columns.extend((0..t_len).map(|t| m.b.column_start(0, o.step(t)[0] as usize)));
+        }
+        let columns = &buffers.columns[..];
         // Emissions: the product of each stream's column, zero in closed states; with one
         // stream and no pace band, read from the table's columns as they stand.
         let direct = streams == 1 && pace.is_none();
-        let column_of = |t: usize| table.as_ptr().wrapping_add(m.b.column_start(0, o.step(t)[0] as usize));
         let emission = |e: &[[f64; LANES]], t: usize, r: usize| {
             if direct {
                 // SAFETY: the mask holds states below N, inside the column.
-                unsafe { _mm512_maskz_loadu_pd(valid[r], column_of(t).wrapping_add(LANES * r)) }
+                unsafe { _mm512_maskz_loadu_pd(valid[r], table.as_ptr().wrapping_add(columns[t] + LANES * r)) }
             } else {
                 load(&e[t * R + r])
             }
@@ -483,10 +489,16 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
                 }
             }
             if inv != 0.0 {
-                for (s, &sym) in o.step(t).iter().enumerate().take(streams) {
-                    let at = m.b.column_start(s, sym as usize);
+                let mut add_column = |at: usize| {
                     for r in 0..R {
                         add_into(&mut acc.emit[at..at + stride], gamma[r], r, whole[r]);
+                    }
+                };
+                if streams == 1 {
+                    add_column(columns[t]);
+                } else {
+                    for (s, &sym) in o.step(t).iter().enumerate() {
+                        add_column(m.b.column_start(s, sym as usize));
                     }
                 }
             }

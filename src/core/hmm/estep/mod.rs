@@ -38,7 +38,7 @@ const NORM_BELOW: f64 = 1e-150;
 /// Work buffers of the E-step, reused across batches and iterations. Each holds L lanes
 /// per entry, entry-major; the E-step in AVX-512 registers (`avx512`) keeps one
 /// sequence's emissions in `e` and its forward variables in `alpha`, (T, ⌈N / 8⌉)
-/// registers of eight states each.
+/// registers of eight states each, and its columns in `columns`.
 #[derive(Default)]
 pub(super) struct Buffers {
     /// (T, N) emissions: zero for closed states and past a lane's end.
@@ -55,6 +55,8 @@ pub(super) struct Buffers {
     gamma: Vec<f64>,
     /// Per step, the states open in any lane.
     open: Vec<Range<usize>>,
+    /// Per step of one sequence of one stream, where its symbol's column starts.
+    columns: Vec<usize>,
 }
 
 impl Accumulator {
@@ -148,6 +150,7 @@ impl Accumulator {
             xi,
             gamma,
             open,
+            ..
         } = &mut self.lanes;
         let mut log_scale = gather_emissions::<L>(m, batch, t_len, e, open);
         let e = e.as_chunks::<L>().0;
