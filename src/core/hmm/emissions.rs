@@ -36,6 +36,31 @@ const RESCALE_STREAMS: usize = 4;
 /// scaling`, taught 1 to 100 examples.)
 const LN_UNCHECKED_FLOOR: f64 = -575.6; // ln 1e-250
 
+/// Whether a product of `factors`, each in (0, 1], is at least e^[`LN_UNCHECKED_FLOOR`]:
+/// multiplied out, with a logarithm only where a factor or the running product gets
+/// small, so that the M-step of each iteration usually takes none (one per stream was
+/// some 3% of a fit on the peers' workload).
+fn at_least_floor(factors: impl Iterator<Item = f64>) -> bool {
+    let (mut ln, mut product) = (0.0f64, 1.0f64);
+    let mut took_ln = false;
+    for x in factors {
+        if x < 1e-50 {
+            ln += x.ln();
+            took_ln = true;
+            continue;
+        }
+        // From 1e-200 or more, a factor of 1e-50 or more cannot underflow.
+        product *= x;
+        if product < 1e-200 {
+            ln += product.ln();
+            product = 1.0;
+            took_ln = true;
+        }
+    }
+    // Without a logarithm the product stayed at 1e-200 or more, above the floor.
+    !took_ln || ln + product.ln() >= LN_UNCHECKED_FLOOR
+}
+
 /// The emission tables of every stream of one model.
 #[derive(Clone, Debug, PartialEq)]
 pub(super) struct Emissions {
@@ -53,9 +78,9 @@ pub(super) struct Emissions {
     lumped: Vec<usize>,
     /// p[base[s] + k * stride + j] = P(symbol k | state j) in stream s.
     p: Vec<f64>,
-    /// Per stream, ln of its least positive probability: what bounds a product from below.
-    /// Current whenever `unchecked` is set.
-    ln_least: Vec<f64>,
+    /// Per stream, its least positive probability (1 where it has none): what bounds a
+    /// product from below. Current whenever `unchecked` is set.
+    least: Vec<f64>,
     /// True when no step's product of positive probabilities can fall below 1e-250, so
     /// that [`Self::product`] can skip its underflow checks. Set by [`Self::refresh`] and
     /// [`Self::reestimate`]; any other change to a row clears it, so a stale value only
@@ -86,7 +111,7 @@ impl Emissions {
             base,
             lumped: vec![0; symbols.len()],
             p,
-            ln_least: vec![0.0; symbols.len()],
+            least: vec![1.0; symbols.len()],
             unchecked: false,
         };
         e.refresh();
@@ -243,16 +268,15 @@ impl Emissions {
                     *l = if v < *l { v } else { *l };
                 }
             }
-            self.ln_least[s] = lanes.iter().copied().fold(1.0, f64::min).ln();
+            self.least[s] = lanes.iter().copied().fold(1.0, f64::min);
         }
-        self.unchecked = self.ln_least.iter().sum::<f64>() >= LN_UNCHECKED_FLOOR;
+        self.unchecked = at_least_floor(self.least.iter().copied());
     }
 
     /// Whether a product of every stream and, once more, each of `extra` (see
     /// [`Self::product_with`]) may skip its underflow checks.
     pub(super) fn unchecked_with(&self, extra: &[usize]) -> bool {
-        let ln_floor = self.ln_least.iter().sum::<f64>() + extra.iter().map(|&s| self.ln_least[s]).sum::<f64>();
-        self.unchecked && ln_floor >= LN_UNCHECKED_FLOOR
+        self.unchecked && at_least_floor(self.least.iter().chain(extra.iter().map(|&s| &self.least[s])).copied())
     }
 
     /// A table of zeros in this layout, for expected counts (see [`Self::reestimate`]).
@@ -367,9 +391,9 @@ impl Emissions {
                 }
                 least = least.min(_mm512_reduce_min_pd(low));
             }
-            self.ln_least[s] = least.ln();
+            self.least[s] = least;
         }
-        self.unchecked = self.ln_least.iter().sum::<f64>() >= LN_UNCHECKED_FLOOR;
+        self.unchecked = at_least_floor(self.least.iter().copied());
     }
 
     fn reestimate_portable(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
@@ -426,9 +450,9 @@ impl Emissions {
                 // States past N hold zeros, which count as 1.
                 least = low.iter().copied().fold(least, f64::min);
             }
-            self.ln_least[s] = least.ln();
+            self.least[s] = least;
         }
-        self.unchecked = self.ln_least.iter().sum::<f64>() >= LN_UNCHECKED_FLOOR;
+        self.unchecked = at_least_floor(self.least.iter().copied());
     }
 
     /// The tables of some streams alone, in the order given.
@@ -588,6 +612,30 @@ fn rescale_if_small(out: &mut [f64]) -> f64 {
 mod tests {
     use super::*;
     use rand::{rngs::StdRng, Rng, SeedableRng};
+
+    /// The product test agrees with the sum of logarithms it stands for, on factors from
+    /// 1e-300 to 1 and one to sixty of them, and at the floor's edge.
+    #[test]
+    fn the_floor_test_is_the_sum_of_logarithms() {
+        let mut rng = StdRng::seed_from_u64(3);
+        let mut both = [0; 2];
+        for _ in 0..20_000 {
+            let count = rng.gen_range(1..=60);
+            let spread = rng.gen_range(1.0..300.0);
+            let factors: Vec<f64> = (0..count).map(|_| 10f64.powf(-rng.gen_range(0.0..spread))).collect();
+            let ln: f64 = factors.iter().map(|x| x.ln()).sum();
+            if (ln - LN_UNCHECKED_FLOOR).abs() < 1e-9 {
+                continue;
+            }
+            let want = ln >= LN_UNCHECKED_FLOOR;
+            assert_eq!(at_least_floor(factors.iter().copied()), want, "{factors:?}: ln {ln}");
+            both[usize::from(want)] += 1;
+        }
+        assert!(both[0] > 1000 && both[1] > 1000, "both sides drawn: {both:?}");
+        assert!(at_least_floor([1e-120, 1e-120].into_iter()));
+        assert!(!at_least_floor([1e-120, 1e-120, 1e-20].into_iter()));
+        assert!(at_least_floor(std::iter::empty()));
+    }
 
     /// Random tables with every probability in [lo, 1) before normalising.
     fn random(n: usize, symbols: &[usize], lo: f64, rng: &mut StdRng) -> Emissions {
@@ -779,11 +827,8 @@ mod tests {
                     "case {case}, entry {i}: {x} vs {y}"
                 );
             }
-            for (x, y) in registers.ln_least.iter().zip(&portable.ln_least) {
-                assert!(
-                    (x - y).abs() <= 1e-12 * y.abs().max(1.0),
-                    "case {case}: ln least {x} vs {y}"
-                );
+            for (x, y) in registers.least.iter().zip(&portable.least) {
+                assert!((x - y).abs() <= 4.0 * f64::EPSILON * y, "case {case}: least {x} vs {y}");
             }
         }
     }
