@@ -104,18 +104,18 @@ impl Emissions {
                 column[..n].fill(1.0 / k as f64);
             }
         }
-        let mut e = Self {
+        // What `refresh` would find, without reading the tables: every entry is 1 / K_s.
+        let least: Vec<f64> = symbols.iter().map(|&k| 1.0 / k as f64).collect();
+        Self {
             n,
             stride,
             symbols: symbols.to_vec(),
             base,
             lumped: vec![0; symbols.len()],
             p,
-            least: vec![1.0; symbols.len()],
-            unchecked: false,
-        };
-        e.refresh();
-        e
+            unchecked: at_least_floor(least.iter().copied()),
+            least,
+        }
     }
 
     /// The columns of the symbols `used` names, in its order, and after them, in each
@@ -612,6 +612,22 @@ fn rescale_if_small(out: &mut [f64]) -> f64 {
 mod tests {
     use super::*;
     use rand::{rngs::StdRng, Rng, SeedableRng};
+
+    /// Uniform tables come with the bound that reading them gives.
+    #[test]
+    fn uniform_tables_know_their_least_entry() {
+        for (n, symbols) in [(1, vec![1]), (5, vec![64]), (9, vec![3, 1000, 7]), (16, vec![40; 46])] {
+            let e = Emissions::uniform(n, &symbols);
+            let mut read = e.clone();
+            read.refresh();
+            assert_eq!(
+                (&e.least, e.unchecked),
+                (&read.least, read.unchecked),
+                "{n} states, {symbols:?}"
+            );
+        }
+        assert!(!Emissions::uniform(3, &[1000; 90]).unchecked, "1e-270 needs checks");
+    }
 
     /// The product test agrees with the sum of logarithms it stands for, on factors from
     /// 1e-300 to 1 and one to sixty of them, and at the floor's edge.

@@ -374,10 +374,9 @@ impl DiscreteHmm {
         let n = topology.states;
         let mut a = vec![0.0; n * n];
         for i in 0..n {
-            let allowed: Vec<usize> = (i..n).filter(|&j| topology.allows(i, j)).collect();
-            for &j in &allowed {
-                a[i * n + j] = 1.0 / allowed.len() as f64;
-            }
+            // i itself and the forward moves allowed from it.
+            let allowed = (i..n).take_while(|&j| topology.allows(i, j)).count();
+            a[i * n + i..][..allowed].fill(1.0 / allowed as f64);
         }
         let mut pi = vec![0.0; n];
         pi[0] = 1.0;
@@ -389,7 +388,8 @@ impl DiscreteHmm {
             end: topology.end_weights(),
             band: Vec::new(),
         };
-        m.sync();
+        // Uniform tables know their bound already.
+        m.sync_band();
         Ok(m)
     }
 
@@ -436,13 +436,16 @@ impl DiscreteHmm {
         let n = m.n();
         let mut stay = vec![0.0f64; n];
         let mut visits = vec![0.0f64; n];
+        // (N, K_s) counts of one stream at a time, reused across streams.
+        let mut counts = Vec::new();
         for (s, &k) in symbols.iter().enumerate() {
-            let mut counts = vec![vec![emission_prior.max(1e-3); k]; n];
+            counts.clear();
+            counts.resize(n * k, emission_prior.max(1e-3));
             for o in sequences {
                 let t_len = o.len();
                 for t in 0..t_len {
                     let j = (t * n / t_len.max(1)).min(n - 1);
-                    counts[j][o.step(t)[s] as usize] += 1.0;
+                    counts[j * k + o.step(t)[s] as usize] += 1.0;
                     if s == 0 {
                         visits[j] += 1.0;
                         if t + 1 < t_len && ((t + 1) * n / t_len).min(n - 1) == j {
@@ -451,14 +454,15 @@ impl DiscreteHmm {
                     }
                 }
             }
-            for (j, row) in counts.iter_mut().enumerate() {
+            for (j, row) in counts.chunks_exact_mut(k).enumerate() {
                 normalize(row);
                 m.set_emission_row(s, j, row);
             }
         }
         for i in 0..n {
-            let allowed: Vec<usize> = (i..n).filter(|&j| topology.allows(i, j)).collect();
-            if allowed.len() < 2 {
+            // The forward moves allowed from i: i + 1 ..= i + moves.
+            let moves = (i + 1..n).take_while(|&j| topology.allows(i, j)).count();
+            if moves == 0 {
                 continue;
             }
             // Stay with the observed dwell frequency (kept away from 0 and 1), and share
@@ -467,11 +471,10 @@ impl DiscreteHmm {
             let row = &mut m.a[i * n..(i + 1) * n];
             row.fill(0.0);
             row[i] = p_stay;
-            let forward = &allowed[1..];
-            let weights: Vec<f64> = (0..forward.len()).map(|r| 0.5f64.powi(r as i32)).collect();
-            let total: f64 = weights.iter().sum();
-            for (&j, w) in forward.iter().zip(&weights) {
-                row[j] = (1.0 - p_stay) * w / total;
+            let weight = |r: usize| 0.5f64.powi(r as i32);
+            let total: f64 = (0..moves).map(weight).sum();
+            for r in 0..moves {
+                row[i + 1 + r] = (1.0 - p_stay) * weight(r) / total;
             }
         }
         m.sync();
