@@ -356,13 +356,24 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
             buffers.e.as_chunks_mut::<LANES>().0,
         );
 
-        // With one stream, each step's column, found once for both passes.
+        // (T, streams): where each step's column of each stream starts, found once for
+        // the emissions and the counts (and for every register of them).
         let columns = &mut buffers.columns;
+        columns.clear();
         if streams == 1 {
-            columns.clear();
             columns.extend((0..t_len).map(|t| m.b.column_start(0, o.step(t)[0] as usize)));
+        } else {
+            for t in 0..t_len {
+                columns.extend(
+                    o.step(t)
+                        .iter()
+                        .enumerate()
+                        .map(|(s, &sym)| m.b.column_start(s, sym as usize)),
+                );
+            }
         }
         let columns = &buffers.columns[..];
+        let columns_at = |t: usize| &columns[t * streams..][..streams];
         // Emissions: the product of each stream's column, zero in closed states; with one
         // stream and no pace band, read from the table's columns as they stand.
         let direct = streams == 1 && pace.is_none();
@@ -376,13 +387,13 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
         };
         let gathered = if direct { 0..0 } else { 0..t_len };
         for t in gathered {
-            let (open, step) = (pace::open(pace.as_ref(), t, n), o.step(t));
+            let (open, step) = (pace::open(pace.as_ref(), t, n), columns_at(t));
             for r in 0..R {
                 let mask = lane_mask(&open, r) & valid[r];
                 // Four partial products, streams s, s + 4, ...: one chain of dependent
                 // multiplies over dozens of streams would wait on each in turn.
                 let column = |s: usize| {
-                    let at = m.b.column_start(s, step[s] as usize) + LANES * r;
+                    let at = step[s] + LANES * r;
                     // SAFETY: the mask holds states below N, inside the column.
                     _mm512_maskz_loadu_pd(mask, table.as_ptr().wrapping_add(at))
                 };
@@ -494,11 +505,13 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
                         add_into(&mut acc.emit[at..at + stride], gamma[r], r, whole[r]);
                     }
                 };
+                // One stream's column straight: the loop over a slice of one made the
+                // workload's fits at k = 20 some 10% slower.
                 if streams == 1 {
                     add_column(columns[t]);
                 } else {
-                    for (s, &sym) in o.step(t).iter().enumerate() {
-                        add_column(m.b.column_start(s, sym as usize));
+                    for &at in columns_at(t) {
+                        add_column(at);
                     }
                 }
             }

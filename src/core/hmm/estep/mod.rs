@@ -55,7 +55,7 @@ pub(super) struct Buffers {
     gamma: Vec<f64>,
     /// Per step, the states open in any lane.
     open: Vec<Range<usize>>,
-    /// Per step of one sequence of one stream, where its symbol's column starts.
+    /// (T, streams) for one sequence: where each step's column of each stream starts.
     columns: Vec<usize>,
 }
 
