@@ -78,19 +78,26 @@ fn main() {
         }
         let next = letter_a[(n - 1) % letter_a.len()];
         let rounds = (200 / n).max(5);
+        // Training runs to convergence, so the iterations it took say as much as the time.
+        let mut iterations = 0;
         let times: Vec<f64> = (0..rounds)
             .map(|_| {
                 let mut b = bank.clone();
                 let t0 = Instant::now();
-                black_box(
+                let learned = black_box(
                     b.learn("A", Example::new(next.clone(), None, Origin::Confirmed, 0))
                         .unwrap(),
                 );
-                t0.elapsed().as_secs_f64() * 1e3
+                let elapsed = t0.elapsed().as_secs_f64() * 1e3;
+                iterations = learned.report.iterations;
+                elapsed
             })
             .collect();
         let m = median(times);
-        println!("  {n:>4} examples: {m:>8.2} ms");
+        println!(
+            "  {n:>4} examples: {m:>8.2} ms  ({iterations} Baum-Welch iterations, {:.3} ms each)",
+            m / iterations.max(1) as f64
+        );
         train_points.push((n as f64, m));
     }
 
