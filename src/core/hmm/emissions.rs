@@ -11,6 +11,7 @@
 use std::ops::Range;
 
 use super::alphabet::UsedSymbols;
+use super::ln_product::LnProduct;
 use super::{Symbol, MAX_STATES};
 
 /// States per register block; strides are multiples of it.
@@ -36,29 +37,11 @@ const RESCALE_STREAMS: usize = 4;
 /// scaling`, taught 1 to 100 examples.)
 const LN_UNCHECKED_FLOOR: f64 = -575.6; // ln 1e-250
 
-/// Whether a product of `factors`, each in (0, 1], is at least e^[`LN_UNCHECKED_FLOOR`]:
-/// multiplied out, with a logarithm only where a factor or the running product gets
-/// small, so that the M-step of each iteration usually takes none (one per stream was
-/// some 3% of a fit on the peers' workload).
+/// Whether a product of `factors`, each in (0, 1], is at least e^[`LN_UNCHECKED_FLOOR`],
+/// usually without a logarithm (one per stream at each M-step was some 3% of a fit on the
+/// peers' workload).
 fn at_least_floor(factors: impl Iterator<Item = f64>) -> bool {
-    let (mut ln, mut product) = (0.0f64, 1.0f64);
-    let mut took_ln = false;
-    for x in factors {
-        if x < 1e-50 {
-            ln += x.ln();
-            took_ln = true;
-            continue;
-        }
-        // From 1e-200 or more, a factor of 1e-50 or more cannot underflow.
-        product *= x;
-        if product < 1e-200 {
-            ln += product.ln();
-            product = 1.0;
-            took_ln = true;
-        }
-    }
-    // Without a logarithm the product stayed at 1e-200 or more, above the floor.
-    !took_ln || ln + product.ln() >= LN_UNCHECKED_FLOOR
+    factors.collect::<LnProduct>().at_least(LN_UNCHECKED_FLOOR)
 }
 
 /// The emission tables of every stream of one model.

@@ -17,6 +17,7 @@ mod band;
 mod emissions;
 mod estep;
 mod lane;
+mod ln_product;
 mod pace;
 mod train;
 

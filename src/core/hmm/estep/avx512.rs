@@ -18,6 +18,7 @@ use std::ops::Range;
 
 use super::{NORM_BELOW, RESCALE_BELOW};
 use crate::core::hmm::band::{with_width, Width};
+use crate::core::hmm::ln_product::LnProduct;
 use crate::core::hmm::pace;
 use crate::core::hmm::train::Accumulator;
 use crate::core::hmm::{DiscreteHmm, Observations};
@@ -261,56 +262,6 @@ fn store(v: __m512d, x: &mut [f64; LANES]) {
     unsafe { _mm512_storeu_pd(x.as_mut_ptr(), v) }
 }
 
-/// ln of a product of positive factors: the product kept as a binary exponent and a
-/// factor, so that taking a factor never calls the logarithm (a call inside the
-/// recursions' loops makes the compiler keep their registers on the stack, as every
-/// vector register is the caller's to save).
-struct LnProduct {
-    exponent: i64,
-    product: f64,
-}
-
-impl LnProduct {
-    fn new() -> Self {
-        Self {
-            exponent: 0,
-            product: 1.0,
-        }
-    }
-
-    #[inline]
-    fn mul(&mut self, x: f64) {
-        // A rescaling sum (rare, perhaps subnormal) is split first: from 1 or more, a
-        // factor in [1, 2) and then one of 1e-50 or more cannot underflow.
-        let x = if x < RESCALE_BELOW { self.take_exponent(x) } else { x };
-        self.product *= x;
-        if self.product < 1e-200 {
-            self.product = self.take_exponent(self.product);
-        }
-    }
-
-    /// Moves x's binary exponent into `exponent`; returns x's significand, in [1, 2).
-    /// Exact, for positive finite x (subnormals included).
-    #[inline]
-    fn take_exponent(&mut self, x: f64) -> f64 {
-        debug_assert!(x > 0.0 && x.is_finite());
-        // A subnormal's significand has leading zeros: scaled by 2^64 it is normal.
-        let (x, shift) = if x < f64::MIN_POSITIVE {
-            (x * 2f64.powi(64), 64)
-        } else {
-            (x, 0)
-        };
-        let bits = x.to_bits();
-        let biased = ((bits >> 52) & 0x7ff) as i64;
-        self.exponent += biased - 1023 - shift;
-        f64::from_bits((bits & !(0x7ff << 52)) | (1023 << 52))
-    }
-
-    fn value(&self) -> f64 {
-        self.exponent as f64 * std::f64::consts::LN_2 + self.product.ln()
-    }
-}
-
 /// Whether every lane is below [`RESCALE_BELOW`]: one comparison per register where a
 /// sum over the lanes would take a chain of shuffles. Only then can their sum be below
 /// it, or zero.
@@ -490,7 +441,7 @@ pub(in crate::core::hmm) unsafe fn add_all<B: Width, const R: usize>(
             let mut shifted = shifted_down(&shifts, &f, w);
             if t != last {
                 beta = each(|r| {
-                    let mut s = _mm512_mul_pd(f[r], out[0][r]);
+                    let mut s = _mm512_mul_pd(shifted[0][r], out[0][r]);
                     for (d, column) in out[..w].iter().enumerate().skip(1) {
                         s = _mm512_fmadd_pd(shifted[d][r], column[r], s);
                     }
@@ -589,37 +540,4 @@ fn restart<const R: usize>(a: &mut [__m512d; R], beta: &mut [__m512d; R], f: &mu
         divide(f, s);
     }
     dot(a, beta)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use rand::{rngs::StdRng, Rng, SeedableRng};
-
-    /// The product's logarithm is the sum of its factors' logarithms, for factors from
-    /// subnormal to 1 and up to a thousand of them.
-    #[test]
-    fn ln_product_is_the_sum_of_logarithms() {
-        let mut rng = StdRng::seed_from_u64(8);
-        for case in 0..2_000 {
-            let mut product = LnProduct::new();
-            let mut want = 0.0f64;
-            for _ in 0..rng.gen_range(1..=1000) {
-                let x = match case % 3 {
-                    0 => rng.gen_range(1e-3..1.0),
-                    1 => 10f64.powf(-rng.gen_range(0.0..80.0)),
-                    _ => 10f64
-                        .powf(-rng.gen_range(0.0..315.0))
-                        .max(f64::MIN_POSITIVE * f64::EPSILON),
-                };
-                product.mul(x);
-                want += x.ln();
-            }
-            let got = product.value();
-            assert!(
-                (got - want).abs() <= 1e-12 * want.abs().max(1.0),
-                "case {case}: {got} vs {want}"
-            );
-        }
-    }
 }
