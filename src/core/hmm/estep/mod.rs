@@ -17,7 +17,9 @@
 use std::ops::Range;
 
 #[cfg(target_arch = "x86_64")]
-mod avx512;
+mod register;
+#[cfg(target_arch = "x86_64")]
+mod states;
 
 use super::band::{with_width, Width};
 use super::lane::{Array, Lanes};
@@ -36,9 +38,9 @@ pub(super) const MAX_LANES: usize = 8;
 const NORM_BELOW: f64 = 1e-150;
 
 /// Work buffers of the E-step, reused across batches and iterations. Each holds L lanes
-/// per entry, entry-major; the E-step in AVX-512 registers (`avx512`) keeps one
-/// sequence's emissions in `e` and its forward variables in `alpha`, (T, ⌈N / 8⌉)
-/// registers of eight states each, and its columns in `columns`.
+/// per entry, entry-major; the E-step with states across registers (`states`) keeps one
+/// sequence's emissions in `e` and its forward variables in `alpha`, (T, ⌈N / L⌉)
+/// registers of L states each, and its columns in `columns`.
 #[derive(Default)]
 pub(super) struct Buffers {
     /// (T, N) emissions: zero for closed states and past a lane's end.
@@ -60,21 +62,21 @@ pub(super) struct Buffers {
 }
 
 impl Accumulator {
-    /// Adds the expected counts of every sequence, one at a time in AVX-512 registers or
+    /// Adds the expected counts of every sequence, one at a time in vector registers or
     /// [`MAX_LANES`] at a time side by side (which, is chosen below), in the order given
     /// (best by length for the lanes: a batch runs as long as its longest, and a pace band's open
     /// states, whose union over the lanes each step visits, follow each sequence's own
     /// diagonal); returns the sum of their log-likelihoods (-∞ if the model cannot produce
     /// one of them, which then adds none).
     pub(super) fn add_all(&mut self, m: &DiscreteHmm, sequences: &[&Observations]) -> f64 {
-        // One sequence at a time with its states across AVX-512 registers is the faster
+        // One sequence at a time with its states across registers is the faster
         // where there are too few sequences to fill the lanes, or one stream (whose
         // emissions it reads from the table as they stand); with many streams and eight
         // sequences or more, the lanes share each step's emission products and counts
         // (`cargo bench --bench scaling`: 4.5 against 4.8 ms at 20 examples).
         #[cfg(target_arch = "x86_64")]
         if m.symbols().len() == 1 || sequences.len() < MAX_LANES {
-            if let Some(log_p) = avx512::try_add_all(self, m, sequences) {
+            if let Some(log_p) = states::try_add_all(self, m, sequences) {
                 return log_p;
             }
         }
@@ -522,9 +524,9 @@ mod tests {
             ),
         ];
         #[cfg(target_arch = "x86_64")]
-        if avx512::applies(&m) {
-            let counts = counts_of(&m, &refs, |acc, seqs| avx512::try_add_all(acc, &m, seqs).unwrap());
-            kernels.push(("states in registers", counts));
+        for kind in states::kinds(&m) {
+            let counts = counts_of(&m, &refs, |acc, seqs| states::add_all_on(kind, acc, &m, seqs));
+            kernels.push((kind.name(), counts));
         }
         let steps: usize = seqs.iter().map(|o| o.len()).sum();
         let close = |x: f64, want: usize| (x - want as f64).abs() <= 1e-9 * want as f64;
@@ -544,12 +546,12 @@ mod tests {
 
     /// Sequences side by side give the counts of the same sequences one at a time (one
     /// lane, plain f64), in AVX2 registers and in the portable arrays alike, and so does
-    /// the E-step with each sequence's states in AVX-512 registers where the CPU has them;
-    /// and the likelihood is the scoring forward pass's.
+    /// the E-step with each sequence's states across AVX-512 or AVX2 registers where the
+    /// CPU has them; and the likelihood is the scoring forward pass's.
     #[test]
     fn lanes_give_the_counts_of_one_sequence_at_a_time() {
         let mut rng = StdRng::seed_from_u64(5);
-        let mut registers = 0;
+        let mut registers = std::collections::HashMap::new();
         for case in 0..60 {
             // A large alphabet makes each step's probabilities small, so that long sequences
             // take the backward variables past f64's range unless they are rescaled.
@@ -618,10 +620,10 @@ mod tests {
                 ("portable", portable),
             ];
             #[cfg(target_arch = "x86_64")]
-            if avx512::applies(&m) {
-                registers += 1;
-                let counts = counts_of(&m, &refs, |acc, seqs| avx512::try_add_all(acc, &m, seqs).unwrap());
-                kernels.push(("states in registers", counts));
+            for kind in states::kinds(&m) {
+                *registers.entry(kind).or_insert(0) += 1;
+                let counts = counts_of(&m, &refs, |acc, seqs| states::add_all_on(kind, acc, &m, seqs));
+                kernels.push((kind.name(), counts));
             }
             for (what, counts) in &kernels {
                 assert_close("pi", &one_by_one.0, &counts.0);
@@ -637,11 +639,18 @@ mod tests {
                 );
             }
         }
+        // Each register type this CPU has took most models (the others are too wide).
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            assert!(registers >= 30, "the AVX-512 E-step ran on {registers} of 60 models");
-        } else {
-            eprintln!("no AVX-512F on this CPU: the E-step with states in registers is not tested");
+        for (kind, available) in states::Kind::ALL.iter().map(|&k| (k, k.available())) {
+            let ran = registers.get(&kind).copied().unwrap_or(0);
+            if available {
+                assert!(ran >= 25, "the E-step in {} ran on {ran} of 60 models", kind.name());
+            } else {
+                eprintln!(
+                    "this CPU has no {}: the E-step in its registers is not tested",
+                    kind.name()
+                );
+            }
         }
         let _ = registers;
     }

@@ -1,0 +1,531 @@
+//! The E-step of one sequence at a time with its states across vector registers, L to a
+//! register ([`Register`]: eight in AVX-512, four in AVX2): for models of one stream, or of
+//! several whose products need no underflow checks.
+//!
+//! A Bakis band moves each state's variable at most `jump` states up (forward) or down
+//! (backward), so a step of either recursion is, per register, w multiplies of the
+//! variables shifted by 0..jump states (across a pair of registers) by one column of the
+//! band, and the posteriors and counts of a step are whole-register products. Nothing is
+//! gathered lane by lane: the emissions of a step are columns of the tables, loaded
+//! masked to the open states. The arithmetic is the one-lane recursion's of [`super`] but
+//! for its order: the band's terms are fused multiply-adds, the unshifted one first (the
+//! recursions are chains of dependent steps, and these shorten each step), the transition
+//! multiplies a state's expected transitions once at the end rather than at every step,
+//! and sums over states are taken in another order, so the last bits can differ.
+
+use super::register::{Avx2, Avx512, Register};
+use super::{NORM_BELOW, RESCALE_BELOW};
+use crate::core::hmm::band::{with_width, Width};
+use crate::core::hmm::ln_product::LnProduct;
+use crate::core::hmm::pace;
+use crate::core::hmm::train::Accumulator;
+use crate::core::hmm::{DiscreteHmm, Observations};
+
+/// The most registers a state vector takes here: models of more states (up to 64 in
+/// AVX-512, 32 in AVX2) take the E-step side by side.
+const MAX_REGISTERS: usize = 8;
+
+/// Room for the widest band any register type serves (AVX-512's jumps of up to 8).
+const WIDEST: usize = 9;
+
+/// The registers the E-step can run on: the widest the CPU has of those that take the
+/// model ([`takes`]: the band fits a shift across two of them, the states fit
+/// [`MAX_REGISTERS`], and the model has one stream or products that need no checks).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(in crate::core::hmm) enum Kind {
+    Avx512,
+    Avx2,
+}
+
+impl Kind {
+    /// Widest first.
+    pub(in crate::core::hmm) const ALL: [Kind; 2] = [Kind::Avx512, Kind::Avx2];
+
+    #[cfg(test)]
+    pub(in crate::core::hmm) fn name(self) -> &'static str {
+        match self {
+            Kind::Avx512 => "AVX-512 registers",
+            Kind::Avx2 => "AVX2 registers",
+        }
+    }
+
+    /// Whether this CPU has the registers.
+    pub(in crate::core::hmm) fn available(self) -> bool {
+        match self {
+            Kind::Avx512 => Avx512::available(),
+            Kind::Avx2 => Avx2::available(),
+        }
+    }
+}
+
+/// Whether this CPU has registers of `kind` and they can take `m`'s E-step.
+pub(in crate::core::hmm) fn takes(kind: Kind, m: &DiscreteHmm) -> bool {
+    let fits = |lanes: usize, max_width: usize| m.band_width() <= max_width && m.n() <= lanes * MAX_REGISTERS;
+    (m.symbols().len() == 1 || m.b.unchecked_with(&[]))
+        && match kind {
+            Kind::Avx512 => fits(8, <Avx512 as Register<8>>::MAX_WIDTH),
+            Kind::Avx2 => fits(4, <Avx2 as Register<4>>::MAX_WIDTH),
+        }
+        && kind.available()
+}
+
+/// The register kinds that can take `m`'s E-step here, widest first.
+#[cfg(test)]
+pub(in crate::core::hmm) fn kinds(m: &DiscreteHmm) -> Vec<Kind> {
+    Kind::ALL.into_iter().filter(|&k| takes(k, m)).collect()
+}
+
+/// The E-step of `sequences` here on the widest registers that can take it (see
+/// [`takes`]); None where none can.
+pub(in crate::core::hmm) fn try_add_all(
+    acc: &mut Accumulator,
+    m: &DiscreteHmm,
+    sequences: &[&Observations],
+) -> Option<f64> {
+    let kind = Kind::ALL.into_iter().find(|&k| takes(k, m))?;
+    Some(add_all_on(kind, acc, m, sequences))
+}
+
+/// The E-step of `sequences` on registers of `kind`, which must [`take`](takes) `m`'s.
+pub(in crate::core::hmm) fn add_all_on(
+    kind: Kind,
+    acc: &mut Accumulator,
+    m: &DiscreteHmm,
+    sequences: &[&Observations],
+) -> f64 {
+    assert!(takes(kind, m), "{kind:?} registers cannot take this E-step");
+    /// Calls `$f::<width, R>` with R = ⌈N / L⌉ registers.
+    macro_rules! registers {
+        ($f:ident, $lanes:expr) => {
+            with_width!(acc.w, |width| match m.n().div_ceil($lanes) {
+                // SAFETY: `takes` checked the CPU and the model; R is ⌈N / L⌉.
+                1 => unsafe { $f::<_, 1>(acc, m, sequences, width) },
+                2 => unsafe { $f::<_, 2>(acc, m, sequences, width) },
+                3 => unsafe { $f::<_, 3>(acc, m, sequences, width) },
+                4 => unsafe { $f::<_, 4>(acc, m, sequences, width) },
+                5 => unsafe { $f::<_, 5>(acc, m, sequences, width) },
+                6 => unsafe { $f::<_, 6>(acc, m, sequences, width) },
+                7 => unsafe { $f::<_, 7>(acc, m, sequences, width) },
+                _ => unsafe { $f::<_, 8>(acc, m, sequences, width) },
+            })
+        };
+    }
+    match kind {
+        Kind::Avx512 => registers!(add_all_avx512, 8),
+        Kind::Avx2 => registers!(add_all_avx2, 4),
+    }
+}
+
+#[target_feature(enable = "avx512f")]
+unsafe fn add_all_avx512<B: Width, const R: usize>(
+    acc: &mut Accumulator,
+    m: &DiscreteHmm,
+    sequences: &[&Observations],
+    width: B,
+) -> f64 {
+    // SAFETY: passed on from the caller.
+    unsafe { add_all::<B, Avx512, 8, R>(acc, m, sequences, width) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+unsafe fn add_all_avx2<B: Width, const R: usize>(
+    acc: &mut Accumulator,
+    m: &DiscreteHmm,
+    sequences: &[&Observations],
+    width: B,
+) -> f64 {
+    // SAFETY: passed on from the caller.
+    unsafe { add_all::<B, Avx2, 4, R>(acc, m, sequences, width) }
+}
+
+/// R registers, register r from `f(r)`.
+#[inline(always)]
+fn each<V: Copy, const R: usize>(zero: V, mut f: impl FnMut(usize) -> V) -> [V; R] {
+    let mut x = [zero; R];
+    for (r, v) in x.iter_mut().enumerate() {
+        *v = f(r);
+    }
+    x
+}
+
+/// Σ of every lane of R registers.
+#[inline(always)]
+fn total<const L: usize, V: Register<L>, const R: usize>(x: &[V; R]) -> f64 {
+    let mut s = x[0];
+    for v in &x[1..] {
+        s = s.add(*v);
+    }
+    s.sum()
+}
+
+/// Σ of every lane of x ⊙ y.
+#[inline(always)]
+fn dot<const L: usize, V: Register<L>, const R: usize>(x: &[V; R], y: &[V; R]) -> f64 {
+    let products: [V; R] = each(V::zero(), |r| x[r].mul(y[r]));
+    total(&products)
+}
+
+/// Divides every lane by `s`.
+#[inline(always)]
+fn divide<const L: usize, V: Register<L>, const R: usize>(x: &mut [V; R], s: f64) {
+    let s = V::splat(s);
+    for v in x.iter_mut() {
+        *v = v.div(s);
+    }
+}
+
+/// Register r of `x` shifted up by `s` states (zeros coming in below state 0).
+#[inline(always)]
+fn up<const L: usize, V: Register<L>, const R: usize>(shifts: &V::Shifts, x: &[V; R], r: usize, s: usize) -> V {
+    if s == 0 {
+        return x[r];
+    }
+    let below = if r > 0 { x[r - 1] } else { V::zero() };
+    V::up(shifts, x[r], below, s)
+}
+
+/// `f` shifted down by 0..w states: entry d holds state i + d in lane i.
+#[inline(always)]
+fn shifted_down<const L: usize, V: Register<L>, const R: usize>(
+    shifts: &V::Shifts,
+    f: &[V; R],
+    w: usize,
+) -> [[V; R]; WIDEST] {
+    let mut shifted = [[V::zero(); R]; WIDEST];
+    for (d, column) in shifted.iter_mut().enumerate().take(w) {
+        *column = each(V::zero(), |r| {
+            if d == 0 {
+                return f[r];
+            }
+            let above = if r + 1 < R { f[r + 1] } else { V::zero() };
+            V::down(shifts, f[r], above, d)
+        });
+    }
+    shifted
+}
+
+/// (w, R) registers from a (N, w) band: register (k, r) holds entry k of states
+/// L r..L r + L (zero past N).
+#[inline(always)]
+fn band_columns<const L: usize, V: Register<L>, const R: usize>(band: &[f64], n: usize, w: usize) -> [[V; R]; WIDEST] {
+    let mut columns = [[V::zero(); R]; WIDEST];
+    for (k, column) in columns.iter_mut().enumerate().take(w) {
+        for (r, v) in column.iter_mut().enumerate() {
+            let lanes: [f64; L] = std::array::from_fn(|i| {
+                let j = L * r + i;
+                if j < n {
+                    band[j * w + k]
+                } else {
+                    0.0
+                }
+            });
+            *v = V::load(&lanes);
+        }
+    }
+    columns
+}
+
+/// R registers from N values (zero past N).
+#[inline(always)]
+fn states<const L: usize, V: Register<L>, const R: usize>(v: &[f64]) -> [V; R] {
+    each(V::zero(), |r| {
+        // SAFETY: the masked-off lanes, past v's end, are not read.
+        unsafe { V::load_masked(V::mask(&(0..v.len()), r), v.as_ptr().wrapping_add(L * r)) }
+    })
+}
+
+/// Adds register r's lanes in `mask` to the values of `v` from state L r.
+#[inline(always)]
+fn add_into<const L: usize, V: Register<L>>(v: &mut [f64], x: V, r: usize, mask: V::Mask) {
+    // SAFETY: `mask` holds only lanes inside `v`.
+    unsafe { x.add_into(mask, v.as_mut_ptr().wrapping_add(L * r)) }
+}
+
+/// Adds the posteriors `gamma` to one column of counts, each register's lanes in `mask`.
+#[inline(always)]
+fn add_column<const L: usize, V: Register<L>, const R: usize>(column: &mut [f64], gamma: &[V; R], mask: &[V::Mask; R]) {
+    for r in 0..R {
+        add_into(column, gamma[r], r, mask[r]);
+    }
+}
+
+/// A step's emissions, register by register: the product of every stream's column
+/// gathered before the passes, or with one stream and no pace band the table's column
+/// itself.
+struct Emission<'a, const L: usize, V: Register<L>, const R: usize> {
+    direct: bool,
+    /// The lanes of states below N.
+    valid: &'a [V::Mask; R],
+    table: &'a [f64],
+    /// Where each step's column starts in `table` (one stream).
+    columns: &'a [usize],
+}
+
+impl<const L: usize, V: Register<L>, const R: usize> Emission<'_, L, V, R> {
+    /// Register r of step t's emissions, from `e` where they were gathered.
+    #[inline(always)]
+    fn at(&self, e: &[[f64; L]], t: usize, r: usize) -> V {
+        if self.direct {
+            // SAFETY: the mask holds states below N, inside the column.
+            unsafe { V::load_masked(self.valid[r], self.table.as_ptr().wrapping_add(self.columns[t] + L * r)) }
+        } else {
+            V::load(&e[t * R + r])
+        }
+    }
+}
+
+/// Whether every lane is below [`RESCALE_BELOW`]: one comparison per register where a
+/// sum over the lanes would take a chain of shuffles. Only then can their sum be below
+/// it, or zero.
+#[inline(always)]
+fn all_small<const L: usize, V: Register<L>, const R: usize>(x: &[V; R]) -> bool {
+    let largest = x[1..].iter().fold(x[0], |m, v| m.max(*v));
+    !largest.any_at_least(V::splat(RESCALE_BELOW))
+}
+
+/// Adds the expected counts of every sequence, one at a time, to `acc` (as
+/// [`Accumulator::add_all`] does); returns the sum of their log-likelihoods.
+///
+/// # Safety
+/// The CPU must have V's features, and V's kind must [`take`](takes) `m`'s E-step; R is
+/// ⌈N / L⌉.
+#[inline(always)]
+unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
+    acc: &mut Accumulator,
+    m: &DiscreteHmm,
+    sequences: &[&Observations],
+    width: B,
+) -> f64 {
+    let (n, w) = (acc.n, width.get());
+    debug_assert!(n.div_ceil(L) == R && w <= V::MAX_WIDTH);
+    let jump = w - 1;
+    let shifts = V::shifts();
+    let valid: [V::Mask; R] = std::array::from_fn(|r| V::mask(&(0..n), r));
+    // Counts are added over a column's whole stride (the posteriors past N are zero): a
+    // step's store under a mask cannot be forwarded to the next step's load of the same
+    // column, which a stream's symbol often repeats; a whole register's can.
+    let stride = m.b.stride();
+    let whole: [V::Mask; R] = std::array::from_fn(|r| V::mask(&(0..stride), r));
+    let into = band_columns::<L, V, R>(&m.band, n, w);
+    let out = band_columns::<L, V, R>(&acc.out, n, w);
+    let (start, end) = (states::<L, V, R>(&m.pi), states::<L, V, R>(&m.end));
+    let zero = [V::zero(); R];
+    let (mut xi, mut pi) = ([zero; WIDEST], zero);
+    let table = m.b.table();
+    let streams = m.symbols().len();
+    let mut log_p = LnProduct::new();
+    let mut impossible = false;
+    for o in sequences {
+        let t_len = o.len();
+        if t_len == 0 {
+            continue;
+        }
+        let pace = m.topology.pace_for(t_len);
+        // Every entry a pass reads it writes first: the buffers only grow.
+        let buffers = &mut acc.lanes;
+        for buf in [&mut buffers.alpha, &mut buffers.e] {
+            if buf.len() < t_len * R * L {
+                buf.resize(t_len * R * L, 0.0);
+            }
+        }
+        let (alpha, e) = (buffers.alpha.as_chunks_mut::<L>().0, buffers.e.as_chunks_mut::<L>().0);
+
+        // (T, streams): where each step's column of each stream starts, found once for
+        // the emissions and the counts (and for every register of them).
+        let columns = &mut buffers.columns;
+        columns.clear();
+        if streams == 1 {
+            columns.extend((0..t_len).map(|t| m.b.column_start(0, o.step(t)[0] as usize)));
+        } else {
+            for t in 0..t_len {
+                columns.extend(
+                    o.step(t)
+                        .iter()
+                        .enumerate()
+                        .map(|(s, &sym)| m.b.column_start(s, sym as usize)),
+                );
+            }
+        }
+        let columns = &buffers.columns[..];
+        let columns_at = |t: usize| &columns[t * streams..][..streams];
+        // Emissions: the product of each stream's column, zero in closed states; with one
+        // stream and no pace band, read from the table's columns as they stand.
+        let direct = streams == 1 && pace.is_none();
+        let emission = Emission {
+            direct,
+            valid: &valid,
+            table,
+            columns,
+        };
+        let gathered = if direct { 0..0 } else { 0..t_len };
+        for t in gathered {
+            let (open, step) = (pace::open(pace.as_ref(), t, n), columns_at(t));
+            for r in 0..R {
+                let mask = V::and(V::mask(&open, r), valid[r]);
+                // Four partial products, streams s, s + 4, ...: one chain of dependent
+                // multiplies over dozens of streams would wait on each in turn.
+                // SAFETY: the mask holds states below N, inside each column.
+                let column = |s: usize| unsafe { V::load_masked(mask, table.as_ptr().wrapping_add(step[s] + L * r)) };
+                let one = V::splat(1.0);
+                let (mut v0, mut v1, mut v2, mut v3) = (one, one, one, one);
+                let quads = streams / 4 * 4;
+                for s in (0..quads).step_by(4) {
+                    v0 = v0.mul(column(s));
+                    v1 = v1.mul(column(s + 1));
+                    v2 = v2.mul(column(s + 2));
+                    v3 = v3.mul(column(s + 3));
+                }
+                for s in quads..streams {
+                    v0 = v0.mul(column(s));
+                }
+                v0.mul(v1).mul(v2.mul(v3)).keep(mask).store(&mut e[t * R + r]);
+            }
+        }
+
+        // Forward, keeping every step's variables for the backward pass.
+        let mut a: [V; R] = each(V::zero(), |r| start[r].mul(emission.at(e, 0, r)));
+        let mut alive = true;
+        for t in 1..t_len {
+            if all_small(&a) {
+                let sum = total(&a);
+                if sum <= 0.0 {
+                    alive = false;
+                    break;
+                }
+                if sum < RESCALE_BELOW {
+                    log_p.mul(sum);
+                    divide(&mut a, sum);
+                }
+            }
+            for r in 0..R {
+                a[r].store(&mut alpha[(t - 1) * R + r]);
+            }
+            let next: [V; R] = each(V::zero(), |r| {
+                // The unshifted term first: it needs no shift, so the chain of fused
+                // multiply-adds, the recursion's critical path, starts sooner.
+                let mut s = a[r].mul(into[jump][r]);
+                for (k, column) in into[..jump].iter().enumerate() {
+                    s = up(&shifts, &a, r, jump - k).mul_add(column[r], s);
+                }
+                s.mul(emission.at(e, t, r))
+            });
+            a = next;
+        }
+        let last = t_len - 1;
+        for r in 0..R {
+            a[r].store(&mut alpha[last * R + r]);
+        }
+        let end_sum = dot(&a, &end);
+        if !alive || end_sum <= 0.0 {
+            impossible = true;
+            continue;
+        }
+        log_p.mul(end_sum);
+
+        // Backward, with the posteriors of each step (see `Accumulator::add_lanes`).
+        let mut f = zero;
+        // At the last step: the end weights where the emissions are not zero, sum 1.
+        let mut beta: [V; R] = each(V::zero(), |r| end[r].keep(emission.at(e, last, r).nonzero()));
+        let s = total(&beta);
+        if s > 0.0 && s.is_finite() {
+            divide(&mut beta, s);
+        }
+        for t in (0..t_len).rev() {
+            let et: [V; R] = each(V::zero(), |r| emission.at(e, t, r));
+            // f shifted down by 0..w states, for beta and for the transitions' counts.
+            let mut shifted = shifted_down(&shifts, &f, w);
+            if t != last {
+                beta = each(V::zero(), |r| {
+                    let mut s = shifted[0][r].mul(out[0][r]);
+                    for (d, column) in out[..w].iter().enumerate().skip(1) {
+                        s = shifted[d][r].mul_add(column[r], s);
+                    }
+                    s.keep(et[r].nonzero())
+                });
+            }
+            let mut a: [V; R] = each(V::zero(), |r| V::load(&alpha[t * R + r]));
+            let mut norm = dot(&a, &beta);
+            if norm < NORM_BELOW {
+                norm = restart(&mut a, &mut beta, &mut f);
+                shifted = shifted_down(&shifts, &f, w);
+            }
+            // See `add_lanes`: a subnormal normaliser adds nothing.
+            let inv = if norm >= f64::MIN_POSITIVE && norm.is_finite() {
+                1.0 / norm
+            } else {
+                0.0
+            };
+            let inv_v = V::splat(inv);
+            let gamma: [V; R] = each(V::zero(), |r| a[r].mul(beta[r]).mul(inv_v));
+            if t == 0 {
+                for r in 0..R {
+                    pi[r] = pi[r].add(gamma[r]);
+                }
+            }
+            if inv != 0.0 {
+                // One stream's column straight: the loop over a slice of one made the
+                // workload's fits at k = 20 some 10% slower.
+                if streams == 1 {
+                    add_column(&mut acc.emit[columns[t]..][..stride], &gamma, &whole);
+                } else {
+                    for &at in columns_at(t) {
+                        add_column(&mut acc.emit[at..][..stride], &gamma, &whole);
+                    }
+                }
+            }
+            // f holds e_{t+1} ⊙ beta_{t+1}: zero at the last step. The transition itself,
+            // the same at every step, multiplies the sums once at the end.
+            for r in 0..R {
+                let wi = a[r].mul(inv_v);
+                for (d, column) in xi[..w].iter_mut().enumerate() {
+                    column[r] = wi.mul_add(shifted[d][r], column[r]);
+                }
+            }
+            if t == 0 {
+                break;
+            }
+            if all_small(&beta) {
+                let s = total(&beta);
+                if s > 0.0 && s < RESCALE_BELOW {
+                    divide(&mut beta, s);
+                }
+            }
+            f = each(V::zero(), |r| et[r].mul(beta[r]));
+        }
+    }
+    // Back to the accumulator's layouts: (N) starts and the (N, w) band of transitions.
+    for r in 0..R {
+        add_into(&mut acc.pi, pi[r], r, valid[r]);
+    }
+    let mut lanes = [0.0f64; L];
+    for (d, column) in xi[..w].iter().enumerate() {
+        for (r, &v) in column.iter().enumerate() {
+            v.mul(out[d][r]).store(&mut lanes);
+            for (i, &x) in lanes.iter().enumerate().take(n.saturating_sub(L * r)) {
+                acc.trans[(L * r + i) * w + d] += x;
+            }
+        }
+    }
+    if impossible {
+        f64::NEG_INFINITY
+    } else {
+        log_p.value()
+    }
+}
+
+/// Brings alpha_t and beta_t back to sum 1 (and f by beta's factor) before their overlap
+/// underflows; returns the new normaliser (see `super::restart`). Rare, but inlined: a
+/// call from the backward loop would keep its registers on the stack.
+#[inline(always)]
+fn restart<const L: usize, V: Register<L>, const R: usize>(a: &mut [V; R], beta: &mut [V; R], f: &mut [V; R]) -> f64 {
+    let s = total(a);
+    if s > 0.0 && s.is_finite() {
+        divide(a, s);
+    }
+    let s = total(beta);
+    if s > 0.0 && s.is_finite() {
+        divide(beta, s);
+        divide(f, s);
+    }
+    dot(a, beta)
+}
