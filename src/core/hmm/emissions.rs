@@ -300,6 +300,20 @@ impl Emissions {
             unsafe { self.reestimate_avx512(counts, prior, min_visits, updated) };
             return;
         }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            unsafe { self.reestimate_avx2(counts, prior, min_visits, updated) };
+            return;
+        }
+        self.reestimate_portable(counts, prior, min_visits, updated);
+    }
+
+    /// The portable loop compiled for AVX2: four states to a register where the baseline
+    /// x86-64 target has two.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn reestimate_avx2(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
         self.reestimate_portable(counts, prior, min_visits, updated);
     }
 
@@ -379,6 +393,7 @@ impl Emissions {
         self.unchecked = at_least_floor(self.least.iter().copied());
     }
 
+    #[inline(always)]
     fn reestimate_portable(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
         assert_eq!(counts.len(), self.p.len(), "counts in another layout");
         let (n, stride) = (self.n, self.stride);
