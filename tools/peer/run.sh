@@ -8,7 +8,7 @@
 #
 #   tools/peer/run.sh [DATA_SET...]      (default: the four sets in ../shared/data)
 # Env: GESTURED_PEER_VENV (default tools/peer/.venv), PRESET (default paper-b), REPEATS (5),
-#      RUNS (3: runs of the workload part, each side's fastest reported).
+#      RUNS (3: runs of each part, each side's fastest reported).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 source "$here/../common.sh"
@@ -76,19 +76,39 @@ echo "## Few-shot protocol, preset $preset, same codebooks, symbols, topology an
 data_sets "$@"
 echo "| data set | k | accuracy gestured / hmmlearn | fit µs gestured / hmmlearn (ratio) | score µs gestured / hmmlearn (ratio) |"
 echo "|---|---|---|---|---|"
+# Like the workload, each set runs RUNS times, the two sides in turn: the splits, symbols
+# and accuracies are the same every run; each time is the fastest run's median.
 for d in "${sets[@]}"; do
-  $pin "$gestured" eval --data "$d" --preset "$preset" --repeats "$repeats" --export-splits "$work/splits.json" 2>/dev/null
-  $pin "$py" "$here/hmm_peer.py" splits "$work/splits.json" >"$work/peer.json"
-  "$py" - "$work/splits.json" "$work/peer.json" <<'PY'
+  for i in $(seq "$runs"); do
+    $pin "$gestured" eval --data "$d" --preset "$preset" --repeats "$repeats" --export-splits "$work/splits.$i.json" 2>/dev/null
+    $pin "$py" "$here/hmm_peer.py" splits "$work/splits.$i.json" >"$work/peer.$i.json"
+  done
+  "$py" - "$work" "$runs" <<'PY'
 import json, sys, statistics as st
-ours, theirs = (json.load(open(p)) for p in sys.argv[1:3])
-ks = sorted({s["k"] for s in ours["splits"]})
+work, runs = sys.argv[1], int(sys.argv[2])
+ours = [json.load(open(f"{work}/splits.{i}.json")) for i in range(1, runs + 1)]
+theirs = [json.load(open(f"{work}/peer.{i}.json")) for i in range(1, runs + 1)]
+ks = sorted({s["k"] for s in ours[0]["splits"]})
+
+def fastest(runs_, key):
+    """Per run, the median of `key` over the splits; the least of those, and all."""
+    medians = [st.median(x[key] for x in r) for r in runs_]
+    return min(medians), medians
+
+ranges = []
 for k in ks:
-    g = [s["gestured"] for s in ours["splits"] if s["k"] == k]
-    h = [r for r in theirs["results"] if r["k"] == k]
-    acc_g, acc_h = st.mean(x["accuracy"] for x in g), st.mean(x["accuracy"] for x in h)
-    fit_g, fit_h = st.median(x["fit_us"] for x in g), st.median(x["fit_us"] for x in h)
-    sc_g, sc_h = st.median(x["score_us"] for x in g), st.median(x["score_us"] for x in h)
-    print(f"| {ours['dataset']} | {k} | {acc_g:.3f} / {acc_h:.3f} | {fit_g:.0f} / {fit_h:.0f} ({fit_h/fit_g:.0f}x) | {sc_g:.1f} / {sc_h:.0f} ({sc_h/sc_g:.0f}x) |")
+    g = [[s["gestured"] for s in o["splits"] if s["k"] == k] for o in ours]
+    h = [[r for r in t["results"] if r["k"] == k] for t in theirs]
+    acc_g, acc_h = st.mean(x["accuracy"] for x in g[0]), st.mean(x["accuracy"] for x in h[0])
+    (fit_g, fgs), (fit_h, fhs) = fastest(g, "fit_us"), fastest(h, "fit_us")
+    (sc_g, _), (sc_h, _) = fastest(g, "score_us"), fastest(h, "score_us")
+    print(f"| {ours[0]['dataset']} | {k} | {acc_g:.3f} / {acc_h:.3f} | {fit_g:.0f} / {fit_h:.0f} ({fit_h/fit_g:.0f}x) | {sc_g:.1f} / {sc_h:.0f} ({sc_h/sc_g:.0f}x) |")
+    ranges.append(f"k = {k} fits {min(fgs):.0f}-{max(fgs):.0f} / {min(fhs):.0f}-{max(fhs):.0f} µs")
+with open(f"{work}/ranges.txt", "a") as out:
+    out.write(f"{ours[0]['dataset']}: " + "; ".join(ranges) + "\n")
 PY
 done
+echo
+echo "(Each time the fastest of $runs runs, the two sides in turn; the fits' ranges over the runs, gestured / hmmlearn:"
+cat "$work/ranges.txt"
+echo ")"
