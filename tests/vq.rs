@@ -37,11 +37,15 @@ proptest! {
 
     #[test]
     fn quantize_is_the_brute_force_nearest(seed in any::<u64>(), size in 1usize..40, dim in 1usize..30) {
-        // Random codebooks of every size: the search takes codewords four at a time, then
-        // the rest one by one.
-        let words = clustered(seed, size, dim);
-        let cb = Codebook::new(dim, words).unwrap();
-        for v in clustered(seed ^ 1, 50, dim).chunks(dim) {
+        // Random codebooks of every size: the search takes codewords eight at a time, the
+        // last block padded. The last codeword repeats the first, and the first is among
+        // the vectors: equal distances in different blocks.
+        let mut words = clustered(seed, size, dim);
+        words.extend_from_within(..dim);
+        let cb = Codebook::new(dim, words.clone()).unwrap();
+        let mut vectors = clustered(seed ^ 1, 50, dim);
+        vectors.extend_from_slice(&words[..dim]);
+        for v in vectors.chunks(dim) {
             let (k, d) = cb.quantize(v);
             let dist: Vec<f64> = (0..cb.len())
                 .map(|i| cb.word(i).iter().zip(v).map(|(a, b)| (a - b) * (a - b)).sum::<f64>())

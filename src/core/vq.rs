@@ -37,6 +37,8 @@ pub struct Codebook {
     dim: usize,
     /// (K, D) row-major.
     words: Vec<f64>,
+    /// The same codewords laid out for the search.
+    columns: Columns,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -81,7 +83,8 @@ impl Codebook {
         if words.iter().any(|x| !x.is_finite()) {
             return Err(VqError::NotFinite("codewords"));
         }
-        Ok(Self { dim, words })
+        let columns = Columns::new(&words, dim);
+        Ok(Self { dim, words, columns })
     }
 
     /// Number of codewords K.
@@ -110,7 +113,7 @@ impl Codebook {
     /// If `v` does not have dimension D.
     pub fn quantize(&self, v: &[f64]) -> (Symbol, f64) {
         assert_eq!(v.len(), self.dim, "vector has the wrong dimension");
-        nearest(&self.words, self.dim, v)
+        self.columns.nearest(v)
     }
 
     /// (K, K) squared distances between codewords.
@@ -133,46 +136,97 @@ fn dist2(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
 }
 
-/// Codewords whose distances [`nearest`] accumulates side by side.
-const NEAREST_GROUP: usize = 4;
+/// Codewords whose distances [`Columns::nearest`] takes side by side: four AVX2 registers,
+/// four chains of dependent additions (eight codewords measured the same on LBG and up to
+/// 15% slower preprocessing, `cargo bench --bench core -- "lbg|preprocess"`).
+const BLOCK: usize = 16;
 
-fn nearest(words: &[f64], dim: usize, v: &[f64]) -> (Symbol, f64) {
-    let mut best = (0, f64::INFINITY);
-    let mut consider = |k: usize, d: f64| {
-        if d < best.1 {
-            best = (k as Symbol, d);
-        }
-    };
-    if let [x] = v {
-        // One-channel codebooks (a few words each, dozens per frame): no set-up at all.
-        for (k, &w) in words.iter().enumerate() {
-            consider(k, (w - x) * (w - x));
-        }
-        return best;
-    }
-    // A distance is a chain of dependent additions, so one codeword at a time waits on
-    // the adder's latency; four chains side by side keep it busy. Each is summed in the
-    // same order as `dist2`, so the distances, and the codeword chosen, are the same.
-    let groups = words.chunks_exact(NEAREST_GROUP * dim);
-    let rest = groups.remainder();
-    for (g, group) in groups.enumerate() {
-        let w: [&[f64]; NEAREST_GROUP] = std::array::from_fn(|c| &group[c * dim..(c + 1) * dim]);
-        let mut d = [0.0f64; NEAREST_GROUP];
-        for (i, &x) in v.iter().enumerate() {
-            for c in 0..NEAREST_GROUP {
-                let diff = w[c][i] - x;
-                d[c] += diff * diff;
+/// Codewords laid out for the nearest-codeword search: dimension-major, (D, K') with K
+/// rounded up to whole blocks of [`BLOCK`], so that one dimension of a block's codewords
+/// is one contiguous load. The padding is +∞: its distances are +∞, never nearer.
+#[derive(Clone, Debug, PartialEq)]
+struct Columns {
+    dim: usize,
+    /// K.
+    len: usize,
+    /// K', a multiple of BLOCK.
+    stride: usize,
+    /// (D, K')
+    values: Vec<f64>,
+}
+
+impl Columns {
+    fn new(words: &[f64], dim: usize) -> Self {
+        let k = words.len() / dim;
+        let stride = k.div_ceil(BLOCK) * BLOCK;
+        let mut values = vec![f64::INFINITY; dim * stride];
+        for (c, word) in words.chunks_exact(dim).enumerate() {
+            for (d, &x) in word.iter().enumerate() {
+                values[d * stride + c] = x;
             }
         }
-        for (c, &d) in d.iter().enumerate() {
-            consider(g * NEAREST_GROUP + c, d);
+        Self {
+            dim,
+            len: k,
+            stride,
+            values,
         }
     }
-    let done = words.len() / dim - rest.len() / dim;
-    for (k, w) in rest.chunks_exact(dim).enumerate() {
-        consider(done + k, dist2(w, v));
+
+    /// The index of the codeword nearest to `v` in L2 (the first of equals), and the
+    /// squared distance to it.
+    fn nearest(&self, v: &[f64]) -> (Symbol, f64) {
+        debug_assert_eq!(v.len(), self.dim);
+        if let [x] = v {
+            // One-channel codebooks (a few words each, dozens per frame): no blocks at all.
+            let mut best = (0, f64::INFINITY);
+            for (k, &w) in self.values[..self.len].iter().enumerate() {
+                let d = (w - x) * (w - x);
+                if d < best.1 {
+                    best = (k as Symbol, d);
+                }
+            }
+            return best;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { self.nearest_avx2(v) };
+        }
+        self.nearest_portable(v)
     }
-    best
+
+    /// The portable loop compiled for AVX2: each block's eight distances in two registers
+    /// where the baseline x86-64 target has four of two.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn nearest_avx2(&self, v: &[f64]) -> (Symbol, f64) {
+        self.nearest_portable(v)
+    }
+
+    /// Each codeword's distance is summed over the dimensions in order, a subtraction, a
+    /// multiplication and an addition each (no fused multiply-add), as [`dist2`] does: the
+    /// distances, and the codeword chosen, are the same as one codeword at a time.
+    #[inline(always)]
+    fn nearest_portable(&self, v: &[f64]) -> (Symbol, f64) {
+        let mut best = (0, f64::INFINITY);
+        for from in (0..self.stride).step_by(BLOCK) {
+            let mut d = [0.0f64; BLOCK];
+            for (row, &x) in self.values.chunks_exact(self.stride).zip(v) {
+                let w: &[f64; BLOCK] = row[from..from + BLOCK].try_into().expect("a whole block");
+                for c in 0..BLOCK {
+                    let diff = w[c] - x;
+                    d[c] += diff * diff;
+                }
+            }
+            for (c, &d) in d.iter().enumerate() {
+                if d < best.1 {
+                    best = ((from + c) as Symbol, d);
+                }
+            }
+        }
+        best
+    }
 }
 
 /// Per-dimension affine normalisation (x - mean) / std, fitted with the codebook.
@@ -369,10 +423,11 @@ impl<'a> Lloyd<'a> {
     /// Assigns every vector to its nearest codeword; returns the mean distortion.
     fn assign(&mut self, words: &[f64]) -> f64 {
         let k = words.len() / self.dim;
+        let columns = Columns::new(words, self.dim);
         self.cell_distortion = vec![0.0; k];
         let mut total = 0.0;
         for (i, v) in self.data.chunks_exact(self.dim).enumerate() {
-            let (sym, d) = nearest(words, self.dim, v);
+            let (sym, d) = columns.nearest(v);
             self.assignment[i] = sym as usize;
             self.distance[i] = d;
             self.cell_distortion[sym as usize] += d;
