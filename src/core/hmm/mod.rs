@@ -689,12 +689,25 @@ impl DiscreteHmm {
             self.symbols().len(),
             "observation streams differ from the model's"
         );
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { self.forward_avx2(o, extra) };
+        }
+        with_width!(self.band_width(), |width| self.forward_band(o, extra, width))
+    }
+
+    /// [`Self::forward_band`] compiled for AVX2: the same arithmetic.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn forward_avx2(&self, o: &Observations, extra: Option<Extra>) -> f64 {
         with_width!(self.band_width(), |width| self.forward_band(o, extra, width))
     }
 
     /// The forward pass over the transition band (of a width fixed at compile time, so
     /// that the band's dot product unrolls, or not). Baum-Welch's E-step
     /// (`estep`) runs the same recursion over several sequences side by side.
+    #[inline(always)]
     fn forward_band<B: Width>(&self, o: &Observations, extra: Option<Extra>, width: B) -> f64 {
         let n = self.n();
         let jump = width.get() - 1;
