@@ -196,8 +196,8 @@ impl Columns {
         self.nearest_portable(v)
     }
 
-    /// The portable loop compiled for AVX2: each block's eight distances in two registers
-    /// where the baseline x86-64 target has four of two.
+    /// The portable loop compiled for AVX2: each block's sixteen distances in four
+    /// registers where the baseline x86-64 target needs eight of two lanes.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn nearest_avx2(&self, v: &[f64]) -> (Symbol, f64) {

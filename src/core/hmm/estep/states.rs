@@ -21,12 +21,12 @@ use crate::core::hmm::pace;
 use crate::core::hmm::train::Accumulator;
 use crate::core::hmm::{DiscreteHmm, Observations};
 
-/// The most registers a state vector takes here: models of more states (up to 64 in
-/// AVX-512, 32 in AVX2) take the E-step side by side.
+/// The most registers a state vector takes here: models of more states than that holds
+/// (over 64 in AVX-512, over 32 in AVX2) take the E-step side by side.
 const MAX_REGISTERS: usize = 8;
 
-/// Room for the widest band any register type serves (AVX-512's jumps of up to 8).
-const WIDEST: usize = 9;
+/// Room for the widest band any register type serves (AVX-512's, jumps of up to 8).
+const WIDEST: usize = <Avx512 as Register<8>>::MAX_WIDTH;
 
 /// The registers the E-step can run on: the widest the CPU has of those that take the
 /// model ([`takes`]: the band fits a shift across two of them, the states fit
