@@ -500,7 +500,12 @@ proptest! {
                 }
             }
         }
-        prop_assert_eq!(m.pi(0), 1.0);
+        // Every start in state 0: the others stay zero, and state 0's is 1 but for the
+        // rounding of the normalisation (a sum of posteriors times its reciprocal).
+        prop_assert!((m.pi(0) - 1.0).abs() <= 2.0 * f64::EPSILON, "pi(0) = {}", m.pi(0));
+        for j in 1..m.n() {
+            prop_assert_eq!(m.pi(j), 0.0);
+        }
     }
 
     #[test]

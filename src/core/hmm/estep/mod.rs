@@ -40,7 +40,8 @@ const NORM_BELOW: f64 = 1e-150;
 /// Work buffers of the E-step, reused across batches and iterations. Each holds L lanes
 /// per entry, entry-major; the E-step with states across registers (`states`) keeps one
 /// sequence's emissions in `e` and its forward variables in `alpha`, (T, ⌈N / L⌉)
-/// registers of L states each, and its columns in `columns`.
+/// registers of L states each, its columns in `columns` and its rescaled steps in
+/// `rescaled`.
 #[derive(Default)]
 pub(super) struct Buffers {
     /// (T, N) emissions: zero for closed states and past a lane's end.
@@ -59,6 +60,8 @@ pub(super) struct Buffers {
     open: Vec<Range<usize>>,
     /// (T, streams) for one sequence: where each step's column of each stream starts.
     columns: Vec<usize>,
+    /// (T) for one sequence: whether the forward pass rescaled alpha_t.
+    rescaled: Vec<bool>,
 }
 
 impl Accumulator {

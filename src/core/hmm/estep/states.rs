@@ -274,14 +274,19 @@ impl<const L: usize, V: Register<L>, const R: usize> Emission<'_, L, V, R> {
     }
 }
 
-/// Whether every lane is below [`RESCALE_BELOW`]: one comparison per register where a
-/// sum over the lanes would take a chain of shuffles. Only then can their sum be below
-/// it, or zero.
+/// Whether every lane is below `bound`: one comparison per register where a sum over the
+/// lanes would take a chain of shuffles. Only then can their sum be below
+/// [`RESCALE_BELOW`], or zero.
 #[inline(always)]
-fn all_small<const L: usize, V: Register<L>, const R: usize>(x: &[V; R]) -> bool {
+fn all_below<const L: usize, V: Register<L>, const R: usize>(x: &[V; R], bound: f64) -> bool {
     let largest = x[1..].iter().fold(x[0], |m, v| m.max(*v));
-    !largest.any_at_least(V::splat(RESCALE_BELOW))
+    !largest.any_at_least(V::splat(bound))
 }
+
+/// The largest a backward variable scaled to a normaliser of 1 may be: beyond, where the
+/// forward variables are nearly zero in the states of the backward's mass, the steps
+/// below take their normalisers one by one as before.
+const UNIT_BELOW: f64 = 1e200;
 
 /// Adds the expected counts of every sequence, one at a time, to `acc` (as
 /// [`Accumulator::add_all`] does); returns the sum of their log-likelihoods.
@@ -382,11 +387,15 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
             }
         }
 
-        // Forward, keeping every step's variables for the backward pass.
+        // Forward, keeping every step's variables for the backward pass, and which of
+        // them were rescaled.
+        let rescaled = &mut buffers.rescaled;
+        rescaled.clear();
+        rescaled.resize(t_len, false);
         let mut a: [V; R] = each(V::zero(), |r| start[r].mul(emission.at(e, 0, r)));
         let mut alive = true;
         for t in 1..t_len {
-            if all_small(&a) {
+            if all_below(&a, RESCALE_BELOW) {
                 let sum = total(&a);
                 if sum <= 0.0 {
                     alive = false;
@@ -395,6 +404,7 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
                 if sum < RESCALE_BELOW {
                     log_p.mul(sum);
                     divide(&mut a, sum);
+                    rescaled[t - 1] = true;
                 }
             }
             for r in 0..R {
@@ -422,7 +432,14 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
         }
         log_p.mul(end_sum);
 
-        // Backward, with the posteriors of each step (see `Accumulator::add_lanes`).
+        // Backward, with the posteriors of each step (see `Accumulator::add_lanes`). A
+        // step's normaliser, alpha_t · beta_t, is the same at every step (the sequence's
+        // likelihood) but for the rescalings: where the forward pass rescaled alpha_{t+1},
+        // or this pass rescales beta_{t+1} or restarts, it moves by their factors. So where it is
+        // taken, beta is scaled by its inverse, making it 1 until the next rescaling, and
+        // the steps in between need neither the sum over the states nor the division.
+        let rescaled = &buffers.rescaled[..];
+        let mut unit = false;
         let mut f = zero;
         // At the last step: the end weights where the emissions are not zero, sum 1.
         let mut beta: [V; R] = each(V::zero(), |r| end[r].keep(emission.at(e, last, r).nonzero()));
@@ -444,25 +461,43 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
                 });
             }
             let mut a: [V; R] = each(V::zero(), |r| V::load(&alpha[t * R + r]));
-            let mut norm = dot(&a, &beta);
-            if norm < NORM_BELOW {
-                norm = restart(&mut a, &mut beta, &mut f);
-                shifted = shifted_down(&shifts, &f, w);
+            // Alpha_t, scaled by the normaliser's inverse where it is not 1.
+            let mut weights = a;
+            let mut gamma: [V; R] = each(V::zero(), |r| a[r].mul(beta[r]));
+            let mut adds = true;
+            if !unit || rescaled[t + 1] {
+                let mut norm = dot(&a, &beta);
+                // A restart rescales alpha_t as the forward pass did not: the next step's
+                // normaliser moves by its factor too.
+                let restarted = norm < NORM_BELOW;
+                if restarted {
+                    norm = restart(&mut a, &mut beta, &mut f);
+                    shifted = shifted_down(&shifts, &f, w);
+                }
+                // See `add_lanes`: a subnormal normaliser adds nothing.
+                let inv = if norm >= f64::MIN_POSITIVE && norm.is_finite() {
+                    1.0 / norm
+                } else {
+                    0.0
+                };
+                adds = inv != 0.0;
+                let inv_v = V::splat(inv);
+                weights = each(V::zero(), |r| a[r].mul(inv_v));
+                gamma = each(V::zero(), |r| weights[r].mul(beta[r]));
+                // Scaled, beta must stay inside f64's range: from here its largest lane
+                // only shrinks until the next rescaling.
+                let scaled: [V; R] = each(V::zero(), |r| beta[r].mul(inv_v));
+                unit = !restarted && adds && all_below(&scaled, UNIT_BELOW);
+                if unit {
+                    beta = scaled;
+                }
             }
-            // See `add_lanes`: a subnormal normaliser adds nothing.
-            let inv = if norm >= f64::MIN_POSITIVE && norm.is_finite() {
-                1.0 / norm
-            } else {
-                0.0
-            };
-            let inv_v = V::splat(inv);
-            let gamma: [V; R] = each(V::zero(), |r| a[r].mul(beta[r]).mul(inv_v));
             if t == 0 {
                 for r in 0..R {
                     pi[r] = pi[r].add(gamma[r]);
                 }
             }
-            if inv != 0.0 {
+            if adds {
                 // One stream's column straight: the loop over a slice of one made the
                 // workload's fits at k = 20 some 10% slower.
                 if streams == 1 {
@@ -476,18 +511,18 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
             // f holds e_{t+1} ⊙ beta_{t+1}: zero at the last step. The transition itself,
             // the same at every step, multiplies the sums once at the end.
             for r in 0..R {
-                let wi = a[r].mul(inv_v);
                 for (d, column) in xi[..w].iter_mut().enumerate() {
-                    column[r] = wi.mul_add(shifted[d][r], column[r]);
+                    column[r] = weights[r].mul_add(shifted[d][r], column[r]);
                 }
             }
             if t == 0 {
                 break;
             }
-            if all_small(&beta) {
+            if all_below(&beta, RESCALE_BELOW) {
                 let s = total(&beta);
                 if s > 0.0 && s < RESCALE_BELOW {
                     divide(&mut beta, s);
+                    unit = false;
                 }
             }
             f = each(V::zero(), |r| et[r].mul(beta[r]));
