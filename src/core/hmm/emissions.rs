@@ -290,15 +290,25 @@ impl Emissions {
     /// refreshes the underflow flag on the way, as [`Self::refresh`] would.
     pub(super) fn reestimate(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
         // In registers for one stream, whose columns are many and long passes: on the
-        // peers' workload a fit takes 6-10% less time. The default's dozens of streams
-        // have a few columns each, and `cargo bench --bench scaling` taught them no faster
-        // so (teaching 20-100 examples of a glove gesture measured 4-10% dearer, within
-        // this VM's spread of a run or two).
+        // peers' workload a fit takes 6-10% less time with AVX-512, and with AVX2 the
+        // M-step of the emissions went from 15% to 8% of a BasicMotions fit of paper-b
+        // at k = 1 (the portable loop's selects and minima stay scalar). The default's
+        // dozens of streams have a few columns each, and `cargo bench --bench scaling`
+        // taught them no faster so (teaching 20-100 examples of a glove gesture measured
+        // 4-10% dearer with AVX-512, within this VM's spread of a run or two).
         #[cfg(target_arch = "x86_64")]
-        if self.symbols.len() == 1 && std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F.
-            unsafe { self.reestimate_avx512(counts, prior, min_visits, updated) };
-            return;
+        if self.symbols.len() == 1 {
+            use super::register::{Avx2, Avx512, Register};
+            if Avx512::available() {
+                // SAFETY: the CPU has AVX-512F.
+                unsafe { self.reestimate_avx512(counts, prior, min_visits, updated) };
+                return;
+            }
+            if Avx2::available() {
+                // SAFETY: the CPU has AVX2 and FMA.
+                unsafe { self.reestimate_avx2_registers(counts, prior, min_visits, updated) };
+                return;
+            }
         }
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
@@ -317,76 +327,104 @@ impl Emissions {
         self.reestimate_portable(counts, prior, min_visits, updated);
     }
 
-    /// [`Self::reestimate_portable`] eight states to a register, multiplying by each
-    /// state's reciprocal total where it divides (LLVM leaves the portable loop's selects
-    /// and minima scalar).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     fn reestimate_avx512(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
-        use std::arch::x86_64::*;
+        self.reestimate_registers::<8, super::register::Avx512, 1>(counts, prior, min_visits, updated);
+    }
+
+    /// Two registers at a time: the sums over a stream's columns are chains of dependent
+    /// additions, and two of them overlap.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn reestimate_avx2_registers(&mut self, counts: &[f64], prior: f64, min_visits: f64, updated: &mut [u64]) {
+        self.reestimate_registers::<4, super::register::Avx2, 2>(counts, prior, min_visits, updated);
+    }
+
+    /// [`Self::reestimate_portable`] L states to a register, B registers at a time,
+    /// multiplying by each state's reciprocal total where it divides. Each state's sums
+    /// add its symbols in the portable loop's order, whatever L and B.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn reestimate_registers<const L: usize, V: super::register::Register<L>, const B: usize>(
+        &mut self,
+        counts: &[f64],
+        prior: f64,
+        min_visits: f64,
+        updated: &mut [u64],
+    ) {
         assert_eq!(counts.len(), self.p.len(), "counts in another layout");
         let (n, stride) = (self.n, self.stride);
-        let (zero, one, prior_v) = (_mm512_setzero_pd(), _mm512_set1_pd(1.0), _mm512_set1_pd(prior));
-        let (min_visits_v, infinity) = (_mm512_set1_pd(min_visits), _mm512_set1_pd(f64::INFINITY));
+        let (zero, one, prior_v) = (V::zero(), V::splat(1.0), V::splat(prior));
+        let (min_visits_v, infinity, tiny_v) = (V::splat(min_visits), V::splat(f64::INFINITY), V::splat(1e-290));
         for (s, (&base, &k)) in self.base.iter().zip(&self.symbols).enumerate() {
             let extra = prior * self.lumped[s].saturating_sub(1) as f64;
             let mut least = 1.0f64;
-            for from in (0..stride).step_by(8) {
-                // Lanes inside the stride, and of them the states below N.
-                let inside = ((1u32 << (stride - from).min(8)) - 1) as __mmask8;
-                let states = ((1u32 << n.saturating_sub(from).min(8)) - 1) as __mmask8;
-                let column = |c: usize| base + c * stride + from;
-                let (mut visits, mut total) = (zero, _mm512_set1_pd(extra));
+            for first in (0..stride.div_ceil(L)).step_by(B) {
+                // Register b holds states L (first + b) onwards; its lanes inside the stride,
+                // and of them the states below N.
+                let inside: [V::Mask; B] = std::array::from_fn(|b| V::mask(&(0..stride), first + b));
+                let states: [V::Mask; B] = std::array::from_fn(|b| V::mask(&(0..n), first + b));
+                let at = |c: usize, b: usize| base + c * stride + L * (first + b);
+                let (mut visits, mut total) = ([zero; B], [V::splat(extra); B]);
                 for c in 0..k {
-                    // SAFETY: the lanes in `inside` are within the column.
-                    let counted = unsafe { _mm512_maskz_loadu_pd(inside, counts.as_ptr().add(column(c))) };
-                    visits = _mm512_add_pd(visits, counted);
-                    total = _mm512_add_pd(total, _mm512_add_pd(counted, prior_v));
+                    for b in 0..B {
+                        // SAFETY: the lanes in `inside` are within the column.
+                        let counted = unsafe { V::load_masked(inside[b], counts.as_ptr().wrapping_add(at(c, b))) };
+                        visits[b] = visits[b].add(counted);
+                        total[b] = total[b].add(counted.add(prior_v));
+                    }
                 }
-                let unvisited = if prior <= 0.0 {
-                    _mm512_cmp_pd_mask::<_CMP_LE_OQ>(visits, min_visits_v)
-                } else {
-                    0
-                };
-                let usable =
-                    _mm512_cmp_pd_mask::<_CMP_GT_OQ>(total, zero) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(total, infinity);
-                let update = states & !unvisited & usable;
-                updated[s] |= u64::from(update) << from;
-                // One division per state, not per entry (a 512-bit division takes 16
+                let update: [V::Mask; B] = std::array::from_fn(|b| {
+                    let usable = V::and(total[b].above(zero), total[b].below(infinity));
+                    let usable = V::and(states[b], usable);
+                    if prior <= 0.0 {
+                        V::and_not(usable, visits[b].at_most(min_visits_v))
+                    } else {
+                        usable
+                    }
+                });
+                for b in 0..B {
+                    updated[s] |= u64::from(V::bits(update[b])) << (L * (first + b));
+                }
+                // One division per state, not per entry (a vector division takes 5-16
                 // cycles): within an ulp of dividing each entry, unless a total is so
                 // small that its reciprocal would overflow.
-                let tiny = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(total, _mm512_set1_pd(1e-290)) & update != 0;
-                let reciprocal = _mm512_div_pd(one, total);
-                let mut low = one;
+                let tiny: [bool; B] = std::array::from_fn(|b| V::bits(V::and(total[b].below(tiny_v), update[b])) != 0);
+                let reciprocal: [V; B] = std::array::from_fn(|b| one.div(total[b]));
+                let mut low = [one; B];
                 for c in 0..k {
-                    let at = column(c);
-                    // SAFETY: as above, for the table and the counts alike.
-                    unsafe {
-                        let counted = _mm512_maskz_loadu_pd(inside, counts.as_ptr().add(at));
-                        let old = _mm512_maskz_loadu_pd(inside, self.p.as_ptr().add(at));
-                        let fresh = if tiny {
-                            _mm512_div_pd(_mm512_add_pd(counted, prior_v), total)
-                        } else {
-                            _mm512_mul_pd(_mm512_add_pd(counted, prior_v), reciprocal)
-                        };
-                        let v = _mm512_mask_mov_pd(old, update, fresh);
-                        _mm512_mask_storeu_pd(self.p.as_mut_ptr().add(at), inside, v);
-                        // Zeros (and the lanes past N) count as 1.
-                        let positive = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(v, zero) & states;
-                        low = _mm512_min_pd(low, _mm512_mask_mov_pd(one, positive, v));
+                    for b in 0..B {
+                        let to = at(c, b);
+                        // SAFETY: as above, for the table and the counts alike.
+                        unsafe {
+                            let counted = V::load_masked(inside[b], counts.as_ptr().wrapping_add(to));
+                            let old = V::load_masked(inside[b], self.p.as_ptr().wrapping_add(to));
+                            let fresh = if tiny[b] {
+                                counted.add(prior_v).div(total[b])
+                            } else {
+                                counted.add(prior_v).mul(reciprocal[b])
+                            };
+                            let v = V::select(update[b], fresh, old);
+                            v.store_masked(inside[b], self.p.as_mut_ptr().wrapping_add(to));
+                            // Zeros (and the lanes past N) count as 1.
+                            let positive = V::and(v.above(zero), states[b]);
+                            low[b] = low[b].min(V::select(positive, v, one));
+                        }
                     }
                 }
-                if extra > 0.0 {
-                    // The lumped column, computed above as if it were one symbol.
-                    let mut totals = [0.0f64; 8];
-                    // SAFETY: 8 f64, an unaligned store's width.
-                    unsafe { _mm512_storeu_pd(totals.as_mut_ptr(), total) };
-                    let last = column(k - 1);
-                    for l in (0..8).filter(|&l| update >> l & 1 == 1) {
-                        self.p[last + l] = (counts[last + l] + prior + extra) / totals[l];
+                for b in 0..B {
+                    if extra > 0.0 {
+                        // The lumped column, computed above as if it were one symbol.
+                        let mut totals = [0.0f64; L];
+                        total[b].store(&mut totals);
+                        let last = at(k - 1, b);
+                        for l in (0..L).filter(|&l| V::bits(update[b]) >> l & 1 == 1) {
+                            self.p[last + l] = (counts[last + l] + prior + extra) / totals[l];
+                        }
                     }
+                    least = least.min(low[b].least());
                 }
-                least = least.min(_mm512_reduce_min_pd(low));
             }
             self.least[s] = least;
         }
@@ -793,17 +831,31 @@ mod tests {
         }
     }
 
-    /// The M-step in AVX-512 registers gives the portable loop's tables (to an ulp or
+    /// The M-step in registers (AVX-512, AVX2) gives the portable loop's tables (to an ulp or
     /// two: it multiplies by reciprocals), masks and underflow flag: states 1-20 (strides
     /// of one to five blocks of four), lumped columns, unvisited and barely visited rows,
     /// with and without a prior.
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn the_m_step_in_registers_gives_the_portable_tables() {
-        if !std::arch::is_x86_feature_detected!("avx512f") {
-            eprintln!("no AVX-512F on this CPU: the M-step in registers is not tested");
-            return;
-        }
+        use super::super::register::{Avx2, Avx512, Register};
+        type Kernel = unsafe fn(&mut Emissions, &[f64], f64, f64, &mut [u64]);
+        let kernels: Vec<(&str, Kernel)> = [
+            ("AVX-512", Avx512::available(), Emissions::reestimate_avx512 as Kernel),
+            (
+                "AVX2",
+                Avx2::available(),
+                Emissions::reestimate_avx2_registers as Kernel,
+            ),
+        ]
+        .into_iter()
+        .filter_map(|(name, available, kernel)| {
+            if !available {
+                eprintln!("no {name} on this CPU: the M-step in its registers is not tested");
+            }
+            available.then_some((name, kernel))
+        })
+        .collect();
         let mut rng = StdRng::seed_from_u64(17);
         for case in 0..200 {
             let n = 1 + case % 20;
@@ -829,20 +881,28 @@ mod tests {
                 }
             }
             let prior = [0.0, 0.1, 1e-3][case % 3];
-            let (mut portable, mut registers) = (e.clone(), e.clone());
-            let (mut want, mut got) = (vec![0; symbols.len()], vec![0; symbols.len()]);
+            let mut portable = e.clone();
+            let mut want = vec![0; symbols.len()];
             portable.reestimate_portable(&counts, prior, 1e-12, &mut want);
-            // SAFETY: the CPU has AVX-512F.
-            unsafe { registers.reestimate_avx512(&counts, prior, 1e-12, &mut got) };
-            assert_eq!(got, want, "case {case}: rows re-estimated");
-            for (i, (x, y)) in registers.p.iter().zip(&portable.p).enumerate() {
-                assert!(
-                    (x - y).abs() <= 4.0 * f64::EPSILON * y.abs(),
-                    "case {case}, entry {i}: {x} vs {y}"
-                );
-            }
-            for (x, y) in registers.least.iter().zip(&portable.least) {
-                assert!((x - y).abs() <= 4.0 * f64::EPSILON * y, "case {case}: least {x} vs {y}");
+            for (name, kernel) in &kernels {
+                let mut registers = e.clone();
+                let mut got = vec![0; symbols.len()];
+                // SAFETY: the CPU has the kernel's registers.
+                unsafe { kernel(&mut registers, &counts, prior, 1e-12, &mut got) };
+                assert_eq!(got, want, "{name}, case {case}: rows re-estimated");
+                for (i, (x, y)) in registers.p.iter().zip(&portable.p).enumerate() {
+                    assert!(
+                        (x - y).abs() <= 4.0 * f64::EPSILON * y.abs(),
+                        "{name}, case {case}, entry {i}: {x} vs {y}"
+                    );
+                }
+                for (x, y) in registers.least.iter().zip(&portable.least) {
+                    assert!(
+                        (x - y).abs() <= 4.0 * f64::EPSILON * y,
+                        "{name}, case {case}: least {x} vs {y}"
+                    );
+                }
+                assert_eq!(registers.unchecked, portable.unchecked, "{name}, case {case}");
             }
         }
     }

@@ -19,6 +19,8 @@ mod estep;
 mod lane;
 mod ln_product;
 mod pace;
+#[cfg(target_arch = "x86_64")]
+mod register;
 mod train;
 
 use alphabet::UsedSymbols;

@@ -17,8 +17,6 @@
 use std::ops::Range;
 
 #[cfg(target_arch = "x86_64")]
-mod register;
-#[cfg(target_arch = "x86_64")]
 mod states;
 
 use super::band::{with_width, Width};

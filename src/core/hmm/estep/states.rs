@@ -13,11 +13,11 @@
 //! multiplies a state's expected transitions once at the end rather than at every step,
 //! and sums over states are taken in another order, so the last bits can differ.
 
-use super::register::{Avx2, Avx512, Register};
 use super::{NORM_BELOW, RESCALE_BELOW};
 use crate::core::hmm::band::{with_width, Width};
 use crate::core::hmm::ln_product::LnProduct;
 use crate::core::hmm::pace;
+use crate::core::hmm::register::{Avx2, Avx512, Register};
 use crate::core::hmm::train::Accumulator;
 use crate::core::hmm::{DiscreteHmm, Observations};
 

@@ -1,5 +1,5 @@
-//! The vector registers that the E-step with states across registers ([`super::states`])
-//! runs on: AVX-512 (eight f64 lanes, mask registers, a two-register permute) and AVX2
+//! The vector registers that the E-step with states across registers
+//! (`estep::states`) and the one-stream M-step of the emissions run on: AVX-512 (eight f64 lanes, mask registers, a two-register permute) and AVX2
 //! with FMA (four lanes, masks as vectors, shifts built from two shuffles). The kernel is
 //! written once against [`Register`]; each type's methods are plain intrinsics, inlined
 //! into a function compiled for that type's target features.
@@ -53,9 +53,28 @@ pub(super) trait Register<const L: usize>: Copy {
     fn nonzero(self) -> Self::Mask;
     /// Whether some lane is at least `limit`.
     fn any_at_least(self, limit: Self) -> bool;
+    /// Stores the lanes of `mask` at `at`, leaving the others.
+    ///
+    /// # Safety
+    /// Every lane in `mask` must be writable at `at`.
+    unsafe fn store_masked(self, mask: Self::Mask, at: *mut f64);
+    /// The smaller of each pair of lanes.
+    fn min(self, x: Self) -> Self;
+    /// The least lane.
+    fn least(self) -> f64;
+    /// Lane by lane, `a` where `mask` holds the lane, `b` elsewhere.
+    fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
+    /// The lanes above, below and at most `x` (none of them where either is NaN).
+    fn above(self, x: Self) -> Self::Mask;
+    fn below(self, x: Self) -> Self::Mask;
+    fn at_most(self, x: Self) -> Self::Mask;
     /// The lanes of register r that lie in `states`.
     fn mask(states: &Range<usize>, r: usize) -> Self::Mask;
     fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    /// The lanes of `a` not in `b`.
+    fn and_not(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    /// Bit i for lane i.
+    fn bits(mask: Self::Mask) -> u32;
     fn shifts() -> Self::Shifts;
     /// `cur` shifted up by `s` ≤ L states: lane i takes state i - s, from `below` (the
     /// register of the states under `cur`'s) where i < s.
@@ -193,6 +212,42 @@ impl Register<8> for Avx512 {
     #[inline(always)]
     fn and(a: __mmask8, b: __mmask8) -> __mmask8 {
         a & b
+    }
+    #[inline(always)]
+    fn and_not(a: __mmask8, b: __mmask8) -> __mmask8 {
+        a & !b
+    }
+    #[inline(always)]
+    fn bits(mask: __mmask8) -> u32 {
+        u32::from(mask)
+    }
+    #[inline(always)]
+    unsafe fn store_masked(self, mask: __mmask8, at: *mut f64) {
+        unsafe { _mm512_mask_storeu_pd(at, mask, self.0) }
+    }
+    #[inline(always)]
+    fn min(self, x: Self) -> Self {
+        Self(unsafe { _mm512_min_pd(self.0, x.0) })
+    }
+    #[inline(always)]
+    fn least(self) -> f64 {
+        unsafe { _mm512_reduce_min_pd(self.0) }
+    }
+    #[inline(always)]
+    fn select(mask: __mmask8, a: Self, b: Self) -> Self {
+        Self(unsafe { _mm512_mask_mov_pd(b.0, mask, a.0) })
+    }
+    #[inline(always)]
+    fn above(self, x: Self) -> __mmask8 {
+        unsafe { _mm512_cmp_pd_mask::<_CMP_GT_OQ>(self.0, x.0) }
+    }
+    #[inline(always)]
+    fn below(self, x: Self) -> __mmask8 {
+        unsafe { _mm512_cmp_pd_mask::<_CMP_LT_OQ>(self.0, x.0) }
+    }
+    #[inline(always)]
+    fn at_most(self, x: Self) -> __mmask8 {
+        unsafe { _mm512_cmp_pd_mask::<_CMP_LE_OQ>(self.0, x.0) }
     }
     #[inline(always)]
     fn shifts() -> Permutes {
@@ -334,6 +389,54 @@ impl Register<4> for Avx2 {
         unsafe { _mm256_and_si256(a, b) }
     }
     #[inline(always)]
+    fn and_not(a: __m256i, b: __m256i) -> __m256i {
+        // `andnot` negates its first operand.
+        unsafe { _mm256_andnot_si256(b, a) }
+    }
+    #[inline(always)]
+    fn bits(mask: __m256i) -> u32 {
+        unsafe { _mm256_movemask_pd(_mm256_castsi256_pd(mask)) as u32 }
+    }
+    #[inline(always)]
+    unsafe fn store_masked(self, mask: __m256i, at: *mut f64) {
+        // A whole register's store where it can: AMD's Zen 3 takes a dozen cycles or
+        // more for a masked one, which made them most of the M-step's time.
+        unsafe {
+            if _mm256_movemask_pd(_mm256_castsi256_pd(mask)) == 0b1111 {
+                _mm256_storeu_pd(at, self.0);
+            } else {
+                _mm256_maskstore_pd(at, mask, self.0);
+            }
+        }
+    }
+    #[inline(always)]
+    fn min(self, x: Self) -> Self {
+        Self(unsafe { _mm256_min_pd(self.0, x.0) })
+    }
+    #[inline(always)]
+    fn least(self) -> f64 {
+        unsafe {
+            let pairs = _mm_min_pd(_mm256_castpd256_pd128(self.0), _mm256_extractf128_pd::<1>(self.0));
+            _mm_cvtsd_f64(_mm_min_sd(pairs, _mm_unpackhi_pd(pairs, pairs)))
+        }
+    }
+    #[inline(always)]
+    fn select(mask: __m256i, a: Self, b: Self) -> Self {
+        Self(unsafe { _mm256_blendv_pd(b.0, a.0, _mm256_castsi256_pd(mask)) })
+    }
+    #[inline(always)]
+    fn above(self, x: Self) -> __m256i {
+        unsafe { _mm256_castpd_si256(_mm256_cmp_pd::<_CMP_GT_OQ>(self.0, x.0)) }
+    }
+    #[inline(always)]
+    fn below(self, x: Self) -> __m256i {
+        unsafe { _mm256_castpd_si256(_mm256_cmp_pd::<_CMP_LT_OQ>(self.0, x.0)) }
+    }
+    #[inline(always)]
+    fn at_most(self, x: Self) -> __m256i {
+        unsafe { _mm256_castpd_si256(_mm256_cmp_pd::<_CMP_LE_OQ>(self.0, x.0)) }
+    }
+    #[inline(always)]
     fn shifts() {}
     #[inline(always)]
     fn up(_: &(), cur: Self, below: Self, s: usize) -> Self {
@@ -407,6 +510,31 @@ mod tests {
             std::array::from_fn(|i| f64::from(i > 0 && i < L - 1))
         );
         assert_eq!(stored(x.mul_add(x, ones)), lo.map(|v| v * v + 1.0));
+        // Comparisons, selection, minima and masked stores on the lanes they name.
+        let middle = V::splat(lo[L / 2]);
+        let lanes = |pick: fn(usize, usize) -> bool| (0..L).filter(|&i| pick(i, L / 2)).fold(0, |m, i| m | 1 << i);
+        assert_eq!(V::bits(x.above(middle)), lanes(|i, m| i > m));
+        assert_eq!(V::bits(x.below(middle)), lanes(|i, m| i < m));
+        assert_eq!(V::bits(x.at_most(middle)), lanes(|i, m| i <= m));
+        assert_eq!(
+            V::bits(V::and_not(V::mask(&(0..L), 0), x.below(middle))),
+            lanes(|i, m| i >= m)
+        );
+        assert_eq!(
+            stored(V::select(x.below(middle), x, ones)),
+            std::array::from_fn(|i| if i < L / 2 { lo[i] } else { 1.0 })
+        );
+        assert_eq!(stored(x.min(middle)), lo.map(|v| v.min(lo[L / 2])));
+        let mut shuffled = lo;
+        shuffled.swap(0, L - 1);
+        assert_eq!(V::load(&shuffled).least(), lo[0]);
+        let mut into = [-1.0; L];
+        // SAFETY: the L entries of `into` are all writable.
+        unsafe { x.store_masked(V::mask(&(1..L - 1), 0), into.as_mut_ptr()) };
+        assert_eq!(
+            into,
+            std::array::from_fn(|i| if i > 0 && i < L - 1 { lo[i] } else { -1.0 })
+        );
         assert_eq!(stored(x.div(V::splat(2.0)).add(V::zero())), lo.map(|v| v / 2.0));
     }
 
