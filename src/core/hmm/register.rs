@@ -1,8 +1,9 @@
-//! The vector registers that the E-step with states across registers
-//! (`estep::states`) and the one-stream M-step of the emissions run on: AVX-512 (eight f64 lanes, mask registers, a two-register permute) and AVX2
-//! with FMA (four lanes, masks as vectors, shifts built from two shuffles). The kernel is
-//! written once against [`Register`]; each type's methods are plain intrinsics, inlined
-//! into a function compiled for that type's target features.
+//! The vector registers that the E-step with states across registers (`estep::states`)
+//! and the one-stream M-step of the emissions run on: AVX-512 (eight f64 lanes, mask
+//! registers, a two-register permute) and AVX2 with FMA (four lanes, masks as vectors,
+//! shifts built from two shuffles). Each kernel is written once against [`Register`];
+//! each type's methods are plain intrinsics, inlined into a function compiled for that
+//! type's target features.
 
 use std::arch::x86_64::*;
 use std::ops::Range;

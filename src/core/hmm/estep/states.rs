@@ -435,9 +435,10 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
         // Backward, with the posteriors of each step (see `Accumulator::add_lanes`). A
         // step's normaliser, alpha_t · beta_t, is the same at every step (the sequence's
         // likelihood) but for the rescalings: where the forward pass rescaled alpha_{t+1},
-        // or this pass rescales beta_{t+1} or restarts, it moves by their factors. So where it is
-        // taken, beta is scaled by its inverse, making it 1 until the next rescaling, and
-        // the steps in between need neither the sum over the states nor the division.
+        // or this pass rescales beta_{t+1} or restarts, it moves by their factors. So
+        // where it is taken, beta is scaled by its inverse, making it 1 until the next
+        // rescaling, and the steps in between need neither the sum over the states nor
+        // the division.
         let rescaled = &buffers.rescaled[..];
         let mut unit = false;
         let mut f = zero;
