@@ -12,7 +12,7 @@ use gestured::core::encoder::Encoder;
 use gestured::core::hmm::{DiscreteHmm, Observations, Topology};
 use gestured::core::model::{ModelConfig, Smoothing, StateRule};
 use gestured::core::recording::Recording;
-use gestured::core::segment::{Segmenter, SegmenterConfig};
+use gestured::core::segment::{ChannelScales, Segmenter, SegmenterConfig};
 use gestured::core::vq::{train_lbg, LbgOptions};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -164,9 +164,10 @@ fn segmenting(c: &mut Criterion) {
                 .collect()
         })
         .collect();
-    let scale = vec![20.0; 22];
+    // One copy of the scales for every stream, as the server shares its encoder's.
+    let scales = ChannelScales::new(&[20.0; 22]);
     let mut streams: Vec<Segmenter> = (0..STREAMS)
-        .map(|_| Segmenter::new(SegmenterConfig::default(), &scale))
+        .map(|_| Segmenter::with_scales(SegmenterConfig::default(), scales.clone()))
         .collect();
     let mut group = c.benchmark_group("segmenter");
     group.throughput(criterion::Throughput::Elements((STREAMS * ROUNDS) as u64));

@@ -73,6 +73,34 @@ impl History {
     /// `values` by `alpha` (or are `values` themselves when the history is empty). The
     /// oldest reading makes room when `max` are held.
     pub(super) fn push(&mut self, t_ms: f64, values: &[f64], alpha: f64) {
+        self.append(t_ms, values, alpha, None);
+    }
+
+    /// Appends a reading as [`Self::push`] does and returns the weighted squared distance
+    /// of its smoothed values from the `base`-th oldest reading's: the sum over channels,
+    /// in order, of ((new - base) * weight)^2. One pass over the rows, so that the loads of
+    /// the base row go out beside those of the newest row and the new slot: a stream's rows
+    /// are mostly out of cache when its next reading comes.
+    ///
+    /// # Panics
+    /// If the history is empty or full (indices would move), or `base` is not held.
+    pub(super) fn push_measuring(
+        &mut self,
+        t_ms: f64,
+        values: &[f64],
+        alpha: f64,
+        base: usize,
+        weights: &[f64],
+    ) -> f64 {
+        assert!(
+            self.len > 0 && self.len < self.max && base < self.len,
+            "measuring from a reading held"
+        );
+        assert_eq!(weights.len(), self.channels, "a weight per channel");
+        self.append(t_ms, values, alpha, Some((base, weights)))
+    }
+
+    fn append(&mut self, t_ms: f64, values: &[f64], alpha: f64, measure: Option<(usize, &[f64])>) -> f64 {
         assert_eq!(values.len(), self.channels, "wrong channel count");
         if self.len == self.max {
             self.pop_front();
@@ -86,14 +114,44 @@ impl History {
         self.raw[new * c..(new + 1) * c].copy_from_slice(values);
         if self.len == 0 {
             self.smooth[new * c..(new + 1) * c].copy_from_slice(values);
-        } else {
-            let last = self.slot(self.len - 1) * c;
-            for ch in 0..c {
-                let s = self.smooth[last + ch];
-                self.smooth[new * c + ch] = s + alpha * (values[ch] - s);
+            self.len = 1;
+            return 0.0;
+        }
+        let last = self.slot(self.len - 1);
+        let base = measure.map_or(last, |(base, _)| self.slot(base));
+        let (new_row, last_row, base_row) = rows(&mut self.smooth, c, new, last, base);
+        let mut distance = 0.0;
+        let rows = new_row.iter_mut().zip(last_row).zip(values);
+        match measure {
+            None => rows.for_each(|((new, &s), &v)| *new = ema(s, v, alpha)),
+            Some((_, weights)) => {
+                for (((new, &s), &v), (&b, &w)) in rows.zip(base_row.iter().zip(weights)) {
+                    *new = ema(s, v, alpha);
+                    let d = (*new - b) * w;
+                    distance += d * d;
+                }
             }
         }
         self.len += 1;
+        distance
+    }
+
+    /// Asks the CPU to bring into cache what the next [`Self::push_measuring`] will read:
+    /// the times, the newest smoothed row and the second oldest, usually the base (the
+    /// segmenter keeps one reading from before the window, and at a steady rate the window
+    /// has moved past it by the next reading). A stream's rows are mostly out of cache when
+    /// its next reading comes; so the misses are waited on together rather than one after
+    /// another (the base is only known once the times have come).
+    pub(super) fn prefetch(&self) {
+        if self.len == 0 {
+            return;
+        }
+        let c = self.channels;
+        prefetch(&self.times);
+        prefetch(&self.smooth[self.slot(self.len - 1) * c..][..c]);
+        if self.len > 1 {
+            prefetch(&self.smooth[self.slot(1) * c..][..c]);
+        }
     }
 
     /// Drops the oldest reading.
@@ -123,6 +181,47 @@ impl History {
         }
         (self.cap, self.head, self.times, self.raw, self.smooth) = (cap, 0, times, raw, smooth);
     }
+}
+
+/// `s` moved towards `v` by `alpha`: one step of the exponential moving average.
+fn ema(s: f64, v: f64, alpha: f64) -> f64 {
+    s + alpha * (v - s)
+}
+
+/// Of a (slots, c) table, the row of slot `new`, to be written, and those of slots `a` and
+/// `b` (either may be the other), to be read; `new` is neither.
+fn rows(table: &mut [f64], c: usize, new: usize, a: usize, b: usize) -> (&mut [f64], &[f64], &[f64]) {
+    debug_assert!(new != a && new != b);
+    let (below, rest) = table.split_at_mut(new * c);
+    let (new_row, above) = rest.split_at_mut(c);
+    let (below, above) = (&*below, &*above);
+    let row = |slot: usize| {
+        if slot < new {
+            &below[slot * c..][..c]
+        } else {
+            &above[(slot - new - 1) * c..][..c]
+        }
+    };
+    (new_row, row(a), row(b))
+}
+
+/// Prefetches every cache line of `data` (a hint: it changes no result).
+fn prefetch(data: &[f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        const LINE: usize = 64;
+        let start = data.as_ptr().cast::<i8>();
+        // From the line of the first byte to that of the last.
+        let lines = (start as usize % LINE + std::mem::size_of_val(data)).div_ceil(LINE);
+        for line in 0..lines {
+            // SAFETY: a prefetch reads nothing architecturally and cannot fault, whatever
+            // the address; the pointer is never dereferenced.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(line * LINE)) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = data;
 }
 
 #[cfg(test)]
@@ -160,6 +259,29 @@ mod tests {
         h.push(2.0, &[5.0], 0.5);
         assert_eq!(h.smooth(1), &[4.0]);
         assert_eq!(h.raw(1), &[5.0]);
+    }
+
+    #[test]
+    fn measures_from_the_base_row_as_the_rows_say() {
+        let weights = [0.5, 2.0, 1.0];
+        let mut h = History::new(3, 40);
+        h.push(0.0, &[1.0, 2.0, 3.0], 1.0);
+        for t in 1..60 {
+            let x = t as f64;
+            let values = [x.sin() * 10.0, x * 0.5, -x];
+            // Every base from the oldest to the newest, through wraps and growth.
+            let base = t % h.len();
+            let base_row = h.smooth(base).to_vec();
+            let got = h.push_measuring(x, &values, 0.3, base, &weights);
+            let new_row = h.smooth(h.len() - 1);
+            let want: f64 = (0..3)
+                .map(|ch| ((new_row[ch] - base_row[ch]) * weights[ch]).powi(2))
+                .sum();
+            assert_eq!(got.to_bits(), want.to_bits(), "reading {t}, base {base}");
+            if h.len() > 5 + t % 20 {
+                h.pop_front();
+            }
+        }
     }
 
     #[test]

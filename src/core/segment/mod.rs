@@ -13,6 +13,8 @@
 
 mod history;
 
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
 
 use super::recording::Recording;
@@ -112,12 +114,38 @@ pub struct Segment {
     pub end: SegmentEnd,
 }
 
+/// Per-channel scales (the typical spread of each channel), held as their inverses and
+/// shared: every stream of one kind of glove has the same, and one copy stays in cache
+/// where each of hundreds of segmenters' own would be fetched cold at every reading.
+#[derive(Clone, Debug)]
+pub struct ChannelScales {
+    inverse: Arc<[f64]>,
+}
+
+impl ChannelScales {
+    /// # Panics
+    /// If there are no channels or a scale is not positive.
+    pub fn new(scale: &[f64]) -> Self {
+        assert!(
+            !scale.is_empty() && scale.iter().all(|&s| s > 0.0),
+            "scales must be positive"
+        );
+        Self {
+            inverse: scale.iter().map(|s| 1.0 / s).collect(),
+        }
+    }
+
+    /// Channels per reading.
+    pub fn channels(&self) -> usize {
+        self.inverse.len()
+    }
+}
+
 /// A reading-by-reading segmenter for one stream.
 #[derive(Clone, Debug)]
 pub struct Segmenter {
     config: SegmenterConfig,
-    /// (C) per-channel inverse scales.
-    inv_scale: Vec<f64>,
+    scales: ChannelScales,
     /// Recent readings, spanning at least the speed window.
     history: History,
     /// The slowest moment (time, speed) since the hand last moved above the threshold,
@@ -136,15 +164,16 @@ impl Segmenter {
     /// # Panics
     /// If there are no channels or a scale is not positive.
     pub fn new(config: SegmenterConfig, scale: &[f64]) -> Self {
-        assert!(
-            !scale.is_empty() && scale.iter().all(|&s| s > 0.0),
-            "scales must be positive"
-        );
+        Self::with_scales(config, ChannelScales::new(scale))
+    }
+
+    /// A segmenter sharing `scales` with others.
+    pub fn with_scales(config: SegmenterConfig, scales: ChannelScales) -> Self {
         Self {
             config,
-            inv_scale: scale.iter().map(|s| 1.0 / s).collect(),
             // One more than kept between readings: the newest joins before the oldest leaves.
-            history: History::new(scale.len(), MAX_HISTORY + 1),
+            history: History::new(scales.channels(), MAX_HISTORY + 1),
+            scales,
             dip: None,
             current: None,
             moving_len: 0,
@@ -169,13 +198,14 @@ impl Segmenter {
     /// # Panics
     /// If `values` does not have the segmenter's channel count.
     pub fn push(&mut self, t_ms: f64, values: &[f64]) -> Option<Segment> {
-        assert_eq!(values.len(), self.inv_scale.len(), "wrong channel count");
-        let newest = self.history.len();
-        if newest == 0 {
+        assert_eq!(values.len(), self.scales.channels(), "wrong channel count");
+        self.history.prefetch();
+        let held = self.history.len();
+        if held == 0 {
             self.history.push(t_ms, values, 1.0);
             return None;
         }
-        let dt = t_ms - self.history.time(newest - 1);
+        let dt = t_ms - self.history.time(held - 1);
         if dt.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
@@ -184,28 +214,21 @@ impl Segmenter {
         } else {
             1.0
         };
-        self.history.push(t_ms, values, alpha);
-        let newest = self.history.len() - 1;
         // Speed across the window: against the newest reading at least a window old (or
-        // the oldest there is).
+        // the oldest there is), found before this one joins. The history holds at most
+        // MAX_HISTORY readings between readings, so joining drops none of them.
         let window_start = t_ms - self.config.speed_window_ms;
-        let base = (0..newest)
-            .rev()
-            .find(|&i| self.history.time(i) <= window_start)
-            .unwrap_or(0);
+        // Times increase, and the history starts at most a reading before the window.
+        let mut base = 0;
+        while base + 1 < held && self.history.time(base + 1) <= window_start {
+            base += 1;
+        }
         let span = (t_ms - self.history.time(base)) / 1000.0;
-        let c = values.len() as f64;
-        let speed = (self
+        let distance = self
             .history
-            .smooth(newest)
-            .iter()
-            .zip(self.history.smooth(base))
-            .zip(&self.inv_scale)
-            .map(|((v, p), s)| ((v - p) * s).powi(2))
-            .sum::<f64>()
-            / c)
-            .sqrt()
-            / span;
+            .push_measuring(t_ms, values, alpha, base, &self.scales.inverse);
+        let speed = (distance / values.len() as f64).sqrt() / span;
+        let newest = self.history.len() - 1;
         let moving = speed > self.config.speed_threshold;
         let mut finished = None;
 

@@ -14,7 +14,7 @@ use tokio::sync::{mpsc, Notify};
 use crate::core::bank::{Bank, BankError, LearningConfig};
 use crate::core::encoder::{Encoder, Preprocessor};
 use crate::core::recording::Recording;
-use crate::core::segment::SegmenterConfig;
+use crate::core::segment::{ChannelScales, SegmenterConfig};
 use crate::protocol::{ErrorCode, Message, ProtoError, ReadingItem, Request, Role, Topic};
 
 use super::store::{Op, Store, StoreError};
@@ -231,6 +231,8 @@ pub struct Recognizer {
     config: RecognizerConfig,
     encoder: Arc<Encoder>,
     preprocessor: Preprocessor,
+    /// The encoder's channel scales, one copy for every stream's segmenter.
+    scales: ChannelScales,
     bank: Bank,
     store: Store,
     streams: HashMap<String, StreamState>,
@@ -306,6 +308,7 @@ impl Recognizer {
         Self {
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             preprocessor: encoder.preprocessor(),
+            scales: ChannelScales::new(encoder.channel_scale()),
             config,
             encoder,
             bank,

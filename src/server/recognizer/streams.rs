@@ -97,9 +97,8 @@ impl Recognizer {
                 ),
             ));
         }
-        let scale = self.encoder.channel_scale().to_vec();
         let state = StreamState {
-            segmenter: Segmenter::new(self.config.segmenter.clone(), &scale),
+            segmenter: Segmenter::with_scales(self.config.segmenter.clone(), self.scales.clone()),
             last_seq: None,
             last_seen: Instant::now(),
             session,
