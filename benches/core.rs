@@ -143,11 +143,14 @@ fn preprocessing(c: &mut Criterion) {
     }
 }
 
+/// Rounds of readings per segmenter bench iteration, one reading of each stream a round.
+const ROUNDS: usize = 1000;
+
 /// 200 gloves' readings segmented in turn, one reading each per round, as the recognizer
-/// sees them under load: every stream's state is cold when its next reading comes.
+/// sees them under load (though here nothing else passes through the caches between two
+/// readings of a stream); and 20 still streams, whose state stays in the nearest caches:
+/// the arithmetic alone.
 fn segmenting(c: &mut Criterion) {
-    const STREAMS: usize = 200;
-    const ROUNDS: usize = 1000;
     // One 10 s pattern at 100 Hz: 1.5 s of motion, 1 s still, repeated; streams start at
     // different places in it, so gestures open and close at different rounds.
     let pattern: Vec<Vec<f64>> = (0..ROUNDS)
@@ -164,30 +167,66 @@ fn segmenting(c: &mut Criterion) {
                 .collect()
         })
         .collect();
-    // One copy of the scales for every stream, as the server shares its encoder's.
-    let scales = ChannelScales::new(&[20.0; 22]);
-    let mut streams: Vec<Segmenter> = (0..STREAMS)
-        .map(|_| Segmenter::with_scales(SegmenterConfig::default(), scales.clone()))
+    // Noise of a hundredth of a degree: never a gesture.
+    let noise: Vec<Vec<f64>> = (0..7)
+        .map(|j| {
+            (0..22)
+                .map(|ch| 30.0 + ch as f64 + ((j + ch) % 7) as f64 * 0.01)
+                .collect()
+        })
         .collect();
     let mut group = c.benchmark_group("segmenter");
-    group.throughput(criterion::Throughput::Elements((STREAMS * ROUNDS) as u64));
+    interleaved(
+        &mut group,
+        "200 streams, 1,000 readings each, interleaved",
+        200,
+        |r, s| &pattern[(r + 37 * s) % ROUNDS],
+        true,
+    );
+    interleaved(
+        &mut group,
+        "20 still streams, 1,000 readings each, interleaved",
+        20,
+        |r, s| &noise[(r + s) % 7],
+        false,
+    );
+    group.finish();
+}
+
+/// Readings of `streams` streams segmented in turn, one each per round, `reading(round,
+/// stream)` giving each; asserts that gestures were found if and only if `gestures`.
+fn interleaved<'a>(
+    group: &mut criterion::BenchmarkGroup<criterion::measurement::WallTime>,
+    name: &str,
+    streams: usize,
+    reading: impl Fn(usize, usize) -> &'a [f64],
+    gestures: bool,
+) {
+    // One copy of the scales for every stream, as the server shares its encoder's.
+    let scales = ChannelScales::new(&[20.0; 22]);
+    let mut streams: Vec<Segmenter> = (0..streams)
+        .map(|_| Segmenter::with_scales(SegmenterConfig::default(), scales.clone()))
+        .collect();
+    group.throughput(criterion::Throughput::Elements((streams.len() * ROUNDS) as u64));
     let mut t0 = 0.0;
-    group.bench_function("200 streams, 1,000 readings each, interleaved", |b| {
+    group.bench_function(name, |b| {
         b.iter(|| {
-            let mut gestures = 0;
+            let mut found = 0;
             for r in 0..ROUNDS {
                 let t = t0 + r as f64 * 10.0;
                 for (s, seg) in streams.iter_mut().enumerate() {
-                    let v = &pattern[(r + 37 * s) % ROUNDS];
-                    gestures += usize::from(seg.push(t, black_box(v)).is_some());
+                    found += usize::from(seg.push(t, black_box(reading(r, s))).is_some());
                 }
             }
             t0 += ROUNDS as f64 * 10.0;
-            assert!(gestures >= STREAMS, "the pattern holds gestures");
-            gestures
+            assert_eq!(
+                found >= streams.len(),
+                gestures,
+                "gestures where the pattern holds them"
+            );
+            found
         })
     });
-    group.finish();
 }
 
 fn protocol(c: &mut Criterion) {
