@@ -669,7 +669,9 @@ impl Bank {
                 score,
             })
             .collect();
-        candidates.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.index.cmp(&b.index)));
+        // A total order (indices differ), so the unstable sort (no buffer to allocate)
+        // gives the same ranking as a stable one.
+        candidates.sort_unstable_by(|a, b| b.score.total_cmp(&a.score).then(a.index.cmp(&b.index)));
         let Some(best) = candidates.first() else {
             return Classification {
                 candidates,

@@ -91,14 +91,17 @@ pub(super) fn forward<B: Width>(width: B, alpha: &mut [f64], into: &[f64], e: &[
     // The band only moves up, so the states above it were closed at the step before as
     // well and are zero already. Descending j updates alpha in place: state j reads only
     // states j-jump..=j, so those below the band are cleared once the open ones have read
-    // them.
+    // them. The band and the emissions are cut to the open states up front and walked by
+    // iterators: indexing them by j in the loop kept a bounds check per state and cost a
+    // quarter of the instructions of a 5-state forward pass.
+    let (into, e) = (&into[..open.end * w], &e[..open.end]);
     let mut sum = 0.0;
-    for j in open.clone().rev() {
+    for (j, (column, &e)) in into.chunks_exact(w).zip(e).enumerate().skip(open.start).rev() {
         let mut s = 0.0;
-        for (a, b) in alpha[j..j + w].iter().zip(&into[j * w..j * w + w]) {
+        for (a, b) in alpha[j..j + w].iter().zip(column) {
             s += a * b;
         }
-        let v = s * e[j];
+        let v = s * e;
         alpha[jump + j] = v;
         sum += v;
     }

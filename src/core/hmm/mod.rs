@@ -624,8 +624,9 @@ impl DiscreteHmm {
 
     /// b_j(o_t) for the open `states`, as [`Self::emissions`] gives them, with the `extra`
     /// streams multiplied in again: a column of B for one stream and no extra, else the
-    /// product in `buf`.
-    #[inline]
+    /// product in `buf`. Always inlined: left to the compiler it stayed a call per step,
+    /// a tenth of the instructions of a short forward pass.
+    #[inline(always)]
     fn emissions_at<'a>(
         &'a self,
         step: &[Symbol],
