@@ -123,6 +123,8 @@ pub struct ChannelScales {
 }
 
 impl ChannelScales {
+    /// Scales of `scale`, one per channel.
+    ///
     /// # Panics
     /// If there are no channels or a scale is not positive.
     pub fn new(scale: &[f64]) -> Self {
@@ -215,10 +217,11 @@ impl Segmenter {
             1.0
         };
         // Speed across the window: against the newest reading at least a window old (or
-        // the oldest there is), found before this one joins. The history holds at most
-        // MAX_HISTORY readings between readings, so joining drops none of them.
+        // the oldest there is), found before this one joins (the history holds at most
+        // MAX_HISTORY readings between readings, so joining drops none of them). Times
+        // increase, and the history starts at most a reading before the window: a step
+        // or two from the oldest.
         let window_start = t_ms - self.config.speed_window_ms;
-        // Times increase, and the history starts at most a reading before the window.
         let mut base = 0;
         while base + 1 < held && self.history.time(base + 1) <= window_start {
             base += 1;
