@@ -300,6 +300,41 @@ impl Avx2 {
             }
         })
     }
+
+    /// A 4 × 4 block's rows as its columns: lane i of register j becomes lane j of
+    /// register i (four unpacks and four 128-bit permutes; those of a result left unused
+    /// are not computed).
+    #[inline(always)]
+    pub(super) fn transpose(x: [Self; 4]) -> [Self; 4] {
+        unsafe {
+            let (lo01, hi01) = (_mm256_unpacklo_pd(x[0].0, x[1].0), _mm256_unpackhi_pd(x[0].0, x[1].0));
+            let (lo23, hi23) = (_mm256_unpacklo_pd(x[2].0, x[3].0), _mm256_unpackhi_pd(x[2].0, x[3].0));
+            [
+                Self(_mm256_permute2f128_pd::<0x20>(lo01, lo23)),
+                Self(_mm256_permute2f128_pd::<0x20>(hi01, hi23)),
+                Self(_mm256_permute2f128_pd::<0x31>(lo01, lo23)),
+                Self(_mm256_permute2f128_pd::<0x31>(hi01, hi23)),
+            ]
+        }
+    }
+
+    /// The four values at `at`.
+    ///
+    /// # Safety
+    /// They must be readable.
+    #[inline(always)]
+    pub(super) unsafe fn load_at(at: *const f64) -> Self {
+        Self(unsafe { _mm256_loadu_pd(at) })
+    }
+
+    /// Adds the lanes into the four values at `at`.
+    ///
+    /// # Safety
+    /// They must be readable and writable.
+    #[inline(always)]
+    pub(super) unsafe fn add_at(self, at: *mut f64) {
+        unsafe { _mm256_storeu_pd(at, _mm256_add_pd(_mm256_loadu_pd(at), self.0)) }
+    }
 }
 
 impl Register<4> for Avx2 {

@@ -17,6 +17,8 @@
 use std::ops::Range;
 
 #[cfg(target_arch = "x86_64")]
+mod few_states;
+#[cfg(target_arch = "x86_64")]
 mod states;
 
 use super::band::{with_width, Width};
@@ -75,6 +77,20 @@ impl Accumulator {
         // emissions it reads from the table as they stand); with many streams and eight
         // sequences or more, the lanes share each step's emission products and counts
         // (`cargo bench --bench scaling`: 4.5 against 4.8 ms at 20 examples).
+        // Where it can, a model of few states and one stream takes its sequences four to
+        // a register, each state in a register of its own; one or two sequences left
+        // over would cost a batch of four, more than one at a time with their states
+        // across registers (BasicMotions' fits at k = 2: 59.6-63.0 against 65.6-66.9 µs).
+        #[cfg(target_arch = "x86_64")]
+        if sequences.len() >= 3 && few_states::takes(m) {
+            let left = match sequences.len() % 4 {
+                r @ 1..=2 => r,
+                _ => 0,
+            };
+            let (four, left) = sequences.split_at(sequences.len() - left);
+            let log_p = few_states::add_all(self, m, four);
+            return log_p + states::try_add_all(self, m, left).unwrap_or_else(|| self.add_all_lanes(m, left));
+        }
         #[cfg(target_arch = "x86_64")]
         if m.symbols().len() == 1 || sequences.len() < MAX_LANES {
             if let Some(log_p) = states::try_add_all(self, m, sequences) {
@@ -529,6 +545,11 @@ mod tests {
             let counts = counts_of(&m, &refs, |acc, seqs| states::add_all_on(kind, acc, &m, seqs));
             kernels.push((kind.name(), counts));
         }
+        #[cfg(target_arch = "x86_64")]
+        if few_states::takes(&m) {
+            let counts = counts_of(&m, &refs, |acc, seqs| few_states::add_all(acc, &m, seqs));
+            kernels.push(("four to a register", counts));
+        }
         let steps: usize = seqs.iter().map(|o| o.len()).sum();
         let close = |x: f64, want: usize| (x - want as f64).abs() <= 1e-9 * want as f64;
         for (what, (pi, trans, emit, log_p)) in &kernels {
@@ -654,5 +675,70 @@ mod tests {
             }
         }
         let _ = registers;
+    }
+    /// Sequences four to a register, each state a register of its own, give the counts of
+    /// the same sequences one at a time, and the likelihood of the scoring forward pass:
+    /// on models of every size and band it takes, batches full and partial, sequences of
+    /// lengths that differ within a batch (lanes ending at different steps), long ones
+    /// (rescaled in both passes) and ones with a symbol the model cannot produce.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn four_to_a_register_give_the_counts_of_one_sequence_at_a_time() {
+        let mut rng = StdRng::seed_from_u64(8);
+        let mut ran = 0;
+        for case in 0..80 {
+            let alphabet = if case % 2 == 0 { 60 } else { 7 };
+            let topology = Topology {
+                states: rng.gen_range(2..=few_states::MAX_N),
+                max_jump: rng.gen_range(1..=2),
+                end_states: rng.gen_range(0..=2),
+                pace: None,
+            };
+            let mut m = DiscreteHmm::random(topology, &[alphabet], &mut rng).unwrap();
+            if case % 5 == 0 {
+                for j in 0..m.n() {
+                    let mut row = m.b.row(0, j);
+                    row[0] = 0.0;
+                    m.b.set_row(0, j, &row);
+                }
+            }
+            if !few_states::takes(&m) {
+                eprintln!("this CPU has no AVX2 and FMA: the E-step four to a register is not tested");
+                return;
+            }
+            let longest = if case % 4 == 1 { 300 } else { 40 };
+            let seqs: Vec<Observations> = (0..rng.gen_range(2..=13))
+                .map(|_| {
+                    let len = rng.gen_range(1..=longest);
+                    let symbols = (0..len).map(|_| rng.gen_range(0..alphabet as Symbol)).collect();
+                    Observations::new(1, symbols).unwrap()
+                })
+                .collect();
+            let mut refs: Vec<&Observations> = seqs.iter().collect();
+            if case % 3 == 0 {
+                // As Baum-Welch orders them.
+                refs.sort_by_key(|o| o.len());
+            }
+            let one_by_one = counts_of(&m, &refs, |acc, seqs| {
+                seqs.iter().map(|o| acc.add_all_lanes(&m, &[o])).sum()
+            });
+            let four = counts_of(&m, &refs, |acc, seqs| few_states::add_all(acc, &m, seqs));
+            assert_close("pi", &one_by_one.0, &four.0);
+            assert_close("trans", &one_by_one.1, &four.1);
+            assert_close("emit", &one_by_one.2, &four.2);
+            let scored: f64 = refs.iter().map(|o| m.log_likelihood(o)).sum();
+            if scored.is_finite() {
+                assert!(
+                    (four.3 - scored).abs() <= 1e-9 * scored.abs(),
+                    "case {case}: {} vs {scored}",
+                    four.3
+                );
+                ran += 1;
+            } else {
+                assert_eq!(four.3, scored, "case {case}");
+            }
+        }
+        // Most cases had every sequence possible, so their counts were compared whole.
+        assert!(ran >= 40, "{ran} of 80 cases");
     }
 }

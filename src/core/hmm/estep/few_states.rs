@@ -1,0 +1,437 @@
+//! The E-step of one stream's sequences four at a time, sequence l in lane l of AVX2
+//! registers, for models of few states ([`MAX_N`]): each state's variable is a register of
+//! its own, so a step of either recursion is the band's fused multiply-adds, with nothing
+//! shifted across lanes and no loop over the states at run time (N and the band's width
+//! are constants of each instance).
+//!
+//! One sequence's five states fill a register and a quarter (`states` takes them that
+//! way: some 190 instructions a step under callgrind, shifts and spills among them); four
+//! sequences fill each state's register, some 330 instructions a step for the four. The
+//! emissions of a step are the four lanes' columns of the table, turned into one register
+//! per state by a 4 × 4 transpose and kept for the backward pass; its posteriors are
+//! turned back the same way to be added to the four columns of counts. A lane past its
+//! sequence's end has emissions of zero, so its variables and every count it adds are
+//! zero. The transitions' counts are summed in a third pass over the stored weights and
+//! backward terms, where their sums fit in registers. Each lane's arithmetic is `states`'
+//! but for the order of some sums, a normaliser taken at every step, and beta left
+//! unzeroed where the emissions are zero (alpha is zero there, and so are the
+//! posteriors): the last bits can differ.
+
+use std::array::from_fn;
+
+use super::{NORM_BELOW, RESCALE_BELOW};
+use crate::core::hmm::register::{Avx2, Register};
+use crate::core::hmm::train::Accumulator;
+use crate::core::hmm::{DiscreteHmm, Observations};
+
+/// Sequences side by side: the lanes of an AVX2 register.
+const L: usize = 4;
+
+/// The most states this E-step takes (two registers of a table's column).
+pub(in crate::core::hmm) const MAX_N: usize = 8;
+
+/// The widest band it takes: jumps of up to 2, as the paper's.
+const MAX_W: usize = 3;
+
+/// Whether this E-step can take `m`'s: one stream, no pace band, 2..=[`MAX_N`] states, a
+/// band of at most [`MAX_W`], and a CPU with AVX2 and FMA.
+pub(in crate::core::hmm) fn takes(m: &DiscreteHmm) -> bool {
+    m.symbols().len() == 1
+        && m.topology.pace.is_none()
+        && (2..=MAX_N).contains(&m.n())
+        && m.band_width() <= MAX_W
+        && Avx2::available()
+}
+
+/// Adds the expected counts of every sequence to `acc` (as [`Accumulator::add_all`]
+/// does), four at a time in the order given (best by length: a batch runs as long as its
+/// longest); returns the sum of their log-likelihoods.
+///
+/// # Panics
+/// If this E-step cannot [`take`](takes) `m`'s.
+pub(in crate::core::hmm) fn add_all(acc: &mut Accumulator, m: &DiscreteHmm, sequences: &[&Observations]) -> f64 {
+    assert!(takes(m), "the E-step of few states cannot take this model");
+    macro_rules! states {
+        ($w:literal) => {
+            match m.n() {
+                // SAFETY: `takes` checked the CPU; N and W are the model's.
+                2 => unsafe { add_all_avx2::<2, $w>(acc, m, sequences) },
+                3 => unsafe { add_all_avx2::<3, $w>(acc, m, sequences) },
+                4 => unsafe { add_all_avx2::<4, $w>(acc, m, sequences) },
+                5 => unsafe { add_all_avx2::<5, $w>(acc, m, sequences) },
+                6 => unsafe { add_all_avx2::<6, $w>(acc, m, sequences) },
+                7 => unsafe { add_all_avx2::<7, $w>(acc, m, sequences) },
+                _ => unsafe { add_all_avx2::<8, $w>(acc, m, sequences) },
+            }
+        };
+    }
+    match acc.w {
+        1 => states!(1),
+        2 => states!(2),
+        _ => states!(3),
+    }
+}
+
+/// The model's constants as registers, and the counts gathered over the batches.
+struct Sums<const N: usize, const W: usize> {
+    /// (N, W) the incoming band: entry (j, k) multiplies alpha_{t-1}(j - jump + k).
+    into: [[Avx2; W]; N],
+    /// (N, W) the outgoing band: entry (i, d) is a_{i,i+d}.
+    out: [[Avx2; W]; N],
+    start: [Avx2; N],
+    /// A sequence's backward variables at its last step: the end weights, sum 1.
+    last: [Avx2; N],
+    /// Expected starts and transitions (before the transition's own factor), per lane.
+    pi: [Avx2; N],
+    xi: [[Avx2; W]; N],
+    log_p: f64,
+    impossible: bool,
+}
+
+#[target_feature(enable = "avx2,fma")]
+unsafe fn add_all_avx2<const N: usize, const W: usize>(
+    acc: &mut Accumulator,
+    m: &DiscreteHmm,
+    sequences: &[&Observations],
+) -> f64 {
+    debug_assert!(acc.n == N && acc.w == W);
+    let zero = Avx2::zero();
+    let end_sum: f64 = m.end.iter().sum();
+    let end_scale = if end_sum > 0.0 && end_sum.is_finite() {
+        end_sum
+    } else {
+        1.0
+    };
+    let mut sums = Sums::<N, W> {
+        into: from_fn(|j| from_fn(|k| Avx2::splat(m.band[j * W + k]))),
+        out: from_fn(|i| from_fn(|d| Avx2::splat(acc.out[i * W + d]))),
+        start: from_fn(|j| Avx2::splat(m.pi[j])),
+        last: from_fn(|j| Avx2::splat(m.end[j] / end_scale)),
+        pi: [zero; N],
+        xi: [[zero; W]; N],
+        log_p: 0.0,
+        impossible: false,
+    };
+    for batch in sequences.chunks(L) {
+        add_batch(acc, m, batch, &mut sums);
+    }
+    // Back to the accumulator's layouts, the transitions multiplied by their factor once.
+    for j in 0..N {
+        acc.pi[j] += sums.pi[j].sum();
+        for d in 0..W.min(N - j) {
+            acc.trans[j * W + d] += sums.xi[j][d].mul(sums.out[j][d]).sum();
+        }
+    }
+    if sums.impossible {
+        f64::NEG_INFINITY
+    } else {
+        sums.log_p
+    }
+}
+
+type Mask = <Avx2 as Register<4>>::Mask;
+
+/// N registers, one per state.
+type States<const N: usize> = [Avx2; N];
+
+/// A step's rows of N registers of four lanes, as the buffers hold them.
+type Row<const N: usize> = [[f64; L]; N];
+
+#[inline(always)]
+fn load_row<const N: usize>(row: &Row<N>) -> States<N> {
+    from_fn(|j| Avx2::load(&row[j]))
+}
+
+#[inline(always)]
+fn store_row<const N: usize>(x: &States<N>, row: &mut Row<N>) {
+    for (v, lanes) in x.iter().zip(row.iter_mut()) {
+        v.store(lanes);
+    }
+}
+
+/// Σ over the states, lane by lane.
+#[inline(always)]
+fn total<const N: usize>(x: &States<N>) -> Avx2 {
+    x[1..].iter().fold(x[0], |s, v| s.add(*v))
+}
+
+/// The largest state, lane by lane.
+#[inline(always)]
+fn largest<const N: usize>(x: &States<N>) -> Avx2 {
+    x[1..].iter().fold(x[0], |s, v| s.max(*v))
+}
+
+/// Σ over the states of x ⊙ y, lane by lane.
+#[inline(always)]
+fn dot<const N: usize>(x: &States<N>, y: &States<N>) -> Avx2 {
+    (1..N).fold(x[0].mul(y[0]), |s, j| x[j].mul_add(y[j], s))
+}
+
+/// Divides every state of the lanes in `mask` by that lane of `by`.
+#[inline(always)]
+fn divide_lanes<const N: usize>(x: &mut States<N>, mask: Mask, by: Avx2) {
+    let by = Avx2::select(mask, by, Avx2::splat(1.0));
+    for v in x.iter_mut() {
+        *v = v.div(by);
+    }
+}
+
+/// The lanes above zero and finite.
+#[inline(always)]
+fn positive(x: Avx2) -> Mask {
+    Avx2::and(x.above(Avx2::zero()), x.at_most(Avx2::splat(f64::MAX)))
+}
+
+/// The lanes in `mask` whose states sum to less than [`RESCALE_BELOW`] (but more than
+/// zero), and that sum: only where the largest state is below the bound can it be.
+#[inline(always)]
+fn to_rescale<const N: usize>(x: &States<N>, mask: Mask) -> Option<(Mask, Avx2)> {
+    let bound = Avx2::splat(RESCALE_BELOW);
+    let low = Avx2::and(largest(x).below(bound), mask);
+    if Avx2::bits(low) == 0 {
+        return None;
+    }
+    let s = total(x);
+    Some((Avx2::and(Avx2::and(low, s.above(Avx2::zero())), s.below(bound)), s))
+}
+
+/// One step's emissions, a register per state: lane l from the column at `at[l]` (its 4
+/// entries from 4 c for every c), zero in the lanes outside `here`.
+///
+/// # Safety
+/// Each column must have N entries rounded up to a multiple of 4 from `at[l]`.
+#[inline(always)]
+unsafe fn emissions<const N: usize>(table: &[f64], at: &[usize; L], here: Mask) -> States<N> {
+    let mut e = [Avx2::zero(); N];
+    for c in 0..N.div_ceil(4) {
+        // SAFETY: passed on from the caller.
+        let rows = from_fn(|l| unsafe { Avx2::load_at(table.as_ptr().wrapping_add(at[l] + 4 * c)) });
+        for (i, v) in Avx2::transpose(rows).into_iter().enumerate().take(N - 4 * c) {
+            e[4 * c + i] = v.keep(here);
+        }
+    }
+    e
+}
+
+/// Adds lane l of the posteriors to the column of counts at `at[l]`, for each lane.
+///
+/// # Safety
+/// As for [`emissions`], in `emit`.
+#[inline(always)]
+unsafe fn add_posteriors<const N: usize>(emit: &mut [f64], at: &[usize; L], gamma: &States<N>) {
+    for c in 0..N.div_ceil(4) {
+        let part: [Avx2; 4] = from_fn(|i| gamma.get(4 * c + i).copied().unwrap_or(Avx2::zero()));
+        for (l, v) in Avx2::transpose(part).into_iter().enumerate() {
+            // SAFETY: passed on from the caller; the posteriors past N are zero.
+            unsafe { v.add_at(emit.as_mut_ptr().wrapping_add(at[l] + 4 * c)) };
+        }
+    }
+}
+
+/// One batch of up to four sequences.
+#[inline(always)]
+fn add_batch<const N: usize, const W: usize>(
+    acc: &mut Accumulator,
+    m: &DiscreteHmm,
+    batch: &[&Observations],
+    sums: &mut Sums<N, W>,
+) {
+    let jump = W - 1;
+    let lens: [usize; L] = from_fn(|l| batch.get(l).map_or(0, |o| o.len()));
+    let t_len = lens.iter().copied().max().unwrap_or(0);
+    if t_len == 0 {
+        return;
+    }
+    let lens_v = Avx2::load(&lens.map(|len| len as f64));
+    let (zero, one) = (Avx2::zero(), Avx2::splat(1.0));
+
+    // Every entry a pass reads it writes first: the buffers only grow. `alpha` holds the
+    // forward variables, then the weights of the transitions' terms, alpha_t / norm_t;
+    // `e` the emissions, then f = e_t ⊙ beta_t.
+    let buffers = &mut acc.lanes;
+    for buf in [&mut buffers.alpha, &mut buffers.e] {
+        if buf.len() < t_len * N * L {
+            buf.resize(t_len * N * L, 0.0);
+        }
+    }
+    let alpha: &mut [Row<N>] = buffers.alpha[..t_len * N * L]
+        .as_chunks_mut::<L>()
+        .0
+        .as_chunks_mut::<N>()
+        .0;
+    let e: &mut [Row<N>] = buffers.e[..t_len * N * L].as_chunks_mut::<L>().0.as_chunks_mut::<N>().0;
+    // (T, L): where each lane's column of each step starts, in the table and in the
+    // counts. A lane past its end keeps its last column (its emissions are masked to zero
+    // and it adds zeros); an empty one takes symbol 0's.
+    let (first, stride) = (m.b.column_start(0, 0), m.b.stride());
+    let columns = &mut buffers.columns;
+    columns.clear();
+    columns.resize(t_len * L, first);
+    for (l, o) in batch.iter().enumerate() {
+        let symbols = o.as_slice();
+        for (t, at) in columns.iter_mut().skip(l).step_by(L).enumerate() {
+            if let Some(&s) = symbols.get(t).or(symbols.last()) {
+                *at = first + s as usize * stride;
+            }
+        }
+    }
+    let columns: &[[usize; L]] = buffers.columns.as_chunks::<L>().0;
+    let table = m.b.table();
+    debug_assert!(columns.iter().flatten().all(|&at| at + stride <= table.len()));
+
+    // Forward, keeping every step's variables and emissions for the backward pass.
+    let mut alive = lens_v.above(zero);
+    let mut log_scale = [0.0f64; L];
+    let mut a = [zero; N];
+    let mut t_v = zero;
+    for (t, ((a_row, e_row), at)) in alpha.iter_mut().zip(e.iter_mut()).zip(columns).enumerate() {
+        let here = t_v.below(lens_v);
+        // SAFETY: the columns are the table's.
+        let et: States<N> = unsafe { emissions(table, at, here) };
+        store_row(&et, e_row);
+        a = if t == 0 {
+            from_fn(|j| sums.start[j].mul(et[j]))
+        } else {
+            from_fn(|j| {
+                // The unshifted term first: the recursion's chain starts sooner.
+                let mut s = a[j].mul(sums.into[j][jump]);
+                for k in 0..jump {
+                    if let Some(from) = (j + k).checked_sub(jump) {
+                        s = a[from].mul_add(sums.into[j][k], s);
+                    }
+                }
+                s.mul(et[j])
+            })
+        };
+        // A lane whose variables have grown small is rescaled, one whose sum is zero
+        // cannot be produced by the model; lanes past their end, all zero, are not looked
+        // at.
+        let live = Avx2::and(here, alive);
+        if let Some((rescale, s)) = to_rescale(&a, live) {
+            alive = Avx2::and_not(alive, Avx2::and(live, s.at_most(zero)));
+            let mut lanes = [0.0; L];
+            s.store(&mut lanes);
+            for (l, x) in log_scale.iter_mut().enumerate() {
+                if Avx2::bits(rescale) >> l & 1 == 1 {
+                    *x += lanes[l].ln();
+                }
+            }
+            divide_lanes(&mut a, rescale, s);
+        }
+        store_row(&a, a_row);
+        t_v = t_v.add(one);
+    }
+    let mut live_bits = Avx2::bits(alive);
+    for (l, &len) in lens.iter().enumerate().take(batch.len()) {
+        if len == 0 {
+            continue;
+        }
+        let end: f64 = alpha[len - 1].iter().zip(&m.end).map(|(a, w)| a[l] * w).sum();
+        if live_bits >> l & 1 == 0 || end <= 0.0 {
+            // Impossible: adds nothing.
+            sums.impossible = true;
+            live_bits &= !(1 << l);
+        } else {
+            sums.log_p += log_scale[l] + end.ln();
+        }
+    }
+    let alive = Avx2::load(&from_fn(|l| f64::from(live_bits >> l & 1))).nonzero();
+
+    // Backward, with the posteriors of each step: gamma_t = alpha_t ⊙ beta_t / norm_t,
+    // norm_t = alpha_t · beta_t, and the transitions' weights alpha_t / norm_t, whose
+    // products with f = e_{t+1} ⊙ beta_{t+1} (zero in lanes at or past their end) are
+    // summed afterwards. Beta is the plain backward variable, not zeroed where the
+    // emissions are: alpha is zero there, and so are the posteriors.
+    let mut f = [zero; N];
+    let mut after = zero.nonzero();
+    let mut t_v = Avx2::splat((t_len - 1) as f64);
+    for t in (0..t_len).rev() {
+        let here = t_v.below(lens_v);
+        let mut beta: States<N> = from_fn(|i| {
+            let mut s = f[i].mul(sums.out[i][0]);
+            for d in 1..W {
+                if i + d < N {
+                    s = f[i + d].mul_add(sums.out[i][d], s);
+                }
+            }
+            s
+        });
+        // Lanes at their last step start from the end weights.
+        let ending = Avx2::and_not(here, after);
+        if Avx2::bits(ending) != 0 {
+            beta = from_fn(|j| Avx2::select(ending, sums.last[j], beta[j]));
+        }
+        after = here;
+        let mut a = load_row(&alpha[t]);
+        let live = Avx2::and(here, alive);
+        let mut norm = dot(&a, &beta);
+        let tiny = Avx2::and(norm.below(Avx2::splat(NORM_BELOW)), live);
+        if Avx2::bits(tiny) != 0 {
+            // f is e_{t+1}'s row by now (zero at the last step, where there is none).
+            norm = restart(&mut a, &mut beta, e.get_mut(t + 1), tiny);
+        }
+        // A subnormal normaliser would make 1 / norm infinite, and the counts NaN: such a
+        // step adds nothing, as do the lanes not live.
+        let adds = Avx2::and(
+            live,
+            Avx2::and(
+                Avx2::splat(f64::MIN_POSITIVE).at_most(norm),
+                norm.at_most(Avx2::splat(f64::MAX)),
+            ),
+        );
+        let inv = one.div(norm).keep(adds);
+        let weights: States<N> = from_fn(|j| a[j].mul(inv));
+        store_row(&weights, &mut alpha[t]);
+        let gamma: States<N> = from_fn(|j| weights[j].mul(beta[j]));
+        if t == 0 {
+            for j in 0..N {
+                sums.pi[j] = sums.pi[j].add(gamma[j]);
+            }
+        }
+        // SAFETY: the counts have the table's layout.
+        unsafe { add_posteriors(&mut acc.emit, &columns[t], &gamma) };
+        if t == 0 {
+            break;
+        }
+        if let Some((rescale, s)) = to_rescale(&beta, here) {
+            divide_lanes(&mut beta, rescale, s);
+        }
+        let et = load_row(&e[t]);
+        f = from_fn(|j| et[j].mul(beta[j]));
+        store_row(&f, &mut e[t]);
+        t_v = t_v.add(Avx2::splat(-1.0));
+    }
+
+    // The transitions' terms: weights_t(i) f_{t+1}(i + d), with the sums in registers.
+    let mut xi = sums.xi;
+    for (w, f) in alpha.iter().zip(&e[1..]) {
+        for i in 0..N {
+            let wi = Avx2::load(&w[i]);
+            for d in 0..W {
+                if i + d < N {
+                    xi[i][d] = wi.mul_add(Avx2::load(&f[i + d]), xi[i][d]);
+                }
+            }
+        }
+    }
+    sums.xi = xi;
+}
+
+/// Brings the lanes in `mask` of alpha_t and beta_t back to sum 1 (and f, the row of
+/// e_{t+1} ⊙ beta_{t+1} where there is one, by beta's factor) before their overlap
+/// underflows; returns the new normaliser (see `super::restart`). Rare: f is read from
+/// its row, so that the loop need not keep its registers.
+#[inline(always)]
+fn restart<const N: usize>(a: &mut States<N>, beta: &mut States<N>, f: Option<&mut Row<N>>, mask: Mask) -> Avx2 {
+    let s = total(a);
+    divide_lanes(a, Avx2::and(mask, positive(s)), s);
+    let s = total(beta);
+    let by = Avx2::and(mask, positive(s));
+    divide_lanes(beta, by, s);
+    if let Some(row) = f {
+        let mut f = load_row(row);
+        divide_lanes(&mut f, by, s);
+        store_row(&f, row);
+    }
+    dot(a, beta)
+}
