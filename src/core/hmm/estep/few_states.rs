@@ -20,6 +20,7 @@
 use std::array::from_fn;
 
 use super::{NORM_BELOW, RESCALE_BELOW};
+use crate::core::hmm::ln_product::LnProduct;
 use crate::core::hmm::register::{Avx2, Register};
 use crate::core::hmm::train::Accumulator;
 use crate::core::hmm::{DiscreteHmm, Observations};
@@ -84,7 +85,10 @@ struct Sums<const N: usize, const W: usize> {
     /// Expected starts and transitions (before the transition's own factor), per lane.
     pi: [Avx2; N],
     xi: [[Avx2; W]; N],
-    log_p: f64,
+    /// The product of every rescaling sum and every sequence's likelihood past them: its
+    /// logarithm is the sequences' log-likelihood (an impossible sequence makes the
+    /// whole -∞, so the factors of its lane need not be told apart).
+    likelihood: LnProduct,
     impossible: bool,
 }
 
@@ -109,7 +113,7 @@ unsafe fn add_all_avx2<const N: usize, const W: usize>(
         last: from_fn(|j| Avx2::splat(m.end[j] / end_scale)),
         pi: [zero; N],
         xi: [[zero; W]; N],
-        log_p: 0.0,
+        likelihood: LnProduct::new(),
         impossible: false,
     };
     for batch in sequences.chunks(L) {
@@ -125,7 +129,7 @@ unsafe fn add_all_avx2<const N: usize, const W: usize>(
     if sums.impossible {
         f64::NEG_INFINITY
     } else {
-        sums.log_p
+        sums.likelihood.value()
     }
 }
 
@@ -261,18 +265,15 @@ fn add_batch<const N: usize, const W: usize>(
         .0;
     let e: &mut [Row<N>] = buffers.e[..t_len * N * L].as_chunks_mut::<L>().0.as_chunks_mut::<N>().0;
     // (T, L): where each lane's column of each step starts, in the table and in the
-    // counts. A lane past its end keeps its last column (its emissions are masked to zero
-    // and it adds zeros); an empty one takes symbol 0's.
+    // counts. A lane past its end, or empty, reads and adds to symbol 0's column: its
+    // emissions are masked to zero, and it adds zeros.
     let (first, stride) = (m.b.column_start(0, 0), m.b.stride());
     let columns = &mut buffers.columns;
     columns.clear();
     columns.resize(t_len * L, first);
     for (l, o) in batch.iter().enumerate() {
-        let symbols = o.as_slice();
-        for (t, at) in columns.iter_mut().skip(l).step_by(L).enumerate() {
-            if let Some(&s) = symbols.get(t).or(symbols.last()) {
-                *at = first + s as usize * stride;
-            }
+        for (at, &s) in columns[l..].iter_mut().step_by(L).zip(o.as_slice()) {
+            *at = first + s as usize * stride;
         }
     }
     let columns: &[[usize; L]] = buffers.columns.as_chunks::<L>().0;
@@ -281,7 +282,6 @@ fn add_batch<const N: usize, const W: usize>(
 
     // Forward, keeping every step's variables and emissions for the backward pass.
     let mut alive = lens_v.above(zero);
-    let mut log_scale = [0.0f64; L];
     let mut a = [zero; N];
     let mut t_v = zero;
     for (t, ((a_row, e_row), at)) in alpha.iter_mut().zip(e.iter_mut()).zip(columns).enumerate() {
@@ -311,9 +311,9 @@ fn add_batch<const N: usize, const W: usize>(
             alive = Avx2::and_not(alive, Avx2::and(live, s.at_most(zero)));
             let mut lanes = [0.0; L];
             s.store(&mut lanes);
-            for (l, x) in log_scale.iter_mut().enumerate() {
+            for (l, &x) in lanes.iter().enumerate() {
                 if Avx2::bits(rescale) >> l & 1 == 1 {
-                    *x += lanes[l].ln();
+                    sums.likelihood.mul(x);
                 }
             }
             divide_lanes(&mut a, rescale, s);
@@ -332,7 +332,7 @@ fn add_batch<const N: usize, const W: usize>(
             sums.impossible = true;
             live_bits &= !(1 << l);
         } else {
-            sums.log_p += log_scale[l] + end.ln();
+            sums.likelihood.mul(end);
         }
     }
     let alive = Avx2::load(&from_fn(|l| f64::from(live_bits >> l & 1))).nonzero();

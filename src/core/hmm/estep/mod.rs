@@ -89,6 +89,9 @@ impl Accumulator {
             };
             let (four, left) = sequences.split_at(sequences.len() - left);
             let log_p = few_states::add_all(self, m, four);
+            if left.is_empty() {
+                return log_p;
+            }
             return log_p + states::try_add_all(self, m, left).unwrap_or_else(|| self.add_all_lanes(m, left));
         }
         #[cfg(target_arch = "x86_64")]

@@ -340,7 +340,10 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
         let columns = &mut buffers.columns;
         columns.clear();
         if streams == 1 {
-            columns.extend((0..t_len).map(|t| m.b.column_start(0, o.step(t)[0] as usize)));
+            // From the symbols as a slice: a step's slice and the stream's base looked up
+            // at every step were 5% of a fit at k = 1.
+            let (first, stride) = (m.b.column_start(0, 0), m.b.stride());
+            columns.extend(o.as_slice().iter().map(|&s| first + s as usize * stride));
         } else {
             for t in 0..t_len {
                 columns.extend(
