@@ -72,15 +72,11 @@ impl Accumulator {
     /// diagonal); returns the sum of their log-likelihoods (-∞ if the model cannot produce
     /// one of them, which then adds none).
     pub(super) fn add_all(&mut self, m: &DiscreteHmm, sequences: &[&Observations]) -> f64 {
-        // One sequence at a time with its states across registers is the faster
-        // where there are too few sequences to fill the lanes, or one stream (whose
-        // emissions it reads from the table as they stand); with many streams and eight
-        // sequences or more, the lanes share each step's emission products and counts
-        // (`cargo bench --bench scaling`: 4.5 against 4.8 ms at 20 examples).
         // Where it can, a model of few states and one stream takes its sequences four to
         // a register, each state in a register of its own; one or two sequences left
         // over would cost a batch of four, more than one at a time with their states
-        // across registers (BasicMotions' fits at k = 2: 59.6-63.0 against 65.6-66.9 µs).
+        // across registers (BasicMotions' fits at k = 2: 59.6-63.0 against 65.6-66.9 µs),
+        // so they take the choice below.
         #[cfg(target_arch = "x86_64")]
         if sequences.len() >= 3 && few_states::takes(m) {
             let left = match sequences.len() % 4 {
@@ -89,11 +85,17 @@ impl Accumulator {
             };
             let (four, left) = sequences.split_at(sequences.len() - left);
             let log_p = few_states::add_all(self, m, four);
-            if left.is_empty() {
-                return log_p;
-            }
-            return log_p + states::try_add_all(self, m, left).unwrap_or_else(|| self.add_all_lanes(m, left));
+            return if left.is_empty() {
+                log_p
+            } else {
+                log_p + self.add_all(m, left)
+            };
         }
+        // One sequence at a time with its states across registers is the faster
+        // where there are too few sequences to fill the lanes, or one stream (whose
+        // emissions it reads from the table as they stand); with many streams and eight
+        // sequences or more, the lanes share each step's emission products and counts
+        // (`cargo bench --bench scaling`: 4.5 against 4.8 ms at 20 examples).
         #[cfg(target_arch = "x86_64")]
         if m.symbols().len() == 1 || sequences.len() < MAX_LANES {
             if let Some(log_p) = states::try_add_all(self, m, sequences) {
@@ -679,6 +681,7 @@ mod tests {
         }
         let _ = registers;
     }
+
     /// Sequences four to a register, each state a register of its own, give the counts of
     /// the same sequences one at a time, and the likelihood of the scoring forward pass:
     /// on models of every size and band it takes, batches full and partial, sequences of
