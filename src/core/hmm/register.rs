@@ -327,6 +327,13 @@ impl Avx2 {
         Self(unsafe { _mm256_loadu_pd(at) })
     }
 
+    /// Lanes 0 and 1 from `low`, 2 and 3 from `high`.
+    #[inline(always)]
+    pub(super) fn halves(low: &[f64; 2], high: &[f64; 2]) -> Self {
+        // SAFETY: both pairs are readable.
+        Self(unsafe { _mm256_loadu2_m128d(high.as_ptr(), low.as_ptr()) })
+    }
+
     /// Adds the lanes into the four values at `at`.
     ///
     /// # Safety

@@ -6,7 +6,7 @@ use super::{normalize, DiscreteHmm, MIN_VISITS};
 
 /// Expected counts gathered over sequences in one Baum-Welch iteration, with reusable
 /// per-sequence work buffers.
-pub(super) struct Accumulator {
+pub(super) struct Accumulator<'s> {
     pub(super) n: usize,
     /// Width of the model's transition band, jump + 1.
     pub(super) w: usize,
@@ -20,12 +20,12 @@ pub(super) struct Accumulator {
     /// (N, w) the outgoing band of the model's A: entry (i, d) is a_{i,i+d}, zero past N.
     pub(super) out: Vec<f64>,
     /// The E-step's work buffers.
-    pub(super) lanes: Buffers,
+    pub(super) lanes: Buffers<'s>,
     /// Per stream, bit j set once the M-step has re-estimated state j's emissions.
     pub(super) updated: Vec<u64>,
 }
 
-impl Accumulator {
+impl Accumulator<'_> {
     pub(super) fn new(m: &DiscreteHmm) -> Self {
         let (n, w) = (m.n(), m.band_width());
         Self {
@@ -45,6 +45,7 @@ impl Accumulator {
         self.pi.fill(0.0);
         self.trans.fill(0.0);
         self.emit.fill(0.0);
+        self.lanes.batches.rewind();
         let (n, w) = (self.n, self.w);
         for i in 0..n {
             for d in 0..w {

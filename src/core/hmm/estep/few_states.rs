@@ -19,6 +19,7 @@
 
 use std::array::from_fn;
 
+use super::columns::Kernel;
 use super::{NORM_BELOW, RESCALE_BELOW};
 use crate::core::hmm::ln_product::LnProduct;
 use crate::core::hmm::register::{Avx2, Register};
@@ -26,7 +27,7 @@ use crate::core::hmm::train::Accumulator;
 use crate::core::hmm::{DiscreteHmm, Observations};
 
 /// Sequences side by side: the lanes of an AVX2 register.
-const L: usize = 4;
+pub(super) const L: usize = 4;
 
 /// The most states this E-step takes (two registers of a table's column).
 pub(in crate::core::hmm) const MAX_N: usize = 8;
@@ -50,28 +51,43 @@ pub(in crate::core::hmm) fn takes(m: &DiscreteHmm) -> bool {
 ///
 /// # Panics
 /// If this E-step cannot [`take`](takes) `m`'s.
-pub(in crate::core::hmm) fn add_all(acc: &mut Accumulator, m: &DiscreteHmm, sequences: &[&Observations]) -> f64 {
+pub(in crate::core::hmm) fn add_all<'s>(
+    acc: &mut Accumulator<'s>,
+    m: &DiscreteHmm,
+    sequences: &[&'s Observations],
+) -> f64 {
     assert!(takes(m), "the E-step of few states cannot take this model");
-    macro_rules! states {
-        ($w:literal) => {
-            match m.n() {
-                // SAFETY: `takes` checked the CPU; N and W are the model's.
-                2 => unsafe { add_all_avx2::<2, $w>(acc, m, sequences) },
-                3 => unsafe { add_all_avx2::<3, $w>(acc, m, sequences) },
-                4 => unsafe { add_all_avx2::<4, $w>(acc, m, sequences) },
-                5 => unsafe { add_all_avx2::<5, $w>(acc, m, sequences) },
-                6 => unsafe { add_all_avx2::<6, $w>(acc, m, sequences) },
-                7 => unsafe { add_all_avx2::<7, $w>(acc, m, sequences) },
-                _ => unsafe { add_all_avx2::<8, $w>(acc, m, sequences) },
-            }
-        };
-    }
-    match acc.w {
-        1 => states!(1),
-        2 => states!(2),
-        _ => states!(3),
-    }
+    // SAFETY: `takes` checked the CPU; N and W are the model's.
+    unsafe { for_model!(m.n(), acc.w, add_all_avx2(acc, m, sequences)) }
 }
+
+/// `$f::<N, W>(args)` for the N and band width W of a model [`takes`] takes.
+macro_rules! for_model {
+    ($n:expr, $w:expr, $f:ident($($arg:expr),*)) => {
+        match $w {
+            1 => super::few_states::for_states!($n, 1, $f($($arg),*)),
+            2 => super::few_states::for_states!($n, 2, $f($($arg),*)),
+            _ => super::few_states::for_states!($n, 3, $f($($arg),*)),
+        }
+    };
+}
+pub(super) use for_model;
+
+/// `$f::<N, $w>(args)` for N in 2..=[`MAX_N`].
+macro_rules! for_states {
+    ($n:expr, $w:literal, $f:ident($($arg:expr),*)) => {
+        match $n {
+            2 => $f::<2, $w>($($arg),*),
+            3 => $f::<3, $w>($($arg),*),
+            4 => $f::<4, $w>($($arg),*),
+            5 => $f::<5, $w>($($arg),*),
+            6 => $f::<6, $w>($($arg),*),
+            7 => $f::<7, $w>($($arg),*),
+            _ => $f::<8, $w>($($arg),*),
+        }
+    };
+}
+pub(super) use for_states;
 
 /// The model's constants as registers, and the counts gathered over the batches.
 struct Sums<const N: usize, const W: usize> {
@@ -82,72 +98,96 @@ struct Sums<const N: usize, const W: usize> {
     start: [Avx2; N],
     /// A sequence's backward variables at its last step: the end weights, sum 1.
     last: [Avx2; N],
+    counts: Counts<N, W>,
+}
+
+/// What an E-step of states in registers of their own gathers, lane by lane, over its
+/// batches.
+pub(super) struct Counts<const N: usize, const W: usize> {
     /// Expected starts and transitions (before the transition's own factor), per lane.
-    pi: [Avx2; N],
-    xi: [[Avx2; W]; N],
+    pub(super) pi: [Avx2; N],
+    pub(super) xi: [[Avx2; W]; N],
     /// The product of every rescaling sum and every sequence's likelihood past them: its
     /// logarithm is the sequences' log-likelihood (an impossible sequence makes the
     /// whole -∞, so the factors of its lane need not be told apart).
-    likelihood: LnProduct,
-    impossible: bool,
+    pub(super) likelihood: LnProduct,
+    pub(super) impossible: bool,
+}
+
+impl<const N: usize, const W: usize> Counts<N, W> {
+    #[inline(always)]
+    pub(super) fn new() -> Self {
+        Self {
+            pi: [Avx2::zero(); N],
+            xi: [[Avx2::zero(); W]; N],
+            likelihood: LnProduct::new(),
+            impossible: false,
+        }
+    }
+
+    /// Adds the counts to the accumulator's, in its layouts, the transitions multiplied
+    /// by their factor once; returns the sequences' log-likelihood.
+    #[inline(always)]
+    pub(super) fn finish(self, acc: &mut Accumulator) -> f64 {
+        for j in 0..N {
+            acc.pi[j] += self.pi[j].sum();
+            for d in 0..W.min(N - j) {
+                acc.trans[j * W + d] += self.xi[j][d].mul(Avx2::splat(acc.out[j * W + d])).sum();
+            }
+        }
+        if self.impossible {
+            f64::NEG_INFINITY
+        } else {
+            self.likelihood.value()
+        }
+    }
 }
 
 #[target_feature(enable = "avx2,fma")]
-unsafe fn add_all_avx2<const N: usize, const W: usize>(
-    acc: &mut Accumulator,
+unsafe fn add_all_avx2<'s, const N: usize, const W: usize>(
+    acc: &mut Accumulator<'s>,
     m: &DiscreteHmm,
-    sequences: &[&Observations],
+    sequences: &[&'s Observations],
 ) -> f64 {
     debug_assert!(acc.n == N && acc.w == W);
-    let zero = Avx2::zero();
-    let end_sum: f64 = m.end.iter().sum();
-    let end_scale = if end_sum > 0.0 && end_sum.is_finite() {
-        end_sum
-    } else {
-        1.0
-    };
     let mut sums = Sums::<N, W> {
         into: from_fn(|j| from_fn(|k| Avx2::splat(m.band[j * W + k]))),
         out: from_fn(|i| from_fn(|d| Avx2::splat(acc.out[i * W + d]))),
         start: from_fn(|j| Avx2::splat(m.pi[j])),
-        last: from_fn(|j| Avx2::splat(m.end[j] / end_scale)),
-        pi: [zero; N],
-        xi: [[zero; W]; N],
-        likelihood: LnProduct::new(),
-        impossible: false,
+        last: from_fn(|j| Avx2::splat(m.end[j] / end_weight(m))),
+        counts: Counts::new(),
     };
     for batch in sequences.chunks(L) {
         add_batch(acc, m, batch, &mut sums);
     }
-    // Back to the accumulator's layouts, the transitions multiplied by their factor once.
-    for j in 0..N {
-        acc.pi[j] += sums.pi[j].sum();
-        for d in 0..W.min(N - j) {
-            acc.trans[j * W + d] += sums.xi[j][d].mul(sums.out[j][d]).sum();
-        }
-    }
-    if sums.impossible {
-        f64::NEG_INFINITY
+    sums.counts.finish(acc)
+}
+
+/// The sum of the end weights where it can scale them to sum 1, else 1.
+pub(super) fn end_weight(m: &DiscreteHmm) -> f64 {
+    let sum: f64 = m.end.iter().sum();
+    if sum > 0.0 && sum.is_finite() {
+        sum
     } else {
-        sums.likelihood.value()
+        1.0
     }
 }
 
-type Mask = <Avx2 as Register<4>>::Mask;
+pub(super) type Mask = <Avx2 as Register<4>>::Mask;
 
 /// N registers, one per state.
-type States<const N: usize> = [Avx2; N];
+pub(super) type States<const N: usize> = [Avx2; N];
 
 /// A step's rows of N registers of four lanes, as the buffers hold them.
-type Row<const N: usize> = [[f64; L]; N];
+pub(super) type Row<const N: usize> = [[f64; L]; N];
 
 #[inline(always)]
-fn load_row<const N: usize>(row: &Row<N>) -> States<N> {
+pub(super) fn load_row<const N: usize>(row: &Row<N>) -> States<N> {
     from_fn(|j| Avx2::load(&row[j]))
 }
 
 #[inline(always)]
-fn store_row<const N: usize>(x: &States<N>, row: &mut Row<N>) {
+pub(super) fn store_row<const N: usize>(x: &States<N>, row: &mut Row<N>) {
     for (v, lanes) in x.iter().zip(row.iter_mut()) {
         v.store(lanes);
     }
@@ -155,25 +195,25 @@ fn store_row<const N: usize>(x: &States<N>, row: &mut Row<N>) {
 
 /// Σ over the states, lane by lane.
 #[inline(always)]
-fn total<const N: usize>(x: &States<N>) -> Avx2 {
+pub(super) fn total<const N: usize>(x: &States<N>) -> Avx2 {
     x[1..].iter().fold(x[0], |s, v| s.add(*v))
 }
 
 /// The largest state, lane by lane.
 #[inline(always)]
-fn largest<const N: usize>(x: &States<N>) -> Avx2 {
+pub(super) fn largest<const N: usize>(x: &States<N>) -> Avx2 {
     x[1..].iter().fold(x[0], |s, v| s.max(*v))
 }
 
 /// Σ over the states of x ⊙ y, lane by lane.
 #[inline(always)]
-fn dot<const N: usize>(x: &States<N>, y: &States<N>) -> Avx2 {
+pub(super) fn dot<const N: usize>(x: &States<N>, y: &States<N>) -> Avx2 {
     (1..N).fold(x[0].mul(y[0]), |s, j| x[j].mul_add(y[j], s))
 }
 
 /// Divides every state of the lanes in `mask` by that lane of `by`.
 #[inline(always)]
-fn divide_lanes<const N: usize>(x: &mut States<N>, mask: Mask, by: Avx2) {
+pub(super) fn divide_lanes<const N: usize>(x: &mut States<N>, mask: Mask, by: Avx2) {
     let by = Avx2::select(mask, by, Avx2::splat(1.0));
     for v in x.iter_mut() {
         *v = v.div(by);
@@ -182,14 +222,14 @@ fn divide_lanes<const N: usize>(x: &mut States<N>, mask: Mask, by: Avx2) {
 
 /// The lanes above zero and finite.
 #[inline(always)]
-fn positive(x: Avx2) -> Mask {
+pub(super) fn positive(x: Avx2) -> Mask {
     Avx2::and(x.above(Avx2::zero()), x.at_most(Avx2::splat(f64::MAX)))
 }
 
 /// The lanes in `mask` whose states sum to less than [`RESCALE_BELOW`] (but more than
 /// zero), and that sum: only where the largest state is below the bound can it be.
 #[inline(always)]
-fn to_rescale<const N: usize>(x: &States<N>, mask: Mask) -> Option<(Mask, Avx2)> {
+pub(super) fn to_rescale<const N: usize>(x: &States<N>, mask: Mask) -> Option<(Mask, Avx2)> {
     let bound = Avx2::splat(RESCALE_BELOW);
     let low = Avx2::and(largest(x).below(bound), mask);
     if Avx2::bits(low) == 0 {
@@ -205,7 +245,7 @@ fn to_rescale<const N: usize>(x: &States<N>, mask: Mask) -> Option<(Mask, Avx2)>
 /// # Safety
 /// Each column must have N entries rounded up to a multiple of 4 from `at[l]`.
 #[inline(always)]
-unsafe fn emissions<const N: usize>(table: &[f64], at: &[usize; L], here: Mask) -> States<N> {
+pub(super) unsafe fn emissions<const N: usize>(table: &[f64], at: &[usize; L], here: Mask) -> States<N> {
     let mut e = [Avx2::zero(); N];
     for c in 0..N.div_ceil(4) {
         // SAFETY: passed on from the caller.
@@ -222,7 +262,7 @@ unsafe fn emissions<const N: usize>(table: &[f64], at: &[usize; L], here: Mask) 
 /// # Safety
 /// As for [`emissions`], in `emit`.
 #[inline(always)]
-unsafe fn add_posteriors<const N: usize>(emit: &mut [f64], at: &[usize; L], gamma: &States<N>) {
+pub(super) unsafe fn add_posteriors<const N: usize>(emit: &mut [f64], at: &[usize; L], gamma: &States<N>) {
     for c in 0..N.div_ceil(4) {
         let part: [Avx2; 4] = from_fn(|i| gamma.get(4 * c + i).copied().unwrap_or(Avx2::zero()));
         for (l, v) in Avx2::transpose(part).into_iter().enumerate() {
@@ -234,10 +274,10 @@ unsafe fn add_posteriors<const N: usize>(emit: &mut [f64], at: &[usize; L], gamm
 
 /// One batch of up to four sequences.
 #[inline(always)]
-fn add_batch<const N: usize, const W: usize>(
-    acc: &mut Accumulator,
+fn add_batch<'s, const N: usize, const W: usize>(
+    acc: &mut Accumulator<'s>,
     m: &DiscreteHmm,
-    batch: &[&Observations],
+    batch: &[&'s Observations],
     sums: &mut Sums<N, W>,
 ) {
     let jump = W - 1;
@@ -268,15 +308,16 @@ fn add_batch<const N: usize, const W: usize>(
     // counts. A lane past its end, or empty, reads and adds to symbol 0's column: its
     // emissions are masked to zero, and it adds zeros.
     let (first, stride) = (m.b.column_start(0, 0), m.b.stride());
-    let columns = &mut buffers.columns;
-    columns.clear();
-    columns.resize(t_len * L, first);
-    for (l, o) in batch.iter().enumerate() {
-        for (at, &s) in columns[l..].iter_mut().step_by(L).zip(o.as_slice()) {
-            *at = first + s as usize * stride;
+    let columns = buffers.batches.next(Kernel::FewStates, batch, |columns| {
+        columns.resize(t_len * L, first);
+        for (l, o) in batch.iter().enumerate() {
+            for (at, &s) in columns[l..].iter_mut().step_by(L).zip(o.as_slice()) {
+                *at = first + s as usize * stride;
+            }
         }
-    }
-    let columns: &[[usize; L]] = buffers.columns.as_chunks::<L>().0;
+    });
+    // Its length told, the compiler checks no index of it.
+    let columns: &[[usize; L]] = &columns.as_chunks::<L>().0[..t_len];
     let table = m.b.table();
     debug_assert!(columns.iter().flatten().all(|&at| at + stride <= table.len()));
 
@@ -313,7 +354,7 @@ fn add_batch<const N: usize, const W: usize>(
             s.store(&mut lanes);
             for (l, &x) in lanes.iter().enumerate() {
                 if Avx2::bits(rescale) >> l & 1 == 1 {
-                    sums.likelihood.mul(x);
+                    sums.counts.likelihood.mul(x);
                 }
             }
             divide_lanes(&mut a, rescale, s);
@@ -329,10 +370,10 @@ fn add_batch<const N: usize, const W: usize>(
         let end: f64 = alpha[len - 1].iter().zip(&m.end).map(|(a, w)| a[l] * w).sum();
         if live_bits >> l & 1 == 0 || end <= 0.0 {
             // Impossible: adds nothing.
-            sums.impossible = true;
+            sums.counts.impossible = true;
             live_bits &= !(1 << l);
         } else {
-            sums.likelihood.mul(end);
+            sums.counts.likelihood.mul(end);
         }
     }
     let alive = Avx2::load(&from_fn(|l| f64::from(live_bits >> l & 1))).nonzero();
@@ -370,22 +411,13 @@ fn add_batch<const N: usize, const W: usize>(
             // f is e_{t+1}'s row by now (zero at the last step, where there is none).
             norm = restart(&mut a, &mut beta, e.get_mut(t + 1), tiny);
         }
-        // A subnormal normaliser would make 1 / norm infinite, and the counts NaN: such a
-        // step adds nothing, as do the lanes not live.
-        let adds = Avx2::and(
-            live,
-            Avx2::and(
-                Avx2::splat(f64::MIN_POSITIVE).at_most(norm),
-                norm.at_most(Avx2::splat(f64::MAX)),
-            ),
-        );
-        let inv = one.div(norm).keep(adds);
+        let inv = inverse_norm(norm, live);
         let weights: States<N> = from_fn(|j| a[j].mul(inv));
         store_row(&weights, &mut alpha[t]);
         let gamma: States<N> = from_fn(|j| weights[j].mul(beta[j]));
         if t == 0 {
             for j in 0..N {
-                sums.pi[j] = sums.pi[j].add(gamma[j]);
+                sums.counts.pi[j] = sums.counts.pi[j].add(gamma[j]);
             }
         }
         // SAFETY: the counts have the table's layout.
@@ -403,7 +435,7 @@ fn add_batch<const N: usize, const W: usize>(
     }
 
     // The transitions' terms: weights_t(i) f_{t+1}(i + d), with the sums in registers.
-    let mut xi = sums.xi;
+    let mut xi = sums.counts.xi;
     for (w, f) in alpha.iter().zip(&e[1..]) {
         for i in 0..N {
             let wi = Avx2::load(&w[i]);
@@ -414,7 +446,19 @@ fn add_batch<const N: usize, const W: usize>(
             }
         }
     }
-    sums.xi = xi;
+    sums.counts.xi = xi;
+}
+
+/// 1 / norm in the lanes of `live` where it is a normal number, zero elsewhere: a
+/// subnormal normaliser would make it infinite, and the counts NaN, so such a step adds
+/// nothing, as do the lanes not live.
+#[inline(always)]
+pub(super) fn inverse_norm(norm: Avx2, live: Mask) -> Avx2 {
+    let normal = Avx2::and(
+        Avx2::splat(f64::MIN_POSITIVE).at_most(norm),
+        norm.at_most(Avx2::splat(f64::MAX)),
+    );
+    Avx2::splat(1.0).div(norm).keep(Avx2::and(live, normal))
 }
 
 /// Brings the lanes in `mask` of alpha_t and beta_t back to sum 1 (and f, the row of
@@ -423,15 +467,24 @@ fn add_batch<const N: usize, const W: usize>(
 /// its row, so that the loop need not keep its registers.
 #[inline(always)]
 fn restart<const N: usize>(a: &mut States<N>, beta: &mut States<N>, f: Option<&mut Row<N>>, mask: Mask) -> Avx2 {
-    let s = total(a);
-    divide_lanes(a, Avx2::and(mask, positive(s)), s);
-    let s = total(beta);
-    let by = Avx2::and(mask, positive(s));
-    divide_lanes(beta, by, s);
+    let (by, s) = rebalance(a, beta, mask);
     if let Some(row) = f {
         let mut f = load_row(row);
         divide_lanes(&mut f, by, s);
         store_row(&f, row);
     }
     dot(a, beta)
+}
+
+/// Brings the lanes in `mask` of alpha_t and beta_t back to sum 1 (where they sum to a
+/// positive number); returns the lanes where beta was divided, and by what, for the
+/// variables that share its scale.
+#[inline(always)]
+pub(super) fn rebalance<const N: usize>(a: &mut States<N>, beta: &mut States<N>, mask: Mask) -> (Mask, Avx2) {
+    let s = total(a);
+    divide_lanes(a, Avx2::and(mask, positive(s)), s);
+    let s = total(beta);
+    let by = Avx2::and(mask, positive(s));
+    divide_lanes(beta, by, s);
+    (by, s)
 }

@@ -16,8 +16,11 @@
 
 use std::ops::Range;
 
+mod columns;
 #[cfg(target_arch = "x86_64")]
 mod few_states;
+#[cfg(target_arch = "x86_64")]
+mod pairs;
 #[cfg(target_arch = "x86_64")]
 mod states;
 
@@ -43,7 +46,7 @@ const NORM_BELOW: f64 = 1e-150;
 /// registers of L states each, its columns in `columns` and its rescaled steps in
 /// `rescaled`.
 #[derive(Default)]
-pub(super) struct Buffers {
+pub(super) struct Buffers<'s> {
     /// (T, N) emissions: zero for closed states and past a lane's end.
     e: Vec<f64>,
     /// (T, jump + N) forward variables, `jump` zeros leading each row for the band's reads.
@@ -60,36 +63,42 @@ pub(super) struct Buffers {
     open: Vec<Range<usize>>,
     /// (T, streams) for one sequence: where each step's column of each stream starts.
     columns: Vec<usize>,
+    /// The columns of each batch of sequences side by side in `few_states` and `pairs`,
+    /// kept from one E-step to the next.
+    pub(super) batches: columns::Columns<'s>,
     /// (T) for one sequence: whether the forward pass rescaled alpha_t.
     rescaled: Vec<bool>,
 }
 
-impl Accumulator {
+impl<'s> Accumulator<'s> {
     /// Adds the expected counts of every sequence, one at a time in vector registers or
     /// [`MAX_LANES`] at a time side by side (which, is chosen below), in the order given
     /// (best by length for the lanes: a batch runs as long as its longest, and a pace band's open
     /// states, whose union over the lanes each step visits, follow each sequence's own
     /// diagonal); returns the sum of their log-likelihoods (-∞ if the model cannot produce
     /// one of them, which then adds none).
-    pub(super) fn add_all(&mut self, m: &DiscreteHmm, sequences: &[&Observations]) -> f64 {
+    pub(super) fn add_all(&mut self, m: &DiscreteHmm, sequences: &[&'s Observations]) -> f64 {
         // Where it can, a model of few states and one stream takes its sequences four to
-        // a register, each state in a register of its own; one or two sequences left
-        // over would cost a batch of four, more than one at a time with their states
-        // across registers (BasicMotions' fits at k = 2: 59.6-63.0 against 65.6-66.9 µs),
-        // so they take the choice below.
+        // a register, each state in a register of its own, and two left over share one
+        // register's lanes with their forward and backward passes side by side
+        // (BasicMotions' fits at k = 2: 50.9-52.4 against 55.0-56.4 µs one at a time);
+        // one left over would cost a batch of two or four, more than one at a time with
+        // its states across registers (47.6-48.8 against 34.3-35.3 µs at k = 1).
         #[cfg(target_arch = "x86_64")]
-        if sequences.len() >= 3 && few_states::takes(m) {
-            let left = match sequences.len() % 4 {
-                r @ 1..=2 => r,
-                _ => 0,
-            };
-            let (four, left) = sequences.split_at(sequences.len() - left);
-            let log_p = few_states::add_all(self, m, four);
-            return if left.is_empty() {
-                log_p
-            } else {
-                log_p + self.add_all(m, left)
-            };
+        if sequences.len() >= 2 && few_states::takes(m) {
+            let (batched, one) = sequences.split_at(sequences.len() - usize::from(sequences.len() % 4 == 1));
+            let (four, two) = batched.split_at(batched.len() - if batched.len() % 4 == 2 { 2 } else { 0 });
+            let mut log_p = 0.0;
+            if !four.is_empty() {
+                log_p += few_states::add_all(self, m, four);
+            }
+            if !two.is_empty() {
+                log_p += pairs::add_all(self, m, two);
+            }
+            if !one.is_empty() {
+                log_p += self.add_all(m, one);
+            }
+            return log_p;
         }
         // One sequence at a time with its states across registers is the faster
         // where there are too few sequences to fill the lanes, or one stream (whose
@@ -486,7 +495,7 @@ mod tests {
     fn counts_of(
         m: &DiscreteHmm,
         seqs: &[&Observations],
-        add: impl Fn(&mut Accumulator, &[&Observations]) -> f64,
+        add: impl for<'s> Fn(&mut Accumulator<'s>, &[&'s Observations]) -> f64,
     ) -> Counts {
         let mut acc = Accumulator::new(m);
         acc.begin(m);
@@ -554,6 +563,8 @@ mod tests {
         if few_states::takes(&m) {
             let counts = counts_of(&m, &refs, |acc, seqs| few_states::add_all(acc, &m, seqs));
             kernels.push(("four to a register", counts));
+            let counts = counts_of(&m, &refs, |acc, seqs| pairs::add_all(acc, &m, seqs));
+            kernels.push(("two to a register, both ways", counts));
         }
         let steps: usize = seqs.iter().map(|o| o.len()).sum();
         let close = |x: f64, want: usize| (x - want as f64).abs() <= 1e-9 * want as f64;
@@ -728,21 +739,24 @@ mod tests {
             let one_by_one = counts_of(&m, &refs, |acc, seqs| {
                 seqs.iter().map(|o| acc.add_all_lanes(&m, &[o])).sum()
             });
-            let four = counts_of(&m, &refs, |acc, seqs| few_states::add_all(acc, &m, seqs));
-            assert_close("pi", &one_by_one.0, &four.0);
-            assert_close("trans", &one_by_one.1, &four.1);
-            assert_close("emit", &one_by_one.2, &four.2);
             let scored: f64 = refs.iter().map(|o| m.log_likelihood(o)).sum();
-            if scored.is_finite() {
-                assert!(
-                    (four.3 - scored).abs() <= 1e-9 * scored.abs(),
-                    "case {case}: {} vs {scored}",
-                    four.3
-                );
-                ran += 1;
-            } else {
-                assert_eq!(four.3, scored, "case {case}");
+            let four = counts_of(&m, &refs, |acc, seqs| few_states::add_all(acc, &m, seqs));
+            let two = counts_of(&m, &refs, |acc, seqs| pairs::add_all(acc, &m, seqs));
+            for (what, counts) in [("four", four), ("two", two)] {
+                assert_close("pi", &one_by_one.0, &counts.0);
+                assert_close("trans", &one_by_one.1, &counts.1);
+                assert_close("emit", &one_by_one.2, &counts.2);
+                if scored.is_finite() {
+                    assert!(
+                        (counts.3 - scored).abs() <= 1e-9 * scored.abs(),
+                        "case {case}, {what}: {} vs {scored}",
+                        counts.3
+                    );
+                } else {
+                    assert_eq!(counts.3, scored, "case {case}, {what}");
+                }
             }
+            ran += usize::from(scored.is_finite());
         }
         // Most cases had every sequence possible, so their counts were compared whole.
         assert!(ran >= 40, "{ran} of 80 cases");
