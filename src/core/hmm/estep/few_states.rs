@@ -150,11 +150,12 @@ unsafe fn add_all_avx2<'s, const N: usize, const W: usize>(
     sequences: &[&'s Observations],
 ) -> f64 {
     debug_assert!(acc.n == N && acc.w == W);
+    let end_scale = end_weight(m);
     let mut sums = Sums::<N, W> {
         into: from_fn(|j| from_fn(|k| Avx2::splat(m.band[j * W + k]))),
         out: from_fn(|i| from_fn(|d| Avx2::splat(acc.out[i * W + d]))),
         start: from_fn(|j| Avx2::splat(m.pi[j])),
-        last: from_fn(|j| Avx2::splat(m.end[j] / end_weight(m))),
+        last: from_fn(|j| Avx2::splat(m.end[j] / end_scale)),
         counts: Counts::new(),
     };
     for batch in sequences.chunks(L) {
@@ -182,7 +183,7 @@ pub(super) type States<const N: usize> = [Avx2; N];
 pub(super) type Row<const N: usize> = [[f64; L]; N];
 
 #[inline(always)]
-pub(super) fn load_row<const N: usize>(row: &Row<N>) -> States<N> {
+fn load_row<const N: usize>(row: &Row<N>) -> States<N> {
     from_fn(|j| Avx2::load(&row[j]))
 }
 
@@ -195,13 +196,13 @@ pub(super) fn store_row<const N: usize>(x: &States<N>, row: &mut Row<N>) {
 
 /// Σ over the states, lane by lane.
 #[inline(always)]
-pub(super) fn total<const N: usize>(x: &States<N>) -> Avx2 {
+fn total<const N: usize>(x: &States<N>) -> Avx2 {
     x[1..].iter().fold(x[0], |s, v| s.add(*v))
 }
 
 /// The largest state, lane by lane.
 #[inline(always)]
-pub(super) fn largest<const N: usize>(x: &States<N>) -> Avx2 {
+fn largest<const N: usize>(x: &States<N>) -> Avx2 {
     x[1..].iter().fold(x[0], |s, v| s.max(*v))
 }
 
@@ -222,7 +223,7 @@ pub(super) fn divide_lanes<const N: usize>(x: &mut States<N>, mask: Mask, by: Av
 
 /// The lanes above zero and finite.
 #[inline(always)]
-pub(super) fn positive(x: Avx2) -> Mask {
+fn positive(x: Avx2) -> Mask {
     Avx2::and(x.above(Avx2::zero()), x.at_most(Avx2::splat(f64::MAX)))
 }
 

@@ -81,22 +81,25 @@ impl<'s> Accumulator<'s> {
         // Where it can, a model of few states and one stream takes its sequences four to
         // a register, each state in a register of its own, and two left over share one
         // register's lanes with their forward and backward passes side by side
-        // (BasicMotions' fits at k = 2: 50.9-52.4 against 55.0-56.4 µs one at a time);
+        // (BasicMotions' fits at k = 2: 46.8-47.6 against 56.2-56.6 µs one at a time);
         // one left over would cost a batch of two or four, more than one at a time with
         // its states across registers (47.6-48.8 against 34.3-35.3 µs at k = 1).
         #[cfg(target_arch = "x86_64")]
         if sequences.len() >= 2 && few_states::takes(m) {
-            let (batched, one) = sequences.split_at(sequences.len() - usize::from(sequences.len() % 4 == 1));
-            let (four, two) = batched.split_at(batched.len() - if batched.len() % 4 == 2 { 2 } else { 0 });
+            let left = match sequences.len() % 4 {
+                r @ 1..=2 => r,
+                _ => 0,
+            };
+            let (four, left) = sequences.split_at(sequences.len() - left);
             let mut log_p = 0.0;
             if !four.is_empty() {
                 log_p += few_states::add_all(self, m, four);
             }
-            if !two.is_empty() {
-                log_p += pairs::add_all(self, m, two);
-            }
-            if !one.is_empty() {
-                log_p += self.add_all(m, one);
+            match left.len() {
+                0 => {}
+                2 => log_p += pairs::add_all(self, m, left),
+                // One, which takes the choice below.
+                _ => log_p += self.add_all(m, left),
             }
             return log_p;
         }
