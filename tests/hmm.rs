@@ -560,6 +560,55 @@ fn no_underflow_on_long_sequences() {
 }
 
 #[test]
+fn one_streams_forward_equals_the_log_domain_at_every_size() {
+    // A model of one stream and no pace band takes the forward recursion with its states
+    // across vector registers where the CPU has them: every count of registers (1 to 8 of
+    // AVX2's four states, and past them the state-at-a-time pass), band widths of 2 to 5,
+    // and sequences long enough to be rescaled dozens of times.
+    for states in [1, 2, 3, 4, 5, 7, 8, 9, 12, 16, 17, 24, 31, 32, 33, 40] {
+        for jump in 1..=4 {
+            let seed = (states * 10 + jump) as u64;
+            let m = random_model(seed, states, jump, 2, &[16]);
+            let o = random_sequence(seed, 400, &[16]);
+            let want = log_forward_over(&m, &o, &[0]);
+            let got = m.log_likelihood(&o);
+            assert!(
+                got.is_finite() && (got - want).abs() < 1e-9 * want.abs(),
+                "{states} states, jump {jump}: {got} against {want}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_sequence_the_model_cannot_emit_has_no_likelihood() {
+    // Symbol 3 has probability zero in every state: wherever it comes, the forward
+    // variables vanish and the likelihood is zero, its logarithm -inf.
+    for states in [1, 5, 9] {
+        let mut v = serde_json::to_value(random_model(3, states, 2, 0, &[4])).unwrap();
+        for row in v["b"][0].as_array_mut().unwrap() {
+            let mut p: Vec<f64> = serde_json::from_value(row.clone()).unwrap();
+            p[3] = 0.0;
+            let sum: f64 = p.iter().sum();
+            *row = serde_json::json!(p.iter().map(|x| x / sum).collect::<Vec<_>>());
+        }
+        let m: DiscreteHmm = serde_json::from_value(v).unwrap();
+        for at in [0, 1, 7] {
+            let mut symbols = vec![0u16, 1, 2, 0, 1, 2, 0, 1];
+            symbols[at] = 3;
+            let o = Observations::single(symbols.clone());
+            assert_eq!(
+                m.log_likelihood(&o),
+                f64::NEG_INFINITY,
+                "{states} states, symbol 3 at {at}"
+            );
+            symbols[at] = 2;
+            assert!(m.log_likelihood(&Observations::single(symbols)).is_finite());
+        }
+    }
+}
+
+#[test]
 fn no_underflow_within_one_step_of_many_streams() {
     // 120 streams of 1,000 symbols under uniform emissions: one step's emission product is
     // 1e-360, below f64's range, yet every algorithm must give the exact likelihood

@@ -693,9 +693,17 @@ impl DiscreteHmm {
             "observation streams differ from the model's"
         );
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2.
-            return unsafe { self.forward_avx2(o, extra) };
+        {
+            // One stream: the E-step's forward recursion, its states across registers.
+            if extra.is_none() {
+                if let Some(ll) = estep::log_likelihood(self, o) {
+                    return ll;
+                }
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { self.forward_avx2(o, extra) };
+            }
         }
         with_width!(self.band_width(), |width| self.forward_band(o, extra, width))
     }

@@ -24,6 +24,9 @@ mod pairs;
 #[cfg(target_arch = "x86_64")]
 mod states;
 
+#[cfg(target_arch = "x86_64")]
+pub(super) use states::log_likelihood;
+
 use super::band::{with_width, Width};
 use super::lane::{Array, Lanes};
 use super::pace;

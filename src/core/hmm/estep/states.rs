@@ -19,7 +19,7 @@ use crate::core::hmm::ln_product::LnProduct;
 use crate::core::hmm::pace;
 use crate::core::hmm::register::{Avx2, Avx512, Register};
 use crate::core::hmm::train::Accumulator;
-use crate::core::hmm::{DiscreteHmm, Observations};
+use crate::core::hmm::{DiscreteHmm, Observations, Symbol};
 
 /// The most registers a state vector takes here: models of more states than that holds
 /// (over 64 in AVX-512, over 32 in AVX2) take the E-step side by side.
@@ -86,6 +86,23 @@ pub(in crate::core::hmm) fn try_add_all(
     Some(add_all_on(kind, acc, m, sequences))
 }
 
+/// Calls `$f::<width, R>(args.., width)` for a band of width `$w` and R = ⌈N / L⌉
+/// registers of `$lanes` states: the caller's safety conditions are `$f`'s.
+macro_rules! for_registers {
+    ($n:expr, $w:expr, $lanes:expr, $f:ident($($arg:expr),*)) => {
+        with_width!($w, |width| match $n.div_ceil($lanes) {
+            1 => $f::<_, 1>($($arg,)* width),
+            2 => $f::<_, 2>($($arg,)* width),
+            3 => $f::<_, 3>($($arg,)* width),
+            4 => $f::<_, 4>($($arg,)* width),
+            5 => $f::<_, 5>($($arg,)* width),
+            6 => $f::<_, 6>($($arg,)* width),
+            7 => $f::<_, 7>($($arg,)* width),
+            _ => $f::<_, 8>($($arg,)* width),
+        })
+    };
+}
+
 /// The E-step of `sequences` on registers of `kind`, which must [`take`](takes) `m`'s.
 pub(in crate::core::hmm) fn add_all_on(
     kind: Kind,
@@ -94,25 +111,10 @@ pub(in crate::core::hmm) fn add_all_on(
     sequences: &[&Observations],
 ) -> f64 {
     assert!(takes(kind, m), "{kind:?} registers cannot take this E-step");
-    /// Calls `$f::<width, R>` with R = ⌈N / L⌉ registers.
-    macro_rules! registers {
-        ($f:ident, $lanes:expr) => {
-            with_width!(acc.w, |width| match m.n().div_ceil($lanes) {
-                // SAFETY: `takes` checked the CPU and the model; R is ⌈N / L⌉.
-                1 => unsafe { $f::<_, 1>(acc, m, sequences, width) },
-                2 => unsafe { $f::<_, 2>(acc, m, sequences, width) },
-                3 => unsafe { $f::<_, 3>(acc, m, sequences, width) },
-                4 => unsafe { $f::<_, 4>(acc, m, sequences, width) },
-                5 => unsafe { $f::<_, 5>(acc, m, sequences, width) },
-                6 => unsafe { $f::<_, 6>(acc, m, sequences, width) },
-                7 => unsafe { $f::<_, 7>(acc, m, sequences, width) },
-                _ => unsafe { $f::<_, 8>(acc, m, sequences, width) },
-            })
-        };
-    }
+    // SAFETY: `takes` checked the CPU and the model.
     match kind {
-        Kind::Avx512 => registers!(add_all_avx512, 8),
-        Kind::Avx2 => registers!(add_all_avx2, 4),
+        Kind::Avx512 => unsafe { for_registers!(m.n(), acc.w, 8, add_all_avx512(acc, m, sequences)) },
+        Kind::Avx2 => unsafe { for_registers!(m.n(), acc.w, 4, add_all_avx2(acc, m, sequences)) },
     }
 }
 
@@ -288,6 +290,138 @@ fn all_below<const L: usize, V: Register<L>, const R: usize>(x: &[V; R], bound: 
 /// below take their normalisers one by one as before.
 const UNIT_BELOW: f64 = 1e200;
 
+/// What a forward step needs of the model: the incoming band's columns, in registers.
+struct Steps<'a, const L: usize, V: Register<L>, const R: usize> {
+    shifts: &'a V::Shifts,
+    into: &'a [[V; R]; WIDEST],
+    jump: usize,
+}
+
+impl<const L: usize, V: Register<L>, const R: usize> Steps<'_, L, V, R> {
+    /// The forward recursion of T steps from alpha_0 = `a`, the emissions of step t's
+    /// register r from `emission(t, r)`: passes each alpha_t to `keep`, after its
+    /// rescaling (and whether there was one), and multiplies the rescalings' factors into
+    /// `log_p`. Returns alpha_{T-1}, or None where the variables vanish (the model cannot
+    /// produce the sequence).
+    #[inline(always)]
+    fn forward(
+        &self,
+        mut a: [V; R],
+        t_len: usize,
+        emission: impl Fn(usize, usize) -> V,
+        log_p: &mut LnProduct,
+        mut keep: impl FnMut(usize, &[V; R], bool),
+    ) -> Option<[V; R]> {
+        let jump = self.jump;
+        for t in 1..t_len {
+            let mut scaled = false;
+            if all_below(&a, RESCALE_BELOW) {
+                let sum = total(&a);
+                if sum <= 0.0 {
+                    return None;
+                }
+                if sum < RESCALE_BELOW {
+                    log_p.mul(sum);
+                    divide(&mut a, sum);
+                    scaled = true;
+                }
+            }
+            keep(t - 1, &a, scaled);
+            a = each(V::zero(), |r| {
+                // The unshifted term first: it needs no shift, so the chain of fused
+                // multiply-adds, the recursion's critical path, starts sooner.
+                let mut s = a[r].mul(self.into[jump][r]);
+                for (k, column) in self.into[..jump].iter().enumerate() {
+                    s = up(self.shifts, &a, r, jump - k).mul_add(column[r], s);
+                }
+                s.mul(emission(t, r))
+            });
+        }
+        keep(t_len - 1, &a, false);
+        Some(a)
+    }
+}
+
+/// ln P(O | λ) of a model of one stream and no pace band by the forward recursion with its
+/// states across registers, as the E-step runs it; None where no register here takes the
+/// model (see [`takes`]). Under callgrind, a BasicMotions sequence of 48 symbols against
+/// a 5-state model: 1,520 instructions in AVX2, where the forward pass a state at a time
+/// (`DiscreteHmm::forward_band`) took some 8,700, as many as an E-step of that sequence.
+///
+/// # Panics
+/// If a symbol is outside the model's alphabet.
+pub(in crate::core::hmm) fn log_likelihood(m: &DiscreteHmm, o: &Observations) -> Option<f64> {
+    if m.symbols().len() != 1 || m.topology.pace.is_some() || o.is_empty() {
+        return None;
+    }
+    let kind = Kind::ALL.into_iter().find(|&k| takes(k, m))?;
+    let symbols = o.as_slice();
+    let largest = symbols.iter().copied().max().unwrap_or(0);
+    assert!(
+        (largest as usize) < m.symbols()[0],
+        "symbol {largest} outside the model's alphabet of {}",
+        m.symbols()[0]
+    );
+    // SAFETY: `takes` checked the CPU and the model, and every symbol has its column.
+    Some(match kind {
+        Kind::Avx512 => unsafe { for_registers!(m.n(), m.band_width(), 8, log_likelihood_avx512(m, symbols)) },
+        Kind::Avx2 => unsafe { for_registers!(m.n(), m.band_width(), 4, log_likelihood_avx2(m, symbols)) },
+    })
+}
+
+#[target_feature(enable = "avx512f")]
+unsafe fn log_likelihood_avx512<B: Width, const R: usize>(m: &DiscreteHmm, symbols: &[Symbol], width: B) -> f64 {
+    // SAFETY: passed on from the caller.
+    unsafe { log_likelihood_on::<B, Avx512, 8, R>(m, symbols, width) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+unsafe fn log_likelihood_avx2<B: Width, const R: usize>(m: &DiscreteHmm, symbols: &[Symbol], width: B) -> f64 {
+    // SAFETY: passed on from the caller.
+    unsafe { log_likelihood_on::<B, Avx2, 4, R>(m, symbols, width) }
+}
+
+/// # Safety
+/// As for [`add_all`], with one stream, and every symbol inside its alphabet.
+#[inline(always)]
+unsafe fn log_likelihood_on<B: Width, V: Register<L>, const L: usize, const R: usize>(
+    m: &DiscreteHmm,
+    symbols: &[Symbol],
+    width: B,
+) -> f64 {
+    let (n, w) = (m.n(), width.get());
+    let valid: [V::Mask; R] = std::array::from_fn(|r| V::mask(&(0..n), r));
+    let into = band_columns::<L, V, R>(&m.band, n, w);
+    let (start, end) = (states::<L, V, R>(&m.pi), states::<L, V, R>(&m.end));
+    let (table, first, stride) = (m.b.table(), m.b.column_start(0, 0), m.b.stride());
+    // SAFETY: every symbol's column is in the table, and the mask holds states below N.
+    let emission = |t: usize, r: usize| unsafe {
+        V::load_masked(
+            valid[r],
+            table
+                .as_ptr()
+                .wrapping_add(first + symbols[t] as usize * stride + L * r),
+        )
+    };
+    let shifts = V::shifts();
+    let steps = Steps {
+        shifts: &shifts,
+        into: &into,
+        jump: w - 1,
+    };
+    let mut log_p = LnProduct::new();
+    let a0: [V; R] = each(V::zero(), |r| start[r].mul(emission(0, r)));
+    let Some(a) = steps.forward(a0, symbols.len(), emission, &mut log_p, |_, _, _| {}) else {
+        return f64::NEG_INFINITY;
+    };
+    let end_sum = dot(&a, &end);
+    if end_sum <= 0.0 {
+        return f64::NEG_INFINITY;
+    }
+    log_p.mul(end_sum);
+    log_p.value()
+}
+
 /// Adds the expected counts of every sequence, one at a time, to `acc` (as
 /// [`Accumulator::add_all`] does); returns the sum of their log-likelihoods.
 ///
@@ -395,41 +529,33 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
         let rescaled = &mut buffers.rescaled;
         rescaled.clear();
         rescaled.resize(t_len, false);
-        let mut a: [V; R] = each(V::zero(), |r| start[r].mul(emission.at(e, 0, r)));
-        let mut alive = true;
-        for t in 1..t_len {
-            if all_below(&a, RESCALE_BELOW) {
-                let sum = total(&a);
-                if sum <= 0.0 {
-                    alive = false;
-                    break;
-                }
-                if sum < RESCALE_BELOW {
-                    log_p.mul(sum);
-                    divide(&mut a, sum);
-                    rescaled[t - 1] = true;
-                }
-            }
-            for r in 0..R {
-                a[r].store(&mut alpha[(t - 1) * R + r]);
-            }
-            let next: [V; R] = each(V::zero(), |r| {
-                // The unshifted term first: it needs no shift, so the chain of fused
-                // multiply-adds, the recursion's critical path, starts sooner.
-                let mut s = a[r].mul(into[jump][r]);
-                for (k, column) in into[..jump].iter().enumerate() {
-                    s = up(&shifts, &a, r, jump - k).mul_add(column[r], s);
-                }
-                s.mul(emission.at(e, t, r))
-            });
-            a = next;
-        }
+        let a0: [V; R] = each(V::zero(), |r| start[r].mul(emission.at(e, 0, r)));
+        let steps = Steps {
+            shifts: &shifts,
+            into: &into,
+            jump,
+        };
         let last = t_len - 1;
-        for r in 0..R {
-            a[r].store(&mut alpha[last * R + r]);
-        }
-        let end_sum = dot(&a, &end);
-        if !alive || end_sum <= 0.0 {
+        let kept = steps.forward(
+            a0,
+            t_len,
+            |t, r| emission.at(e, t, r),
+            &mut log_p,
+            |t, a, scaled| {
+                if scaled {
+                    rescaled[t] = true;
+                }
+                for r in 0..R {
+                    a[r].store(&mut alpha[t * R + r]);
+                }
+            },
+        );
+        let (alive, a) = match kept {
+            Some(a) => (true, a),
+            None => (false, zero),
+        };
+        let end_sum = if alive { dot(&a, &end) } else { 0.0 };
+        if end_sum <= 0.0 {
             impossible = true;
             continue;
         }
