@@ -560,22 +560,31 @@ fn no_underflow_on_long_sequences() {
 }
 
 #[test]
-fn one_streams_forward_equals_the_log_domain_at_every_size() {
-    // A model of one stream and no pace band takes the forward recursion with its states
-    // across vector registers where the CPU has them: every count of registers (1 to 8 of
-    // AVX2's four states, and past them the state-at-a-time pass), band widths of 2 to 5,
-    // and sequences long enough to be rescaled dozens of times.
+fn the_forward_pass_equals_the_log_domain_at_every_size() {
+    // Models of one stream are scored by the forward recursion with the states across
+    // vector registers where the CPU has them, others a state at a time: every count of
+    // registers (1 to 8 of AVX2's four states, and past them the state-at-a-time pass),
+    // band widths of 2 to 5, one stream or three, with and without a pace band and streams
+    // counted again, over sequences long enough to be rescaled dozens of times.
     for states in [1, 2, 3, 4, 5, 7, 8, 9, 12, 16, 17, 24, 31, 32, 33, 40] {
         for jump in 1..=4 {
-            let seed = (states * 10 + jump) as u64;
-            let m = random_model(seed, states, jump, 2, &[16]);
-            let o = random_sequence(seed, 400, &[16]);
-            let want = log_forward_over(&m, &o, &[0]);
-            let got = m.log_likelihood(&o);
-            assert!(
-                got.is_finite() && (got - want).abs() < 1e-9 * want.abs(),
-                "{states} states, jump {jump}: {got} against {want}"
-            );
+            for (alphabet, pace, extra) in [
+                (&[16][..], None, &[][..]),
+                (&[16], Some(0.3), &[]),
+                (&[5, 3, 4], None, &[]),
+                (&[5, 3, 4], Some(0.3), &[2, 0, 2]),
+            ] {
+                let seed = (states * 10 + jump) as u64;
+                let m = random_paced_model(seed, states, jump, 2, pace, alphabet);
+                let o = random_sequence(seed, 400, alphabet);
+                let streams: Vec<usize> = (0..alphabet.len()).chain(extra.iter().copied()).collect();
+                let want = log_forward_over(&m, &o, &streams);
+                let got = m.log_likelihood_weighted(&o, extra);
+                assert!(
+                    got.is_finite() && (got - want).abs() < 1e-9 * want.abs(),
+                    "{states} states, jump {jump}, alphabet {alphabet:?}, pace {pace:?}, extra {extra:?}: {got} against {want}"
+                );
+            }
         }
     }
 }

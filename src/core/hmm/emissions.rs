@@ -256,6 +256,11 @@ impl Emissions {
         self.unchecked = at_least_floor(self.least.iter().copied());
     }
 
+    /// Whether a product of every stream needs no underflow checks (see `unchecked`).
+    pub(super) fn unchecked(&self) -> bool {
+        self.unchecked
+    }
+
     /// Whether a product of every stream and, once more, each of `extra` (see
     /// [`Self::product_with`]) may skip its underflow checks.
     pub(super) fn unchecked_with(&self, extra: &[usize]) -> bool {

@@ -19,7 +19,7 @@ use crate::core::hmm::ln_product::LnProduct;
 use crate::core::hmm::pace;
 use crate::core::hmm::register::{Avx2, Avx512, Register};
 use crate::core::hmm::train::Accumulator;
-use crate::core::hmm::{DiscreteHmm, Observations, Symbol};
+use crate::core::hmm::{DiscreteHmm, Observations};
 
 /// The most registers a state vector takes here: models of more states than that holds
 /// (over 64 in AVX-512, over 32 in AVX2) take the E-step side by side.
@@ -251,9 +251,44 @@ fn add_column<const L: usize, V: Register<L>, const R: usize>(column: &mut [f64]
     }
 }
 
-/// A step's emissions, register by register: the product of every stream's column
-/// gathered before the passes, or with one stream and no pace band the table's column
-/// itself.
+/// Each step's emissions, R registers of them (zero in closed states and past N).
+trait Emit<const L: usize, V: Register<L>, const R: usize> {
+    fn step(&self, t: usize) -> [V; R];
+}
+
+/// The product of the columns of `table` starting at `columns` (register r's lanes from
+/// each column's state L r), in the lanes of `mask`, zero elsewhere: in four partial
+/// products, columns c, c + 4, ..., as one chain of dependent multiplies over dozens of
+/// streams would wait on each in turn.
+///
+/// # Safety
+/// The lanes in `mask` must be inside every column.
+#[inline(always)]
+unsafe fn product<const L: usize, V: Register<L>>(mask: V::Mask, table: &[f64], columns: &[usize], r: usize) -> V {
+    // No closure for the loads: one too large to be inlined would be a function without
+    // the caller's target features, each intrinsic in it a call.
+    let base = table.as_ptr().wrapping_add(L * r);
+    let one = V::splat(1.0);
+    let (mut v0, mut v1, mut v2, mut v3) = (one, one, one, one);
+    let quads = columns.len() / 4 * 4;
+    for c in (0..quads).step_by(4) {
+        // SAFETY: passed on from the caller.
+        unsafe {
+            v0 = v0.mul(V::load_masked(mask, base.wrapping_add(columns[c])));
+            v1 = v1.mul(V::load_masked(mask, base.wrapping_add(columns[c + 1])));
+            v2 = v2.mul(V::load_masked(mask, base.wrapping_add(columns[c + 2])));
+            v3 = v3.mul(V::load_masked(mask, base.wrapping_add(columns[c + 3])));
+        }
+    }
+    for &at in &columns[quads..] {
+        // SAFETY: as above.
+        v0 = v0.mul(unsafe { V::load_masked(mask, base.wrapping_add(at)) });
+    }
+    v0.mul(v1).mul(v2.mul(v3)).keep(mask)
+}
+
+/// The E-step's emissions: the product of every stream's column gathered before the
+/// passes into `e`, or with one stream and no pace band the table's column itself.
 struct Emission<'a, const L: usize, V: Register<L>, const R: usize> {
     direct: bool,
     /// The lanes of states below N.
@@ -261,18 +296,46 @@ struct Emission<'a, const L: usize, V: Register<L>, const R: usize> {
     table: &'a [f64],
     /// Where each step's column starts in `table` (one stream).
     columns: &'a [usize],
+    /// (T, R) the gathered products, where not direct.
+    e: &'a [[f64; L]],
 }
 
-impl<const L: usize, V: Register<L>, const R: usize> Emission<'_, L, V, R> {
-    /// Register r of step t's emissions, from `e` where they were gathered.
+impl<const L: usize, V: Register<L>, const R: usize> Emit<L, V, R> for Emission<'_, L, V, R> {
     #[inline(always)]
-    fn at(&self, e: &[[f64; L]], t: usize, r: usize) -> V {
-        if self.direct {
-            // SAFETY: the mask holds states below N, inside the column.
-            unsafe { V::load_masked(self.valid[r], self.table.as_ptr().wrapping_add(self.columns[t] + L * r)) }
-        } else {
-            V::load(&e[t * R + r])
+    fn step(&self, t: usize) -> [V; R] {
+        each(V::zero(), |r| {
+            if self.direct {
+                // SAFETY: the mask holds states below N, inside the column.
+                unsafe { V::load_masked(self.valid[r], self.table.as_ptr().wrapping_add(self.columns[t] + L * r)) }
+            } else {
+                V::load(&self.e[t * R + r])
+            }
+        })
+    }
+}
+
+/// Scoring's emissions with one stream and no pace band: the table's columns as they
+/// stand.
+struct Column<'a, const L: usize, V: Register<L>, const R: usize> {
+    valid: &'a [V::Mask; R],
+    table: &'a [f64],
+    first: usize,
+    stride: usize,
+    /// Each inside the alphabet.
+    symbols: &'a [crate::core::hmm::Symbol],
+}
+
+impl<const L: usize, V: Register<L>, const R: usize> Emit<L, V, R> for Column<'_, L, V, R> {
+    #[inline(always)]
+    fn step(&self, t: usize) -> [V; R] {
+        let at = self.first + self.symbols[t] as usize * self.stride;
+        let mut x = [V::zero(); R];
+        for (r, x) in x.iter_mut().enumerate() {
+            // SAFETY: the symbol's column is in the table, and the mask holds states below
+            // N.
+            *x = unsafe { V::load_masked(self.valid[r], self.table.as_ptr().wrapping_add(at + L * r)) };
         }
+        x
     }
 }
 
@@ -299,7 +362,7 @@ struct Steps<'a, const L: usize, V: Register<L>, const R: usize> {
 
 impl<const L: usize, V: Register<L>, const R: usize> Steps<'_, L, V, R> {
     /// The forward recursion of T steps from alpha_0 = `a`, the emissions of step t's
-    /// register r from `emission(t, r)`: passes each alpha_t to `keep`, after its
+    /// registers from `emission`: passes each alpha_t to `keep`, after its
     /// rescaling (and whether there was one), and multiplies the rescalings' factors into
     /// `log_p`. Returns alpha_{T-1}, or None where the variables vanish (the model cannot
     /// produce the sequence).
@@ -308,7 +371,7 @@ impl<const L: usize, V: Register<L>, const R: usize> Steps<'_, L, V, R> {
         &self,
         mut a: [V; R],
         t_len: usize,
-        emission: impl Fn(usize, usize) -> V,
+        emission: &impl Emit<L, V, R>,
         log_p: &mut LnProduct,
         mut keep: impl FnMut(usize, &[V; R], bool),
     ) -> Option<[V; R]> {
@@ -327,99 +390,108 @@ impl<const L: usize, V: Register<L>, const R: usize> Steps<'_, L, V, R> {
                 }
             }
             keep(t - 1, &a, scaled);
-            a = each(V::zero(), |r| {
+            let et = emission.step(t);
+            // A loop, not a closure: one that is not inlined has none of the caller's
+            // target features, and each intrinsic in it becomes a call.
+            let mut next = [V::zero(); R];
+            for (r, x) in next.iter_mut().enumerate() {
                 // The unshifted term first: it needs no shift, so the chain of fused
                 // multiply-adds, the recursion's critical path, starts sooner.
                 let mut s = a[r].mul(self.into[jump][r]);
                 for (k, column) in self.into[..jump].iter().enumerate() {
                     s = up(self.shifts, &a, r, jump - k).mul_add(column[r], s);
                 }
-                s.mul(emission(t, r))
-            });
+                *x = s.mul(et[r]);
+            }
+            a = next;
         }
         keep(t_len - 1, &a, false);
         Some(a)
     }
+
+    /// ln of the forward algorithm's value over T steps: from the start weights, to the
+    /// end weights.
+    #[inline(always)]
+    fn score(&self, start: &[V; R], end: &[V; R], t_len: usize, emission: &impl Emit<L, V, R>) -> f64 {
+        let mut log_p = LnProduct::new();
+        let e0 = emission.step(0);
+        let a0: [V; R] = each(V::zero(), |r| start[r].mul(e0[r]));
+        let Some(a) = self.forward(a0, t_len, emission, &mut log_p, |_, _, _| {}) else {
+            return f64::NEG_INFINITY;
+        };
+        let end_sum = dot(&a, end);
+        if end_sum <= 0.0 {
+            return f64::NEG_INFINITY;
+        }
+        log_p.mul(end_sum);
+        log_p.value()
+    }
 }
 
-/// ln P(O | λ) of a model of one stream and no pace band by the forward recursion with its
-/// states across registers, as the E-step runs it; None where no register here takes the
-/// model (see [`takes`]). Under callgrind, a BasicMotions sequence of 48 symbols against
-/// a 5-state model: 1,520 instructions in AVX2, where the forward pass a state at a time
+/// ln P(O | λ) of a model of one stream and no pace band by the forward recursion with
+/// its states across registers, as the E-step runs it, where its probabilities need no
+/// underflow checks (`unchecked`, as the emission tables say) and a register type here
+/// takes the model (see [`takes`]); None otherwise, and where a symbol is outside the
+/// alphabet. Under callgrind, a BasicMotions sequence of 48 symbols against a 5-state
+/// model: 1,520 instructions in AVX2, where the forward pass a state at a time
 /// (`DiscreteHmm::forward_band`) took some 8,700, as many as an E-step of that sequence.
-///
-/// # Panics
-/// If a symbol is outside the model's alphabet.
-pub(in crate::core::hmm) fn log_likelihood(m: &DiscreteHmm, o: &Observations) -> Option<f64> {
-    if m.symbols().len() != 1 || m.topology.pace.is_some() || o.is_empty() {
+/// Other models keep that pass, which works out the open states alone: with a pace band
+/// of 0.35 the registers' masks made a 16-state model's score (`cargo bench --bench core
+/// -- forward`) 1.10-1.17 against 1.03-1.06 µs, and the default's 46 streams, multiplied
+/// over every state of a register, scored NATOPS and UWave 12-15% slower.
+pub(in crate::core::hmm) fn log_likelihood(m: &DiscreteHmm, o: &Observations, unchecked: bool) -> Option<f64> {
+    if !unchecked || o.is_empty() || m.symbols().len() != 1 || m.topology.pace.is_some() {
         return None;
     }
     let kind = Kind::ALL.into_iter().find(|&k| takes(k, m))?;
-    let symbols = o.as_slice();
-    let largest = symbols.iter().copied().max().unwrap_or(0);
-    assert!(
-        (largest as usize) < m.symbols()[0],
-        "symbol {largest} outside the model's alphabet of {}",
-        m.symbols()[0]
-    );
+    if o.as_slice().iter().any(|&s| s as usize >= m.symbols()[0]) {
+        return None;
+    }
     // SAFETY: `takes` checked the CPU and the model, and every symbol has its column.
     Some(match kind {
-        Kind::Avx512 => unsafe { for_registers!(m.n(), m.band_width(), 8, log_likelihood_avx512(m, symbols)) },
-        Kind::Avx2 => unsafe { for_registers!(m.n(), m.band_width(), 4, log_likelihood_avx2(m, symbols)) },
+        Kind::Avx512 => unsafe { for_registers!(m.n(), m.band_width(), 8, log_likelihood_avx512(m, o)) },
+        Kind::Avx2 => unsafe { for_registers!(m.n(), m.band_width(), 4, log_likelihood_avx2(m, o)) },
     })
 }
 
 #[target_feature(enable = "avx512f")]
-unsafe fn log_likelihood_avx512<B: Width, const R: usize>(m: &DiscreteHmm, symbols: &[Symbol], width: B) -> f64 {
+unsafe fn log_likelihood_avx512<B: Width, const R: usize>(m: &DiscreteHmm, o: &Observations, width: B) -> f64 {
     // SAFETY: passed on from the caller.
-    unsafe { log_likelihood_on::<B, Avx512, 8, R>(m, symbols, width) }
+    unsafe { log_likelihood_on::<B, Avx512, 8, R>(m, o, width) }
 }
 
 #[target_feature(enable = "avx2,fma")]
-unsafe fn log_likelihood_avx2<B: Width, const R: usize>(m: &DiscreteHmm, symbols: &[Symbol], width: B) -> f64 {
+unsafe fn log_likelihood_avx2<B: Width, const R: usize>(m: &DiscreteHmm, o: &Observations, width: B) -> f64 {
     // SAFETY: passed on from the caller.
-    unsafe { log_likelihood_on::<B, Avx2, 4, R>(m, symbols, width) }
+    unsafe { log_likelihood_on::<B, Avx2, 4, R>(m, o, width) }
 }
 
 /// # Safety
-/// As for [`add_all`], with one stream, and every symbol inside its alphabet.
+/// As for [`add_all`], with one stream and every symbol inside its alphabet.
 #[inline(always)]
 unsafe fn log_likelihood_on<B: Width, V: Register<L>, const L: usize, const R: usize>(
     m: &DiscreteHmm,
-    symbols: &[Symbol],
+    o: &Observations,
     width: B,
 ) -> f64 {
     let (n, w) = (m.n(), width.get());
     let valid: [V::Mask; R] = std::array::from_fn(|r| V::mask(&(0..n), r));
     let into = band_columns::<L, V, R>(&m.band, n, w);
     let (start, end) = (states::<L, V, R>(&m.pi), states::<L, V, R>(&m.end));
-    let (table, first, stride) = (m.b.table(), m.b.column_start(0, 0), m.b.stride());
-    // SAFETY: every symbol's column is in the table, and the mask holds states below N.
-    let emission = |t: usize, r: usize| unsafe {
-        V::load_masked(
-            valid[r],
-            table
-                .as_ptr()
-                .wrapping_add(first + symbols[t] as usize * stride + L * r),
-        )
-    };
     let shifts = V::shifts();
     let steps = Steps {
         shifts: &shifts,
         into: &into,
         jump: w - 1,
     };
-    let mut log_p = LnProduct::new();
-    let a0: [V; R] = each(V::zero(), |r| start[r].mul(emission(0, r)));
-    let Some(a) = steps.forward(a0, symbols.len(), emission, &mut log_p, |_, _, _| {}) else {
-        return f64::NEG_INFINITY;
+    let column = Column {
+        valid: &valid,
+        table: m.b.table(),
+        first: m.b.column_start(0, 0),
+        stride: m.b.stride(),
+        symbols: o.as_slice(),
     };
-    let end_sum = dot(&a, &end);
-    if end_sum <= 0.0 {
-        return f64::NEG_INFINITY;
-    }
-    log_p.mul(end_sum);
-    log_p.value()
+    steps.score(&start, &end, o.len(), &column)
 }
 
 /// Adds the expected counts of every sequence, one at a time, to `acc` (as
@@ -493,63 +565,44 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
         // Emissions: the product of each stream's column, zero in closed states; with one
         // stream and no pace band, read from the table's columns as they stand.
         let direct = streams == 1 && pace.is_none();
-        let emission = Emission {
-            direct,
-            valid: &valid,
-            table,
-            columns,
-        };
         let gathered = if direct { 0..0 } else { 0..t_len };
         for t in gathered {
             let (open, step) = (pace::open(pace.as_ref(), t, n), columns_at(t));
             for r in 0..R {
                 let mask = V::and(V::mask(&open, r), valid[r]);
-                // Four partial products, streams s, s + 4, ...: one chain of dependent
-                // multiplies over dozens of streams would wait on each in turn.
                 // SAFETY: the mask holds states below N, inside each column.
-                let column = |s: usize| unsafe { V::load_masked(mask, table.as_ptr().wrapping_add(step[s] + L * r)) };
-                let one = V::splat(1.0);
-                let (mut v0, mut v1, mut v2, mut v3) = (one, one, one, one);
-                let quads = streams / 4 * 4;
-                for s in (0..quads).step_by(4) {
-                    v0 = v0.mul(column(s));
-                    v1 = v1.mul(column(s + 1));
-                    v2 = v2.mul(column(s + 2));
-                    v3 = v3.mul(column(s + 3));
-                }
-                for s in quads..streams {
-                    v0 = v0.mul(column(s));
-                }
-                v0.mul(v1).mul(v2.mul(v3)).keep(mask).store(&mut e[t * R + r]);
+                unsafe { product::<L, V>(mask, table, step, r) }.store(&mut e[t * R + r]);
             }
         }
+        let emission = Emission {
+            direct,
+            valid: &valid,
+            table,
+            columns,
+            e,
+        };
 
         // Forward, keeping every step's variables for the backward pass, and which of
         // them were rescaled.
         let rescaled = &mut buffers.rescaled;
         rescaled.clear();
         rescaled.resize(t_len, false);
-        let a0: [V; R] = each(V::zero(), |r| start[r].mul(emission.at(e, 0, r)));
+        let e0 = emission.step(0);
+        let a0: [V; R] = each(V::zero(), |r| start[r].mul(e0[r]));
         let steps = Steps {
             shifts: &shifts,
             into: &into,
             jump,
         };
         let last = t_len - 1;
-        let kept = steps.forward(
-            a0,
-            t_len,
-            |t, r| emission.at(e, t, r),
-            &mut log_p,
-            |t, a, scaled| {
-                if scaled {
-                    rescaled[t] = true;
-                }
-                for r in 0..R {
-                    a[r].store(&mut alpha[t * R + r]);
-                }
-            },
-        );
+        let kept = steps.forward(a0, t_len, &emission, &mut log_p, |t, a, scaled| {
+            if scaled {
+                rescaled[t] = true;
+            }
+            for r in 0..R {
+                a[r].store(&mut alpha[t * R + r]);
+            }
+        });
         let (alive, a) = match kept {
             Some(a) => (true, a),
             None => (false, zero),
@@ -572,13 +625,14 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
         let mut unit = false;
         let mut f = zero;
         // At the last step: the end weights where the emissions are not zero, sum 1.
-        let mut beta: [V; R] = each(V::zero(), |r| end[r].keep(emission.at(e, last, r).nonzero()));
+        let e_last = emission.step(last);
+        let mut beta: [V; R] = each(V::zero(), |r| end[r].keep(e_last[r].nonzero()));
         let s = total(&beta);
         if s > 0.0 && s.is_finite() {
             divide(&mut beta, s);
         }
         for t in (0..t_len).rev() {
-            let et: [V; R] = each(V::zero(), |r| emission.at(e, t, r));
+            let et = emission.step(t);
             // f shifted down by 0..w states, for beta and for the transitions' counts.
             let mut shifted = shifted_down(&shifts, &f, w);
             if t != last {
