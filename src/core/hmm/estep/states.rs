@@ -1,6 +1,7 @@
 //! The E-step of one sequence at a time with its states across vector registers, L to a
 //! register ([`Register`]: eight in AVX-512, four in AVX2): for models of one stream, or of
-//! several whose products need no underflow checks.
+//! several whose products need no underflow checks. Its forward recursion also scores
+//! models of one stream without a pace band ([`log_likelihood`]).
 //!
 //! A Bakis band moves each state's variable at most `jump` states up (forward) or down
 //! (backward), so a step of either recursion is, per register, w multiplies of the
