@@ -304,14 +304,16 @@ struct Emission<'a, const L: usize, V: Register<L>, const R: usize> {
 impl<const L: usize, V: Register<L>, const R: usize> Emit<L, V, R> for Emission<'_, L, V, R> {
     #[inline(always)]
     fn step(&self, t: usize) -> [V; R] {
-        each(V::zero(), |r| {
-            if self.direct {
+        let mut x = [V::zero(); R];
+        for (r, x) in x.iter_mut().enumerate() {
+            *x = if self.direct {
                 // SAFETY: the mask holds states below N, inside the column.
                 unsafe { V::load_masked(self.valid[r], self.table.as_ptr().wrapping_add(self.columns[t] + L * r)) }
             } else {
                 V::load(&self.e[t * R + r])
-            }
-        })
+            };
+        }
+        x
     }
 }
 
@@ -604,11 +606,8 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
                 a[r].store(&mut alpha[t * R + r]);
             }
         });
-        let (alive, a) = match kept {
-            Some(a) => (true, a),
-            None => (false, zero),
-        };
-        let end_sum = if alive { dot(&a, &end) } else { 0.0 };
+        // Zero where the variables vanished.
+        let end_sum = kept.map_or(0.0, |a| dot(&a, &end));
         if end_sum <= 0.0 {
             impossible = true;
             continue;
