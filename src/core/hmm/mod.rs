@@ -696,7 +696,7 @@ impl DiscreteHmm {
         {
             // One stream: the E-step's forward recursion, its states across registers.
             if extra.is_none() {
-                if let Some(ll) = estep::log_likelihood(self, o, self.b.unchecked()) {
+                if let Some(ll) = estep::log_likelihood(self, o) {
                     return ll;
                 }
             }

@@ -433,7 +433,7 @@ impl<const L: usize, V: Register<L>, const R: usize> Steps<'_, L, V, R> {
 
 /// ln P(O | λ) of a model of one stream and no pace band by the forward recursion with
 /// its states across registers, as the E-step runs it, where its probabilities need no
-/// underflow checks (`unchecked`, as the emission tables say) and a register type here
+/// underflow checks (as the emission tables say) and a register type here
 /// takes the model (see [`takes`]); None otherwise, and where a symbol is outside the
 /// alphabet. Under callgrind, a BasicMotions sequence of 48 symbols against a 5-state
 /// model: 1,520 instructions in AVX2, where the forward pass a state at a time
@@ -442,8 +442,8 @@ impl<const L: usize, V: Register<L>, const R: usize> Steps<'_, L, V, R> {
 /// of 0.35 the registers' masks made a 16-state model's score (`cargo bench --bench core
 /// -- forward`) 1.10-1.17 against 1.03-1.06 µs, and the default's 46 streams, multiplied
 /// over every state of a register, scored NATOPS and UWave 12-15% slower.
-pub(in crate::core::hmm) fn log_likelihood(m: &DiscreteHmm, o: &Observations, unchecked: bool) -> Option<f64> {
-    if !unchecked || o.is_empty() || m.symbols().len() != 1 || m.topology.pace.is_some() {
+pub(in crate::core::hmm) fn log_likelihood(m: &DiscreteHmm, o: &Observations) -> Option<f64> {
+    if !m.b.unchecked() || o.is_empty() || m.symbols().len() != 1 || m.topology.pace.is_some() {
         return None;
     }
     let kind = Kind::ALL.into_iter().find(|&k| takes(k, m))?;
