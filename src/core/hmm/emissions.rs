@@ -15,7 +15,7 @@ use super::ln_product::LnProduct;
 use super::{Symbol, MAX_STATES};
 
 /// States per register block; strides are multiples of it.
-const LANES: usize = 4;
+pub(super) const LANES: usize = 4;
 
 /// States whose products are accumulated together: 16 f64 accumulators fit the 16 vector
 /// registers of SSE2 and AVX2 with room for the loads.

@@ -767,4 +767,53 @@ mod tests {
         // Most cases had every sequence possible, so their counts were compared whole.
         assert!(ran >= 40, "{ran} of 80 cases");
     }
+
+    /// The kernels with states across registers read the tables and add counts at the
+    /// columns that symbols name, unchecked: a symbol outside its stream's alphabet, in
+    /// the first stream or a later one, at the first step or the last, is refused before
+    /// it is read, and scoring has no likelihood for it.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_register_kernels_refuse_a_symbol_outside_the_alphabet() {
+        let mut rng = StdRng::seed_from_u64(3);
+        let topology = Topology {
+            states: 5,
+            max_jump: 2,
+            end_states: 0,
+            pace: None,
+        };
+        for alphabet in [vec![6], vec![6, 4, 3]] {
+            let m = DiscreteHmm::random(topology, &alphabet, &mut rng).unwrap();
+            let streams = alphabet.len();
+            let kinds = states::kinds(&m);
+            if kinds.is_empty() {
+                eprintln!("no register kind takes this model here: not tested");
+                continue;
+            }
+            for (at, bad) in [(0, 0), (streams * 9 + streams - 1, streams - 1)] {
+                let mut symbols: Vec<Symbol> = vec![0; 10 * streams];
+                let fits = Observations::new(streams, symbols.clone()).unwrap();
+                symbols[at] = alphabet[bad] as Symbol;
+                let outside = Observations::new(streams, symbols).unwrap();
+                assert!(m.check_observation(&outside).is_err());
+                if streams == 1 {
+                    assert!(states::log_likelihood(&m, &fits).is_some());
+                    assert_eq!(states::log_likelihood(&m, &outside), None);
+                }
+                for &kind in &kinds {
+                    let refs = [&fits, &outside];
+                    let refused = std::panic::catch_unwind(|| {
+                        counts_of(&m, &refs, |acc, seqs| states::add_all_on(kind, acc, &m, seqs))
+                    });
+                    assert!(
+                        refused.is_err(),
+                        "{} took symbol {} of stream {bad}",
+                        kind.name(),
+                        alphabet[bad]
+                    );
+                    counts_of(&m, &[&fits], |acc, seqs| states::add_all_on(kind, acc, &m, seqs));
+                }
+            }
+        }
+    }
 }

@@ -16,6 +16,7 @@
 
 use super::{NORM_BELOW, RESCALE_BELOW};
 use crate::core::hmm::band::{with_width, Width};
+use crate::core::hmm::emissions::LANES;
 use crate::core::hmm::ln_product::LnProduct;
 use crate::core::hmm::pace;
 use crate::core::hmm::register::{Avx2, Avx512, Register};
@@ -112,7 +113,11 @@ pub(in crate::core::hmm) fn add_all_on(
     sequences: &[&Observations],
 ) -> f64 {
     assert!(takes(kind, m), "{kind:?} registers cannot take this E-step");
-    // SAFETY: `takes` checked the CPU and the model.
+    assert!(
+        sequences.iter().all(|o| inside_alphabets(m, o)),
+        "a symbol outside its stream's alphabet"
+    );
+    // SAFETY: `takes` checked the CPU and the model, and every symbol has its column.
     match kind {
         Kind::Avx512 => unsafe { for_registers!(m.n(), acc.w, 8, add_all_avx512(acc, m, sequences)) },
         Kind::Avx2 => unsafe { for_registers!(m.n(), acc.w, 4, add_all_avx2(acc, m, sequences)) },
@@ -139,6 +144,23 @@ unsafe fn add_all_avx2<B: Width, const R: usize>(
 ) -> f64 {
     // SAFETY: passed on from the caller.
     unsafe { add_all::<B, Avx2, 4, R>(acc, m, sequences, width) }
+}
+
+/// Whether `o` has the model's streams and every symbol is inside its stream's alphabet:
+/// the kernels read the tables, and add counts, at the columns that the symbols name,
+/// unchecked. One stream's symbols in one pass taking their maximum, which the compiler
+/// vectorises.
+fn inside_alphabets(m: &DiscreteHmm, o: &Observations) -> bool {
+    let (alphabet, symbols) = (m.symbols(), o.as_slice());
+    if o.streams() != alphabet.len() {
+        return false;
+    }
+    if let [k] = alphabet {
+        return (symbols.iter().fold(0, |a, &s| a.max(s)) as usize) < *k;
+    }
+    symbols
+        .chunks_exact(alphabet.len())
+        .all(|step| step.iter().zip(alphabet).all(|(&s, &k)| (s as usize) < k))
 }
 
 /// R registers, register r from `f(r)`.
@@ -237,6 +259,13 @@ fn states<const L: usize, V: Register<L>, const R: usize>(v: &[f64]) -> [V; R] {
     })
 }
 
+/// The first T steps of a buffer, R registers of L lanes each (whose length the compiler
+/// then knows).
+#[inline(always)]
+fn by_step<const L: usize, const R: usize>(buf: &mut [f64], t_len: usize) -> &mut [[[f64; L]; R]] {
+    &mut buf.as_chunks_mut::<L>().0.as_chunks_mut::<R>().0[..t_len]
+}
+
 /// Adds register r's lanes in `mask` to the values of `v` from state L r.
 #[inline(always)]
 fn add_into<const L: usize, V: Register<L>>(v: &mut [f64], x: V, r: usize, mask: V::Mask) {
@@ -244,11 +273,57 @@ fn add_into<const L: usize, V: Register<L>>(v: &mut [f64], x: V, r: usize, mask:
     unsafe { x.add_into(mask, v.as_mut_ptr().wrapping_add(L * r)) }
 }
 
-/// Adds the posteriors `gamma` to one column of counts, each register's lanes in `mask`.
+/// Whether R registers of L lanes from the start of a column of the tables stay inside it,
+/// whatever N: they do where L divides [`LANES`], of which strides are multiples (AVX2's
+/// four lanes). Then a column is loaded, and counts are added to it, a whole register at a
+/// time: the lanes past N hold the tables' padding, finite, and meet zero band entries and
+/// zero posteriors. Masks cost AVX2 a rebuilt mask vector per load and a test per add, a
+/// tenth of the instructions of a backward step.
+const fn whole_registers<const L: usize>() -> bool {
+    LANES.is_multiple_of(L)
+}
+
+/// Register r of the column at `column`: its lanes in `valid` (states below N), zero in
+/// the others, or the whole register where [`whole_registers`].
+///
+/// # Safety
+/// `column` must start a column of the tables (or of counts in their layout).
 #[inline(always)]
-fn add_column<const L: usize, V: Register<L>, const R: usize>(column: &mut [f64], gamma: &[V; R], mask: &[V::Mask; R]) {
+unsafe fn column_register<const L: usize, V: Register<L>>(valid: V::Mask, column: *const f64, r: usize) -> V {
+    let at = column.wrapping_add(L * r);
+    // SAFETY: the lanes read are inside the column (see `whole_registers`).
+    unsafe {
+        if whole_registers::<L>() {
+            V::load(&*at.cast::<[f64; L]>())
+        } else {
+            V::load_masked(valid, at)
+        }
+    }
+}
+
+/// Adds the posteriors `gamma` to the column of counts at `column`: whole registers where
+/// [`whole_registers`], else each register's lanes in `inside` (those inside the stride).
+///
+/// # Safety
+/// `column` must start a column of counts in the tables' layout, and nothing else may
+/// reference it.
+#[inline(always)]
+unsafe fn add_column<const L: usize, V: Register<L>, const R: usize>(
+    column: *mut f64,
+    gamma: &[V; R],
+    inside: &[V::Mask; R],
+) {
     for r in 0..R {
-        add_into(column, gamma[r], r, mask[r]);
+        let at = column.wrapping_add(L * r);
+        // SAFETY: as for `column_register`.
+        unsafe {
+            if whole_registers::<L>() {
+                let x = &mut *at.cast::<[f64; L]>();
+                V::load(x).add(gamma[r]).store(x);
+            } else {
+                gamma[r].add_into(inside[r], at);
+            }
+        }
     }
 }
 
@@ -297,8 +372,8 @@ struct Emission<'a, const L: usize, V: Register<L>, const R: usize> {
     table: &'a [f64],
     /// Where each step's column starts in `table` (one stream).
     columns: &'a [usize],
-    /// (T, R) the gathered products, where not direct.
-    e: &'a [[f64; L]],
+    /// (T) R registers of the gathered products each, where not direct.
+    e: &'a [[[f64; L]; R]],
 }
 
 impl<const L: usize, V: Register<L>, const R: usize> Emit<L, V, R> for Emission<'_, L, V, R> {
@@ -307,10 +382,10 @@ impl<const L: usize, V: Register<L>, const R: usize> Emit<L, V, R> for Emission<
         let mut x = [V::zero(); R];
         for (r, x) in x.iter_mut().enumerate() {
             *x = if self.direct {
-                // SAFETY: the mask holds states below N, inside the column.
-                unsafe { V::load_masked(self.valid[r], self.table.as_ptr().wrapping_add(self.columns[t] + L * r)) }
+                // SAFETY: each step's column starts a column of the table.
+                unsafe { column_register(self.valid[r], self.table.as_ptr().wrapping_add(self.columns[t]), r) }
             } else {
-                V::load(&self.e[t * R + r])
+                V::load(&self.e[t][r])
             };
         }
         x
@@ -331,12 +406,14 @@ struct Column<'a, const L: usize, V: Register<L>, const R: usize> {
 impl<const L: usize, V: Register<L>, const R: usize> Emit<L, V, R> for Column<'_, L, V, R> {
     #[inline(always)]
     fn step(&self, t: usize) -> [V; R] {
-        let at = self.first + self.symbols[t] as usize * self.stride;
+        let at = self
+            .table
+            .as_ptr()
+            .wrapping_add(self.first + self.symbols[t] as usize * self.stride);
         let mut x = [V::zero(); R];
         for (r, x) in x.iter_mut().enumerate() {
-            // SAFETY: the symbol's column is in the table, and the mask holds states below
-            // N.
-            *x = unsafe { V::load_masked(self.valid[r], self.table.as_ptr().wrapping_add(at + L * r)) };
+            // SAFETY: the symbol's column is in the table.
+            *x = unsafe { column_register(self.valid[r], at, r) };
         }
         x
     }
@@ -447,7 +524,7 @@ pub(in crate::core::hmm) fn log_likelihood(m: &DiscreteHmm, o: &Observations) ->
         return None;
     }
     let kind = Kind::ALL.into_iter().find(|&k| takes(k, m))?;
-    if o.as_slice().iter().any(|&s| s as usize >= m.symbols()[0]) {
+    if !inside_alphabets(m, o) {
         return None;
     }
     // SAFETY: `takes` checked the CPU and the model, and every symbol has its column.
@@ -502,7 +579,7 @@ unsafe fn log_likelihood_on<B: Width, V: Register<L>, const L: usize, const R: u
 ///
 /// # Safety
 /// The CPU must have V's features, and V's kind must [`take`](takes) `m`'s E-step; R is
-/// ⌈N / L⌉.
+/// ⌈N / L⌉; every symbol is inside its stream's alphabet.
 #[inline(always)]
 unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
     acc: &mut Accumulator,
@@ -519,7 +596,9 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
     // step's store under a mask cannot be forwarded to the next step's load of the same
     // column, which a stream's symbol often repeats; a whole register's can.
     let stride = m.b.stride();
-    let whole: [V::Mask; R] = std::array::from_fn(|r| V::mask(&(0..stride), r));
+    let inside: [V::Mask; R] = std::array::from_fn(|r| V::mask(&(0..stride), r));
+    // The counts are in the tables' layout: a column of the table is one of them.
+    assert_eq!(acc.emit.len(), m.b.table().len(), "counts in another layout");
     let into = band_columns::<L, V, R>(&m.band, n, w);
     let out = band_columns::<L, V, R>(&acc.out, n, w);
     let (start, end) = (states::<L, V, R>(&m.pi), states::<L, V, R>(&m.end));
@@ -542,7 +621,8 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
                 buf.resize(t_len * R * L, 0.0);
             }
         }
-        let (alpha, e) = (buffers.alpha.as_chunks_mut::<L>().0, buffers.e.as_chunks_mut::<L>().0);
+        let alpha = by_step::<L, R>(&mut buffers.alpha, t_len);
+        let e = by_step::<L, R>(&mut buffers.e, t_len);
 
         // (T, streams): where each step's column of each stream starts, found once for
         // the emissions and the counts (and for every register of them).
@@ -563,7 +643,7 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
                 );
             }
         }
-        let columns = &buffers.columns[..];
+        let columns = &buffers.columns[..t_len * streams];
         let columns_at = |t: usize| &columns[t * streams..][..streams];
         // Emissions: the product of each stream's column, zero in closed states; with one
         // stream and no pace band, read from the table's columns as they stand.
@@ -574,7 +654,7 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
             for r in 0..R {
                 let mask = V::and(V::mask(&open, r), valid[r]);
                 // SAFETY: the mask holds states below N, inside each column.
-                unsafe { product::<L, V>(mask, table, step, r) }.store(&mut e[t * R + r]);
+                unsafe { product::<L, V>(mask, table, step, r) }.store(&mut e[t][r]);
             }
         }
         let emission = Emission {
@@ -589,7 +669,8 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
         // them were rescaled.
         let rescaled = &mut buffers.rescaled;
         rescaled.clear();
-        rescaled.resize(t_len, false);
+        // One more, never set: the backward pass asks after step t + 1 at the last step.
+        rescaled.resize(t_len + 1, false);
         let e0 = emission.step(0);
         let a0: [V; R] = each(V::zero(), |r| start[r].mul(e0[r]));
         let steps = Steps {
@@ -603,7 +684,7 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
                 rescaled[t] = true;
             }
             for r in 0..R {
-                a[r].store(&mut alpha[t * R + r]);
+                a[r].store(&mut alpha[t][r]);
             }
         });
         // Zero where the variables vanished.
@@ -621,7 +702,7 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
         // where it is taken, beta is scaled by its inverse, making it 1 until the next
         // rescaling, and the steps in between need neither the sum over the states nor
         // the division.
-        let rescaled = &buffers.rescaled[..];
+        let rescaled = &buffers.rescaled[..t_len + 1];
         let mut unit = false;
         let mut f = zero;
         // At the last step: the end weights where the emissions are not zero, sum 1.
@@ -644,7 +725,7 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
                     s.keep(et[r].nonzero())
                 });
             }
-            let mut a: [V; R] = each(V::zero(), |r| V::load(&alpha[t * R + r]));
+            let mut a: [V; R] = each(V::zero(), |r| V::load(&alpha[t][r]));
             // Alpha_t, scaled by the normaliser's inverse where it is not 1.
             let mut weights = a;
             let mut gamma: [V; R] = each(V::zero(), |r| a[r].mul(beta[r]));
@@ -685,10 +766,12 @@ unsafe fn add_all<B: Width, V: Register<L>, const L: usize, const R: usize>(
                 // One stream's column straight: the loop over a slice of one made the
                 // workload's fits at k = 20 some 10% slower.
                 if streams == 1 {
-                    add_column(&mut acc.emit[columns[t]..][..stride], &gamma, &whole);
+                    // SAFETY: a column of the table starts there, and of the counts.
+                    unsafe { add_column(acc.emit.as_mut_ptr().wrapping_add(columns[t]), &gamma, &inside) };
                 } else {
                     for &at in columns_at(t) {
-                        add_column(&mut acc.emit[at..][..stride], &gamma, &whole);
+                        // SAFETY: as above.
+                        unsafe { add_column(acc.emit.as_mut_ptr().wrapping_add(at), &gamma, &inside) };
                     }
                 }
             }
