@@ -15,7 +15,14 @@ use super::ln_product::LnProduct;
 use super::{Symbol, MAX_STATES};
 
 /// States per register block; strides are multiples of it.
-pub(super) const LANES: usize = 4;
+const LANES: usize = 4;
+
+/// Whether registers of L lanes tile every column from its start without crossing its
+/// stride, whatever N: they do where L divides [`LANES`] (AVX2's four lanes). Then a
+/// column can be read and written a whole register at a time, with no masks.
+pub(super) const fn whole_registers<const L: usize>() -> bool {
+    LANES.is_multiple_of(L)
+}
 
 /// States whose products are accumulated together: 16 f64 accumulators fit the 16 vector
 /// registers of SSE2 and AVX2 with room for the loads.

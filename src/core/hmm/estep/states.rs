@@ -16,7 +16,7 @@
 
 use super::{NORM_BELOW, RESCALE_BELOW};
 use crate::core::hmm::band::{with_width, Width};
-use crate::core::hmm::emissions::LANES;
+use crate::core::hmm::emissions::whole_registers;
 use crate::core::hmm::ln_product::LnProduct;
 use crate::core::hmm::pace;
 use crate::core::hmm::register::{Avx2, Avx512, Register};
@@ -273,18 +273,11 @@ fn add_into<const L: usize, V: Register<L>>(v: &mut [f64], x: V, r: usize, mask:
     unsafe { x.add_into(mask, v.as_mut_ptr().wrapping_add(L * r)) }
 }
 
-/// Whether R registers of L lanes from the start of a column of the tables stay inside it,
-/// whatever N: they do where L divides [`LANES`], of which strides are multiples (AVX2's
-/// four lanes). Then a column is loaded, and counts are added to it, a whole register at a
-/// time: the lanes past N hold the tables' padding, finite, and meet zero band entries and
-/// zero posteriors. Masks cost AVX2 a rebuilt mask vector per load and a test per add, a
-/// tenth of the instructions of a backward step.
-const fn whole_registers<const L: usize>() -> bool {
-    LANES.is_multiple_of(L)
-}
-
 /// Register r of the column at `column`: its lanes in `valid` (states below N), zero in
-/// the others, or the whole register where [`whole_registers`].
+/// the others, or the whole register where [`whole_registers`] (the lanes past N hold the
+/// tables' padding, finite, and meet zero band entries and zero posteriors). Masks cost
+/// AVX2 a rebuilt mask vector per load and a test per add, a tenth of the instructions of
+/// a backward step.
 ///
 /// # Safety
 /// `column` must start a column of the tables (or of counts in their layout).
