@@ -500,14 +500,13 @@ impl DiscreteHmm {
     fn sync_band(&mut self) {
         let (n, w) = (self.n(), self.band_width());
         let jump = w - 1;
-        // Every iteration of Baum-Welch comes here: reuse the allocation.
-        self.band.clear();
+        // Every iteration of Baum-Welch comes here: reuse the allocation, and write each
+        // entry once.
         self.band.resize(n * w, 0.0);
-        for j in 0..n {
-            for k in 0..w {
-                if let Some(i) = (j + k).checked_sub(jump) {
-                    self.band[j * w + k] = self.a[i * n + j];
-                }
+        for (j, row) in self.band.chunks_exact_mut(w).enumerate() {
+            for (k, x) in row.iter_mut().enumerate() {
+                // From state j + k - jump, none before state 0.
+                *x = (j + k).checked_sub(jump).map_or(0.0, |i| self.a[i * n + j]);
             }
         }
     }

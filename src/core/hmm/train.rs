@@ -46,10 +46,10 @@ impl Accumulator<'_> {
         self.trans.fill(0.0);
         self.emit.fill(0.0);
         self.lanes.batches.rewind();
-        let (n, w) = (self.n, self.w);
-        for i in 0..n {
-            for d in 0..w {
-                self.out[i * w + d] = if i + d < n { m.a[i * n + i + d] } else { 0.0 };
+        let n = self.n;
+        for (i, (out, a)) in self.out.chunks_exact_mut(self.w).zip(m.a.chunks_exact(n)).enumerate() {
+            for (d, x) in out.iter_mut().enumerate() {
+                *x = a.get(i + d).copied().unwrap_or(0.0);
             }
         }
     }

@@ -63,12 +63,13 @@ impl Kind {
 /// Whether this CPU has registers of `kind` and they can take `m`'s E-step.
 pub(in crate::core::hmm) fn takes(kind: Kind, m: &DiscreteHmm) -> bool {
     let fits = |lanes: usize, max_width: usize| m.band_width() <= max_width && m.n() <= lanes * MAX_REGISTERS;
-    (m.symbols().len() == 1 || m.b.unchecked_with(&[]))
+    // The CPU first: a cached flag, where the tables' check reads every stream.
+    kind.available()
         && match kind {
             Kind::Avx512 => fits(8, <Avx512 as Register<8>>::MAX_WIDTH),
             Kind::Avx2 => fits(4, <Avx2 as Register<4>>::MAX_WIDTH),
         }
-        && kind.available()
+        && (m.symbols().len() == 1 || m.b.unchecked_with(&[]))
 }
 
 /// The register kinds that can take `m`'s E-step here, widest first.
