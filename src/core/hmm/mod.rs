@@ -113,6 +113,19 @@ impl Observations {
         &self.symbols[t * self.streams..(t + 1) * self.streams]
     }
 
+    /// Whether every symbol is inside its stream's alphabet, for as many streams: one
+    /// pass, which for one stream takes the maximum (vectorised), where a test per symbol
+    /// at a time would not be. The E-step's and scoring's kernels read the tables at the
+    /// columns that symbols name unchecked, and ask this of every sequence.
+    fn inside(&self, alphabet: &[usize]) -> bool {
+        if let [k] = alphabet {
+            return (self.symbols.iter().fold(0, |a, &s| a.max(s)) as usize) < *k;
+        }
+        self.symbols
+            .chunks_exact(alphabet.len())
+            .all(|step| step.iter().zip(alphabet).all(|(&s, &k)| (s as usize) < k))
+    }
+
     /// Checks that the sequence has one stream per alphabet and only symbols within each.
     pub fn check_alphabet(&self, alphabet: &[usize]) -> Result<(), HmmError> {
         if self.streams != alphabet.len() {
@@ -122,6 +135,10 @@ impl Observations {
                 alphabet.len()
             )));
         }
+        if self.inside(alphabet) {
+            return Ok(());
+        }
+        // Some symbol is outside: find the first, for the message.
         for t in 0..self.len() {
             for (s, &sym) in self.step(t).iter().enumerate() {
                 if sym as usize >= alphabet[s] {

@@ -63,13 +63,12 @@ impl Kind {
 /// Whether this CPU has registers of `kind` and they can take `m`'s E-step.
 pub(in crate::core::hmm) fn takes(kind: Kind, m: &DiscreteHmm) -> bool {
     let fits = |lanes: usize, max_width: usize| m.band_width() <= max_width && m.n() <= lanes * MAX_REGISTERS;
-    // The CPU first: a cached flag, where the tables' check reads every stream.
     kind.available()
         && match kind {
             Kind::Avx512 => fits(8, <Avx512 as Register<8>>::MAX_WIDTH),
             Kind::Avx2 => fits(4, <Avx2 as Register<4>>::MAX_WIDTH),
         }
-        && (m.symbols().len() == 1 || m.b.unchecked_with(&[]))
+        && (m.symbols().len() == 1 || m.b.unchecked())
 }
 
 /// The register kinds that can take `m`'s E-step here, widest first.
@@ -115,7 +114,7 @@ pub(in crate::core::hmm) fn add_all_on(
 ) -> f64 {
     assert!(takes(kind, m), "{kind:?} registers cannot take this E-step");
     assert!(
-        sequences.iter().all(|o| inside_alphabets(m, o)),
+        sequences.iter().all(|o| m.check_observation(o).is_ok()),
         "a symbol outside its stream's alphabet"
     );
     // SAFETY: `takes` checked the CPU and the model, and every symbol has its column.
@@ -145,23 +144,6 @@ unsafe fn add_all_avx2<B: Width, const R: usize>(
 ) -> f64 {
     // SAFETY: passed on from the caller.
     unsafe { add_all::<B, Avx2, 4, R>(acc, m, sequences, width) }
-}
-
-/// Whether `o` has the model's streams and every symbol is inside its stream's alphabet:
-/// the kernels read the tables, and add counts, at the columns that the symbols name,
-/// unchecked. One stream's symbols in one pass taking their maximum, which the compiler
-/// vectorises.
-fn inside_alphabets(m: &DiscreteHmm, o: &Observations) -> bool {
-    let (alphabet, symbols) = (m.symbols(), o.as_slice());
-    if o.streams() != alphabet.len() {
-        return false;
-    }
-    if let [k] = alphabet {
-        return (symbols.iter().fold(0, |a, &s| a.max(s)) as usize) < *k;
-    }
-    symbols
-        .chunks_exact(alphabet.len())
-        .all(|step| step.iter().zip(alphabet).all(|(&s, &k)| (s as usize) < k))
 }
 
 /// R registers, register r from `f(r)`.
@@ -518,7 +500,7 @@ pub(in crate::core::hmm) fn log_likelihood(m: &DiscreteHmm, o: &Observations) ->
         return None;
     }
     let kind = Kind::ALL.into_iter().find(|&k| takes(k, m))?;
-    if !inside_alphabets(m, o) {
+    if m.check_observation(o).is_err() {
         return None;
     }
     // SAFETY: `takes` checked the CPU and the model, and every symbol has its column.
