@@ -107,9 +107,18 @@ pub const UPDATES: usize = 30;
 /// Dirichlet emission prior in pseudo-counts: hmmlearn's `emissionprob_prior = 1.1` adds 0.1.
 pub const EMISSION_PRIOR: f64 = 0.1;
 
+/// The median as numpy's (which the peer script uses) takes it: for an even count, the mean
+/// of the two middle values. With four classes a split's fits were compared as the upper
+/// middle on this side and the mean of the middle two on the other.
 fn median(mut v: Vec<f64>) -> f64 {
+    assert!(!v.is_empty(), "the median of nothing");
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    let mid = v.len() / 2;
+    if v.len().is_multiple_of(2) {
+        (v[mid - 1] + v[mid]) / 2.0
+    } else {
+        v[mid]
+    }
 }
 
 /// Fits one class model on `train`, as the peers did: 5-state Bakis with jumps of 2,
@@ -218,6 +227,14 @@ mod tests {
 ";
 
     #[test]
+    fn the_median_of_an_even_count_is_the_mean_of_the_middle_two() {
+        assert_eq!(median(vec![3.0]), 3.0);
+        assert_eq!(median(vec![9.0, 1.0, 5.0]), 5.0);
+        assert_eq!(median(vec![40.0, 10.0, 30.0, 20.0]), 25.0);
+        assert_eq!(median(vec![2.0, 1.0]), 1.5);
+    }
+
+    #[test]
     fn parses_the_layout_and_refuses_bad_files() {
         let w = parse(TINY).unwrap();
         assert_eq!((w.states, w.symbols, w.pool, w.classes.len()), (2, 3, 2, 2));
@@ -266,6 +283,8 @@ pub struct SplitFigures {
     pub accuracy: f64,
     /// Median µs to fit one class model.
     pub fit_us: f64,
+    /// µs to fit each class's model, in class order.
+    pub fit_each_us: Vec<f64>,
     /// Median µs to score one take against the bank.
     pub score_us: f64,
 }
@@ -346,7 +365,8 @@ pub fn export_splits(
             test: symbols(&test_o),
             gestured: SplitFigures {
                 accuracy: right as f64 / total.max(1) as f64,
-                fit_us: median(fit_times),
+                fit_us: median(fit_times.clone()),
+                fit_each_us: fit_times,
                 score_us: median(score_times),
             },
         });

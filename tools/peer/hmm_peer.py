@@ -150,7 +150,7 @@ def run_splits(path):
                 right += int(np.argmax(scores)) == c
                 total += 1
         results.append({"repeat": split["repeat"], "k": split["k"], "accuracy": right / total,
-                        "fit_us": median(fit_t), "score_us": median(score_t)})
+                        "fit_us": median(fit_t), "fit_each_us": fit_t, "score_us": median(score_t)})
     return {"dataset": doc["dataset"], "results": results}
 
 

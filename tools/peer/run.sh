@@ -8,7 +8,8 @@
 #
 #   tools/peer/run.sh [DATA_SET...]      (default: the four sets in ../shared/data)
 # Env: GESTURED_PEER_VENV (default tools/peer/.venv), PRESET (default paper-b), REPEATS (5),
-#      RUNS (3: runs of each part, each side's fastest reported).
+#      RUNS (3: runs of each part, each side's fastest reported), PEER_OUT (a directory to
+#      keep every run's JSON in, per-class fit times included; by default they are removed).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 source "$here/../common.sh"
@@ -20,8 +21,14 @@ python_venv "${GESTURED_PEER_VENV:-$here/.venv}" "$here/requirements.txt"
 pin=""
 if command -v taskset >/dev/null; then pin="taskset -c 0"; fi
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
-work="$(mktemp -d)"
-trap 'rm -rf "$work"' EXIT
+if [ -n "${PEER_OUT:-}" ]; then
+  work="$PEER_OUT"
+  mkdir -p "$work"
+  rm -f "$work/ranges.txt"
+else
+  work="$(mktemp -d)"
+  trap 'rm -rf "$work"' EXIT
+fi
 
 "$py" -c 'import hmmlearn, numpy, scipy, sklearn; print(f"hmmlearn {hmmlearn.__version__}, numpy {numpy.__version__}, scipy {scipy.__version__}, scikit-learn {sklearn.__version__}")'
 echo
@@ -79,15 +86,17 @@ echo "|---|---|---|---|---|"
 # Like the workload, each set runs RUNS times, the two sides in turn: the splits, symbols
 # and accuracies are the same every run; each time is the fastest run's median.
 for d in "${sets[@]}"; do
+  set_name="$(basename "$d")"
   for i in $(seq "$runs"); do
-    $pin "$gestured" eval --data "$d" --preset "$preset" --repeats "$repeats" --export-splits "$work/splits.$i.json" 2>/dev/null
-    $pin "$py" "$here/hmm_peer.py" splits "$work/splits.$i.json" >"$work/peer.$i.json"
+    $pin "$gestured" eval --data "$d" --preset "$preset" --repeats "$repeats" --export-splits "$work/$set_name.splits.$i.json" 2>/dev/null
+    $pin "$py" "$here/hmm_peer.py" splits "$work/$set_name.splits.$i.json" >"$work/$set_name.peer.$i.json"
   done
-  "$py" - "$work" "$runs" <<'PY'
+  "$py" - "$work/$set_name" "$runs" <<'PY'
 import json, sys, statistics as st
-work, runs = sys.argv[1], int(sys.argv[2])
-ours = [json.load(open(f"{work}/splits.{i}.json")) for i in range(1, runs + 1)]
-theirs = [json.load(open(f"{work}/peer.{i}.json")) for i in range(1, runs + 1)]
+prefix, runs = sys.argv[1], int(sys.argv[2])
+work = prefix.rsplit("/", 1)[0]
+ours = [json.load(open(f"{prefix}.splits.{i}.json")) for i in range(1, runs + 1)]
+theirs = [json.load(open(f"{prefix}.peer.{i}.json")) for i in range(1, runs + 1)]
 ks = sorted({s["k"] for s in ours[0]["splits"]})
 
 def fastest(runs_, key):
