@@ -148,8 +148,12 @@ const ROUNDS: usize = 1000;
 
 /// 200 gloves' readings segmented in turn, one reading each per round, as the recognizer
 /// sees them under load (though here nothing else passes through the caches between two
-/// readings of a stream); and 20 still streams, whose state stays in the nearest caches:
-/// the arithmetic alone.
+/// readings of a stream); and still streams, 20 to 20,000, whose state comes from ever
+/// further out: 20 streams' (120 KB) stay in the nearest caches (the arithmetic alone),
+/// 200 streams' (1.2 MB) outgrow this machine's 512 KB L2, 20,000 streams' (120 MB) any
+/// last-level cache, so that each reading's state comes from memory. The still streams are
+/// visited in one fixed random order, as readings arrive, so that no prefetcher follows
+/// the allocator's order.
 fn segmenting(c: &mut Criterion) {
     // One 10 s pattern at 100 Hz: 1.5 s of motion, 1 s still, repeated; streams start at
     // different places in it, so gestures open and close at different rounds.
@@ -176,49 +180,61 @@ fn segmenting(c: &mut Criterion) {
         })
         .collect();
     let mut group = c.benchmark_group("segmenter");
+    let in_turn: Vec<usize> = (0..200).collect();
     interleaved(
         &mut group,
         "200 streams, 1,000 readings each, interleaved",
-        200,
+        &in_turn,
+        ROUNDS,
         |r, s| &pattern[(r + 37 * s) % ROUNDS],
         true,
     );
-    interleaved(
-        &mut group,
-        "20 still streams, 1,000 readings each, interleaved",
-        20,
-        |r, s| &noise[(r + s) % 7],
-        false,
-    );
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for streams in [20, 200, 20_000] {
+        let mut order: Vec<usize> = (0..streams).collect();
+        rand::seq::SliceRandom::shuffle(&mut order[..], &mut rng);
+        // About 200,000 readings an iteration whatever the count.
+        let rounds = (200_000 / streams).min(ROUNDS);
+        interleaved(
+            &mut group,
+            &format!("{streams} still streams, {rounds} readings each, interleaved"),
+            &order,
+            rounds,
+            |r, s| &noise[(r + s) % 7],
+            false,
+        );
+    }
     group.finish();
 }
 
-/// Readings of `streams` streams segmented in turn, one each per round, `reading(round,
-/// stream)` giving each; asserts that gestures were found if and only if `gestures`.
+/// Readings of `order.len()` streams segmented in turn, one each per round for `rounds`
+/// rounds, stream `order[0]` first, `reading(round, stream)` giving each; asserts that
+/// gestures were found if and only if `gestures`.
 fn interleaved<'a>(
     group: &mut criterion::BenchmarkGroup<criterion::measurement::WallTime>,
     name: &str,
-    streams: usize,
+    order: &[usize],
+    rounds: usize,
     reading: impl Fn(usize, usize) -> &'a [f64],
     gestures: bool,
 ) {
     // One copy of the scales for every stream, as the server shares its encoder's.
     let scales = ChannelScales::new(&[20.0; 22]);
-    let mut streams: Vec<Segmenter> = (0..streams)
+    let mut streams: Vec<Segmenter> = (0..order.len())
         .map(|_| Segmenter::with_scales(SegmenterConfig::default(), scales.clone()))
         .collect();
-    group.throughput(criterion::Throughput::Elements((streams.len() * ROUNDS) as u64));
+    group.throughput(criterion::Throughput::Elements((streams.len() * rounds) as u64));
     let mut t0 = 0.0;
     group.bench_function(name, |b| {
         b.iter(|| {
             let mut found = 0;
-            for r in 0..ROUNDS {
+            for r in 0..rounds {
                 let t = t0 + r as f64 * 10.0;
-                for (s, seg) in streams.iter_mut().enumerate() {
-                    found += usize::from(seg.push(t, black_box(reading(r, s))).is_some());
+                for &s in order {
+                    found += usize::from(streams[s].push(t, black_box(reading(r, s))).is_some());
                 }
             }
-            t0 += ROUNDS as f64 * 10.0;
+            t0 += rounds as f64 * 10.0;
             assert_eq!(
                 found >= streams.len(),
                 gestures,

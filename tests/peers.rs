@@ -39,7 +39,11 @@ fn each_split_carries_its_per_class_fit_times_and_their_median() {
         assert_eq!(classes, 4);
         let median = split["gestured"]["fit_us"].as_f64().expect("median");
         assert_eq!(median, (each[1] + each[2]) / 2.0);
-        let symbols = split["test"].as_array().unwrap().iter().flat_map(|c| c.as_array().unwrap());
+        let symbols = split["test"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|c| c.as_array().unwrap());
         assert!(symbols
             .flat_map(|take| take.as_array().unwrap())
             .all(|s| s.as_u64().unwrap() < alphabet));
