@@ -51,9 +51,26 @@ pub enum HmmError {
 
 /// A sequence of T observations over S streams, stored time-major.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "RawObservations")]
 pub struct Observations {
     streams: usize,
     symbols: Vec<Symbol>,
+}
+
+/// [`Observations`] as stored, checked by [`Observations::new`] when read: a bank file's
+/// sequence of 0 streams, or of symbols that do not split into its streams, is refused
+/// rather than left to divide by zero or hide a partial step.
+#[derive(Deserialize)]
+struct RawObservations {
+    streams: usize,
+    symbols: Vec<Symbol>,
+}
+
+impl TryFrom<RawObservations> for Observations {
+    type Error = HmmError;
+    fn try_from(raw: RawObservations) -> Result<Self, HmmError> {
+        Self::new(raw.streams, raw.symbols)
+    }
 }
 
 impl Observations {
@@ -922,6 +939,21 @@ pub(crate) fn normalize(v: &mut [f64]) {
 mod tests {
     use super::*;
     use rand::{rngs::StdRng, SeedableRng};
+
+    #[test]
+    fn observations_read_from_a_file_are_checked_as_new_checks_them() {
+        let o = Observations::new(2, vec![1, 2, 3, 4]).unwrap();
+        let text = serde_json::to_string(&o).unwrap();
+        assert_eq!(serde_json::from_str::<Observations>(&text).unwrap(), o);
+        for bad in [
+            r#"{"streams":0,"symbols":[]}"#,
+            r#"{"streams":0,"symbols":[1]}"#,
+            r#"{"streams":2,"symbols":[1,2,3]}"#,
+        ] {
+            let err = serde_json::from_str::<Observations>(bad).unwrap_err().to_string();
+            assert!(err.contains("do not split into"), "{bad}: {err}");
+        }
+    }
 
     #[test]
     fn normalize_scales_to_one_and_leaves_what_it_cannot_scale() {
