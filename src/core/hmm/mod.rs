@@ -51,7 +51,7 @@ pub enum HmmError {
 
 /// A sequence of T observations over S streams, stored time-major.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(try_from = "RawObservations")]
+#[serde(try_from = "ObservationsFile")]
 pub struct Observations {
     streams: usize,
     symbols: Vec<Symbol>,
@@ -61,14 +61,14 @@ pub struct Observations {
 /// sequence of 0 streams, or of symbols that do not split into its streams, is refused
 /// rather than left to divide by zero or hide a partial step.
 #[derive(Deserialize)]
-struct RawObservations {
+struct ObservationsFile {
     streams: usize,
     symbols: Vec<Symbol>,
 }
 
-impl TryFrom<RawObservations> for Observations {
+impl TryFrom<ObservationsFile> for Observations {
     type Error = HmmError;
-    fn try_from(raw: RawObservations) -> Result<Self, HmmError> {
+    fn try_from(raw: ObservationsFile) -> Result<Self, HmmError> {
         Self::new(raw.streams, raw.symbols)
     }
 }
