@@ -130,7 +130,8 @@ fn bank_round_trips_and_rejects_corrupt_files() {
     assert!(corrupt(&|v| v["gestures"][0]["hmm"]["a"][0][0] = 2.0.into()).contains("A"));
     assert!(corrupt(&|v| v["alphabet"] = serde_json::json!([8])).contains("alphabet"));
     assert!(corrupt(&|v| v["gestures"][0]["examples"] = serde_json::json!([])).contains("no examples"));
-    // An example of 0 streams used to panic (a division by zero in its length).
+    // An example whose symbols do not split into its streams is refused as it is read,
+    // before anything takes its length (a division by its stream count).
     let symbols = |v: &mut serde_json::Value, o: serde_json::Value| v["gestures"][0]["examples"][0]["symbols"] = o;
     assert!(corrupt(&|v| symbols(v, serde_json::json!({"streams": 0, "symbols": []}))).contains("do not split"));
     assert!(corrupt(&|v| symbols(v, serde_json::json!({"streams": 2, "symbols": [1, 2, 3]}))).contains("do not split"));

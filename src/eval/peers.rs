@@ -107,9 +107,9 @@ pub const UPDATES: usize = 30;
 /// Dirichlet emission prior in pseudo-counts: hmmlearn's `emissionprob_prior = 1.1` adds 0.1.
 pub const EMISSION_PRIOR: f64 = 0.1;
 
-/// The median as numpy's (which the peer script uses) takes it: for an even count, the mean
-/// of the two middle values. With four classes a split's fits were compared as the upper
-/// middle on this side and the mean of the middle two on the other.
+/// The median as numpy's takes it, for an even count the mean of the two middle values:
+/// the peer script's figures are numpy medians, and both sides of a comparison must take
+/// the same statistic (with four classes a split's upper middle is its second slowest fit).
 fn median(mut v: Vec<f64>) -> f64 {
     assert!(!v.is_empty(), "the median of nothing");
     v.sort_by(f64::total_cmp);
