@@ -2,25 +2,14 @@
 //! the 1-NN DTW figures of that folder's README (k = 1, 2, 4, 8). Skips, saying so, where
 //! the data is absent. Two repeats keep it quick; README.md has the five-repeat table.
 
-use std::path::PathBuf;
+mod common;
 
 use gestured::core::config::Preset;
 use gestured::eval::{evaluate, Protocol};
 
-fn data(name: &str) -> Option<gestured::dataset::Dataset> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data")
-        .join(name);
-    if !dir.is_dir() {
-        eprintln!("skipping: {} is absent", dir.display());
-        return None;
-    }
-    Some(gestured::dataset::load(&dir).expect("data set loads"))
-}
-
 /// Runs the protocol and checks accuracy per k against a floor.
 fn check(name: &str, floors: [f64; 4]) {
-    let Some(d) = data(name) else { return };
+    let Some(d) = common::shared_data(name) else { return };
     let p = Protocol {
         repeats: 2,
         dtw: false,

@@ -2,7 +2,7 @@
 //! what it offers the bank is what it says it offers. Skips, saying so, where
 //! ../shared/data is absent.
 
-use std::path::PathBuf;
+mod common;
 
 use gestured::core::config::Preset;
 use gestured::eval::continual::{run, Options, Report};
@@ -10,12 +10,7 @@ use gestured::eval::continual::{run, Options, Report};
 /// The experiment on CagliariMidAir3D (26 letters, 13-14 takes each: small, and the
 /// recogniser makes mistakes of its own there).
 fn cagliari(options: Options) -> Option<Report> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/CagliariMidAir3D");
-    if !dir.is_dir() {
-        eprintln!("skipping: {} is absent", dir.display());
-        return None;
-    }
-    let data = gestured::dataset::load(&dir).expect("data set loads");
+    let data = common::shared_data("CagliariMidAir3D")?;
     Some(run(&data, &Preset::Default.config(), &options).expect("the experiment runs"))
 }
 

@@ -1,19 +1,16 @@
 //! The splits that `gestured eval --export-splits` writes for the peer script, on the real
 //! BasicMotions recordings in ../shared/data (skips, saying so, where they are absent).
 
-use std::path::PathBuf;
+mod common;
 
 use gestured::core::config::Preset;
 use gestured::eval::{peers::export_splits, Protocol};
 
 #[test]
 fn each_split_carries_its_per_class_fit_times_and_their_median() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/BasicMotions");
-    if !dir.is_dir() {
-        eprintln!("skipping: {} is absent", dir.display());
+    let Some(data) = common::shared_data("BasicMotions") else {
         return;
-    }
-    let data = gestured::dataset::load(&dir).expect("data set loads");
+    };
     let protocol = Protocol {
         ks: vec![1, 2],
         repeats: 1,

@@ -23,6 +23,17 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 
+/// The recorded data set `name` in ../shared/data, or None, saying so, where it is absent
+/// (tests on the real recordings skip then).
+pub fn shared_data(name: &str) -> Option<gestured::dataset::Dataset> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(name);
+    if !dir.is_dir() {
+        eprintln!("skipping: {} is absent", dir.display());
+        return None;
+    }
+    Some(gestured::dataset::load(&dir).expect("data set loads"))
+}
+
 /// A server running in this process on a port-0 listener.
 pub struct TestServer {
     pub addr: SocketAddr,
