@@ -884,7 +884,7 @@ impl DiscreteHmm {
             converged: false,
         };
         for iteration in 1..=opts.max_iterations {
-            acc.begin(self);
+            acc.begin();
             let total = acc.add_all(self, &by_length);
             report.log_likelihood = total;
             if total.is_finite() && previous.is_finite() && (total - previous) < opts.tolerance * sequences.len() as f64
@@ -1029,6 +1029,34 @@ mod tests {
                 assert_eq!(restricted.emission_row(0, 7), m.emission_row(0, 7));
             }
             restricted.check().unwrap();
+        }
+    }
+
+    /// The M-step writes each re-estimated row of A into the band form the forward pass
+    /// reads as well: after training, the band is what deriving it from A gives.
+    #[test]
+    fn training_leaves_the_band_of_the_trained_transitions() {
+        let mut rng = StdRng::seed_from_u64(12);
+        for (states, max_jump, end_states) in [(5, 2, 0), (1, 1, 0), (7, 3, 2), (12, 1, 1)] {
+            let topology = Topology {
+                states,
+                max_jump,
+                end_states,
+                pace: None,
+            };
+            let mut m = DiscreteHmm::random(topology, &[9], &mut rng).unwrap();
+            let seqs: Vec<Observations> = (0..3)
+                .map(|_| Observations::single((0..20).map(|_| rng.gen_range(0..9)).collect()))
+                .collect();
+            let refs: Vec<&Observations> = seqs.iter().collect();
+            let before = m.band.clone();
+            m.baum_welch(&refs, &TrainOptions::default()).unwrap();
+            let mut derived = m.clone();
+            derived.sync_band();
+            assert_eq!(m.band, derived.band, "{states} states, jump {max_jump}");
+            if states > 1 {
+                assert_ne!(m.band, before, "training changed A");
+            }
         }
     }
 }

@@ -28,58 +28,61 @@ pub(super) struct Accumulator<'s> {
 impl Accumulator<'_> {
     pub(super) fn new(m: &DiscreteHmm) -> Self {
         let (n, w) = (m.n(), m.band_width());
+        let mut out = vec![0.0; n * w];
+        for (i, (out, a)) in out.chunks_exact_mut(w).zip(m.a.chunks_exact(n)).enumerate() {
+            for (d, x) in out.iter_mut().enumerate() {
+                *x = a.get(i + d).copied().unwrap_or(0.0);
+            }
+        }
         Self {
             n,
             w,
             pi: vec![0.0; n],
             trans: vec![0.0; n * w],
             emit: m.b.zeros(),
-            out: vec![0.0; n * w],
+            out,
             lanes: Buffers::default(),
             updated: vec![0; m.symbols().len()],
         }
     }
 
-    /// Starts an iteration on the current parameters of `m`.
-    pub(super) fn begin(&mut self, m: &DiscreteHmm) {
+    /// Starts an iteration on the parameters the accumulator was made with, or last
+    /// wrote ([`Self::update`]).
+    pub(super) fn begin(&mut self) {
         self.pi.fill(0.0);
         self.trans.fill(0.0);
         self.emit.fill(0.0);
         self.lanes.batches.rewind();
-        let n = self.n;
-        for (i, (out, a)) in self.out.chunks_exact_mut(self.w).zip(m.a.chunks_exact(n)).enumerate() {
-            for (d, x) in out.iter_mut().enumerate() {
-                *x = a.get(i + d).copied().unwrap_or(0.0);
-            }
-        }
     }
 
     /// M-step: writes the re-estimated parameters into `m`. Rows with (next to) no expected
     /// visits keep their old values, so unvisited states stay well defined.
     pub(super) fn update(&mut self, m: &mut DiscreteHmm, prior: f64) {
-        self.update_parameters(m, prior);
-        // The emission tables refreshed themselves.
-        m.sync_band();
-    }
-
-    fn update_parameters(&mut self, m: &mut DiscreteHmm, prior: f64) {
         let n = self.n;
         if self.pi.iter().sum::<f64>() > MIN_VISITS {
             m.pi.copy_from_slice(&self.pi);
             normalize(&mut m.pi);
         }
-        let w = self.w;
+        let (w, jump) = (self.w, self.w - 1);
         for i in 0..n {
             // The band's entries past N count nothing: their transitions are zero.
-            let row = &self.trans[i * w..i * w + w.min(n - i)];
+            let row = &mut self.trans[i * w..i * w + w.min(n - i)];
             let visits: f64 = row.iter().sum();
             if visits > MIN_VISITS {
-                // Entries outside the band are zero and stay so.
-                let a = &mut m.a[i * n + i..i * n + i + row.len()];
-                a.copy_from_slice(row);
-                normalize(a);
+                normalize(row);
+                // Entries outside the band are zero and stay so. Row i of A is written in
+                // its three forms here (A, the outgoing band, the incoming one) rather
+                // than each derived from A again: those passes were 1.8% of the
+                // instructions of BasicMotions' fits at k = 2.
+                m.a[i * n + i..][..row.len()].copy_from_slice(row);
+                self.out[i * w..][..row.len()].copy_from_slice(row);
+                for (d, &p) in row.iter().enumerate() {
+                    // Entry (j, k) of the incoming band is a_{j + k - jump, j}.
+                    m.band[(i + d) * w + jump - d] = p;
+                }
             }
         }
+        // The emission tables refresh themselves.
         m.b.reestimate(&self.emit, prior, MIN_VISITS, &mut self.updated);
     }
 }

@@ -159,7 +159,11 @@ unsafe fn add_all_avx2<'s, const N: usize, const W: usize>(
         counts: Counts::new(),
     };
     for batch in sequences.chunks(L) {
-        add_batch(acc, m, batch, &mut sums);
+        if batch.len() == L && batch.iter().all(|o| o.len() == batch[0].len()) {
+            add_batch::<N, W, true>(acc, m, batch, &mut sums);
+        } else {
+            add_batch::<N, W, false>(acc, m, batch, &mut sums);
+        }
     }
     sums.counts.finish(acc)
 }
@@ -241,18 +245,23 @@ pub(super) fn to_rescale<const N: usize>(x: &States<N>, mask: Mask) -> Option<(M
 }
 
 /// One step's emissions, a register per state: lane l from the column at `at[l]` (its 4
-/// entries from 4 c for every c), zero in the lanes outside `here`.
+/// entries from 4 c for every c), zero in the lanes outside `here`; with `SAME` every
+/// lane is in its sequence, and `here` is not read.
 ///
 /// # Safety
 /// Each column must have N entries rounded up to a multiple of 4 from `at[l]`.
 #[inline(always)]
-pub(super) unsafe fn emissions<const N: usize>(table: &[f64], at: &[usize; L], here: Mask) -> States<N> {
+pub(super) unsafe fn emissions<const N: usize, const SAME: bool>(
+    table: &[f64],
+    at: &[usize; L],
+    here: Mask,
+) -> States<N> {
     let mut e = [Avx2::zero(); N];
     for c in 0..N.div_ceil(4) {
         // SAFETY: passed on from the caller.
         let rows = from_fn(|l| unsafe { Avx2::load_at(table.as_ptr().wrapping_add(at[l] + 4 * c)) });
         for (i, v) in Avx2::transpose(rows).into_iter().enumerate().take(N - 4 * c) {
-            e[4 * c + i] = v.keep(here);
+            e[4 * c + i] = if SAME { v } else { v.keep(here) };
         }
     }
     e
@@ -273,9 +282,11 @@ pub(super) unsafe fn add_posteriors<const N: usize>(emit: &mut [f64], at: &[usiz
     }
 }
 
-/// One batch of up to four sequences.
+/// One batch of up to four sequences; `SAME`, four of one length. Then every lane is in
+/// its sequence at every step, and neither pass masks its lanes nor looks for lanes
+/// starting.
 #[inline(always)]
-fn add_batch<'s, const N: usize, const W: usize>(
+fn add_batch<'s, const N: usize, const W: usize, const SAME: bool>(
     acc: &mut Accumulator<'s>,
     m: &DiscreteHmm,
     batch: &[&'s Observations],
@@ -326,10 +337,11 @@ fn add_batch<'s, const N: usize, const W: usize>(
     let mut alive = lens_v.above(zero);
     let mut a = [zero; N];
     let mut t_v = zero;
+    let every = Avx2::load(&[1.0; L]).nonzero();
     for (t, ((a_row, e_row), at)) in alpha.iter_mut().zip(e.iter_mut()).zip(columns).enumerate() {
-        let here = t_v.below(lens_v);
+        let here = if SAME { every } else { t_v.below(lens_v) };
         // SAFETY: the columns are the table's.
-        let et: States<N> = unsafe { emissions(table, at, here) };
+        let et: States<N> = unsafe { emissions::<N, SAME>(table, at, here) };
         store_row(&et, e_row);
         a = if t == 0 {
             from_fn(|j| sums.start[j].mul(et[j]))
@@ -348,7 +360,7 @@ fn add_batch<'s, const N: usize, const W: usize>(
         // A lane whose variables have grown small is rescaled, one whose sum is zero
         // cannot be produced by the model; lanes past their end, all zero, are not looked
         // at.
-        let live = Avx2::and(here, alive);
+        let live = if SAME { alive } else { Avx2::and(here, alive) };
         if let Some((rescale, s)) = to_rescale(&a, live) {
             alive = Avx2::and_not(alive, Avx2::and(live, s.at_most(zero)));
             let mut lanes = [0.0; L];
@@ -361,7 +373,9 @@ fn add_batch<'s, const N: usize, const W: usize>(
             divide_lanes(&mut a, rescale, s);
         }
         store_row(&a, a_row);
-        t_v = t_v.add(one);
+        if !SAME {
+            t_v = t_v.add(one);
+        }
     }
     let mut live_bits = Avx2::bits(alive);
     for (l, &len) in lens.iter().enumerate().take(batch.len()) {
@@ -388,7 +402,7 @@ fn add_batch<'s, const N: usize, const W: usize>(
     let mut after = zero.nonzero();
     let mut t_v = Avx2::splat((t_len - 1) as f64);
     for t in (0..t_len).rev() {
-        let here = t_v.below(lens_v);
+        let here = if SAME { every } else { t_v.below(lens_v) };
         let mut beta: States<N> = from_fn(|i| {
             let mut s = f[i].mul(sums.out[i][0]);
             for d in 1..W {
@@ -399,13 +413,9 @@ fn add_batch<'s, const N: usize, const W: usize>(
             s
         });
         // Lanes at their last step start from the end weights.
-        let ending = Avx2::and_not(here, after);
-        if Avx2::bits(ending) != 0 {
-            beta = from_fn(|j| Avx2::select(ending, sums.last[j], beta[j]));
-        }
-        after = here;
+        begin_lanes::<N, SAME>(&mut beta, &sums.last, t + 1 == t_len, here, &mut after);
         let mut a = load_row(&alpha[t]);
-        let live = Avx2::and(here, alive);
+        let live = if SAME { alive } else { Avx2::and(here, alive) };
         let mut norm = dot(&a, &beta);
         let tiny = Avx2::and(norm.below(Avx2::splat(NORM_BELOW)), live);
         if Avx2::bits(tiny) != 0 {
@@ -432,7 +442,9 @@ fn add_batch<'s, const N: usize, const W: usize>(
         let et = load_row(&e[t]);
         f = from_fn(|j| et[j].mul(beta[j]));
         store_row(&f, &mut e[t]);
-        t_v = t_v.add(Avx2::splat(-1.0));
+        if !SAME {
+            t_v = t_v.add(Avx2::splat(-1.0));
+        }
     }
 
     // The transitions' terms: weights_t(i) f_{t+1}(i + d), with the sums in registers.
@@ -448,6 +460,30 @@ fn add_batch<'s, const N: usize, const W: usize>(
         }
     }
     sums.counts.xi = xi;
+}
+
+/// Sets the lanes of `x` that begin their recursion at this step to `first`'s: with
+/// `SAME`, every lane at the first step (`at_first`); else those in `here` that were not
+/// in `before`, which becomes `here`.
+#[inline(always)]
+pub(super) fn begin_lanes<const N: usize, const SAME: bool>(
+    x: &mut States<N>,
+    first: &States<N>,
+    at_first: bool,
+    here: Mask,
+    before: &mut Mask,
+) {
+    if SAME {
+        if at_first {
+            *x = *first;
+        }
+    } else {
+        let starting = Avx2::and_not(here, *before);
+        if Avx2::bits(starting) != 0 {
+            *x = from_fn(|j| Avx2::select(starting, first[j], x[j]));
+        }
+        *before = here;
+    }
 }
 
 /// 1 / norm in the lanes of `live` where it is a normal number, zero elsewhere: a

@@ -504,7 +504,7 @@ mod tests {
         add: impl for<'s> Fn(&mut Accumulator<'s>, &[&'s Observations]) -> f64,
     ) -> Counts {
         let mut acc = Accumulator::new(m);
-        acc.begin(m);
+        acc.begin();
         let log_p = add(&mut acc, seqs);
         (acc.pi, acc.trans, acc.emit, log_p)
     }
@@ -702,8 +702,9 @@ mod tests {
     /// Sequences four to a register, each state a register of its own, give the counts of
     /// the same sequences one at a time, and the likelihood of the scoring forward pass:
     /// on models of every size and band it takes, batches full and partial, sequences of
-    /// lengths that differ within a batch (lanes ending at different steps), long ones
-    /// (rescaled in both passes) and ones with a symbol the model cannot produce.
+    /// lengths that differ within a batch (lanes ending at different steps) or all of one
+    /// length, long ones (rescaled in both passes) and ones with a symbol the model cannot
+    /// produce.
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn four_to_a_register_give_the_counts_of_one_sequence_at_a_time() {
@@ -730,9 +731,12 @@ mod tests {
                 return;
             }
             let longest = if case % 4 == 1 { 300 } else { 40 };
+            // Every sequence of one length in some cases, short and long, as in
+            // BasicMotions: the pairs' recursions take them unmasked.
+            let one_length = (case % 4 == 2 || case % 8 == 5).then(|| rng.gen_range(1..=longest));
             let seqs: Vec<Observations> = (0..rng.gen_range(2..=13))
                 .map(|_| {
-                    let len = rng.gen_range(1..=longest);
+                    let len = one_length.unwrap_or_else(|| rng.gen_range(1..=longest));
                     let symbols = (0..len).map(|_| rng.gen_range(0..alphabet as Symbol)).collect();
                     Observations::new(1, symbols).unwrap()
                 })

@@ -18,18 +18,19 @@
 //! Each lane's arithmetic is `few_states`' but for the order of some sums and where the
 //! backward variables are rescaled: the last bits can differ.
 //!
-//! For two BasicMotions sequences (5 states, 48 symbols) an E-step is some 10,200
+//! For two BasicMotions sequences (5 states, 48 symbols) an E-step is some 9,300
 //! instructions under callgrind against 16,800 one at a time with their states across
-//! registers: 89 a step of both recursions, about 180 a step of the second and third
-//! passes, which take half the steps. A single sequence leaves half the lanes empty and
-//! is dearer so than one at a time (see `super::Accumulator::add_all`).
+//! registers: about 70 a step of both recursions (89 where the lengths differ), about
+//! 180 a step of the second and third passes, which take half the steps. A single
+//! sequence leaves half the lanes empty and is dearer so than one at a time (see
+//! `super::Accumulator::add_all`).
 
 use std::array::from_fn;
 
 use super::columns::Kernel;
 use super::few_states::{
-    self, add_posteriors, divide_lanes, dot, emissions, end_weight, inverse_norm, rebalance, store_row, to_rescale,
-    Counts, Mask, Row, States, L,
+    self, add_posteriors, begin_lanes, divide_lanes, dot, emissions, end_weight, inverse_norm, rebalance, store_row,
+    to_rescale, Counts, Mask, Row, States, L,
 };
 use super::NORM_BELOW;
 use crate::core::hmm::register::{Avx2, Register};
@@ -95,7 +96,11 @@ unsafe fn add_all_avx2<'s, const N: usize, const W: usize>(
     };
     let mut counts = Counts::<N, W>::new();
     for pair in sequences.chunks(PAIR) {
-        add_pair(acc, m, pair, &band, &mut counts);
+        if pair.len() == PAIR && pair[0].len() == pair[1].len() {
+            add_pair::<N, W, true>(acc, m, pair, &band, &mut counts);
+        } else {
+            add_pair::<N, W, false>(acc, m, pair, &band, &mut counts);
+        }
     }
     counts.finish(acc)
 }
@@ -133,9 +138,11 @@ fn rows<const N: usize>(buffer: &mut Vec<f64>, count: usize) -> &mut [Row<N>] {
     buffer[..len].as_chunks_mut::<L>().0.as_chunks_mut::<N>().0
 }
 
-/// One or two sequences.
+/// One or two sequences; `SAME`, two of the same length (as all of BasicMotions' are).
+/// Then every lane is in its sequence at every step of the recursions, which need not
+/// mask their emissions nor look for lanes starting: some 20 instructions a step fewer.
 #[inline(always)]
-fn add_pair<'s, const N: usize, const W: usize>(
+fn add_pair<'s, const N: usize, const W: usize, const SAME: bool>(
     acc: &mut Accumulator<'s>,
     m: &DiscreteHmm,
     pair: &[&'s Observations],
@@ -202,12 +209,12 @@ fn add_pair<'s, const N: usize, const W: usize>(
     let mut t_v = Avx2::load(&[0.0, 0.0, (t_len - 1) as f64, (t_len - 1) as f64]);
     let t_step = split(1.0, -1.0);
     let mut alive = lens_v.above(zero);
-    let mut before = lanes([false; L]);
+    let (mut before, every) = (lanes([false; L]), lanes([true; L]));
     let mut x = [zero; N];
     for (s, at) in steps.iter().enumerate() {
-        let here = t_v.below(lens_v);
+        let here = if SAME { every } else { t_v.below(lens_v) };
         // SAFETY: the columns are the table's.
-        let et: States<N> = unsafe { emissions(table, at, here) };
+        let et: States<N> = unsafe { emissions::<N, SAME>(table, at, here) };
         let mut c: States<N> = from_fn(|j| {
             // Two chains, each direction's terms in one (the diagonal's with those from
             // below), and the unshifted term first: each step waits on the one before.
@@ -228,15 +235,11 @@ fn add_pair<'s, const N: usize, const W: usize>(
             }
             below.add(above)
         });
-        let starting = Avx2::and_not(here, before);
-        if Avx2::bits(starting) != 0 {
-            c = from_fn(|j| Avx2::select(starting, band.first[j], c[j]));
-        }
-        before = here;
+        begin_lanes::<N, SAME>(&mut c, &band.first, s == 0, here, &mut before);
         x = from_fn(|j| c[j].mul(et[j]));
         // A lane whose variables have grown small is rescaled, one whose sum is zero
         // cannot be produced by the model (in either direction).
-        let live = Avx2::and(here, alive);
+        let live = if SAME { alive } else { Avx2::and(here, alive) };
         if let Some((rescale, sum)) = to_rescale(&x, live) {
             alive = Avx2::and_not(alive, Avx2::and(live, sum.at_most(zero)));
             let mut factors = [0.0; L];
@@ -250,7 +253,9 @@ fn add_pair<'s, const N: usize, const W: usize>(
         }
         store_row(&x, &mut x_rows[s + 2]);
         store_row(&c, &mut beta_rows[s + 1]);
-        t_v = t_v.add(t_step);
+        if !SAME {
+            t_v = t_v.add(t_step);
+        }
     }
     let alive_bits = Avx2::bits(alive);
     let mut possible = [false; PAIR];
