@@ -17,8 +17,6 @@
 //! unzeroed where the emissions are zero (alpha is zero there, and so are the
 //! posteriors): the last bits can differ.
 
-use std::array::from_fn;
-
 use super::columns::Kernel;
 use super::{NORM_BELOW, RESCALE_BELOW};
 use crate::core::hmm::ln_product::LnProduct;
@@ -152,10 +150,10 @@ unsafe fn add_all_avx2<'s, const N: usize, const W: usize>(
     debug_assert!(acc.n == N && acc.w == W);
     let end_scale = end_weight(m);
     let mut sums = Sums::<N, W> {
-        into: from_fn(|j| from_fn(|k| Avx2::splat(m.band[j * W + k]))),
-        out: from_fn(|i| from_fn(|d| Avx2::splat(acc.out[i * W + d]))),
-        start: from_fn(|j| Avx2::splat(m.pi[j])),
-        last: from_fn(|j| Avx2::splat(m.end[j] / end_scale)),
+        into: each(|j| each(|k| Avx2::splat(m.band[j * W + k]))),
+        out: each(|i| each(|d| Avx2::splat(acc.out[i * W + d]))),
+        start: each(|j| Avx2::splat(m.pi[j])),
+        last: each(|j| Avx2::splat(m.end[j] / end_scale)),
         counts: Counts::new(),
     };
     for batch in sequences.chunks(L) {
@@ -183,12 +181,27 @@ pub(super) type Mask = <Avx2 as Register<4>>::Mask;
 /// N registers, one per state.
 pub(super) type States<const N: usize> = [Avx2; N];
 
+/// `[f(0), .., f(K - 1)]`, as `std::array::from_fn` builds it, but always inlined. Out of
+/// line, as LLVM left it once the kernels grew (3f9cfde doubled them), its closures call
+/// the intrinsics as functions compiled without AVX2: the fits of the peers' workload took
+/// 4-8 times as long (`tests/inlined.rs` now looks for intrinsics out of line). K must be
+/// above 0 (no kernel's array is empty): it does not compile otherwise.
+#[inline(always)]
+pub(super) fn each<T: Copy, const K: usize>(mut f: impl FnMut(usize) -> T) -> [T; K] {
+    const { assert!(K > 0, "an array of no entries") };
+    let mut out = [f(0); K];
+    for (i, x) in out.iter_mut().enumerate().skip(1) {
+        *x = f(i);
+    }
+    out
+}
+
 /// A step's rows of N registers of four lanes, as the buffers hold them.
 pub(super) type Row<const N: usize> = [[f64; L]; N];
 
 #[inline(always)]
 fn load_row<const N: usize>(row: &Row<N>) -> States<N> {
-    from_fn(|j| Avx2::load(&row[j]))
+    each(|j| Avx2::load(&row[j]))
 }
 
 #[inline(always)]
@@ -259,7 +272,7 @@ pub(super) unsafe fn emissions<const N: usize, const SAME: bool>(
     let mut e = [Avx2::zero(); N];
     for c in 0..N.div_ceil(4) {
         // SAFETY: passed on from the caller.
-        let rows = from_fn(|l| unsafe { Avx2::load_at(table.as_ptr().wrapping_add(at[l] + 4 * c)) });
+        let rows = each(|l| unsafe { Avx2::load_at(table.as_ptr().wrapping_add(at[l] + 4 * c)) });
         for (i, v) in Avx2::transpose(rows).into_iter().enumerate().take(N - 4 * c) {
             e[4 * c + i] = if SAME { v } else { v.keep(here) };
         }
@@ -274,7 +287,7 @@ pub(super) unsafe fn emissions<const N: usize, const SAME: bool>(
 #[inline(always)]
 pub(super) unsafe fn add_posteriors<const N: usize>(emit: &mut [f64], at: &[usize; L], gamma: &States<N>) {
     for c in 0..N.div_ceil(4) {
-        let part: [Avx2; 4] = from_fn(|i| gamma.get(4 * c + i).copied().unwrap_or(Avx2::zero()));
+        let part: [Avx2; 4] = each(|i| gamma.get(4 * c + i).copied().unwrap_or(Avx2::zero()));
         for (l, v) in Avx2::transpose(part).into_iter().enumerate() {
             // SAFETY: passed on from the caller; the posteriors past N are zero.
             unsafe { v.add_at(emit.as_mut_ptr().wrapping_add(at[l] + 4 * c)) };
@@ -293,7 +306,7 @@ fn add_batch<'s, const N: usize, const W: usize, const SAME: bool>(
     sums: &mut Sums<N, W>,
 ) {
     let jump = W - 1;
-    let lens: [usize; L] = from_fn(|l| batch.get(l).map_or(0, |o| o.len()));
+    let lens: [usize; L] = each(|l| batch.get(l).map_or(0, |o| o.len()));
     let t_len = lens.iter().copied().max().unwrap_or(0);
     if t_len == 0 {
         return;
@@ -344,9 +357,9 @@ fn add_batch<'s, const N: usize, const W: usize, const SAME: bool>(
         let et: States<N> = unsafe { emissions::<N, SAME>(table, at, here) };
         store_row(&et, e_row);
         a = if t == 0 {
-            from_fn(|j| sums.start[j].mul(et[j]))
+            each(|j| sums.start[j].mul(et[j]))
         } else {
-            from_fn(|j| {
+            each(|j| {
                 // The unshifted term first: the recursion's chain starts sooner.
                 let mut s = a[j].mul(sums.into[j][jump]);
                 for k in 0..jump {
@@ -391,7 +404,7 @@ fn add_batch<'s, const N: usize, const W: usize, const SAME: bool>(
             sums.counts.likelihood.mul(end);
         }
     }
-    let alive = Avx2::load(&from_fn(|l| f64::from(live_bits >> l & 1))).nonzero();
+    let alive = Avx2::load(&each(|l| f64::from(live_bits >> l & 1))).nonzero();
 
     // Backward, with the posteriors of each step: gamma_t = alpha_t ⊙ beta_t / norm_t,
     // norm_t = alpha_t · beta_t, and the transitions' weights alpha_t / norm_t, whose
@@ -403,7 +416,7 @@ fn add_batch<'s, const N: usize, const W: usize, const SAME: bool>(
     let mut t_v = Avx2::splat((t_len - 1) as f64);
     for t in (0..t_len).rev() {
         let here = if SAME { every } else { t_v.below(lens_v) };
-        let mut beta: States<N> = from_fn(|i| {
+        let mut beta: States<N> = each(|i| {
             let mut s = f[i].mul(sums.out[i][0]);
             for d in 1..W {
                 if i + d < N {
@@ -423,9 +436,9 @@ fn add_batch<'s, const N: usize, const W: usize, const SAME: bool>(
             norm = restart(&mut a, &mut beta, e.get_mut(t + 1), tiny);
         }
         let inv = inverse_norm(norm, live);
-        let weights: States<N> = from_fn(|j| a[j].mul(inv));
+        let weights: States<N> = each(|j| a[j].mul(inv));
         store_row(&weights, &mut alpha[t]);
-        let gamma: States<N> = from_fn(|j| weights[j].mul(beta[j]));
+        let gamma: States<N> = each(|j| weights[j].mul(beta[j]));
         if t == 0 {
             for j in 0..N {
                 sums.counts.pi[j] = sums.counts.pi[j].add(gamma[j]);
@@ -440,7 +453,7 @@ fn add_batch<'s, const N: usize, const W: usize, const SAME: bool>(
             divide_lanes(&mut beta, rescale, s);
         }
         let et = load_row(&e[t]);
-        f = from_fn(|j| et[j].mul(beta[j]));
+        f = each(|j| et[j].mul(beta[j]));
         store_row(&f, &mut e[t]);
         if !SAME {
             t_v = t_v.add(Avx2::splat(-1.0));
@@ -480,7 +493,7 @@ pub(super) fn begin_lanes<const N: usize, const SAME: bool>(
     } else {
         let starting = Avx2::and_not(here, *before);
         if Avx2::bits(starting) != 0 {
-            *x = from_fn(|j| Avx2::select(starting, first[j], x[j]));
+            *x = each(|j| Avx2::select(starting, first[j], x[j]));
         }
         *before = here;
     }

@@ -25,12 +25,10 @@
 //! sequence leaves half the lanes empty and is dearer so than one at a time (see
 //! `super::Accumulator::add_all`).
 
-use std::array::from_fn;
-
 use super::columns::Kernel;
 use super::few_states::{
-    self, add_posteriors, begin_lanes, divide_lanes, dot, emissions, end_weight, inverse_norm, rebalance, store_row,
-    to_rescale, Counts, Mask, Row, States, L,
+    self, add_posteriors, begin_lanes, divide_lanes, dot, each, emissions, end_weight, inverse_norm, rebalance,
+    store_row, to_rescale, Counts, Mask, Row, States, L,
 };
 use super::NORM_BELOW;
 use crate::core::hmm::register::{Avx2, Register};
@@ -90,9 +88,9 @@ unsafe fn add_all_avx2<'s, const N: usize, const W: usize>(
     let out = |j: usize, d: usize| if j + d < N { acc.out[j * W + d] } else { 0.0 };
     let end_scale = end_weight(m);
     let band = Band::<N, W> {
-        down: from_fn(|j| from_fn(|k| split(m.band[j * W + k], if k == jump { out(j, 0) } else { 0.0 }))),
-        up: from_fn(|j| from_fn(|d| split(0.0, if d > 0 { out(j, d) } else { 0.0 }))),
-        first: from_fn(|j| split(m.pi[j], m.end[j] / end_scale)),
+        down: each(|j| each(|k| split(m.band[j * W + k], if k == jump { out(j, 0) } else { 0.0 }))),
+        up: each(|j| each(|d| split(0.0, if d > 0 { out(j, d) } else { 0.0 }))),
+        first: each(|j| split(m.pi[j], m.end[j] / end_scale)),
     };
     let mut counts = Counts::<N, W>::new();
     for pair in sequences.chunks(PAIR) {
@@ -150,7 +148,7 @@ fn add_pair<'s, const N: usize, const W: usize, const SAME: bool>(
     counts: &mut Counts<N, W>,
 ) {
     let jump = W - 1;
-    let lens: [usize; PAIR] = from_fn(|l| pair.get(l).map_or(0, |o| o.len()));
+    let lens: [usize; PAIR] = each(|l| pair.get(l).map_or(0, |o| o.len()));
     let t_len = lens.iter().copied().max().unwrap_or(0);
     if t_len == 0 {
         return;
@@ -215,7 +213,7 @@ fn add_pair<'s, const N: usize, const W: usize, const SAME: bool>(
         let here = if SAME { every } else { t_v.below(lens_v) };
         // SAFETY: the columns are the table's.
         let et: States<N> = unsafe { emissions::<N, SAME>(table, at, here) };
-        let mut c: States<N> = from_fn(|j| {
+        let mut c: States<N> = each(|j| {
             // Two chains, each direction's terms in one (the diagonal's with those from
             // below), and the unshifted term first: each step waits on the one before.
             let mut below = x[j].mul(band.down[j][jump]);
@@ -236,7 +234,7 @@ fn add_pair<'s, const N: usize, const W: usize, const SAME: bool>(
             below.add(above)
         });
         begin_lanes::<N, SAME>(&mut c, &band.first, s == 0, here, &mut before);
-        x = from_fn(|j| c[j].mul(et[j]));
+        x = each(|j| c[j].mul(et[j]));
         // A lane whose variables have grown small is rescaled, one whose sum is zero
         // cannot be produced by the model (in either direction).
         let live = if SAME { alive } else { Avx2::and(here, alive) };
@@ -302,8 +300,8 @@ fn add_pair<'s, const N: usize, const W: usize, const SAME: bool>(
             norm = dot(&a, &beta);
         }
         let inv = inverse_norm(norm, live);
-        let weights: States<N> = from_fn(|j| a[j].mul(inv));
-        let gamma: States<N> = from_fn(|j| weights[j].mul(beta[j]));
+        let weights: States<N> = each(|j| a[j].mul(inv));
+        let gamma: States<N> = each(|j| weights[j].mul(beta[j]));
         if t == 0 {
             for j in 0..N {
                 counts.pi[j] = counts.pi[j].add(gamma[j].keep(forward));
