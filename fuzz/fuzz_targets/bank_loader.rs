@@ -4,7 +4,7 @@
 #![no_main]
 
 use gestured::core::bank::Bank;
-use gestured::server::store::{decode_journal, Op};
+use gestured::server::store::{decode_journal, encode_record, Change, Op};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
@@ -16,7 +16,10 @@ fuzz_target!(|data: &[u8]| {
     match decode_journal(data) {
         Ok((ops, good)) => {
             assert!(good <= data.len());
-            let encoded: Vec<u8> = ops.iter().flat_map(gestured::server::store::encode_record).collect();
+            let encoded: Vec<u8> = ops
+                .iter()
+                .flat_map(|e| encode_record(e.n, &Change::new(&e.op)))
+                .collect();
             assert_eq!(encoded.len(), good, "the good prefix is exactly the records read");
         }
         Err(at) => assert!((at as usize) < data.len()),

@@ -182,19 +182,24 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if config.bank_dir.exists() && !config.bank_dir.is_dir() {
         bail!("the bank {} is not a directory", config.bank_dir.display());
     }
+    let listen = a.listen;
+    let channels = encoder.channels();
+    let bank_dir = config.bank_dir.clone();
+    let server = server::Server::load(encoder, &model, config)?;
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     runtime.block_on(async move {
-        let listener = tokio::net::TcpListener::bind(a.listen)
+        let listener = tokio::net::TcpListener::bind(listen)
             .await
-            .with_context(|| format!("cannot listen on {}", a.listen))?;
+            .with_context(|| format!("cannot listen on {listen}"))?;
         tracing::info!(
             addr = %listener.local_addr()?,
-            channels = encoder.channels(),
-            bank = %config.bank_dir.display(),
+            channels,
+            gestures = server.gestures(),
+            bank = %bank_dir.display(),
             "gestured serving"
         );
         eprintln!("gestured: listening on {}", listener.local_addr()?);
-        server::run(listener, encoder, &model, config, super::shutdown_signal()).await?;
+        server.serve(listener, super::shutdown_signal()).await?;
         Ok(())
     })
 }

@@ -145,8 +145,50 @@ pub fn open(
     })
 }
 
-/// Serves until `shutdown` resolves, then closes every connection and writes a snapshot.
-/// Returns the bank as it was at the end.
+/// A loaded server, not yet listening: the bank is read (and locked) before any client can
+/// connect, so that a server that cannot start never accepts one.
+pub struct Server {
+    config: ServerConfig,
+    opened: Opened,
+    actions: mpsc::Receiver<recognizer::ActionLine>,
+}
+
+impl Server {
+    /// Loads (or creates) the bank and builds the recognizer.
+    pub fn load(encoder: Arc<Encoder>, model: &Config, config: ServerConfig) -> anyhow::Result<Self> {
+        let (action_tx, actions) = mpsc::channel(256);
+        let opened = open(encoder, model, &config, Some(action_tx))?;
+        tracing::info!(
+            gestures = opened.gestures,
+            replayed = opened.report.replayed,
+            skipped = opened.report.skipped,
+            truncated = opened.report.truncated_bytes,
+            dir = %config.bank_dir.display(),
+            "bank loaded"
+        );
+        for bad in &opened.report.bad_snapshots {
+            tracing::warn!(snapshot = %bad, "skipped a damaged snapshot");
+        }
+        Ok(Self {
+            config,
+            opened,
+            actions,
+        })
+    }
+
+    /// Gestures in the loaded bank.
+    pub fn gestures(&self) -> usize {
+        self.opened.gestures
+    }
+
+    /// Serves on `listener` until `shutdown` resolves, then closes every connection and
+    /// writes a snapshot. Returns the bank as it was at the end.
+    pub async fn serve(self, listener: TcpListener, shutdown: impl Future<Output = ()>) -> anyhow::Result<Bank> {
+        serve(self, listener, shutdown).await
+    }
+}
+
+/// Loads the bank, then serves until `shutdown` resolves (see [`Server`]).
 pub async fn run(
     listener: TcpListener,
     encoder: Arc<Encoder>,
@@ -154,19 +196,16 @@ pub async fn run(
     config: ServerConfig,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<Bank> {
-    let (action_tx, action_rx) = mpsc::channel(256);
+    Server::load(encoder, model, config)?.serve(listener, shutdown).await
+}
+
+async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Output = ()>) -> anyhow::Result<Bank> {
+    let Server {
+        config,
+        opened,
+        actions: action_rx,
+    } = server;
     tokio::spawn(actions::forward(config.action_endpoint.clone(), action_rx));
-    let opened = open(encoder, model, &config, Some(action_tx))?;
-    tracing::info!(
-        gestures = opened.gestures,
-        replayed = opened.report.replayed,
-        truncated = opened.report.truncated_bytes,
-        dir = %config.bank_dir.display(),
-        "bank loaded"
-    );
-    for bad in &opened.report.bad_snapshots {
-        tracing::warn!(snapshot = %bad, "skipped a damaged snapshot");
-    }
     let (events, rx) = mpsc::channel(4096);
     let recognizer = opened.recognizer;
     let thread = std::thread::Builder::new()

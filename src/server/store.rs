@@ -6,7 +6,13 @@
 //! DIR/snapshot-GGGGGGGG.json   the bank as of generation G (written to .tmp, fsynced,
 //!                              renamed, directory fsynced)
 //! DIR/journal-GGGGGGGG.log     changes after snapshot G: records [len u32 LE][crc32 u32 LE][json]
+//! DIR/lock                     held (an OS file lock) by the one server using the bank; its pid
 //! ```
+//!
+//! A snapshot is a header line (its generation, codebook, the number of the last change it
+//! holds, and the CRC-32 and length of the rest) and then the bank as JSON. Every journal
+//! record carries its change's number (`"n"`), so a record that a snapshot holds already,
+//! or one written twice, is skipped on replay rather than applied again.
 //!
 //! Loading takes the newest snapshot that reads, then replays every journal from its
 //! generation on. A damaged last record (torn by a crash while it was written, so never
@@ -59,6 +65,22 @@ pub enum StoreError {
     /// An earlier write failed; the store takes no more changes.
     #[error("storage failed earlier ({0}); changes are refused until restart")]
     Failed(String),
+    /// Another process holds the bank.
+    #[error("the bank in {} is in use by another gestured{}; stop it or use another --bank", dir.display(), pid.map(|p| format!(" (process {p})")).unwrap_or_default())]
+    Locked {
+        /// The bank directory.
+        dir: PathBuf,
+        /// The process holding it, as it wrote in the lock file.
+        pid: Option<u32>,
+    },
+    /// One change's record would be larger than a journal record may be; nothing was written.
+    #[error("the change's record is {bytes} bytes, more than the {max} a journal record may hold")]
+    TooLarge {
+        /// The record's size.
+        bytes: usize,
+        /// The most a record may hold.
+        max: usize,
+    },
 }
 
 /// One durable change to the bank.
@@ -165,18 +187,42 @@ impl Op {
     }
 }
 
+/// A snapshot written before snapshots had a header: one JSON object, no checksum.
 #[derive(Deserialize)]
-struct Snapshot {
+struct UncheckedSnapshot {
     codebook: u64,
     bank: Bank,
 }
 
-/// A snapshot file as written, borrowing the bank (its generation is in its name too).
-#[derive(Serialize)]
-struct SnapshotRef<'a> {
+/// A snapshot's first line: what the bank after it is, and how to check it.
+#[derive(Debug, Serialize, Deserialize)]
+struct SnapshotHeader {
     generation: u64,
     codebook: u64,
-    bank: &'a Bank,
+    /// The number of the last change the bank holds.
+    changes: u64,
+    /// Length and CRC-32 of the bank's JSON after the header line.
+    len: u64,
+    crc32: u32,
+}
+
+/// A snapshot as read: its codebook, the bank and the number of its last change.
+fn read_snapshot(bytes: &[u8]) -> Result<(u64, Bank, u64), String> {
+    let Some(eol) = memchr::memchr(b'\n', bytes) else {
+        // Compact JSON has no newline: a snapshot from before headers.
+        let s: UncheckedSnapshot = serde_json::from_slice(bytes).map_err(|e| e.to_string())?;
+        return Ok((s.codebook, s.bank, 0));
+    };
+    let header: SnapshotHeader = serde_json::from_slice(&bytes[..eol]).map_err(|e| format!("header: {e}"))?;
+    let body = &bytes[eol + 1..];
+    if body.len() as u64 != header.len {
+        return Err(format!("{} bytes after the header, not {}", body.len(), header.len));
+    }
+    if crc32fast::hash(body) != header.crc32 {
+        return Err("checksum does not match".into());
+    }
+    let bank = serde_json::from_slice(body).map_err(|e| e.to_string())?;
+    Ok((header.codebook, bank, header.changes))
 }
 
 /// What loading found.
@@ -190,6 +236,11 @@ pub struct LoadReport {
     pub truncated_bytes: u64,
     /// Snapshots skipped because they did not read.
     pub bad_snapshots: Vec<String>,
+    /// Journal records skipped because the bank held their change already (a record
+    /// written twice, or one the snapshot holds).
+    pub skipped: usize,
+    /// Temporary snapshot files, left by a server killed while writing one, removed.
+    pub removed_temporary: usize,
 }
 
 /// The bank's directory, open for appending changes.
@@ -212,11 +263,15 @@ pub struct Store {
     failed: Option<String>,
     /// A snapshot being written in the background: its size when done.
     writing: Option<std::thread::JoinHandle<Result<u64, StoreError>>>,
+    /// The number of the last change recorded.
+    changes: u64,
+    /// Held for the store's life: one server per bank.
+    _lock: File,
 }
 
 const HEADER: usize = 8;
-/// Largest record accepted when reading a journal.
-const MAX_RECORD: u32 = 64 << 20;
+/// Largest record payload, in bytes: refused when written, and taken for damage when read.
+pub const MAX_RECORD: usize = 64 << 20;
 
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {
     move |error| StoreError::Io {
@@ -252,9 +307,45 @@ fn sync_dir(dir: &Path) -> Result<(), StoreError> {
     File::open(dir).and_then(|d| d.sync_all()).map_err(io_err(dir))
 }
 
-/// Encodes one journal record.
-pub fn encode_record(op: &Op) -> Vec<u8> {
-    let payload = serde_json::to_vec(op).expect("ops serialise");
+/// One change as JSON, not yet numbered: encoded where it is made (the trainer's thread,
+/// say), numbered and framed by the store when it is appended.
+#[derive(Clone, Debug)]
+pub struct Change(Vec<u8>);
+
+impl Change {
+    /// Encodes a change.
+    pub fn new(op: &Op) -> Self {
+        Self(serde_json::to_vec(op).expect("ops serialise"))
+    }
+}
+
+/// One journal record as read.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Entry {
+    /// The change's number; `None` in records written before changes were numbered.
+    pub n: Option<u64>,
+    /// The change.
+    pub op: Op,
+}
+
+/// The payload of record `n`: the change's JSON with `"n"` as its first field.
+fn payload(n: Option<u64>, change: &Change) -> Vec<u8> {
+    let json = &change.0;
+    match n {
+        None => json.clone(),
+        Some(n) => {
+            let mut out = Vec::with_capacity(json.len() + 24);
+            out.extend_from_slice(format!("{{\"n\":{n},").as_bytes());
+            // An op is a JSON object with at least its tag: `{"op":...}`.
+            out.extend_from_slice(&json[1..]);
+            out
+        }
+    }
+}
+
+/// Frames one journal record: `[len u32 LE][crc32 u32 LE][payload]`.
+pub fn encode_record(n: Option<u64>, change: &Change) -> Vec<u8> {
+    let payload = payload(n, change);
     let mut out = Vec::with_capacity(HEADER + payload.len());
     out.extend_from_slice(&(payload.len() as u32).to_le_bytes());
     out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
@@ -265,7 +356,7 @@ pub fn encode_record(op: &Op) -> Vec<u8> {
 /// The records of a journal's bytes, and where the good prefix ends. A bad record at the end
 /// is a torn tail (`Ok`, with the good length); one followed by a good record is
 /// corruption (`Err(offset)`).
-pub fn decode_journal(bytes: &[u8]) -> Result<(Vec<Op>, usize), u64> {
+pub fn decode_journal(bytes: &[u8]) -> Result<(Vec<Entry>, usize), u64> {
     let mut ops = Vec::new();
     let mut at = 0;
     while at < bytes.len() {
@@ -286,21 +377,69 @@ pub fn decode_journal(bytes: &[u8]) -> Result<(Vec<Op>, usize), u64> {
     Ok((ops, at))
 }
 
-fn read_record(bytes: &[u8]) -> Option<(Op, usize)> {
+fn read_record(bytes: &[u8]) -> Option<(Entry, usize)> {
+    #[derive(Deserialize)]
+    struct Number {
+        #[serde(default)]
+        n: Option<u64>,
+    }
     if bytes.len() < HEADER {
         return None;
     }
-    let len = u32::from_le_bytes(bytes[0..4].try_into().ok()?);
+    let len = u32::from_le_bytes(bytes[0..4].try_into().ok()?) as usize;
     let crc = u32::from_le_bytes(bytes[4..8].try_into().ok()?);
-    if len == 0 || len > MAX_RECORD || bytes.len() < HEADER + len as usize {
+    if len == 0 || len > MAX_RECORD || bytes.len() < HEADER + len {
         return None;
     }
-    let payload = &bytes[HEADER..HEADER + len as usize];
+    let payload = &bytes[HEADER..HEADER + len];
     if crc32fast::hash(payload) != crc {
         return None;
     }
+    // Ops ignore the number's field, and the number ignores the op's.
     let op = serde_json::from_slice(payload).ok()?;
-    Some((op, HEADER + len as usize))
+    let n = serde_json::from_slice::<Number>(payload).ok()?.n;
+    Some((Entry { n, op }, HEADER + len))
+}
+
+/// Takes the bank directory's lock, or says who holds it, and writes this process's id in it.
+fn lock(dir: &Path) -> Result<File, StoreError> {
+    let path = dir.join("lock");
+    let mut file = OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(&path)
+        .map_err(io_err(&path))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(fs::TryLockError::WouldBlock) => {
+            let mut text = String::new();
+            let _ = file.read_to_string(&mut text);
+            return Err(StoreError::Locked {
+                dir: dir.to_path_buf(),
+                pid: text.trim().parse().ok(),
+            });
+        }
+        Err(fs::TryLockError::Error(e)) => return Err(io_err(&path)(e)),
+    }
+    file.set_len(0)
+        .and_then(|_| writeln!(file, "{}", std::process::id()))
+        .map_err(io_err(&path))?;
+    Ok(file)
+}
+
+/// Removes the temporary files of snapshots that a killed server did not finish.
+fn remove_temporary(dir: &Path) -> Result<usize, StoreError> {
+    let mut removed = 0;
+    for e in fs::read_dir(dir).map_err(io_err(dir))?.filter_map(|e| e.ok()) {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with("snapshot-") && name.ends_with(".json.tmp") {
+            fs::remove_file(e.path()).map_err(io_err(&e.path()))?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
 }
 
 impl Store {
@@ -315,27 +454,31 @@ impl Store {
         attach: impl Fn(&mut Bank),
     ) -> Result<(Self, Bank, LoadReport), StoreError> {
         fs::create_dir_all(dir).map_err(io_err(dir))?;
-        let mut report = LoadReport::default();
+        let lock = lock(dir)?;
+        let mut report = LoadReport {
+            removed_temporary: remove_temporary(dir)?,
+            ..LoadReport::default()
+        };
         let snapshots = generations(dir, "snapshot-")?;
         let mut loaded = None;
         for &g in snapshots.iter().rev() {
             let path = snapshot_path(dir, g);
             match fs::read(&path)
                 .map_err(|e| e.to_string())
-                .and_then(|b| serde_json::from_slice::<Snapshot>(&b).map_err(|e| e.to_string()))
+                .and_then(|b| read_snapshot(&b))
             {
-                Ok(s) => {
-                    if s.codebook != codebook {
-                        return Err(StoreError::OtherCodebook(dir.to_path_buf(), s.codebook, codebook));
+                Ok((their_codebook, bank, changes)) => {
+                    if their_codebook != codebook {
+                        return Err(StoreError::OtherCodebook(dir.to_path_buf(), their_codebook, codebook));
                     }
-                    loaded = Some((g, s.bank, fs::metadata(&path).map_or(0, |m| m.len())));
+                    loaded = Some((g, bank, changes, fs::metadata(&path).map_or(0, |m| m.len())));
                     break;
                 }
                 Err(e) => report.bad_snapshots.push(format!("{}: {e}", path.display())),
             }
         }
-        let (start, mut bank, snapshot_bytes) = match loaded {
-            Some((g, bank, bytes)) => (g, bank, bytes),
+        let (start, mut bank, mut changes, snapshot_bytes) = match loaded {
+            Some(loaded) => loaded,
             None => {
                 // With no readable snapshot, a journal that starts later than generation 0
                 // cannot be replayed onto an empty bank.
@@ -345,7 +488,7 @@ impl Store {
                         message: format!("no snapshot reads ({bad})"),
                     });
                 }
-                (0, empty(), 0)
+                (0, empty(), 0, 0)
             }
         };
         attach(&mut bank);
@@ -378,8 +521,15 @@ impl Store {
                     .and_then(|_| f.sync_all())
                     .map_err(io_err(&path))?;
             }
-            for (i, op) in ops.into_iter().enumerate() {
-                op.apply(&mut bank).map_err(|e| StoreError::Invalid {
+            for (i, entry) in ops.into_iter().enumerate() {
+                if let Some(n) = entry.n {
+                    if n <= changes {
+                        report.skipped += 1;
+                        continue;
+                    }
+                    changes = n;
+                }
+                entry.op.apply(&mut bank).map_err(|e| StoreError::Invalid {
                     path: path.clone(),
                     message: format!("record {i} does not apply: {e}"),
                 })?;
@@ -406,6 +556,8 @@ impl Store {
             snapshot_bytes,
             failed: None,
             writing: None,
+            changes,
+            _lock: lock,
         };
         Ok((store, bank, report))
     }
@@ -428,18 +580,26 @@ impl Store {
     /// Appends a change and fsyncs it. Only after this returns `Ok` may the change be
     /// applied and acknowledged.
     pub fn append(&mut self, op: &Op) -> Result<(), StoreError> {
-        self.append_record(&encode_record(op), Durability::Now)
+        self.append_change(&Change::new(op), Durability::Now)
     }
 
-    /// Appends a record made by [`encode_record`]; with [`Durability::Now`], fsynced
-    /// before it returns.
-    pub fn append_record(&mut self, record: &[u8], durability: Durability) -> Result<(), StoreError> {
+    /// Numbers and appends a change; with [`Durability::Now`], fsynced before it returns.
+    /// A change too large for one record is refused, and the store goes on.
+    pub fn append_change(&mut self, change: &Change, durability: Durability) -> Result<(), StoreError> {
         if let Some(f) = self.failed() {
             return Err(StoreError::Failed(f));
         }
+        let n = self.changes + 1;
+        let record = encode_record(Some(n), change);
+        if record.len() - HEADER > MAX_RECORD {
+            return Err(StoreError::TooLarge {
+                bytes: record.len() - HEADER,
+                max: MAX_RECORD,
+            });
+        }
         let path = journal_path(&self.dir, self.generation);
         let mut journal = &*self.journal;
-        let result = journal.write_all(record).and_then(|_| match durability {
+        let result = journal.write_all(&record).and_then(|_| match durability {
             Durability::Now => journal.sync_data(),
             Durability::Soon => {
                 self.syncer.sync(&self.journal);
@@ -450,9 +610,20 @@ impl Store {
             self.failed = Some(e.to_string());
             return Err(io_err(&path)(e));
         }
+        self.changes = n;
         self.since_snapshot += 1;
         self.journal_bytes += record.len() as u64;
         Ok(())
+    }
+
+    /// Appends an already framed record as it is, numbered or not: for tests of replay.
+    #[doc(hidden)]
+    pub fn append_raw(&mut self, record: &[u8]) -> Result<(), StoreError> {
+        let mut journal = &*self.journal;
+        journal
+            .write_all(record)
+            .and_then(|_| journal.sync_data())
+            .map_err(io_err(&journal_path(&self.dir, self.generation)))
     }
 
     /// Whether enough changes have accumulated for a new snapshot: `snapshot_every` of them,
@@ -470,7 +641,7 @@ impl Store {
     pub fn snapshot(&mut self, bank: &Bank) -> Result<(), StoreError> {
         self.reap_snapshot(true);
         let next = self.rotate()?;
-        let bytes = write_snapshot(&self.dir, next, self.codebook, bank)?;
+        let bytes = write_snapshot(&self.dir, next, self.codebook, self.changes, bank)?;
         self.snapshot_bytes = bytes;
         Ok(())
     }
@@ -486,12 +657,12 @@ impl Store {
             return Ok(());
         }
         let next = self.rotate()?;
-        let (dir, codebook) = (self.dir.clone(), self.codebook);
+        let (dir, codebook, changes) = (self.dir.clone(), self.codebook, self.changes);
         let thread = std::thread::Builder::new()
             .name("snapshot".into())
             .spawn(move || {
                 super::priority::lower_this_thread();
-                write_snapshot(&dir, next, codebook, &bank)
+                write_snapshot(&dir, next, codebook, changes, &bank)
             })
             .map_err(io_err(&self.dir))?;
         self.writing = Some(thread);
@@ -620,18 +791,24 @@ impl Drop for Syncer {
     }
 }
 
-/// Writes generation `g`'s snapshot (to a temporary file, fsynced, renamed, directory
-/// fsynced), then removes what it makes unneeded: every generation before the newest older
-/// snapshot, which stays to fall back on. Returns the snapshot's size.
-fn write_snapshot(dir: &Path, g: u64, codebook: u64, bank: &Bank) -> Result<u64, StoreError> {
+/// Writes generation `g`'s snapshot, holding changes up to number `changes` (to a temporary
+/// file, fsynced, renamed, directory fsynced), then removes what it makes unneeded: every
+/// generation before the newest older snapshot, which stays to fall back on. Returns the
+/// snapshot's size.
+fn write_snapshot(dir: &Path, g: u64, codebook: u64, changes: u64, bank: &Bank) -> Result<u64, StoreError> {
     let path = snapshot_path(dir, g);
     let tmp = path.with_extension("json.tmp");
-    let body = serde_json::to_vec(&SnapshotRef {
+    let bank = serde_json::to_vec(bank).expect("banks serialise");
+    let header = SnapshotHeader {
         generation: g,
         codebook,
-        bank,
-    })
-    .expect("banks serialise");
+        changes,
+        len: bank.len() as u64,
+        crc32: crc32fast::hash(&bank),
+    };
+    let mut body = serde_json::to_vec(&header).expect("headers serialise");
+    body.push(b'\n');
+    body.extend_from_slice(&bank);
     let written = File::create(&tmp)
         .and_then(|mut f| f.write_all(&body).and_then(|_| f.sync_all()))
         .and_then(|_| fs::rename(&tmp, &path));

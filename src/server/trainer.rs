@@ -12,7 +12,7 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::Instant;
 
-use super::store::{encode_record, Op};
+use super::store::{Change, Op};
 use crate::core::bank::{Bank, BankError, Example, Update};
 
 /// An example to train into a copy of its gesture.
@@ -36,7 +36,7 @@ pub struct Done<T> {
     /// The change to apply, or why there is none.
     pub update: Result<Update, BankError>,
     /// Its journal record (`Op::Learn`), encoded here rather than on the recognizer's thread.
-    pub record: Option<Vec<u8>>,
+    pub record: Option<Change>,
     /// How long training took.
     pub train_ms: f64,
     /// The job's tag.
@@ -66,7 +66,7 @@ impl<T: Send + 'static> Trainer<T> {
                 let t0 = Instant::now();
                 let update = job.bank.prepare_learn(&job.gesture, job.example.clone());
                 let record = update.as_ref().ok().map(|u| {
-                    encode_record(&Op::Learn {
+                    Change::new(&Op::Learn {
                         gesture: job.gesture.clone(),
                         trained: Box::new(u.trained.clone()),
                     })

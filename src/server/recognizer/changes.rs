@@ -6,7 +6,7 @@ use serde_json::{json, Value};
 
 use crate::core::bank::{Action, Example, Origin, Update};
 use crate::protocol::{ErrorCode, Message, ProtoError};
-use crate::server::store::{encode_record, Durability, Op};
+use crate::server::store::{Change, Durability, Op};
 
 use super::{bank_err, now_ms, proto_err, store_err, LearnedChange, Recognizer};
 
@@ -28,7 +28,7 @@ impl Recognizer {
         &mut self,
         label: &str,
         update: Update,
-        record: Option<Vec<u8>>,
+        record: Option<Change>,
         origin: Origin,
         stream: &str,
         train_ms: f64,
@@ -63,7 +63,7 @@ impl Recognizer {
             gesture: label.to_string(),
             trained: Box::new(update.trained),
         };
-        let record = record.unwrap_or_else(|| encode_record(&op));
+        let record = record.unwrap_or_else(|| Change::new(&op));
         // An example learned from a recognition is acknowledged to nobody: it need not
         // wait for the disk.
         let durability = if origin == Origin::Auto {
@@ -124,14 +124,14 @@ impl Recognizer {
     /// Checks a change, journals it, then applies it: nothing is acknowledged that is not
     /// on disk, and nothing is journaled that would not apply.
     pub(super) fn change(&mut self, op: Op) -> Result<(), ProtoError> {
-        let record = encode_record(&op);
+        let record = Change::new(&op);
         self.change_recorded(op, &record, Durability::Now)
     }
 
     /// [`Self::change`] with the op's journal record already made (by the trainer).
-    fn change_recorded(&mut self, op: Op, record: &[u8], durability: Durability) -> Result<(), ProtoError> {
+    fn change_recorded(&mut self, op: Op, record: &Change, durability: Durability) -> Result<(), ProtoError> {
         op.check(&self.bank).map_err(bank_err)?;
-        if let Err(e) = self.store.append_record(record, durability) {
+        if let Err(e) = self.store.append_change(record, durability) {
             self.stats.storage_errors += 1;
             tracing::error!(cause = %e, "could not make a change durable");
             return Err(store_err(e));
