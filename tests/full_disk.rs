@@ -116,12 +116,11 @@ fn available_bytes(dir: &Path) -> u64 {
     text.lines().nth(1).unwrap().trim().parse().unwrap()
 }
 
-/// `undo` with a label takes back first (one small journal record), then teaches the label
-/// (a record with the take's readings). With room for the first only, the error must say
-/// that the take-back was made, and the undo is used up: sending it again takes back
-/// nothing else.
+/// `undo` with a label takes back and teaches the label in one journal record. With room
+/// for a small record but not for the take's readings, nothing is changed: the gesture taken
+/// back is still there after a restart, and the label was never taught.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_undo_whose_teaching_fails_says_the_take_back_was_made() {
+async fn an_undo_whose_teaching_fails_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let Some(_fs) = Tmpfs::mount(dir.path(), "4m") else {
         eprintln!("skipped: cannot mount a tmpfs here (needs root)");
@@ -144,22 +143,19 @@ async fn an_undo_whose_teaching_fails_says_the_take_back_was_made() {
     assert_eq!(r["type"], "error", "{r}");
     assert_eq!(r["code"], "storage_error", "{r}");
     let message = r["message"].as_str().unwrap();
-    assert!(
-        message.starts_with("the recognition was taken back (restored: deleted), but not taught to B"),
-        "{message}"
-    );
-    let r = c.call(json!({"type":"undo","stream":"s"}), "u2").await;
-    assert_eq!(r["code"], "nothing_to_undo", "the undo was used up: {r}");
+    assert!(message.starts_with("not saved, so not changed"), "{message}");
     server.stop().await;
 
     std::fs::remove_file(dir.path().join("filler")).unwrap();
     let server = TestServer::start(&bank).await;
     let (mut c, _) = Client::connect(server.addr).await;
     let list = c.call(json!({"type":"list"}), "l").await;
-    assert_eq!(
-        list["gestures"],
-        json!([]),
-        "A was deleted for good, B never taught: {list}"
-    );
+    let names: Vec<&str> = list["gestures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["A"], "A still there, B never taught: {list}");
     server.stop().await;
 }

@@ -139,6 +139,12 @@ pub enum Op {
         /// The model.
         hmm: Box<DiscreteHmm>,
     },
+    /// Changes made as one, in order: all of them are in the bank after a crash, or none
+    /// (an undo and the teaching of its take to another gesture, say).
+    Batch {
+        /// The changes.
+        changes: Vec<Op>,
+    },
 }
 
 impl Op {
@@ -170,6 +176,15 @@ impl Op {
                 exists(gesture)?;
                 bank.check_model(hmm)
             }
+            Op::Batch { changes } => {
+                // Each change is checked against the bank the ones before it leave.
+                let mut after = bank.clone();
+                for op in changes {
+                    op.check(&after)?;
+                    op.clone().apply(&mut after)?;
+                }
+                Ok(())
+            }
         }
     }
 
@@ -183,6 +198,7 @@ impl Op {
             Op::Delete { gesture } => bank.delete(&gesture).map(|_| ()),
             Op::SetAction { gesture, action } => bank.set_action(&gesture, action),
             Op::ReplaceModel { gesture, hmm } => bank.replace_model(&gesture, *hmm),
+            Op::Batch { changes } => changes.into_iter().try_for_each(|op| op.apply(bank)),
         }
     }
 }

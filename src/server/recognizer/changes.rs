@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use serde_json::{json, Value};
 
-use crate::core::bank::{Action, Example, Origin, Update};
+use crate::core::bank::{Action, Bank, Example, Origin, Update};
 use crate::protocol::{ErrorCode, Message, ProtoError};
 use crate::server::store::{Change, Durability, Op};
 
@@ -13,14 +13,48 @@ use super::{bank_err, now_ms, proto_err, store_err, LearnedChange, Recognizer};
 /// What learning one example gives: the reply's detail, and what undo needs to put it back.
 pub(super) type LearnResult = Result<(Value, Option<LearnedChange>), ProtoError>;
 
+/// Changes journalled in one record with a learn, so that a crash keeps all or none.
+#[derive(Default)]
+pub(super) struct Along {
+    /// Changes before the learn, and the bank they leave (which the learn was prepared on).
+    pub(super) before: Option<(Op, Bank)>,
+    /// A change after it (binding a new gesture's action).
+    pub(super) after: Option<Op>,
+}
+
 impl Recognizer {
     /// Trains, makes the change durable, applies it, and pushes `learned` (or `drift`, when
     /// the drift safeguard dropped the example; nothing, when the admission gate refused it).
     pub(super) fn learn(&mut self, label: &str, example: Example, stream: &str) -> LearnResult {
+        self.learn_along(label, example, stream, Along::default(), |_| {})
+    }
+
+    /// [`Self::learn`] with other changes in the same journal record (see [`Along`]).
+    pub(super) fn learn_along(
+        &mut self,
+        label: &str,
+        example: Example,
+        stream: &str,
+        along: Along,
+        announce: impl FnOnce(&mut Self),
+    ) -> LearnResult {
         let t0 = Instant::now();
         let origin = example.origin;
-        let update = self.bank.prepare_learn(label, example).map_err(bank_err)?;
-        self.commit_learn(label, update, None, origin, stream, t0.elapsed().as_secs_f64() * 1e3)
+        let base = along.before.as_ref().map_or(&self.bank, |(_, bank)| bank);
+        let update = base.prepare_learn(label, example).map_err(bank_err)?;
+        let train_ms = t0.elapsed().as_secs_f64() * 1e3;
+        self.commit_learn_along(label, update, None, origin, stream, train_ms, along, announce)
+    }
+
+    /// The change that binds a gesture's action, to go along with the learn that creates it.
+    pub(super) fn binding(gesture: &str, action: Option<Action>) -> Along {
+        Along {
+            before: None,
+            after: action.map(|action| Op::SetAction {
+                gesture: gesture.to_string(),
+                action: Some(action),
+            }),
+        }
     }
 
     /// Journals and applies a prepared learn, and tells the clients.
@@ -33,6 +67,33 @@ impl Recognizer {
         stream: &str,
         train_ms: f64,
     ) -> LearnResult {
+        self.commit_learn_along(
+            label,
+            update,
+            record,
+            origin,
+            stream,
+            train_ms,
+            Along::default(),
+            |_| {},
+        )
+    }
+
+    /// [`Self::commit_learn`] with other changes in the same journal record; `announce`
+    /// pushes what the changes before the learn did, once they are durable and before the
+    /// learn's own push.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn commit_learn_along(
+        &mut self,
+        label: &str,
+        update: Update,
+        record: Option<Change>,
+        origin: Origin,
+        stream: &str,
+        train_ms: f64,
+        along: Along,
+        announce: impl FnOnce(&mut Self),
+    ) -> LearnResult {
         self.stats.train_ms_total += train_ms;
         if let Some(r) = update.refused {
             // Nothing changes, so nothing is journaled or pushed; only an auto-added
@@ -42,7 +103,8 @@ impl Recognizer {
             let detail = json!({ "gesture": label, "refused": { "fit": r.fit, "floor": r.floor } });
             return Ok((detail, None));
         }
-        let before = self.bank.get(label).map(|g| {
+        let base = along.before.as_ref().map_or(&self.bank, |(_, bank)| bank);
+        let before = base.get(label).map(|g| {
             let removed = g
                 .examples
                 .iter()
@@ -63,7 +125,21 @@ impl Recognizer {
             gesture: label.to_string(),
             trained: Box::new(update.trained),
         };
-        let record = record.unwrap_or_else(|| Change::new(&op));
+        let batch = along.before.is_some() || along.after.is_some();
+        let bound = along.after.is_some();
+        let op = match batch {
+            false => op,
+            true => Op::Batch {
+                changes: along
+                    .before
+                    .map(|(op, _)| op)
+                    .into_iter()
+                    .chain([op])
+                    .chain(along.after)
+                    .collect(),
+            },
+        };
+        let record = record.filter(|_| !batch).unwrap_or_else(|| Change::new(&op));
         // An example learned from a recognition is acknowledged to nobody: it need not
         // wait for the disk.
         let durability = if origin == Origin::Auto {
@@ -72,6 +148,7 @@ impl Recognizer {
             Durability::Now
         };
         self.change_recorded(op, &record, durability)?;
+        announce(self);
         self.stats.evicted += evicted as u64;
         if !self.dirty.iter().any(|g| g == label) {
             self.dirty.push(label.to_string());
@@ -107,18 +184,11 @@ impl Recognizer {
             example,
             stream: Some(stream.to_string()),
         });
+        if bound {
+            self.bank_push("bound", label, None);
+        }
         let detail = json!({ "gesture": label, "examples": examples, "created": update.created, "train_ms": train_ms, "example": example });
         Ok((detail, Some(LearnedChange { example, before, after })))
-    }
-
-    /// Binds `action` to `gesture`, which an example has just been taught. That example
-    /// stays learned if this fails, and the error says so, so that nobody teaches it twice.
-    pub(super) fn bind_after_learn(&mut self, gesture: &str, action: Action) -> Result<(), ProtoError> {
-        self.change(Op::SetAction {
-            gesture: gesture.to_string(),
-            action: Some(action),
-        })
-        .map_err(|e| e.after("the example was learned, but the action was not bound"))
     }
 
     /// Checks a change, journals it, then applies it: nothing is acknowledged that is not

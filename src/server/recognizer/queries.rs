@@ -131,8 +131,8 @@ impl Recognizer {
             now_ms(),
         );
         let stream = q.stream.clone();
-        let (mut detail, learned) = self.learn(&label, example, &stream)?;
-        // Answered from here on, whether or not the action can be bound.
+        let along = Self::binding(&label, action);
+        let (mut detail, learned) = self.learn_along(&label, example, &stream, along, |_| {})?;
         let q = self.close_query(qid, Closed::Answered).expect("open query");
         self.stats.answered += 1;
         let ticket = self.next_ticket;
@@ -146,9 +146,6 @@ impl Recognizer {
             learned,
         });
         detail["stream"] = Value::from(q.stream);
-        if let Some(action) = action {
-            self.bind_after_learn(&label, action)?;
-        }
         Ok(detail)
     }
 

@@ -68,54 +68,84 @@ impl Recognizer {
             return Err(proto_err(ErrorCode::NothingToUndo, "no recognition left to undo"));
         };
         let entry = self.undo.remove(at).expect("found");
-        let mut restored = "nothing";
-        let mut removed = None;
-        if let Some(i) = self.pending.iter().position(|p| p.ticket == entry.ticket) {
-            // Not learned yet: it never will be.
-            self.pending.remove(i);
-            restored = "cancelled";
-        }
-        if let Some(change) = &entry.learned {
-            let op = self.undo_op(&entry.gesture, change);
-            if let Some((op, how)) = op.map_err(bank_err)? {
-                if let Err(e) = self.change(op) {
+        let take_back = match &entry.learned {
+            Some(change) => match self.undo_op(&entry.gesture, change) {
+                Ok(op) => op.map(|(op, how)| (op, how, change.example)),
+                Err(e) => {
                     self.undo.insert(at, entry);
-                    return Err(e);
+                    return Err(bank_err(e));
                 }
-                restored = how;
-                removed = Some(change.example);
-                if how == "deleted" {
-                    self.dirty.retain(|g| g != &entry.gesture);
-                    self.undo.retain(|e| e.gesture != entry.gesture);
-                }
-            }
-        }
-        self.stats.undone += 1;
-        self.bank_push("undone", &entry.gesture, label.clone());
-        let mut detail = json!({
+            },
+            None => None,
+        };
+        let cancelled = self.pending.iter().any(|p| p.ticket == entry.ticket);
+        let restored = match (&take_back, cancelled) {
+            (Some((_, how, _)), _) => *how,
+            (None, true) => "cancelled",
+            (None, false) => "nothing",
+        };
+        let removed = take_back.as_ref().map(|(_, _, example)| *example);
+        let deleted = restored == "deleted";
+        let detail = json!({
             "gesture": entry.gesture,
             "stream": entry.stream,
             "removed": removed,
             "restored": restored,
         });
-        if let Some(label) = label {
-            let example = Example::new(
-                entry.symbols,
-                self.config.keep_recordings.then_some(entry.recording),
-                origin,
-                now_ms(),
-            );
-            // The take-back is durable by now: an error here must say so, or a retry would
-            // take back an older recognition as well.
-            let (learned, _) = self.learn(&label, example, &entry.stream).map_err(|e| {
-                e.after(&format!(
-                    "the recognition was taken back (restored: {restored}), but not taught to {label}"
-                ))
-            })?;
-            detail["moved_to"] = learned;
-            if let Some(action) = action {
-                self.bind_after_learn(&label, action)?;
+        // Taken back, and then (with a label) taught elsewhere: one journal record, so that a
+        // crash between the two cannot keep the removal alone.
+        let done = match &label {
+            None => take_back.map_or(Ok(None), |(op, _, _)| self.change(op).map(|()| None)),
+            Some(label) => {
+                let before = match take_back {
+                    None => None,
+                    Some((op, _, _)) => {
+                        let mut after = self.bank.clone();
+                        let applied = op.check(&after).and_then(|()| op.clone().apply(&mut after));
+                        if let Err(e) = applied {
+                            self.undo.insert(at, entry);
+                            return Err(bank_err(e));
+                        }
+                        Some((op, after))
+                    }
+                };
+                let example = Example::new(
+                    entry.symbols.clone(),
+                    self.config.keep_recordings.then(|| entry.recording.clone()),
+                    origin,
+                    now_ms(),
+                );
+                let mut along = Self::binding(label, action);
+                along.before = before;
+                let (gesture, moved) = (entry.gesture.clone(), label.clone());
+                self.learn_along(label, example, &entry.stream, along, |me| {
+                    me.bank_push("undone", &gesture, Some(moved));
+                })
+                .map(|(learned, _)| Some(learned))
             }
+        };
+        let moved_to = match done {
+            Ok(moved_to) => moved_to,
+            Err(e) => {
+                self.undo.insert(at, entry);
+                return Err(e);
+            }
+        };
+        if cancelled {
+            // Not learned yet: it never will be.
+            self.pending.retain(|p| p.ticket != entry.ticket);
+        }
+        if deleted {
+            self.dirty.retain(|g| g != &entry.gesture);
+            self.undo.retain(|e| e.gesture != entry.gesture);
+        }
+        self.stats.undone += 1;
+        if moved_to.is_none() {
+            self.bank_push("undone", &entry.gesture, None);
+        }
+        let mut detail = detail;
+        if let Some(learned) = moved_to {
+            detail["moved_to"] = learned;
         }
         Ok(detail)
     }
