@@ -1,8 +1,8 @@
 //! Hostile and slow clients against a `gestured serve` child process, whose memory and open
-//! files are read from /proc: a 100 MB line with no newline, a flood of hellos with wrong
-//! tokens, and 1,000 connections of which 100 never read while pushes flow. The figures are
-//! printed (`cargo test --release --test hostile -- --nocapture`) and RELIABILITY.md quotes
-//! them.
+//! files are read from /proc: a 100 MB line with no newline, 1,000 connections of which 100
+//! never read while pushes flow, connections that never say hello, parallel token guesses,
+//! and clients that try to take another's stream. The figures are printed (`cargo test
+//! --release --test hostile -- --nocapture`) and RELIABILITY.md quotes them.
 
 mod common;
 
@@ -11,8 +11,10 @@ use std::net::SocketAddr;
 use common::child::ServerChild;
 use common::proc::footprint;
 use common::{gesture_request, letter_stream, Client};
+use std::time::{Duration, Instant};
+
 use serde_json::{json, Value};
-use tokio::io::AsyncWriteExt;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt};
 
 const TOKEN: &str = "hostile-test-token";
 
@@ -58,27 +60,8 @@ async fn hostile_clients_leave_memory_bounded_and_the_others_served_in_order() {
         "the server buffered the long line: {rss0:.1} -> {rss_line:.1} MB"
     );
 
-    // 2. 500 hellos with wrong tokens, 50 at a time: each refused and closed.
+    // 2. (Wrong tokens: see token_guesses_from_one_address_are_checked_five_a_second.)
     let addr = server.socket_addr();
-    for _ in 0..10 {
-        let batch: Vec<_> = (0..50)
-            .map(|i| {
-                tokio::spawn(async move {
-                    let (mut c, _) = Client::connect(addr).await;
-                    c.send(json!({"type":"hello","proto":1,"token":format!("guess-{i}")}))
-                        .await;
-                    let r = c.recv_type("error").await;
-                    assert_eq!(r["code"], "unauthorized", "{r}");
-                    assert!(c.recv().await.is_none(), "closed after a wrong token");
-                })
-            })
-            .collect();
-        for t in batch {
-            t.await.unwrap();
-        }
-    }
-    assert_eq!(user.call(json!({"type":"ping"}), "p2").await["pong"], true);
-
     // 3. 1,000 connections: 900 read every push, 100 never read at all.
     let mut sleepers = Vec::new();
     for _ in 0..100 {
@@ -140,4 +123,149 @@ async fn hostile_clients_leave_memory_bounded_and_the_others_served_in_order() {
         r["slow_consumers"]
     );
     let _: Value = r;
+}
+
+/// The next message within `wait`, or `None` if nothing came (or the connection closed).
+async fn within(c: &mut Client, wait: Duration) -> Option<Value> {
+    tokio::time::timeout(wait, c.recv()).await.ok().flatten()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn nothing_but_the_servers_hello_reaches_a_connection_before_its_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = ServerChild::start(dir.path(), &["--token", TOKEN, "--hello-timeout-s", "3"]);
+    let addr = server.socket_addr();
+    let (mut silent, hello) = Client::connect(addr).await;
+    assert_eq!(hello["auth_required"], true);
+    let connected = Instant::now();
+    let mut user = authed(addr).await;
+    // Every kind of push: classified and query, then learned and bank (bound) from the
+    // answer, then action on a certain recognition of the taught gesture.
+    let r = user
+        .call(gesture_request("glove", &letter_stream("W", 3, 1, 0.0)), "g1")
+        .await;
+    let qid = r["qid"].as_str().expect("an empty bank asks").to_string();
+    let r = user
+        .call(
+            json!({"type":"new","qid":qid,"label":"W","action":{"command":"UNLOCK door"}}),
+            "n",
+        )
+        .await;
+    assert_eq!(r["type"], "ok", "{r}");
+    let r = user
+        .call(gesture_request("glove", &letter_stream("W", 3, 2, 0.0)), "g2")
+        .await;
+    assert_eq!(r["type"], "ok", "{r}");
+    for t in ["classified", "query", "learned", "bank"] {
+        user.recv_type(t).await;
+    }
+    assert!(
+        within(&mut silent, Duration::from_millis(500)).await.is_none(),
+        "a connection without hello got a push"
+    );
+    // Then its hello deadline closes it.
+    let m = silent.recv().await.expect("an error before the close");
+    assert_eq!(m["code"], "unauthorized", "{m}");
+    assert!(m["message"].as_str().unwrap().contains("no hello"), "{m}");
+    assert!(silent.recv().await.is_none(), "closed");
+    let waited = connected.elapsed();
+    println!(
+        "a connection without hello: no push, closed after {:.1} s",
+        waited.as_secs_f64()
+    );
+    assert!(waited >= Duration::from_millis(2_500), "{waited:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn silent_connections_cannot_keep_a_token_holder_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = ServerChild::start(
+        dir.path(),
+        &[
+            "--token",
+            TOKEN,
+            "--max-connections",
+            "8",
+            "--max-unauthenticated",
+            "16",
+        ],
+    );
+    let addr = server.socket_addr();
+    // 200 connections that never say hello, more than both limits together.
+    let mut silent = Vec::new();
+    for _ in 0..200 {
+        silent.push(tokio::net::TcpStream::connect(addr).await.unwrap());
+    }
+    let mut user = authed(addr).await;
+    assert_eq!(user.call(json!({"type":"ping"}), "p").await["pong"], true);
+    // The oldest waiting were closed to make room, each told why.
+    let mut busy = 0;
+    for s in silent {
+        let mut lines = tokio::io::BufReader::new(s).lines();
+        while let Ok(Ok(Some(line))) = tokio::time::timeout(Duration::from_millis(200), lines.next_line()).await {
+            let m: Value = serde_json::from_str(&line).unwrap();
+            if m["code"] == "server_busy" {
+                busy += 1;
+            }
+        }
+    }
+    println!(
+        "200 silent connections beside a limit of 16 waiting: {busy} closed with server_busy; the token holder served"
+    );
+    assert!(busy >= 200 - 16, "{busy}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn token_guesses_from_one_address_are_checked_five_a_second() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = ServerChild::start(dir.path(), &["--token", TOKEN]);
+    let addr = server.socket_addr();
+    let t0 = Instant::now();
+    let guesses: Vec<_> = (0..25)
+        .map(|i| {
+            tokio::spawn(async move {
+                let (mut c, _) = Client::connect(addr).await;
+                c.send(json!({"type":"hello","proto":1,"token":format!("guess-{i:012}")}))
+                    .await;
+                let r = c.recv_type("error").await;
+                assert_eq!(r["code"], "unauthorized", "{r}");
+                assert!(c.recv().await.is_none(), "closed after a wrong token");
+                (t0.elapsed(), r["message"].as_str().unwrap().to_string())
+            })
+        })
+        .collect();
+    let mut checked = Vec::new();
+    let mut turned_away = 0;
+    for g in guesses {
+        let (at, message) = g.await.unwrap();
+        if message == "wrong or missing token" {
+            checked.push(at);
+        } else {
+            assert!(message.starts_with("too many wrong tokens"), "{message}");
+            turned_away += 1;
+        }
+    }
+    checked.sort();
+    let span = *checked.last().unwrap() - checked[0];
+    let per_s = (checked.len() - 1) as f64 / span.as_secs_f64();
+    println!(
+        "25 parallel guesses from one address: {} checked over {:.2} s ({per_s:.1} a second), {turned_away} turned away unchecked",
+        checked.len(),
+        span.as_secs_f64()
+    );
+    assert!(checked.len() >= 5, "{checked:?}");
+    assert!(per_s <= 5.5, "{per_s} checks a second");
+}
+
+#[test]
+fn a_token_too_short_to_be_secret_is_refused() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--token", "x", "--bank"])
+        .arg(tempfile::tempdir().unwrap().path())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("at least 16 bytes"), "{err}");
+    assert!(!err.contains("listening"), "{err}");
 }

@@ -317,7 +317,7 @@ async fn a_client_that_does_not_read_is_dropped_and_others_keep_everything() {
 async fn a_token_is_checked_in_hello() {
     let dir = tempfile::tempdir().unwrap();
     let mut config = ServerConfig::new(dir.path().to_path_buf());
-    config.token = Some("s3cret".into());
+    config.token = Some("s3cret-0123456789".into());
     let server = TestServer::start_with(config).await;
     let (mut c, hello) = Client::connect(server.addr).await;
     assert_eq!(hello["auth_required"], true);
@@ -332,13 +332,16 @@ async fn a_token_is_checked_in_hello() {
     assert_eq!(r["code"], "unauthorized");
 
     let (mut c, _) = Client::connect(server.addr).await;
-    let r = c.call(json!({"type":"hello","proto":1,"token":"s3cret"}), "h").await;
+    let r = c
+        .call(json!({"type":"hello","proto":1,"token":"s3cret-0123456789"}), "h")
+        .await;
     assert_eq!(r["type"], "ok");
     let r = c.call(json!({"type":"list"}), "l").await;
     assert_eq!(r["type"], "ok");
 
     let (mut c, _) = Client::connect(server.addr).await;
-    c.send(json!({"type":"hello","proto":2,"token":"s3cret"})).await;
+    c.send(json!({"type":"hello","proto":2,"token":"s3cret-0123456789"}))
+        .await;
     let r = c.recv_type("error").await;
     assert_eq!(r["code"], "unsupported_proto");
     server.stop().await;

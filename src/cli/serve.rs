@@ -26,9 +26,18 @@ pub struct Args {
     /// ~/.local/share/gestured/bank).
     #[arg(long)]
     bank: Option<PathBuf>,
-    /// Shared token that clients must give in hello; required to listen beyond loopback.
+    /// Shared token that clients must give in hello (at least 16 bytes); required to listen
+    /// beyond loopback. Until its hello, a connection receives nothing but the server's hello.
     #[arg(long, env = "GESTURED_TOKEN", hide_env_values = true)]
     token: Option<String>,
+    /// With --token: close a connection that has not said hello with it this many seconds
+    /// after connecting.
+    #[arg(long, default_value_t = 5.0)]
+    hello_timeout_s: f64,
+    /// With --token: most connections waiting to say hello (beside --max-connections); one
+    /// more closes the one waiting longest.
+    #[arg(long, default_value_t = 64)]
+    max_unauthenticated: usize,
     /// Where to send actions that name no target (host:port of a robot controller).
     #[arg(long, value_name = "HOST:PORT")]
     action_endpoint: Option<String>,
@@ -152,6 +161,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     // unable to do its work (a reading line of 22 values is some 200-500 bytes).
     for (flag, value, least) in [
         ("--max-connections", a.max_connections, 1),
+        ("--max-unauthenticated", a.max_unauthenticated, 1),
         ("--max-streams", a.max_streams, 1),
         ("--max-line", a.max_line, MIN_MAX_LINE),
         ("--snapshot-every", a.snapshot_every, 1),
@@ -161,6 +171,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             bail!("{flag} must be at least {least} (got {value})");
         }
     }
+    if !(a.hello_timeout_s.is_finite() && a.hello_timeout_s >= 0.1) {
+        bail!("--hello-timeout-s must be at least 0.1 (got {})", a.hello_timeout_s);
+    }
+    config.hello_timeout = Duration::from_secs_f64(a.hello_timeout_s);
+    config.max_unauthenticated = a.max_unauthenticated;
     config.max_connections = a.max_connections;
     config.max_line = a.max_line;
     config.recognizer.max_streams = a.max_streams;

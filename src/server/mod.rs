@@ -8,6 +8,7 @@
 //! - [`store`] keeps the bank durable (snapshots written on a thread of their own); [`actions`] forwards actions to a robot endpoint.
 
 pub mod actions;
+pub mod auth;
 pub mod outbox;
 mod priority;
 pub mod recognizer;
@@ -55,8 +56,14 @@ pub struct ServerConfig {
     pub idle_timeout: Option<Duration>,
     /// A write to a client that takes longer than this closes it.
     pub write_timeout: Duration,
-    /// The shared token clients must give in hello (`None`: no hello needed).
+    /// The shared token clients must give in hello (`None`: no hello needed); at least
+    /// [`auth::MIN_TOKEN_LEN`] bytes.
     pub token: Option<String>,
+    /// With a token: a connection that has not said hello this long after connecting is closed.
+    pub hello_timeout: Duration,
+    /// With a token: most connections waiting to say hello (they do not count against
+    /// `max_connections`); one more closes the one waiting longest.
+    pub max_unauthenticated: usize,
     /// Where actions go when they name no target.
     pub action_endpoint: Option<String>,
     /// The recognizer's own settings.
@@ -75,6 +82,8 @@ impl ServerConfig {
             idle_timeout: Some(Duration::from_secs(600)),
             write_timeout: Duration::from_secs(10),
             token: None,
+            hello_timeout: Duration::from_secs(5),
+            max_unauthenticated: 64,
             action_endpoint: None,
             recognizer: RecognizerConfig::default(),
         }
@@ -93,20 +102,19 @@ pub fn default_bank_dir() -> PathBuf {
     PathBuf::from("gestured-bank")
 }
 
-/// Compares tokens in time independent of where they differ.
-pub fn token_matches(expected: &str, given: &str) -> bool {
-    let (a, b) = (expected.as_bytes(), given.as_bytes());
-    let mut diff = a.len() ^ b.len();
-    for i in 0..a.len().max(b.len()) {
-        diff |= (a.get(i).copied().unwrap_or(0) ^ b.get(i).copied().unwrap_or(0)) as usize;
-    }
-    diff == 0
-}
-
 struct Shared {
     config: ServerConfig,
     events: mpsc::Sender<Event>,
+    /// One for each connection the server serves, taken at accept or, with a token, at a
+    /// good hello.
+    permits: Arc<Semaphore>,
+    /// With a token: the connections that have not said hello yet.
+    waiting: auth::Waiting,
+    throttle: auth::Throttle,
 }
+
+/// How long a wrong token's answer waits, and how far apart an address's checks are after one.
+const GUESS_INTERVAL: Duration = Duration::from_millis(200);
 
 /// What [`open`] loaded.
 pub struct Opened {
@@ -156,6 +164,9 @@ pub struct Server {
 impl Server {
     /// Loads (or creates) the bank and builds the recognizer.
     pub fn load(encoder: Arc<Encoder>, model: &Config, config: ServerConfig) -> anyhow::Result<Self> {
+        if let Some(token) = &config.token {
+            auth::check_token(token).map_err(anyhow::Error::msg)?;
+        }
         let (action_tx, actions) = mpsc::channel(256);
         let opened = open(encoder, model, &config, Some(action_tx))?;
         tracing::info!(
@@ -230,12 +241,15 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
             }
         });
     }
+    let permits = Arc::new(Semaphore::new(config.max_connections));
     let shared = Arc::new(Shared {
         config: config.clone(),
         events: events.clone(),
+        permits: Arc::clone(&permits),
+        waiting: auth::Waiting::new(config.max_unauthenticated),
+        throttle: auth::Throttle::new(GUESS_INTERVAL),
     });
     let (stop_tx, stop_rx) = watch::channel(false);
-    let permits = Arc::new(Semaphore::new(config.max_connections));
     let next_client = AtomicU64::new(1);
     let mut tasks = JoinSet::new();
     tokio::pin!(shutdown);
@@ -253,14 +267,17 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
                 };
                 let _ = socket.set_nodelay(true);
                 let client = next_client.fetch_add(1, Ordering::Relaxed);
-                match Arc::clone(&permits).try_acquire_owned() {
-                    Ok(permit) => {
+                // With a token, a connection takes its permit at its hello: until then it
+                // waits among at most `max_unauthenticated`.
+                let admitted = match &config.token {
+                    Some(_) => Ok(Admitted::Waiting(shared.waiting.admit(client))),
+                    None => Arc::clone(&permits).try_acquire_owned().map(Admitted::Served),
+                };
+                match admitted {
+                    Ok(admitted) => {
                         let shared = Arc::clone(&shared);
                         let stop = stop_rx.clone();
-                        tasks.spawn(async move {
-                            connection(socket, peer, client, shared, stop).await;
-                            drop(permit);
-                        });
+                        tasks.spawn(connection(socket, peer, client, shared, admitted, stop));
                     }
                     Err(_) => {
                         tasks.spawn(refuse(socket, ProtoError::new(ErrorCode::ServerBusy, "too many connections; try again later")));
@@ -296,6 +313,14 @@ async fn refuse(mut socket: TcpStream, e: ProtoError) {
     let _ = tokio::time::timeout(Duration::from_secs(1), socket.write_all(line.as_bytes())).await;
 }
 
+/// Where a new connection stands.
+enum Admitted {
+    /// Served: it holds one of `max_connections`.
+    Served(tokio::sync::OwnedSemaphorePermit),
+    /// Waiting to say hello with the token; told if it is closed to make room.
+    Waiting(Arc<Notify>),
+}
+
 /// Why a connection ends.
 enum Close {
     Eof,
@@ -309,13 +334,32 @@ async fn connection(
     peer: SocketAddr,
     client: u64,
     shared: Arc<Shared>,
+    admitted: Admitted,
+    stop: watch::Receiver<bool>,
+) {
+    let (permit, evicted) = match admitted {
+        Admitted::Served(permit) => (Some(permit), None),
+        Admitted::Waiting(notice) => (None, Some(notice)),
+    };
+    serve_connection(socket, peer, client, &shared, permit, evicted, stop).await;
+    shared.waiting.leave(client);
+}
+
+async fn serve_connection(
+    socket: TcpStream,
+    peer: SocketAddr,
+    client: u64,
+    shared: &Shared,
+    mut permit: Option<tokio::sync::OwnedSemaphorePermit>,
+    evicted: Option<Arc<Notify>>,
     mut stop: watch::Receiver<bool>,
 ) {
     let config = &shared.config;
     let (mut reader, writer) = socket.into_split();
     let (tx, rx) = outbox::outbox(config.send_queue_bytes);
     let kill = Arc::new(Notify::new());
-    let handle = ClientHandle::new(tx.clone(), Arc::clone(&kill));
+    let mut authed = config.token.is_none();
+    let handle = ClientHandle::new(tx.clone(), Arc::clone(&kill), authed);
     if shared.events.send(Event::Connect { client, handle }).await.is_err() {
         return;
     }
@@ -323,7 +367,6 @@ async fn connection(
     let mut write_task = JoinSet::new();
     write_task.spawn(write_loop(writer, rx, config.write_timeout));
     let mut framer = LineFramer::new(config.max_line);
-    let mut authed = config.token.is_none();
     let mut buf = vec![0u8; 16 * 1024];
     // One idle timer and one kill and stop listener for the connection's life, not one per
     // read: at a reading every 10 ms from each glove, per-read ones were 7% of the CPU.
@@ -335,6 +378,12 @@ async fn connection(
     tokio::pin!(killed);
     let stopping = stop.changed();
     tokio::pin!(stopping);
+    let hello_by = tokio::time::Instant::now() + config.hello_timeout;
+    let hello_deadline = tokio::time::sleep_until(hello_by);
+    tokio::pin!(hello_deadline);
+    let evicted = evicted.unwrap_or_default();
+    let made_room = evicted.notified();
+    tokio::pin!(made_room);
     // Errors found here go through the recognizer too, so that every reply keeps its
     // request's place in line.
     let reply = |e: ProtoError, re| Event::Reply {
@@ -382,12 +431,22 @@ async fn connection(
                         if *proto != PROTO_VERSION {
                             break 'conn Close::Fatal(ProtoError::new(ErrorCode::UnsupportedProto, format!("this server speaks proto {PROTO_VERSION}, not {proto}")), envelope.id);
                         }
-                        if let Some(expected) = &config.token {
-                            if !token.as_deref().is_some_and(|t| token_matches(expected, t)) {
-                                // Slow down guessing.
-                                tokio::time::sleep(Duration::from_millis(200)).await;
+                        if let (Some(expected), false) = (&config.token, authed) {
+                            let matches = || token.as_deref().is_some_and(|t| auth::token_matches(expected, t));
+                            let good = match shared.throttle.check(peer.ip(), hello_by, matches).await {
+                                Ok(good) => good,
+                                Err(wait) => break 'conn Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, format!("too many wrong tokens from {}; try again in {:.1} s", peer.ip(), wait.as_secs_f64())), envelope.id),
+                            };
+                            if !good {
+                                // Slow down guessing on this connection too.
+                                tokio::time::sleep(GUESS_INTERVAL).await;
                                 break 'conn Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, "wrong or missing token"), envelope.id);
                             }
+                            match Arc::clone(&shared.permits).try_acquire_owned() {
+                                Ok(p) => permit = Some(p),
+                                Err(_) => break 'conn Close::Fatal(ProtoError::new(ErrorCode::ServerBusy, "too many connections; try again later"), envelope.id),
+                            }
+                            shared.waiting.leave(client);
                         }
                         authed = true;
                         let _ = shared.events.send(Event::Hello { client, role: *role }).await;
@@ -407,6 +466,8 @@ async fn connection(
                     _ => break Close::Fatal(ProtoError::new(ErrorCode::IdleTimeout, format!("nothing received for {} s", idle.as_secs())), None),
                 }
             }
+            _ = &mut hello_deadline, if !authed => break Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, format!("no hello with the token within {} s of connecting", config.hello_timeout.as_secs_f64())), None),
+            _ = &mut made_room, if !authed => break Close::Fatal(ProtoError::new(ErrorCode::ServerBusy, "too many connections waiting to say hello; the one waiting longest is closed"), None),
             _ = &mut killed => break Close::Killed,
             _ = &mut stopping => break Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping"), None),
         }
@@ -434,6 +495,7 @@ async fn connection(
             write_task.abort_all();
         }
     }
+    drop(permit);
 }
 
 /// Most bytes of queued lines written in one go.

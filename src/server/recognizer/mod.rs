@@ -44,8 +44,12 @@ pub struct ClientHandle {
     pub tx: super::outbox::Outbox,
     /// Wakes the connection to close it.
     pub kill: Arc<Notify>,
-    /// Pushes it wants.
+    /// Pushes it wants: none until it may have them (said hello with the token, where one
+    /// is needed).
     pub topics: HashSet<Topic>,
+    /// Whether it may see pushes and streams: from connect without a token, else from a
+    /// hello with it.
+    pub authed: bool,
     /// Collector or client.
     pub role: Role,
     /// The run a collector named in its hello: a stream its readings start belongs to it.
@@ -53,14 +57,22 @@ pub struct ClientHandle {
 }
 
 impl ClientHandle {
-    /// A new connection's: every topic, a client until its hello says otherwise.
-    pub fn new(tx: super::outbox::Outbox, kill: Arc<Notify>) -> Self {
+    /// A new connection's: every topic once `authed`, a client until its hello says otherwise.
+    pub fn new(tx: super::outbox::Outbox, kill: Arc<Notify>, authed: bool) -> Self {
         Self {
             tx,
             kill,
-            topics: Topic::ALL.into_iter().collect(),
+            topics: Self::topics(authed),
+            authed,
             role: Role::Client,
             session: None,
+        }
+    }
+
+    fn topics(authed: bool) -> HashSet<Topic> {
+        match authed {
+            true => Topic::ALL.into_iter().collect(),
+            false => HashSet::new(),
         }
     }
 }
@@ -395,8 +407,13 @@ impl Recognizer {
                 self.send(client, &hello);
             }
             Event::Hello { client, role } => {
+                // Sent only after the token was checked.
                 if let Some(c) = self.clients.get_mut(&client) {
                     c.role = role;
+                    if !c.authed {
+                        c.authed = true;
+                        c.topics = ClientHandle::topics(true);
+                    }
                 }
             }
             Event::Disconnect { client } => {
