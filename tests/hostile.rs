@@ -10,7 +10,7 @@ use std::net::SocketAddr;
 
 use common::child::ServerChild;
 use common::proc::footprint;
-use common::{gesture_request, letter_stream, Client};
+use common::{gesture_request, letter_stream, send_readings, Client};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
@@ -268,4 +268,72 @@ fn a_token_too_short_to_be_secret_is_refused() {
     assert!(!out.status.success(), "{err}");
     assert!(err.contains("at least 16 bytes"), "{err}");
     assert!(!err.contains("listening"), "{err}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn another_connection_cannot_silence_or_end_a_glove() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = ServerChild::start(dir.path(), &["--token", TOKEN]);
+    let addr = server.socket_addr();
+    let (mut glove, _) = Client::connect(addr).await;
+    let hello = json!({"type":"hello","proto":1,"token":TOKEN,"role":"collector","name":"glove-1","session":"run-1"});
+    assert_eq!(glove.call(hello, "h").await["type"], "ok");
+    let mut seq = send_readings(&mut glove, "glove-1", &letter_stream("W", 3, 1, 0.0), 0).await;
+    let mut watcher = authed(addr).await;
+    let first = watcher.recv_type("classified").await;
+    assert_eq!(first["stream"], "glove-1");
+
+    // The attacks, each refused with stream_owned, the connection answering after.
+    let mut attacker = authed(addr).await;
+    let silence =
+        json!({"type":"reading","stream":"glove-1","seq":u64::MAX,"t_ms":1.0,"values":vec![0.0; 22],"id":"r"});
+    let take_over =
+        json!({"type":"hello","proto":1,"token":TOKEN,"role":"collector","name":"glove-1","session":"evil","id":"h"});
+    let end = json!({"type":"end","stream":"glove-1","id":"e"});
+    for (what, request) in [("reading", silence), ("hello", take_over), ("end", end)] {
+        attacker.send(request).await;
+        let r = attacker.recv_type("error").await;
+        assert_eq!(r["code"], "stream_owned", "{what}: {r}");
+        assert_eq!(attacker.call(json!({"type":"ping"}), "p").await["pong"], true);
+    }
+
+    // The glove goes on: its next gesture is heard, none of its readings a duplicate.
+    let t0 = letter_stream("W", 3, 1, 0.0).last().unwrap().0 + 10.0;
+    seq = send_readings(&mut glove, "glove-1", &letter_stream("W", 3, 2, t0), seq).await;
+    let next = watcher.recv_type("classified").await;
+    assert_eq!(next["stream"], "glove-1", "{next}");
+    let stats = watcher.call(json!({"type":"stats"}), "s").await;
+    assert_eq!(stats["readings_duplicate"], 0, "{stats}");
+    assert_eq!(stats["readings"], seq, "{stats}");
+
+    // An implausible jump of the glove's own seq is refused, and seq from before goes on.
+    let jump = json!({"type":"reading","stream":"glove-1","seq":seq + (1u64 << 33),"t_ms":t0 + 5000.0,"values":vec![0.0; 22],"id":"j"});
+    glove.send(jump).await;
+    let r = glove.reply("j").await;
+    assert_eq!(r["code"], "bad_seq", "{r}");
+    let after = json!({"type":"reading","stream":"glove-1","seq":seq + 1,"t_ms":t0 + 5000.0,"values":vec![0.0; 22]});
+    glove.send(after).await;
+    assert_eq!(glove.call(json!({"type":"ping"}), "p").await["pong"], true);
+    let stats = watcher.call(json!({"type":"stats"}), "s2").await;
+    assert_eq!(stats["readings"], seq + 1, "{stats}");
+
+    // Once the glove has gone, the stream is free to be taken (afresh).
+    drop(glove);
+    let mut taken = false;
+    for i in 0..50 {
+        let claim =
+            json!({"type":"reading","stream":"glove-1","seq":1,"t_ms":1.0,"values":vec![0.0; 22],"id":format!("c{i}")});
+        attacker.send(claim).await;
+        let r = attacker.call(json!({"type":"ping"}), &format!("p{i}")).await;
+        assert_eq!(r["pong"], true);
+        if attacker.pending().iter().all(|m| m["re"] != format!("c{i}")) {
+            taken = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(taken, "the stream stayed owned after its owner left");
+    println!(
+        "another connection's reading, collector hello and end on a glove's stream: refused; the glove lost nothing"
+    );
 }

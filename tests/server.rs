@@ -615,20 +615,29 @@ async fn a_restarted_collector_is_heard_from_its_first_reading() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn gaps_in_seq_are_counted_without_overflow() {
+async fn gaps_in_seq_are_counted_and_implausible_jumps_refused() {
+    use gestured::server::recognizer::MAX_SEQ_GAP;
     let dir = tempfile::tempdir().unwrap();
     let server = TestServer::start(dir.path()).await;
     let (mut c, h) = Client::connect(server.addr).await;
     let values = vec![0.0; h["channels"].as_u64().unwrap() as usize];
-    // Two streams, each from seq 1 to the largest: gaps of u64::MAX - 1 twice.
+    // Two streams, each from seq 1 to the largest jump allowed, then on to the largest
+    // seq: that jump is refused (it would make every later reading a duplicate).
     for stream in ["a", "b"] {
-        for seq in [1, u64::MAX] {
-            c.send(json!({"type":"reading","stream":stream,"seq":seq,"t_ms":seq as f64 / 1e5,"values":values}))
+        for (i, seq) in [1, 1 + MAX_SEQ_GAP, u64::MAX].into_iter().enumerate() {
+            c.send(json!({"type":"reading","stream":stream,"seq":seq,"t_ms":i as f64,"values":values,"id":format!("{stream}{i}")}))
                 .await;
         }
+        let r = c.reply(&format!("{stream}2")).await;
+        assert_eq!(r["code"], "bad_seq", "{r}");
     }
     let stats = c.call(json!({"type":"stats"}), "s").await;
-    assert_eq!(stats["readings_missing"].as_u64(), Some(u64::MAX), "saturated: {stats}");
+    assert_eq!(
+        stats["readings_missing"].as_u64(),
+        Some(2 * (MAX_SEQ_GAP - 1)),
+        "{stats}"
+    );
     assert_eq!(stats["readings"], 4, "{stats}");
+    assert_eq!(stats["readings_refused"], 2, "{stats}");
     server.stop().await;
 }

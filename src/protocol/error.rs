@@ -25,6 +25,10 @@ pub enum ErrorCode {
     NotFound,
     /// A reading would start a stream beyond the server's limit of streams it follows.
     TooManyStreams,
+    /// Readings (or a collector's hello) for a stream that another connection owns.
+    StreamOwned,
+    /// A reading whose `seq` jumps implausibly far past the stream's last.
+    BadSeq,
     /// A gesture of that name exists already.
     Exists,
     /// The query was answered already: the first answer won.

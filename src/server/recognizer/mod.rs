@@ -31,6 +31,7 @@ use auto_learn::{JobTag, PendingAuto};
 use changes::LearnResult;
 use queries::{Closed, PendingQuery};
 use streams::StreamState;
+pub use streams::MAX_SEQ_GAP;
 use undo::{LearnedChange, UndoEntry};
 
 /// A connection's number.
@@ -505,6 +506,9 @@ impl Recognizer {
             }
             Request::Readings { stream, items } => return self.readings(client, &stream, &items).err().map(Err),
             Request::End { stream } => {
+                if let Err(e) = self.check_owner(client, &stream) {
+                    return Some(Err(e));
+                }
                 let segment = self.streams.get_mut(&stream).and_then(|s| s.segmenter.flush());
                 let found = segment.is_some();
                 if let Some(seg) = segment {
@@ -647,10 +651,7 @@ impl Recognizer {
                 name: Some(stream),
                 session: Some(session),
                 ..
-            } => {
-                self.collector_hello(client, &stream, session);
-                Ok(json!({}))
-            }
+            } => self.collector_hello(client, &stream, session).map(|()| json!({})),
             Request::Hello { .. } => Ok(json!({})),
         };
         Some(result)

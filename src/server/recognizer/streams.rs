@@ -18,7 +18,15 @@ pub(super) struct StreamState {
     /// The run of the collector whose readings started it, from its connection's hello
     /// (see [`Recognizer::collector_hello`]).
     session: Option<String>,
+    /// The connection whose readings it takes; another may take it over only once that one
+    /// has gone, or as a reconnection of the same collector run.
+    owner: ClientId,
 }
+
+/// The most `seq` may advance from one reading of a stream to the next: some 500 days of
+/// readings at 100 Hz, past anything a collector's buffer drops, short of the jump that
+/// would make every later reading a duplicate.
+pub const MAX_SEQ_GAP: u64 = 1 << 32;
 
 const MAX_CANDIDATES: usize = 5;
 
@@ -45,29 +53,37 @@ impl Recognizer {
             ));
         }
         let now = Instant::now();
-        // One lookup for a stream already followed, as nearly every reading's is.
-        let state = match self.streams.get_mut(stream) {
-            Some(state) => state,
-            None => {
-                // Its collector's run, if the connection named one: the stream may have
-                // been forgotten while the collector was quiet, and its next reconnection
-                // must not look like a restart.
-                let session = self.clients.get(&client).and_then(|c| c.session.clone());
-                if let Err(e) = self.open_stream(stream, session) {
-                    self.stats.readings_refused += items.len() as u64;
-                    return Err(e);
-                }
-                self.streams.get_mut(stream).expect("just opened")
+        // One lookup for a stream already followed by this connection, as nearly every
+        // reading's is.
+        let owned = self.streams.get(stream).is_some_and(|s| s.owner == client);
+        if !owned {
+            if let Err(e) = self.claim_stream(client, stream) {
+                self.stats.readings_refused += items.len() as u64;
+                return Err(e);
             }
-        };
+        }
+        let state = self.streams.get_mut(stream).expect("owned or claimed");
         state.last_seen = now;
         self.last_reading = now;
         let mut finished = Vec::new();
-        for item in items {
+        let mut refused = None;
+        for (i, item) in items.iter().enumerate() {
             if let Some(last) = state.last_seq {
                 if item.seq <= last {
                     self.stats.readings_duplicate += 1;
                     continue;
+                }
+                if item.seq - last > MAX_SEQ_GAP {
+                    self.stats.readings_refused += (items.len() - i) as u64;
+                    refused = Some(proto_err(
+                        ErrorCode::BadSeq,
+                        format!(
+                            "seq {} jumps {} past the stream's last ({last}); at most {MAX_SEQ_GAP} (a collector that restarts says so with a new session in its hello)",
+                            item.seq,
+                            item.seq - last
+                        ),
+                    ));
+                    break;
                 }
                 // Saturating: a client can make the gaps sum past u64 (seq 1, then u64::MAX on two
                 // streams), which would panic in a debug build.
@@ -82,11 +98,43 @@ impl Recognizer {
         for rec in finished {
             self.gesture(stream, rec);
         }
-        Ok(())
+        refused.map_or(Ok(()), Err)
+    }
+
+    /// Refuses `client` a stream that another connected client owns.
+    pub(super) fn check_owner(&self, client: ClientId, stream: &str) -> Result<(), ProtoError> {
+        match self.streams.get(stream) {
+            Some(s) if s.owner != client && self.clients.contains_key(&s.owner) => Err(proto_err(
+                ErrorCode::StreamOwned,
+                format!("stream {stream:?} belongs to another connection"),
+            )),
+            _ => Ok(()),
+        }
+    }
+
+    /// Makes `client` the owner of `stream`: a new stream, one whose owner has gone, or one
+    /// its collector run owns (a reconnection, the old connection perhaps not yet seen to
+    /// close). Another run or client starts it afresh; while its owner is connected, nobody
+    /// else may send its readings.
+    fn claim_stream(&mut self, client: ClientId, stream: &str) -> Result<(), ProtoError> {
+        // Its collector's run, if the connection named one: the stream may have been
+        // forgotten while the collector was quiet, and its next reconnection must not look
+        // like a restart.
+        let session = self.clients.get(&client).and_then(|c| c.session.clone());
+        if let Some(state) = self.streams.get_mut(stream) {
+            let same_run = session.is_some() && state.session == session;
+            if same_run {
+                state.owner = client;
+                return Ok(());
+            }
+            self.check_owner(client, stream)?;
+            self.streams.remove(stream);
+        }
+        self.open_stream(stream, session, client)
     }
 
     /// Starts following `stream`, a new one, within `max_streams`.
-    fn open_stream(&mut self, stream: &str, session: Option<String>) -> Result<(), ProtoError> {
+    fn open_stream(&mut self, stream: &str, session: Option<String>, owner: ClientId) -> Result<(), ProtoError> {
         if self.streams.len() >= self.config.max_streams {
             return Err(proto_err(
                 ErrorCode::TooManyStreams,
@@ -102,6 +150,7 @@ impl Recognizer {
             last_seq: None,
             last_seen: Instant::now(),
             session,
+            owner,
         };
         self.streams.insert(stream.to_string(), state);
         Ok(())
@@ -113,17 +162,32 @@ impl Recognizer {
     /// `seq` and clock begin again: the stream is forgotten, to start afresh with the new
     /// run's first reading (a gesture it had begun is dropped), or every new reading would
     /// count as a duplicate of the old run's.
-    pub(super) fn collector_hello(&mut self, client: ClientId, stream: &str, session: String) {
-        if self
-            .streams
-            .get(stream)
-            .is_some_and(|s| s.session.as_ref() != Some(&session))
-        {
-            self.streams.remove(stream);
-        }
+    ///
+    /// A hello naming a stream that another run's connection owns, still connected, changes
+    /// nothing of the stream (the readings that follow are refused as its own would be).
+    pub(super) fn collector_hello(
+        &mut self,
+        client: ClientId,
+        stream: &str,
+        session: String,
+    ) -> Result<(), ProtoError> {
         if let Some(c) = self.clients.get_mut(&client) {
-            c.session = Some(session);
+            c.session = Some(session.clone());
         }
+        let Some(state) = self.streams.get(stream) else {
+            return Ok(());
+        };
+        if state.session.as_ref() == Some(&session) {
+            return Ok(());
+        }
+        if state.owner != client && self.clients.contains_key(&state.owner) {
+            return Err(proto_err(
+                ErrorCode::StreamOwned,
+                format!("stream {stream:?} belongs to another connection, of another collector run"),
+            ));
+        }
+        self.streams.remove(stream);
+        Ok(())
     }
 
     /// Forgets the streams that have had no reading for `stream_idle`: a glove that went
