@@ -337,3 +337,164 @@ async fn another_connection_cannot_silence_or_end_a_glove() {
         "another connection's reading, collector hello and end on a glove's stream: refused; the glove lost nothing"
     );
 }
+
+/// A robot controller on loopback, one connection at a time: every line it receives, in
+/// order, and its task (aborted, it closes the listener and the connection).
+fn robot(
+    listener: tokio::net::TcpListener,
+) -> (
+    tokio::sync::mpsc::UnboundedReceiver<String>,
+    tokio::task::JoinHandle<()>,
+) {
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    let task = tokio::spawn(async move {
+        while let Ok((conn, _)) = listener.accept().await {
+            let mut lines = tokio::io::BufReader::new(conn).lines();
+            while let Ok(Some(line)) = lines.next_line().await {
+                let _ = tx.send(line);
+            }
+        }
+    });
+    (rx, task)
+}
+
+async fn next_line(rx: &mut tokio::sync::mpsc::UnboundedReceiver<String>) -> String {
+    tokio::time::timeout(Duration::from_secs(10), rx.recv())
+        .await
+        .expect("the robot got a line in time")
+        .expect("the robot is listening")
+}
+
+/// Performs a take of `letter` as a whole gesture; the classified push it gets.
+async fn perform(user: &mut Client, letter: &str, take: u64) -> Value {
+    let r = user
+        .call(gesture_request("glove", &letter_stream(letter, 1, take, 0.0)), "g")
+        .await;
+    assert_eq!(r["type"], "ok", "{r}");
+    user.recv_type("classified").await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn actions_are_delivered_or_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    // The robot, and a target that takes connections into its backlog and never accepts:
+    // once the backlog is full, a connection to it hangs.
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let robot_addr = listener.local_addr().unwrap();
+    let (mut lines, robot_task) = robot(listener);
+    let stuck = tokio::net::TcpSocket::new_v4().unwrap();
+    stuck.bind("127.0.0.1:0".parse().unwrap()).unwrap();
+    let stuck_addr = stuck.local_addr().unwrap();
+    let _stuck = stuck.listen(1).unwrap();
+    let mut filling = Vec::new();
+    for _ in 0..4 {
+        if let Ok(Ok(c)) =
+            tokio::time::timeout(Duration::from_millis(200), tokio::net::TcpStream::connect(stuck_addr)).await
+        {
+            filling.push(c);
+        }
+    }
+    let (robot_s, stuck_s) = (robot_addr.to_string(), stuck_addr.to_string());
+    let server = ServerChild::start(
+        dir.path(),
+        &[
+            "--token",
+            TOKEN,
+            "--action-endpoint",
+            &robot_s,
+            "--action-target",
+            &stuck_s,
+        ],
+    );
+    let mut user = authed(server.socket_addr()).await;
+
+    // Actions that could not be sent as meant are refused when they are bound.
+    for (command, target, code) in [
+        ("GO", Some("127.0.0.1:9"), "target_not_allowed"),
+        ("GO\u{2028}STOP", None, "bad_value"),
+        ("GO\u{1b}[2J", None, "bad_value"),
+        ("GO\u{7f}", None, "bad_value"),
+    ] {
+        let mut action = json!({ "command": command });
+        if let Some(t) = target {
+            action["target"] = json!(t);
+        }
+        let r = user
+            .call(json!({"type":"bind","gesture":"none","action":action}), "b")
+            .await;
+        assert_eq!(r["code"], code, "{command:?} {target:?}: {r}");
+    }
+    let long = "x".repeat(gestured::core::bank::MAX_COMMAND + 1);
+    let r = user
+        .call(json!({"type":"bind","gesture":"none","action":{"command":long}}), "b")
+        .await;
+    assert_eq!(r["code"], "bad_value", "{r}");
+
+    // Two gestures: L stops the arm (the default endpoint), W opens the stuck target's door.
+    for (letter, name, action) in [
+        ("L", "halt", json!({"command":"STOP arm1"})),
+        ("W", "open", json!({"command":"OPEN","target":stuck_s})),
+    ] {
+        let c = perform(&mut user, letter, 1).await;
+        let qid = c["qid"].as_str().expect("asked").to_string();
+        let r = user
+            .call(json!({"type":"new","qid":qid,"label":name,"action":action}), "n")
+            .await;
+        assert_eq!(r["type"], "ok", "{r}");
+    }
+    // The stuck target's command first: it holds up only itself, and is reported.
+    let c = perform(&mut user, "W", 2).await;
+    assert_eq!(
+        (c["gesture"].as_str(), c["decision"].as_str()),
+        (Some("open"), Some("certain")),
+        "{c}"
+    );
+    let c = perform(&mut user, "L", 2).await;
+    assert_eq!(
+        (c["gesture"].as_str(), c["decision"].as_str()),
+        (Some("halt"), Some("certain")),
+        "{c}"
+    );
+    assert_eq!(next_line(&mut lines).await, "STOP arm1");
+    let failed = user.recv_type("action_failed").await;
+    assert_eq!(failed["command"], "OPEN", "{failed}");
+    assert_eq!(failed["target"], stuck_s, "{failed}");
+    assert_eq!(failed["gesture"], "open", "{failed}");
+    println!("stuck target: {}", failed["reason"]);
+
+    // The robot restarts: the next command reaches the new listener, not the old connection.
+    robot_task.abort();
+    let _ = robot_task.await;
+    let (mut lines, robot_task) = robot(tokio::net::TcpListener::bind(robot_addr).await.unwrap());
+    let c = perform(&mut user, "L", 3).await;
+    assert_eq!(c["decision"], "certain", "{c}");
+    assert_eq!(next_line(&mut lines).await, "STOP arm1");
+
+    // The robot gone for good: its command is reported, not logged as sent.
+    robot_task.abort();
+    let _ = robot_task.await;
+    let c = perform(&mut user, "L", 4).await;
+    assert_eq!(c["decision"], "certain", "{c}");
+    let failed = user.recv_type("action_failed").await;
+    assert_eq!(
+        (failed["command"].as_str(), failed["target"].as_str()),
+        (Some("STOP arm1"), Some(robot_s.as_str())),
+        "{failed}"
+    );
+    assert!(
+        failed["reason"].as_str().unwrap().starts_with("cannot connect"),
+        "{failed}"
+    );
+
+    let stats = user.call(json!({"type":"stats"}), "s").await;
+    assert_eq!(
+        (
+            stats["actions"].as_u64(),
+            stats["actions_delivered"].as_u64(),
+            stats["actions_failed"].as_u64()
+        ),
+        (Some(4), Some(2), Some(2)),
+        "{stats}"
+    );
+    drop(filling);
+}

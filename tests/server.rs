@@ -226,10 +226,7 @@ async fn a_restart_keeps_the_bank() {
         assert_eq!(r["type"], "ok", "{r}");
     }
     let r = c
-        .call(
-            json!({"type":"bind","gesture":"B","action":{"command":"go","target":"127.0.0.1:9"}}),
-            "b",
-        )
+        .call(json!({"type":"bind","gesture":"B","action":{"command":"go"}}), "b")
         .await;
     assert_eq!(r["type"], "ok");
     let r = c.call(json!({"type":"rename","from":"C","to":"see"}), "r").await;

@@ -41,6 +41,10 @@ pub struct Args {
     /// Where to send actions that name no target (host:port of a robot controller).
     #[arg(long, value_name = "HOST:PORT")]
     action_endpoint: Option<String>,
+    /// Another endpoint that clients' actions may name as their target (repeatable); an
+    /// action naming any other is refused with target_not_allowed.
+    #[arg(long = "action-target", value_name = "HOST:PORT")]
+    action_targets: Vec<String>,
     /// Most simultaneous connections.
     #[arg(long, default_value_t = 1024)]
     max_connections: usize,
@@ -156,7 +160,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let encoder = Arc::new(load_encoder(a.codebook.as_ref())?);
     let mut config = ServerConfig::new(a.bank.unwrap_or_else(server::default_bank_dir));
     config.token = a.token.filter(|t| !t.is_empty());
+    for target in a.action_endpoint.iter().chain(&a.action_targets) {
+        let probe = gestured::core::bank::Action {
+            command: "probe".into(),
+            target: Some(target.clone()),
+        };
+        probe
+            .check()
+            .map_err(|e| anyhow::anyhow!("--action-endpoint, --action-target: {e}"))?;
+    }
     config.action_endpoint = a.action_endpoint;
+    config.action_targets = a.action_targets;
     // Refused rather than raised without a word: each of these would leave the server
     // unable to do its work (a reading line of 22 values is some 200-500 bytes).
     for (flag, value, least) in [

@@ -31,6 +31,8 @@ pub enum ErrorCode {
     BadSeq,
     /// A gesture of that name exists already.
     Exists,
+    /// An action names a target that the server's operator did not allow.
+    TargetNotAllowed,
     /// The query was answered already: the first answer won.
     AlreadyAnswered,
     /// The query expired before it was answered.

@@ -172,6 +172,22 @@ pub enum Message {
         /// Stream it came from.
         stream: String,
     },
+    /// An action's command did not reach its target (topic `action`).
+    ActionFailed {
+        /// Push sequence number.
+        seq: u64,
+        /// The gesture recognised.
+        gesture: String,
+        /// The command that was not delivered.
+        command: String,
+        /// Where it was to go (host:port); `None` when it had nowhere to go.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        target: Option<String>,
+        /// Stream it came from.
+        stream: String,
+        /// Why, for a person.
+        reason: String,
+    },
     /// The bank changed otherwise.
     Bank {
         /// Push sequence number.
@@ -193,7 +209,7 @@ impl Message {
             Message::Classified { .. } => Some(Topic::Classified),
             Message::Query { .. } => Some(Topic::Query),
             Message::Learned { .. } | Message::Drift { .. } => Some(Topic::Learned),
-            Message::Action { .. } => Some(Topic::Action),
+            Message::Action { .. } | Message::ActionFailed { .. } => Some(Topic::Action),
             Message::Bank { .. } => Some(Topic::Bank),
             _ => None,
         }

@@ -66,6 +66,8 @@ pub struct ServerConfig {
     pub max_unauthenticated: usize,
     /// Where actions go when they name no target.
     pub action_endpoint: Option<String>,
+    /// The other targets a client's action may name (host:port, as written).
+    pub action_targets: Vec<String>,
     /// The recognizer's own settings.
     pub recognizer: RecognizerConfig,
 }
@@ -85,7 +87,18 @@ impl ServerConfig {
             hello_timeout: Duration::from_secs(5),
             max_unauthenticated: 64,
             action_endpoint: None,
+            action_targets: Vec::new(),
             recognizer: RecognizerConfig::default(),
+        }
+    }
+}
+
+impl ServerConfig {
+    /// Where actions may go.
+    pub fn targets(&self) -> actions::Targets {
+        actions::Targets {
+            default: self.action_endpoint.clone(),
+            allowed: self.action_targets.clone(),
         }
     }
 }
@@ -145,6 +158,7 @@ pub fn open(
     let mut rconfig = config.recognizer.clone();
     rconfig.max_line = config.max_line;
     rconfig.auth_required = config.token.is_some();
+    rconfig.targets = config.targets();
     let gestures = bank.len();
     Ok(Opened {
         recognizer: Recognizer::new(rconfig, encoder, bank, store, actions),
@@ -216,8 +230,20 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
         opened,
         actions: action_rx,
     } = server;
-    tokio::spawn(actions::forward(config.action_endpoint.clone(), action_rx));
     let (events, rx) = mpsc::channel(4096);
+    let targets = config.targets();
+    // A weak sender: the forwarder, detached, must not keep the recognizer alive.
+    let report = {
+        let events = events.downgrade();
+        move |outcome| {
+            let Some(events) = events.upgrade() else { return };
+            if let Err(e) = events.try_send(Event::ActionDone(outcome)) {
+                // The recognizer is that far behind: say so here rather than wait on it.
+                tracing::warn!(cause = %e, "an action's outcome could not be reported to clients");
+            }
+        }
+    };
+    tokio::spawn(actions::forward(targets, action_rx, report));
     let recognizer = opened.recognizer;
     let thread = std::thread::Builder::new()
         .name("recognizer".into())

@@ -84,15 +84,27 @@ pub struct Action {
     pub target: Option<String>,
 }
 
+/// The longest action command, in bytes.
+pub const MAX_COMMAND: usize = 1024;
+
 impl Action {
     /// Checks that the action can be sent as it is meant: a command of one non-empty line
-    /// (it goes to the robot as one line, and a newline inside would make it two
-    /// commands), and a target, if any, of the form host:port with a port of 1-65535.
+    /// of at most [`MAX_COMMAND`] bytes with no control characters (it goes to the robot as
+    /// one line, and a line break inside would make it two commands, or a terminal's escape
+    /// could act on the robot's console), and a target, if any, of the form host:port with
+    /// a port of 1-65535.
     pub fn check(&self) -> Result<(), String> {
-        if self.command.trim().is_empty() || self.command.contains(['\n', '\r']) {
+        let control = |c: char| c.is_control() || c == '\u{2028}' || c == '\u{2029}';
+        if self.command.trim().is_empty() || self.command.contains(control) {
             return Err(format!(
-                "an action's command must be one line, not empty (got {:?})",
+                "an action's command must be one line, not empty, with no control characters (got {:?})",
                 self.command
+            ));
+        }
+        if self.command.len() > MAX_COMMAND {
+            return Err(format!(
+                "an action's command may have at most {MAX_COMMAND} bytes (got {})",
+                self.command.len()
             ));
         }
         if let Some(target) = &self.target {

@@ -17,6 +17,8 @@ use crate::core::recording::Recording;
 use crate::core::segment::{ChannelScales, SegmenterConfig};
 use crate::protocol::{ErrorCode, Message, ProtoError, ReadingItem, Request, Role, Topic};
 
+pub use super::actions::ActionLine;
+use super::actions::{Outcome, Targets};
 use super::store::{Op, Store, StoreError};
 use super::trainer::Trainer;
 
@@ -121,6 +123,8 @@ pub enum Event {
     Tick,
     /// The trainer thread finished a job.
     Trained,
+    /// An action was delivered to its target, or could not be.
+    ActionDone(Outcome),
     /// Write a final snapshot and stop.
     Shutdown,
 }
@@ -160,6 +164,8 @@ pub struct RecognizerConfig {
     pub max_streams: usize,
     /// A stream with no reading for this long is forgotten, with any gesture it had begun.
     pub stream_idle: Duration,
+    /// Where actions may go: a client's action may name only these.
+    pub targets: Targets,
 }
 
 impl Default for RecognizerConfig {
@@ -179,6 +185,7 @@ impl Default for RecognizerConfig {
             undo_depth: 64,
             max_streams: 1024,
             stream_idle: Duration::from_secs(600),
+            targets: Targets::default(),
         }
     }
 }
@@ -231,8 +238,12 @@ pub struct Stats {
     pub storage_errors: u64,
     /// Clients dropped for not reading.
     pub slow_consumers: u64,
-    /// Actions sent.
+    /// Certain recognitions of a gesture with an action.
     pub actions: u64,
+    /// Of those, commands written to their target.
+    pub actions_delivered: u64,
+    /// Of those, commands not delivered (each pushed as `action_failed`).
+    pub actions_failed: u64,
     /// Total time spent training, ms.
     pub train_ms_total: f64,
     /// Total time spent encoding and scoring gestures, ms.
@@ -270,15 +281,6 @@ pub struct Recognizer {
     /// Counts the changes to the bank, so that a model trained on a copy is applied only
     /// to the bank it was trained from.
     version: u64,
-}
-
-/// An action to forward to a robot endpoint.
-#[derive(Clone, Debug)]
-pub struct ActionLine {
-    /// Where to ("host:port"); `None` for the configured default.
-    pub target: Option<String>,
-    /// The line to send, without newline.
-    pub line: String,
 }
 
 fn now_ms() -> u64 {
@@ -448,6 +450,7 @@ impl Recognizer {
             }
             Event::Reply { client, message } => self.send(client, &message),
             Event::Tick => self.tick(),
+            Event::ActionDone(outcome) => self.action_done(outcome),
             Event::Trained | Event::Shutdown => {}
         }
     }
@@ -492,6 +495,19 @@ impl Recognizer {
 
     /// Answers a request: `None` for readings (no reply unless they are refused).
     fn request(&mut self, client: ClientId, _id: Option<Value>, request: Request) -> Option<Result<Value, ProtoError>> {
+        let action = match &request {
+            Request::Bind { action, .. } => Some(action),
+            Request::New { action, .. } | Request::Undo { action, .. } => action.as_ref(),
+            _ => None,
+        };
+        if let Some(target) = action.and_then(|a| a.target.as_deref()) {
+            if !self.config.targets.allows(target) {
+                return Some(Err(proto_err(
+                    ErrorCode::TargetNotAllowed,
+                    format!("the server sends actions only to the endpoints its operator allowed (--action-target), not {target:?}"),
+                )));
+            }
+        }
         let result = match request {
             Request::Reading {
                 stream,

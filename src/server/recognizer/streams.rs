@@ -3,12 +3,14 @@
 
 use std::time::Instant;
 
+use tokio::sync::mpsc;
+
 use crate::core::bank::{Classification, Decision};
 use crate::core::recording::Recording;
 use crate::core::segment::Segmenter;
 use crate::protocol::{CandidateMsg, ErrorCode, Message, ProtoError, QueryReason, ReadingItem};
 
-use super::{proto_err, ActionLine, ClientId, Recognizer};
+use super::{proto_err, ActionLine, ClientId, Outcome, Recognizer};
 
 pub(super) struct StreamState {
     pub(super) segmenter: Segmenter,
@@ -268,21 +270,54 @@ impl Recognizer {
         let Some(action) = g.action.clone() else { return };
         let gesture = g.name.clone();
         self.stats.actions += 1;
-        if let Some(tx) = &self.actions {
-            let line = ActionLine {
-                target: action.target.clone(),
-                line: action.command.clone(),
-            };
-            if tx.try_send(line).is_err() {
-                tracing::warn!(%gesture, "action queue full; action not forwarded");
-            }
-        }
         let seq = self.next_seq();
         self.push(Message::Action {
             seq,
-            gesture,
-            action,
+            gesture: gesture.clone(),
+            action: action.clone(),
             stream: stream.to_string(),
+        });
+        let line = ActionLine {
+            target: action.target,
+            line: action.command,
+            gesture,
+            stream: stream.to_string(),
+            at: tokio::time::Instant::now(),
+        };
+        let refused = match &self.actions {
+            Some(tx) => tx.try_send(line).err().map(|e| {
+                let line = match e {
+                    mpsc::error::TrySendError::Full(l) | mpsc::error::TrySendError::Closed(l) => l,
+                };
+                (line, "the server's queue of actions is full")
+            }),
+            None => Some((line, "this server forwards no actions")),
+        };
+        if let Some((action, why)) = refused {
+            let target = action.target.clone().or_else(|| self.config.targets.default.clone());
+            self.action_done(Outcome {
+                action,
+                target,
+                result: Err(why.into()),
+            });
+        }
+    }
+
+    /// Counts an action's outcome, and tells the clients of one not delivered.
+    pub(super) fn action_done(&mut self, outcome: Outcome) {
+        let Err(reason) = outcome.result else {
+            self.stats.actions_delivered += 1;
+            return;
+        };
+        self.stats.actions_failed += 1;
+        let seq = self.next_seq();
+        self.push(Message::ActionFailed {
+            seq,
+            gesture: outcome.action.gesture,
+            command: outcome.action.line,
+            target: outcome.target,
+            stream: outcome.action.stream,
+            reason,
         });
     }
 
