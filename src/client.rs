@@ -18,7 +18,7 @@ answers to the latest query:
   c NAME                correct: it was the known gesture NAME
   n NAME [COMMAND...]   new gesture NAME, optionally with an action command
 the bank:
-  list                  all gestures
+  list [FROM]           the gestures (100 at a time, from number FROM)
   show NAME             one gesture and its examples
   rename OLD NEW        rename a gesture
   delete NAME           delete a gesture
@@ -131,7 +131,13 @@ pub fn parse(line: &str, latest: &Latest) -> Result<Input, String> {
             }
             m
         }
-        "list" | "l" => json!({"type":"list"}),
+        "list" | "l" => match words.get(1) {
+            None => json!({"type":"list"}),
+            Some(from) => {
+                let offset: usize = from.parse().map_err(|_| format!("{from:?} is not a gesture number"))?;
+                json!({"type":"list","offset":offset})
+            }
+        },
         "show" => {
             need(2, "show NAME")?;
             json!({"type":"show","gesture":words[1]})
@@ -282,7 +288,7 @@ pub fn render(m: &Value) -> String {
                 if g.is_empty() {
                     return "no gestures yet".into();
                 }
-                return g
+                let mut lines: Vec<String> = g
                     .iter()
                     .map(|g| {
                         format!(
@@ -293,8 +299,11 @@ pub fn render(m: &Value) -> String {
                             g["action"]["command"].as_str().unwrap_or("")
                         )
                     })
-                    .collect::<Vec<_>>()
-                    .join("\n");
+                    .collect();
+                if let Some(next) = m["next"].as_u64() {
+                    lines.push(format!("  ... {} in all; `list {next}` for the next ones", m["total"]));
+                }
+                return lines.join("\n");
             }
             let mut d = m.clone();
             if let Some(o) = d.as_object_mut() {

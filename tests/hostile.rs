@@ -498,3 +498,216 @@ async fn actions_are_delivered_or_reported() {
     );
     drop(filling);
 }
+
+/// Writes a bank for the server's default codebook, as a server would have journaled it:
+/// gestures `g0`.. with one example each and a command of `command_len` bytes, then `ten`
+/// with ten examples.
+fn write_bank(dir: &std::path::Path, gestures: usize, command_len: usize) {
+    use gestured::core::bank::{Action, Bank, Example, LearningConfig, Origin};
+    use gestured::server::store::{fingerprint, Op, Store};
+    use std::sync::Arc;
+    let encoder = Arc::new(gestured::assets::default_encoder());
+    let model = gestured::core::config::Preset::Default.config();
+    let codebook = fingerprint(&serde_json::to_vec(&*encoder).unwrap());
+    let empty = || Bank::for_encoder(model.model.clone(), model.decision, &encoder).unwrap();
+    let (mut store, mut bank, _) = Store::open(dir, codebook, 1_000_000, empty, |b| {
+        b.attach_distances(&encoder.all_codeword_distances())
+    })
+    .unwrap();
+    bank.set_learning(LearningConfig {
+        max_examples: 200,
+        ..model.learning
+    });
+    let mut preprocessor = encoder.preprocessor();
+    let mut change = |bank: &mut Bank, op: Op| {
+        op.check(bank).unwrap();
+        store.append(&op).unwrap();
+        op.apply(bank).unwrap();
+    };
+    let take = |letter: &str, seed: u64| {
+        let readings = letter_stream(letter, 1, seed, 0.0);
+        let t: Vec<f64> = readings.iter().map(|r| r.0).collect();
+        let v: Vec<f64> = readings.iter().flat_map(|r| r.1.clone()).collect();
+        gestured::core::recording::Recording::new(22, t, v).unwrap()
+    };
+    let letters = gestured::glove::hand::LETTERS;
+    for i in 0..gestures {
+        let symbols = preprocessor.encode(&take(letters[i % letters.len()], i as u64));
+        let name = format!("g{i}");
+        let update = bank
+            .prepare_learn(&name, Example::new(symbols, None, Origin::Named, 0))
+            .unwrap();
+        change(
+            &mut bank,
+            Op::Learn {
+                gesture: name.clone(),
+                trained: Box::new(update.trained),
+            },
+        );
+        let action = Action {
+            command: "x".repeat(command_len),
+            target: None,
+        };
+        change(
+            &mut bank,
+            Op::SetAction {
+                gesture: name,
+                action: Some(action),
+            },
+        );
+    }
+    for i in 0..10 {
+        let symbols = preprocessor.encode(&take("W", 1000 + i));
+        let update = bank
+            .prepare_learn("ten", Example::new(symbols, None, Origin::Named, 0))
+            .unwrap();
+        change(
+            &mut bank,
+            Op::Learn {
+                gesture: "ten".into(),
+                trained: Box::new(update.trained),
+            },
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replies_come_in_pages_that_a_client_can_take() {
+    let dir = tempfile::tempdir().unwrap();
+    // 150 gestures with 1 KiB commands: some 170 kB in one reply before pages.
+    write_bank(dir.path(), 150, gestured::core::bank::MAX_COMMAND);
+    let server = ServerChild::start(dir.path(), &["--token", TOKEN, "--max-gestures", "151"]);
+    let mut user = authed(server.socket_addr()).await;
+    let mut names = Vec::new();
+    let mut offset = Some(0);
+    let mut pages = 0;
+    while let Some(at) = offset {
+        let r = user.call(json!({"type":"list","offset":at}), "l").await;
+        assert_eq!(r["type"], "ok", "{r}");
+        assert_eq!(r["total"], 151, "{r}");
+        let page = r["gestures"].as_array().unwrap();
+        assert!(!page.is_empty() && page.len() <= gestured::protocol::MAX_PAGE);
+        names.extend(page.iter().map(|g| g["name"].as_str().unwrap().to_string()));
+        offset = r["next"].as_u64();
+        pages += 1;
+    }
+    assert_eq!(names.len(), 151);
+    assert_eq!(pages, 2);
+    let r = user.call(json!({"type":"show","gesture":"ten","limit":4}), "s").await;
+    assert_eq!(
+        (
+            r["examples"].as_array().unwrap().len(),
+            r["examples_total"].as_u64(),
+            r["next"].as_u64()
+        ),
+        (4, Some(10), Some(4)),
+        "{r}"
+    );
+    let r = user.call(json!({"type":"show","gesture":"ten","offset":8}), "s").await;
+    assert_eq!(
+        (r["examples"].as_array().unwrap().len(), r["next"].as_u64()),
+        (2, None),
+        "{r}"
+    );
+
+    // The bank is full: a new gesture is refused, whether asked about or recognised.
+    let c = perform(&mut user, "Y", 1).await;
+    let r = match c["qid"].as_str() {
+        Some(qid) => user.call(json!({"type":"new","qid":qid,"label":"extra"}), "n").await,
+        None => user.call(json!({"type":"undo","label":"extra","new":true}), "u").await,
+    };
+    assert_eq!(r["code"], "bank_full", "{r}");
+    assert_eq!(user.call(json!({"type":"ping"}), "p").await["pong"], true);
+    println!("151 gestures with 1 KiB commands: listed in {pages} pages; a new one past --max-gestures refused");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_clients_pipelined_retrains_do_not_hold_up_another() {
+    let dir = tempfile::tempdir().unwrap();
+    write_bank(dir.path(), 0, 1);
+    let server = ServerChild::start(dir.path(), &["--token", TOKEN]);
+    let addr = server.socket_addr();
+    let mut storm = authed(addr).await;
+    let mut other = authed(addr).await;
+    const RETRAINS: usize = 100;
+    let mut burst = String::new();
+    for i in 0..RETRAINS {
+        burst.push_str(&format!(
+            "{}\n",
+            json!({"type":"retrain","gesture":"ten","id":format!("t{i}")})
+        ));
+    }
+    storm.send_raw(burst.as_bytes()).await;
+    // Give the burst a moment to reach the server ahead of the ping.
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let t0 = Instant::now();
+    assert_eq!(other.call(json!({"type":"ping"}), "p").await["pong"], true);
+    let ping = t0.elapsed();
+    let stats = other.call(json!({"type":"stats"}), "s").await;
+    let done = stats["retrain_attempts"].as_u64().unwrap();
+    let last = storm.reply(&format!("t{}", RETRAINS - 1)).await;
+    assert_eq!(last["type"], "ok", "{last}");
+    let all = t0.elapsed();
+    println!(
+        "{RETRAINS} pipelined retrains of a 10-example gesture: another client's ping answered in {:.1} ms, with {done} done; all done in {:.0} ms",
+        ping.as_secs_f64() * 1e3,
+        all.as_secs_f64() * 1e3
+    );
+    assert!(done < RETRAINS as u64 / 2, "the ping waited for {done} retrains");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_connection_holds_a_bounded_share_of_streams_and_readings() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = ServerChild::start(
+        dir.path(),
+        &[
+            "--token",
+            TOKEN,
+            "--max-streams-per-connection",
+            "4",
+            "--max-held-readings",
+            "1000",
+        ],
+    );
+    let mut hog = authed(server.socket_addr()).await;
+    // Moving fast on every channel: a gesture under way from the first readings on.
+    let values = |i: usize| -> Vec<f64> { (0..22).map(|c| 60.0 * ((i as f64 / 3.0) + c as f64).sin()).collect() };
+    for s in 0..5 {
+        hog.send(json!({"type":"reading","stream":format!("s{s}"),"seq":1,"t_ms":0.0,"values":values(0),"id":format!("r{s}")}))
+            .await;
+    }
+    assert_eq!(hog.call(json!({"type":"ping"}), "p").await["pong"], true);
+    let refused: Vec<&Value> = hog.pending().iter().filter(|m| m["type"] == "error").collect();
+    assert_eq!(refused.len(), 1, "{refused:?}");
+    assert_eq!(
+        (refused[0]["re"].as_str(), refused[0]["code"].as_str()),
+        (Some("r4"), Some("too_many_streams"))
+    );
+
+    // 1,500 readings of one gesture, 5 ms apart: past the 1,000 held, it is dropped.
+    let mut codes = Vec::new();
+    for batch in 0..15 {
+        let items: Vec<Value> = (0..100)
+            .map(|k| {
+                let i = 1 + batch * 100 + k;
+                json!({"seq": i + 1, "t_ms": i as f64 * 5.0, "values": values(i)})
+            })
+            .collect();
+        hog.send(json!({"type":"readings","stream":"s0","items":items,"id":format!("b{batch}")}))
+            .await;
+    }
+    assert_eq!(hog.call(json!({"type":"ping"}), "p2").await["pong"], true);
+    for m in hog.pending() {
+        if m["re"].as_str().is_some_and(|re| re.starts_with('b')) {
+            codes.push(m["code"].as_str().unwrap_or("").to_string());
+        }
+    }
+    let stats = hog.call(json!({"type":"stats"}), "s").await;
+    println!(
+        "a gesture of 1,500 readings beside --max-held-readings 1000: replies {codes:?}; gestures dropped {}",
+        stats["gestures_dropped"]
+    );
+    assert!(codes.iter().any(|c| c == "too_many_readings"), "{codes:?}");
+    assert!(stats["gestures_dropped"].as_u64().unwrap() >= 1, "{stats}");
+}

@@ -52,6 +52,16 @@ pub struct Args {
     /// (`too_many_streams`). A stream is forgotten after 600 s without readings.
     #[arg(long, default_value_t = RecognizerConfig::default().max_streams)]
     max_streams: usize,
+    /// Most streams one connection may own at once (`too_many_streams` past it).
+    #[arg(long, default_value_t = RecognizerConfig::default().max_streams_per_connection)]
+    max_streams_per_connection: usize,
+    /// Most readings held for gestures under way, over all streams; past it, the stream
+    /// whose reading passed it loses its gesture under way (`too_many_readings`).
+    #[arg(long, default_value_t = RecognizerConfig::default().max_held_readings)]
+    max_held_readings: usize,
+    /// Most gestures in the bank; a new one past it is refused (`bank_full`).
+    #[arg(long, default_value_t = RecognizerConfig::default().max_gestures)]
+    max_gestures: usize,
     /// Longest accepted line, bytes.
     #[arg(long, default_value_t = gestured::protocol::DEFAULT_MAX_LINE)]
     max_line: usize,
@@ -177,6 +187,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         ("--max-connections", a.max_connections, 1),
         ("--max-unauthenticated", a.max_unauthenticated, 1),
         ("--max-streams", a.max_streams, 1),
+        ("--max-streams-per-connection", a.max_streams_per_connection, 1),
+        ("--max-held-readings", a.max_held_readings, 1),
+        ("--max-gestures", a.max_gestures, 1),
         ("--max-line", a.max_line, MIN_MAX_LINE),
         ("--snapshot-every", a.snapshot_every, 1),
         ("--query-ttl-s", a.query_ttl_s as usize, 1),
@@ -193,6 +206,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.max_connections = a.max_connections;
     config.max_line = a.max_line;
     config.recognizer.max_streams = a.max_streams;
+    config.recognizer.max_streams_per_connection = a.max_streams_per_connection;
+    config.recognizer.max_held_readings = a.max_held_readings;
+    config.recognizer.max_gestures = a.max_gestures;
     config.idle_timeout = (a.idle_timeout_s > 0).then(|| Duration::from_secs(a.idle_timeout_s));
     config.snapshot_every = a.snapshot_every;
     config.recognizer.query_ttl = Duration::from_secs(a.query_ttl_s);

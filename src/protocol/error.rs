@@ -27,6 +27,11 @@ pub enum ErrorCode {
     TooManyStreams,
     /// Readings (or a collector's hello) for a stream that another connection owns.
     StreamOwned,
+    /// The server holds as many readings of gestures under way as it may: the stream's
+    /// gesture under way was dropped.
+    TooManyReadings,
+    /// The bank has as many gestures as it may; a new one is refused.
+    BankFull,
     /// A reading whose `seq` jumps implausibly far past the stream's last.
     BadSeq,
     /// A gesture of that name exists already.

@@ -25,3 +25,10 @@ pub const MAX_CHANNELS: usize = 256;
 
 /// Longest stream name or qid, in bytes.
 pub const MAX_ID_LEN: usize = 64;
+
+/// Most items (gestures of `list`, examples of `show`) in one reply.
+pub const MAX_PAGE: usize = 100;
+
+/// Most bytes of items in one reply: a page ends early rather than pass it (with at least
+/// one item), so that no reply outgrows what a client may leave unread.
+pub const MAX_PAGE_BYTES: usize = 256 * 1024;

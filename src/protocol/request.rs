@@ -138,12 +138,25 @@ pub enum Request {
         #[serde(default)]
         action: Option<Action>,
     },
-    /// All gestures.
-    List {},
-    /// One gesture in detail.
+    /// The gestures, a page at a time.
+    List {
+        /// The first gesture's index.
+        #[serde(default)]
+        offset: usize,
+        /// Most gestures in the reply (at most [`super::MAX_PAGE`]; the default).
+        #[serde(default)]
+        limit: Option<usize>,
+    },
+    /// One gesture in detail, its examples a page at a time.
     Show {
         /// Its name.
         gesture: String,
+        /// The first example's index.
+        #[serde(default)]
+        offset: usize,
+        /// Most examples in the reply (at most [`super::MAX_PAGE`]; the default).
+        #[serde(default)]
+        limit: Option<usize>,
     },
     /// Renames a gesture.
     Rename {
@@ -239,7 +252,7 @@ impl Request {
             Request::Confirm { .. } => "confirm",
             Request::Correct { .. } => "correct",
             Request::New { .. } => "new",
-            Request::List {} => "list",
+            Request::List { .. } => "list",
             Request::Show { .. } => "show",
             Request::Rename { .. } => "rename",
             Request::Delete { .. } => "delete",

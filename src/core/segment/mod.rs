@@ -194,6 +194,17 @@ impl Segmenter {
         self.current.is_some()
     }
 
+    /// Readings held for the gesture under way.
+    pub fn held(&self) -> usize {
+        self.current.as_ref().map_or(0, Recording::len)
+    }
+
+    /// Drops the gesture under way, if any; the stream goes on from its next reading.
+    pub fn drop_gesture(&mut self) {
+        self.current = None;
+        self.dip = None;
+    }
+
     /// Feeds one reading; returns a gesture if this reading finished one. Readings whose time
     /// does not increase are ignored.
     ///

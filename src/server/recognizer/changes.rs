@@ -41,6 +41,15 @@ impl Recognizer {
         let t0 = Instant::now();
         let origin = example.origin;
         let base = along.before.as_ref().map_or(&self.bank, |(_, bank)| bank);
+        if base.find(label).is_none() && base.len() >= self.config.max_gestures {
+            return Err(proto_err(
+                ErrorCode::BankFull,
+                format!(
+                    "the bank has {} gestures, the most it may (--max-gestures); delete one to make room",
+                    base.len()
+                ),
+            ));
+        }
         let update = base.prepare_learn(label, example).map_err(bank_err)?;
         let train_ms = t0.elapsed().as_secs_f64() * 1e3;
         self.commit_learn_along(label, update, None, origin, stream, train_ms, along, announce)

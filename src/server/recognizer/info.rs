@@ -3,44 +3,62 @@
 use serde_json::{json, Value};
 
 use crate::core::recording::Recording;
-use crate::protocol::{ErrorCode, GestureSummary, ProtoError, Role};
+use crate::protocol::{ErrorCode, GestureSummary, ProtoError, Role, MAX_PAGE, MAX_PAGE_BYTES};
 
 use super::{proto_err, Recognizer};
 
+/// Items `offset..` of `items`, as many as `limit` (at most [`MAX_PAGE`]) and
+/// [`MAX_PAGE_BYTES`] allow, and the offset of the page after, if any.
+fn page<T: serde::Serialize>(
+    items: impl ExactSizeIterator<Item = T>,
+    offset: usize,
+    limit: Option<usize>,
+) -> (Vec<Value>, Option<usize>) {
+    let total = items.len();
+    let limit = limit.unwrap_or(MAX_PAGE).clamp(1, MAX_PAGE);
+    let mut out = Vec::new();
+    let mut bytes = 0;
+    for item in items.skip(offset).take(limit) {
+        let v = serde_json::to_value(item).expect("items serialise");
+        let len = serde_json::to_vec(&v).map_or(0, |b| b.len());
+        if !out.is_empty() && bytes + len > MAX_PAGE_BYTES {
+            break;
+        }
+        bytes += len;
+        out.push(v);
+    }
+    let end = offset.min(total) + out.len();
+    (out, (end < total).then_some(end))
+}
+
 impl Recognizer {
-    pub(super) fn summaries(&self) -> Vec<GestureSummary> {
-        self.bank
-            .gestures()
-            .iter()
-            .map(|g| GestureSummary {
-                name: g.name.clone(),
-                examples: g.examples.len(),
-                states: g.hmm.n(),
-                action: g.action.clone(),
-            })
-            .collect()
+    pub(super) fn list(&self, offset: usize, limit: Option<usize>) -> Value {
+        let summaries = self.bank.gestures().iter().map(|g| GestureSummary {
+            name: g.name.clone(),
+            examples: g.examples.len(),
+            states: g.hmm.n(),
+            action: g.action.clone(),
+        });
+        let (gestures, next) = page(summaries, offset, limit);
+        json!({ "gestures": gestures, "total": self.bank.len(), "next": next })
     }
 
-    pub(super) fn show(&self, name: &str) -> Result<Value, ProtoError> {
+    pub(super) fn show(&self, name: &str, offset: usize, limit: Option<usize>) -> Result<Value, ProtoError> {
         let g = self
             .bank
             .get(name)
             .ok_or_else(|| proto_err(ErrorCode::NotFound, format!("no gesture named {name:?}")))?;
-        let examples: Vec<Value> = g
-            .examples
-            .iter()
-            .enumerate()
-            .map(|(i, e)| {
-                json!({
-                    "index": i,
-                    "id": e.id,
-                    "origin": e.origin,
-                    "added_ms": e.added_ms,
-                    "symbols": e.symbols.len(),
-                    "readings": e.recording.as_deref().map(Recording::len),
-                })
+        let examples = g.examples.iter().enumerate().map(|(i, e)| {
+            json!({
+                "index": i,
+                "id": e.id,
+                "origin": e.origin,
+                "added_ms": e.added_ms,
+                "symbols": e.symbols.len(),
+                "readings": e.recording.as_deref().map(Recording::len),
             })
-            .collect();
+        });
+        let (examples, next) = page(examples, offset, limit);
         Ok(json!({
             "gesture": g.name,
             "states": g.hmm.n(),
@@ -52,6 +70,8 @@ impl Recognizer {
             "user_fit": g.user_fit(self.bank.fit_streams()),
             "reference": g.reference,
             "examples": examples,
+            "examples_total": g.examples.len(),
+            "next": next,
         }))
     }
 

@@ -24,6 +24,7 @@ use super::trainer::Trainer;
 
 mod auto_learn;
 mod changes;
+mod fair;
 mod info;
 mod queries;
 mod streams;
@@ -166,6 +167,16 @@ pub struct RecognizerConfig {
     pub stream_idle: Duration,
     /// Where actions may go: a client's action may name only these.
     pub targets: Targets,
+    /// Most streams one connection may own.
+    pub max_streams_per_connection: usize,
+    /// A stream whose owner has gone is forgotten after this long without readings (its
+    /// collector run may reconnect and go on meanwhile).
+    pub orphan_idle: Duration,
+    /// Most readings held, over all streams, for gestures under way; past it, the stream
+    /// whose reading passed it loses its gesture under way (`too_many_readings`).
+    pub max_held_readings: usize,
+    /// Most gestures in the bank; a new one past it is refused (`bank_full`).
+    pub max_gestures: usize,
 }
 
 impl Default for RecognizerConfig {
@@ -186,6 +197,10 @@ impl Default for RecognizerConfig {
             max_streams: 1024,
             stream_idle: Duration::from_secs(600),
             targets: Targets::default(),
+            max_streams_per_connection: 16,
+            orphan_idle: Duration::from_secs(60),
+            max_held_readings: 1 << 18,
+            max_gestures: 1000,
         }
     }
 }
@@ -238,6 +253,8 @@ pub struct Stats {
     pub storage_errors: u64,
     /// Clients dropped for not reading.
     pub slow_consumers: u64,
+    /// Gestures under way dropped because the server held its limit of readings.
+    pub gestures_dropped: u64,
     /// Certain recognitions of a gesture with an action.
     pub actions: u64,
     /// Of those, commands written to their target.
@@ -260,6 +277,8 @@ pub struct Recognizer {
     bank: Bank,
     store: Store,
     streams: HashMap<String, StreamState>,
+    /// Readings the streams' segmenters hold for gestures under way, all together.
+    held: usize,
     queries: HashMap<String, PendingQuery>,
     closed: HashMap<String, Closed>,
     closed_order: VecDeque<String>,
@@ -329,6 +348,7 @@ impl Recognizer {
             bank,
             store,
             streams: HashMap::new(),
+            held: 0,
             queries: HashMap::new(),
             closed: HashMap::new(),
             closed_order: VecDeque::new(),
@@ -361,14 +381,24 @@ impl Recognizer {
             Ok(t) => self.trainer = Some(t),
             Err(e) => tracing::warn!(cause = %e, "no training thread; learning from recognitions when idle"),
         }
+        let mut waiting = fair::Fair::default();
+        let mut senders_gone = false;
         loop {
             if let Some(done) = self.trainer.as_mut().and_then(Trainer::try_done) {
                 self.finish_job(done);
             }
             self.start_job();
-            let event = match events.try_recv() {
-                Ok(event) => event,
-                Err(mpsc::error::TryRecvError::Empty) => {
+            while !senders_gone && waiting.len() < fair::AHEAD {
+                match events.try_recv() {
+                    Ok(event) => waiting.push(event),
+                    Err(mpsc::error::TryRecvError::Empty) => break,
+                    Err(mpsc::error::TryRecvError::Disconnected) => senders_gone = true,
+                }
+            }
+            let event = match waiting.pop() {
+                Some(event) => event,
+                None if senders_gone => break,
+                None => {
                     // Nothing waiting and no trainer: learn from a recognition, then look again.
                     if self.trainer.is_none() && self.learn_one_pending() {
                         continue;
@@ -378,7 +408,6 @@ impl Recognizer {
                         None => break,
                     }
                 }
-                Err(mpsc::error::TryRecvError::Disconnected) => break,
             };
             if matches!(event, Event::Shutdown) {
                 break;
@@ -521,17 +550,7 @@ impl Recognizer {
                     .map(Err)
             }
             Request::Readings { stream, items } => return self.readings(client, &stream, &items).err().map(Err),
-            Request::End { stream } => {
-                if let Err(e) = self.check_owner(client, &stream) {
-                    return Some(Err(e));
-                }
-                let segment = self.streams.get_mut(&stream).and_then(|s| s.segmenter.flush());
-                let found = segment.is_some();
-                if let Some(seg) = segment {
-                    self.gesture(&stream, seg.recording);
-                }
-                Ok(json!({ "ended": found }))
-            }
+            Request::End { stream } => self.end(client, &stream).map(|found| json!({ "ended": found })),
             Request::Gesture { stream, t_ms, values } => {
                 let channels = self.encoder.channels();
                 if let Some(v) = values.iter().find(|v| v.len() != channels) {
@@ -563,8 +582,8 @@ impl Recognizer {
             Request::Confirm { qid } => self.answer(&qid, None, false, None),
             Request::Correct { qid, label } => self.answer(&qid, Some(label), false, None),
             Request::New { qid, label, action } => self.answer(&qid, Some(label), true, action),
-            Request::List {} => Ok(json!({ "gestures": self.summaries() })),
-            Request::Show { gesture } => self.show(&gesture),
+            Request::List { offset, limit } => Ok(self.list(offset, limit)),
+            Request::Show { gesture, offset, limit } => self.show(&gesture, offset, limit),
             Request::Rename { from, to } if from == to => {
                 // Nothing changes: no journal record and no `bank` push, just the answer
                 // a real rename would get (and its errors, for a gesture that is not there).

@@ -65,6 +65,7 @@ impl Recognizer {
             }
         }
         let state = self.streams.get_mut(stream).expect("owned or claimed");
+        let held_before = state.segmenter.held();
         state.last_seen = now;
         self.last_reading = now;
         let mut finished = Vec::new();
@@ -97,10 +98,44 @@ impl Recognizer {
                 finished.push(seg.recording);
             }
         }
+        self.held = self.held - held_before + state.segmenter.held();
+        if self.held > self.config.max_held_readings {
+            self.held -= state.segmenter.held();
+            state.segmenter.drop_gesture();
+            self.stats.gestures_dropped += 1;
+            refused = Some(proto_err(
+                ErrorCode::TooManyReadings,
+                format!(
+                    "the server holds its limit of {} readings of gestures under way; this stream's gesture was dropped",
+                    self.config.max_held_readings
+                ),
+            ));
+        }
         for rec in finished {
             self.gesture(stream, rec);
         }
         refused.map_or(Ok(()), Err)
+    }
+
+    /// Ends the gesture under way on `stream`, if `client` may, and classifies it.
+    pub(super) fn end(&mut self, client: ClientId, stream: &str) -> Result<bool, ProtoError> {
+        self.check_owner(client, stream)?;
+        let Some(state) = self.streams.get_mut(stream) else {
+            return Ok(false);
+        };
+        self.held -= state.segmenter.held();
+        let Some(segment) = state.segmenter.flush() else {
+            return Ok(false);
+        };
+        self.gesture(stream, segment.recording);
+        Ok(true)
+    }
+
+    /// Stops following `stream`, dropping any gesture under way.
+    fn forget_stream(&mut self, stream: &str) {
+        if let Some(state) = self.streams.remove(stream) {
+            self.held -= state.segmenter.held();
+        }
     }
 
     /// Refuses `client` a stream that another connected client owns.
@@ -130,7 +165,14 @@ impl Recognizer {
                 return Ok(());
             }
             self.check_owner(client, stream)?;
-            self.streams.remove(stream);
+            self.forget_stream(stream);
+        }
+        let owned = self.streams.values().filter(|s| s.owner == client).count();
+        if owned >= self.config.max_streams_per_connection {
+            return Err(proto_err(
+                ErrorCode::TooManyStreams,
+                format!("this connection owns {owned} streams, the most one may; send on those"),
+            ));
         }
         self.open_stream(stream, session, client)
     }
@@ -188,15 +230,25 @@ impl Recognizer {
                 format!("stream {stream:?} belongs to another connection, of another collector run"),
             ));
         }
-        self.streams.remove(stream);
+        self.forget_stream(stream);
         Ok(())
     }
 
     /// Forgets the streams that have had no reading for `stream_idle`: a glove that went
     /// away must not hold its segmenter, and a slot of `max_streams`, for good.
+    /// A stream whose owner has gone is forgotten sooner, after `orphan_idle`.
     pub(super) fn forget_idle_streams(&mut self) {
-        let (now, idle) = (Instant::now(), self.config.stream_idle);
-        self.streams.retain(|_, s| now.duration_since(s.last_seen) < idle);
+        let now = Instant::now();
+        let (clients, held) = (&self.clients, &mut self.held);
+        let (idle, orphan) = (self.config.stream_idle, self.config.orphan_idle);
+        self.streams.retain(|_, s| {
+            let limit = if clients.contains_key(&s.owner) { idle } else { orphan };
+            let keep = now.duration_since(s.last_seen) < limit;
+            if !keep {
+                *held -= s.segmenter.held();
+            }
+            keep
+        });
     }
 
     /// Classifies a segmented gesture, pushes the result and acts or asks. Returns the qid
