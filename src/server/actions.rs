@@ -62,7 +62,8 @@ impl Targets {
 }
 
 /// Routes each action to its target's task until `rx` closes; every action's outcome is
-/// given to `report`.
+/// given to `report`. An action with no target, on a server with no default endpoint, is
+/// for the clients alone (its `action` push).
 pub async fn forward(
     targets: Targets,
     mut rx: mpsc::Receiver<ActionLine>,
@@ -72,12 +73,8 @@ pub async fn forward(
     // Aborted with this task: no target's task outlives the server.
     let mut tasks = JoinSet::new();
     while let Some(action) = rx.recv().await {
+        // The recognizer sends only actions that have somewhere to go.
         let Some(target) = action.target.clone().or_else(|| targets.default.clone()) else {
-            report(Outcome {
-                action,
-                target: None,
-                result: Err("no target, and the server has no --action-endpoint".into()),
-            });
             continue;
         };
         if !targets.allows(&target) {

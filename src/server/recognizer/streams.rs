@@ -329,6 +329,10 @@ impl Recognizer {
             action: action.clone(),
             stream: stream.to_string(),
         });
+        if action.target.is_none() && self.config.targets.default.is_none() {
+            // Nowhere to send it: the push is the action, for the clients to act on.
+            return;
+        }
         let line = ActionLine {
             target: action.target,
             line: action.command,
