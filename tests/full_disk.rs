@@ -90,12 +90,7 @@ async fn a_full_disk_refuses_changes_keeps_classifying_and_loses_nothing_acknowl
     let server = TestServer::start(&bank).await;
     let (mut c, _) = Client::connect(server.addr).await;
     let list = c.call(json!({"type":"list"}), "l").await;
-    let names: Vec<String> = list["gestures"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|g| g["name"].as_str().unwrap().to_string())
-        .collect();
+    let names = common::gesture_names(&list);
     assert_eq!(names, acknowledged, "{list}");
     println!(
         "{} acknowledged, {refused} refused with storage_error; all {} back after the restart",
@@ -150,12 +145,10 @@ async fn an_undo_whose_teaching_fails_changes_nothing() {
     let server = TestServer::start(&bank).await;
     let (mut c, _) = Client::connect(server.addr).await;
     let list = c.call(json!({"type":"list"}), "l").await;
-    let names: Vec<&str> = list["gestures"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|g| g["name"].as_str().unwrap())
-        .collect();
-    assert_eq!(names, ["A"], "A still there, B never taught: {list}");
+    assert_eq!(
+        common::gesture_names(&list),
+        ["A"],
+        "A still there, B never taught: {list}"
+    );
     server.stop().await;
 }

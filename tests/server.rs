@@ -237,13 +237,7 @@ async fn a_restart_keeps_the_bank() {
     let (mut c, hello) = Client::connect(server.addr).await;
     assert_eq!(hello["gestures"], 3);
     let list = c.call(json!({"type":"list"}), "l").await;
-    let names: Vec<&str> = list["gestures"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|g| g["name"].as_str().unwrap())
-        .collect();
-    assert_eq!(names, vec!["A", "B", "see"]);
+    assert_eq!(common::gesture_names(&list), ["A", "B", "see"]);
     assert_eq!(list["gestures"][1]["action"]["command"], "go");
     let after = server.stop().await;
     assert_eq!(before.gestures(), after.gestures());

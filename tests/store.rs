@@ -59,6 +59,16 @@ fn three(dir: &Path) -> Bank {
     bank
 }
 
+/// The bank of `three` with a byte flipped in the middle of its journal.
+fn three_damaged(dir: &Path) {
+    three(dir);
+    let path = journal(dir);
+    let mut bytes = fs::read(&path).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x20;
+    fs::write(&path, &bytes).unwrap();
+}
+
 #[test]
 fn a_journal_replays_to_the_same_bank() {
     let dir = tempfile::tempdir().unwrap();
@@ -95,12 +105,7 @@ fn a_torn_last_record_is_cut_off_at_every_byte() {
 #[test]
 fn damage_in_the_middle_refuses_to_start() {
     let dir = tempfile::tempdir().unwrap();
-    three(dir.path());
-    let path = journal(dir.path());
-    let mut bytes = fs::read(&path).unwrap();
-    let middle = bytes.len() / 2;
-    bytes[middle] ^= 0x20;
-    fs::write(&path, &bytes).unwrap();
+    three_damaged(dir.path());
     match open(dir.path(), 1000) {
         Err(StoreError::Corrupt { offset, .. }) => assert!(offset > 0),
         Err(e) => panic!("wrong error: {e}"),
@@ -403,12 +408,7 @@ fn a_second_server_on_one_bank_exits_naming_the_first() {
 #[test]
 fn a_server_whose_bank_does_not_load_never_listens() {
     let dir = tempfile::tempdir().unwrap();
-    three(dir.path());
-    let path = journal(dir.path());
-    let mut bytes = fs::read(&path).unwrap();
-    let middle = bytes.len() / 2;
-    bytes[middle] ^= 0x20;
-    fs::write(&path, &bytes).unwrap();
+    three_damaged(dir.path());
     let (status, err) = serve_until_exit(dir.path());
     assert!(!status.success(), "{err}");
     assert!(!err.contains("listening"), "it listened before loading: {err}");

@@ -210,3 +210,13 @@ pub fn gesture_request(stream: &str, readings: &[(f64, Vec<f64>)]) -> Value {
     let v: Vec<&Vec<f64>> = readings.iter().map(|r| &r.1).collect();
     json!({"type":"gesture","stream":stream,"t_ms":t,"values":v})
 }
+
+/// The gesture names in a `list` reply.
+pub fn gesture_names(list: &Value) -> Vec<String> {
+    list["gestures"]
+        .as_array()
+        .unwrap_or_else(|| panic!("a list reply: {list}"))
+        .iter()
+        .map(|g| g["name"].as_str().unwrap().to_string())
+        .collect()
+}
