@@ -1,6 +1,8 @@
-//! Accuracy of the default configuration on the real recordings in ../shared/data, against
-//! the 1-NN DTW figures of that folder's README (k = 1, 2, 4, 8). Skips, saying so, where
-//! the data is absent. Two repeats keep it quick; README.md has the five-repeat table.
+//! Accuracy of the default configuration on the real recordings in ../shared/data (k = 1, 2,
+//! 4, 8), against floors three points below what it measures (two repeats, seed 1), so that
+//! a real loss fails; each set's comment gives the data folder's 1-NN DTW figures beside
+//! them. Skips, saying so, where the data is absent (and fails under CI). Two repeats keep
+//! it quick; README.md has the five-repeat table.
 
 mod common;
 
@@ -24,23 +26,25 @@ fn check(name: &str, floors: [f64; 4]) {
 
 #[test]
 fn natops_beats_the_dtw_table() {
-    // DTW table: .59 / .64 / .70 / .75.
-    check("NATOPS", [0.59, 0.64, 0.70, 0.75]);
+    // Measured .754 / .804 / .804 / .879; DTW table: .59 / .64 / .70 / .75.
+    check("NATOPS", [0.72, 0.77, 0.77, 0.84]);
 }
 
 #[test]
 fn cagliari_beats_the_dtw_table() {
-    // DTW table: .65 / .75 / .79 / .88 (k = 8 has only 5-6 test takes per class).
-    check("CagliariMidAir3D", [0.65, 0.75, 0.79, 0.85]);
+    // Measured .859 / .934 / .952 / .971; DTW table: .65 / .75 / .79 / .88 (k = 8 has only
+    // 5-6 test takes per class).
+    check("CagliariMidAir3D", [0.82, 0.90, 0.92, 0.94]);
 }
 
 #[test]
 fn basic_motions_stays_near_perfect() {
-    check("BasicMotions", [0.80, 0.90, 0.95, 0.97]);
+    // Measured .993 / 1 / 1 / 1; DTW table: .86 / .84 / .91 / .94.
+    check("BasicMotions", [0.96, 0.97, 0.97, 0.97]);
 }
 
 #[test]
 fn uwave_does_not_regress() {
-    // Below the DTW table (.73 / .82 / .90 / .91): see README.md. This guards today's level.
-    check("UWaveGestureLibrary", [0.50, 0.57, 0.68, 0.78]);
+    // Measured .772 / .822 / .881 / .941; DTW table: .73 / .82 / .90 / .91.
+    check("UWaveGestureLibrary", [0.74, 0.79, 0.85, 0.91]);
 }

@@ -47,7 +47,7 @@ const LETTERS: [&str; 14] = ["A", "B", "C", "D", "E", "F", "G", "I", "K", "L", "
 async fn a_full_disk_refuses_changes_keeps_classifying_and_loses_nothing_acknowledged() {
     let dir = tempfile::tempdir().unwrap();
     let Some(fs) = Tmpfs::mount(dir.path(), "256k") else {
-        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        common::skip("cannot mount a tmpfs here (needs root)");
         return;
     };
     let bank = dir.path().join("bank");
@@ -118,7 +118,7 @@ fn available_bytes(dir: &Path) -> u64 {
 async fn an_undo_whose_teaching_fails_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let Some(_fs) = Tmpfs::mount(dir.path(), "4m") else {
-        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        common::skip("cannot mount a tmpfs here (needs root)");
         return;
     };
     let bank = dir.path().join("bank");

@@ -721,13 +721,36 @@ fn observations_outside_the_alphabet_are_reported() {
 }
 
 #[test]
-fn batch_restarts_do_not_all_start_alike() {
-    // GRT's restarts all began from the same point; ours draw from one seeded generator.
+fn random_starts_are_valid_models_of_their_topology_and_differ() {
+    // Batch training's restarts draw from one seeded generator (GRT's all began from the
+    // same point): each draw must be a model of the topology, and no two alike.
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let t = Topology::PAPER;
-    let a = DiscreteHmm::random(t, &[16], &mut rng).unwrap();
-    let b = DiscreteHmm::random(t, &[16], &mut rng).unwrap();
-    assert_ne!(a, b);
+    let draws: Vec<DiscreteHmm> = (0..4)
+        .map(|_| DiscreteHmm::random(t, &[16, 5], &mut rng).unwrap())
+        .collect();
+    for (d, m) in draws.iter().enumerate() {
+        m.check().unwrap_or_else(|e| panic!("draw {d}: {e}"));
+        let n = m.n();
+        assert_eq!(m.pi(0), 1.0, "starts in state 0");
+        for i in 0..n {
+            let row: f64 = (0..n).map(|j| m.a(i, j)).sum();
+            assert!((row - 1.0).abs() < 1e-12, "draw {d}: row {i} of A sums to {row}");
+            for j in 0..n {
+                assert_eq!(m.a(i, j) > 0.0, t.allows(i, j), "draw {d}: a({i},{j}) = {}", m.a(i, j));
+            }
+            for (stream, &k) in m.symbols().iter().enumerate() {
+                let b: Vec<f64> = (0..k).map(|o| m.b(stream, i, o)).collect();
+                assert!(b.iter().all(|&p| p > 0.0), "draw {d}: a zero emission in state {i}");
+                assert!((b.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            }
+        }
+    }
+    for i in 0..draws.len() {
+        for j in i + 1..draws.len() {
+            assert_ne!(draws[i], draws[j], "draws {i} and {j} alike");
+        }
+    }
 }
 
 #[test]

@@ -32,7 +32,7 @@ async fn authed(addr: SocketAddr) -> Client {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn hostile_clients_leave_memory_bounded_and_the_others_served_in_order() {
     if !std::path::Path::new("/proc/self/status").exists() {
-        eprintln!("skipped: needs /proc to read the server's memory");
+        common::skip("needs /proc to read the server's memory");
         return;
     }
     let dir = tempfile::tempdir().unwrap();

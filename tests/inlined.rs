@@ -5,10 +5,12 @@
 //! of the peers' workload took 4-8 times as long. Their results were right, so only the
 //! symbols of the release binary tell.
 
+mod common;
+
 #[test]
 fn no_intrinsic_is_left_out_of_line_in_the_release_binary() {
     if cfg!(debug_assertions) || !cfg!(target_arch = "x86_64") {
-        eprintln!("skipped: only an optimised x86-64 build inlines the intrinsics");
+        common::skip("only an optimised x86-64 build inlines the intrinsics");
         return;
     }
     let out = match std::process::Command::new("nm")
@@ -17,7 +19,7 @@ fn no_intrinsic_is_left_out_of_line_in_the_release_binary() {
     {
         Ok(out) if out.status.success() => out,
         _ => {
-            eprintln!("skipped: no working `nm` (binutils) on this machine");
+            common::skip("no working `nm` (binutils) on this machine");
             return;
         }
     };

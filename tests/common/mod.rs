@@ -23,12 +23,23 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 
+/// Whether this is a CI run (the CI variable set), where a test may not skip.
+pub fn under_ci() -> bool {
+    std::env::var_os("CI").is_some_and(|v| !v.is_empty())
+}
+
+/// Skips the calling test, saying why on stderr, or fails it under CI.
+pub fn skip(why: &str) {
+    assert!(!under_ci(), "cannot skip under CI: {why}");
+    eprintln!("skipped: {why}");
+}
+
 /// The recorded data set `name` in ../shared/data, or None, saying so, where it is absent
-/// (tests on the real recordings skip then).
+/// (tests on the real recordings skip then; under CI they fail).
 pub fn shared_data(name: &str) -> Option<gestured::dataset::Dataset> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(name);
     if !dir.is_dir() {
-        eprintln!("skipping: {} is absent", dir.display());
+        skip(&format!("{} is absent", dir.display()));
         return None;
     }
     Some(gestured::dataset::load(&dir).expect("data set loads"))
