@@ -1,4 +1,4 @@
-//! Benchmarks of the recognition core's hot paths (issue targets in BENCHMARKS.md).
+//! Benchmarks of the recognition core's hot paths (issue targets in docs/BENCHMARKS.md).
 //!
 //! Run: `cargo bench --bench core`. Single-threaded.
 

@@ -12,11 +12,12 @@ use tokio::net::TcpStream;
 
 /// The help text.
 pub const HELP: &str = "\
-answers to the latest query:
+answers, to the newest open query (or to qN, said first: `q18 n wave`):
   y | <enter>           confirm the guess
   1..5                  pick candidate N
   c NAME                correct: it was the known gesture NAME
   n NAME [COMMAND...]   new gesture NAME, optionally with an action command
+  queries               the open queries, with their streams
 the bank:
   list [FROM]           the gestures (100 at a time, from number FROM)
   show NAME             one gesture and its examples
@@ -25,7 +26,7 @@ the bank:
   bind NAME COMMAND...  bind an action (a command line sent to the robot endpoint)
   unbind NAME           remove the action
   retrain NAME          batch-retrain from random starts, keep it if better
-learning from recognitions:
+learning from recognitions (on the only stream, or on @STREAM, said first):
   undo [NAME]           the last recognition was wrong (it was NAME): take it back
   undo new NAME [COMMAND...]
                         it was a gesture not taught yet: take it back, name it NAME
@@ -35,18 +36,74 @@ learning from recognitions:
   {...}                 any JSON request, as is
   help | quit";
 
-/// What the client knows of the latest query.
+/// An open query, as the client knows it.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct Latest {
+pub struct Query {
     /// Its id.
-    pub qid: Option<String>,
+    pub qid: String,
+    /// The stream the gesture came from.
+    pub stream: String,
     /// Its candidates, best first.
     pub candidates: Vec<String>,
     /// Its guess, the gesture a confirmation adds to.
     pub guess: Option<String>,
 }
 
-impl Latest {
+/// What the client knows of the server: the open queries, oldest first, and the streams
+/// it has seen recognitions on.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Seen {
+    /// Open queries, oldest first.
+    pub queries: Vec<Query>,
+    /// Streams recognitions came from, lately.
+    pub streams: Vec<String>,
+}
+
+/// The prefix of an answer's request id: its reply says which query it closed.
+const ANSWER_ID: &str = "answer:";
+
+impl Seen {
+    /// Follows a push or reply from the server.
+    pub fn follow(&mut self, m: &Value) {
+        match m["type"].as_str() {
+            Some("query") => {
+                let Some(qid) = m["qid"].as_str() else { return };
+                self.queries.push(Query {
+                    qid: qid.to_string(),
+                    stream: m["stream"].as_str().unwrap_or("?").to_string(),
+                    candidates: m["candidates"]
+                        .as_array()
+                        .map(|c| {
+                            c.iter()
+                                .filter_map(|c| c["gesture"].as_str().map(String::from))
+                                .collect()
+                        })
+                        .unwrap_or_default(),
+                    guess: m["best"].as_str().map(String::from),
+                });
+            }
+            Some("classified") => {
+                if let Some(stream) = m["stream"].as_str() {
+                    if !self.streams.iter().any(|s| s == stream) {
+                        self.streams.push(stream.to_string());
+                    }
+                }
+            }
+            Some("bank") => self.bank_changed(m),
+            _ => {}
+        }
+        // The reply to an answer closes its query, whatever it says: answered now, before,
+        // or expired.
+        if let Some(qid) = m["re"].as_str().and_then(|re| re.strip_prefix(ANSWER_ID)) {
+            self.queries.retain(|q| q.qid != qid);
+        }
+    }
+
+    /// Forgets everything (the connection was lost: the server's state may have moved on).
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
     /// Follows a `bank` push: a renamed gesture keeps its place among the candidates under
     /// its new name, a deleted one leaves them (and is no guess any more), as the server
     /// has it.
@@ -54,22 +111,44 @@ impl Latest {
         let (Some(event), Some(gesture)) = (m["event"].as_str(), m["gesture"].as_str()) else {
             return;
         };
-        match (event, m["to"].as_str()) {
-            ("renamed", Some(to)) => {
-                for name in self.candidates.iter_mut().chain(self.guess.as_mut()) {
-                    if name == gesture {
-                        *name = to.to_string();
+        for q in &mut self.queries {
+            match (event, m["to"].as_str()) {
+                ("renamed", Some(to)) => {
+                    for name in q.candidates.iter_mut().chain(q.guess.as_mut()) {
+                        if name == gesture {
+                            *name = to.to_string();
+                        }
                     }
                 }
-            }
-            ("deleted", _) => {
-                self.candidates.retain(|c| c != gesture);
-                if self.guess.as_deref() == Some(gesture) {
-                    self.guess = None;
+                ("deleted", _) => {
+                    q.candidates.retain(|c| c != gesture);
+                    if q.guess.as_deref() == Some(gesture) {
+                        q.guess = None;
+                    }
                 }
+                _ => {}
             }
-            _ => {}
         }
+    }
+
+    /// The open queries, a line each, newest last.
+    pub fn list(&self) -> String {
+        if self.queries.is_empty() {
+            return "no open query".into();
+        }
+        self.queries
+            .iter()
+            .map(|q| {
+                format!(
+                    "  {:<6} from {:<16} guess {:<12} candidates {}",
+                    q.qid,
+                    q.stream,
+                    q.guess.as_deref().unwrap_or("none"),
+                    q.candidates.join(", ")
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
     }
 }
 
@@ -78,22 +157,53 @@ impl Latest {
 pub enum Input {
     /// Send this request.
     Send(Value),
+    /// Print this, from what the client knows.
+    Say(String),
     /// Print the help.
     Help,
     /// Leave.
     Quit,
 }
 
-/// Parses one typed line against the latest query.
-pub fn parse(line: &str, latest: &Latest) -> Result<Input, String> {
+/// Whether a word names a query (`q18`).
+fn is_qid(word: &str) -> bool {
+    word.strip_prefix('q')
+        .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Parses one typed line against what the client has seen.
+pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
     let line = line.trim();
     if line.starts_with('{') {
         return serde_json::from_str(line)
             .map(Input::Send)
             .map_err(|e| format!("not JSON: {e}"));
     }
-    let words: Vec<&str> = line.split_whitespace().collect();
-    let qid = || latest.qid.clone().ok_or_else(|| "no open query to answer".to_string());
+    let mut words: Vec<&str> = line.split_whitespace().collect();
+    // An answer to a named query, or an undo on a named stream.
+    let named_query = words.first().copied().filter(|w| is_qid(w));
+    let named_stream = words
+        .first()
+        .and_then(|w| w.strip_prefix('@'))
+        .filter(|s| !s.is_empty());
+    if named_query.is_some() || named_stream.is_some() {
+        words.remove(0);
+    }
+    let query = || -> Result<&Query, String> {
+        match named_query {
+            Some(qid) => seen
+                .queries
+                .iter()
+                .find(|q| q.qid == qid)
+                .ok_or_else(|| format!("{qid} is not open (type queries for the open ones)")),
+            None => seen.queries.last().ok_or_else(|| "no open query to answer".to_string()),
+        }
+    };
+    let answer = |mut request: Value, q: &Query| {
+        request["qid"] = json!(q.qid);
+        request["id"] = json!(format!("{ANSWER_ID}{}", q.qid));
+        request
+    };
     let rest = |from: usize| words[from..].join(" ");
     let need = |n: usize, usage: &str| {
         if words.len() < n {
@@ -104,33 +214,34 @@ pub fn parse(line: &str, latest: &Latest) -> Result<Input, String> {
     };
     let request = match words.first().copied().unwrap_or("") {
         "" | "y" | "yes" => {
-            let qid = qid()?;
-            if latest.guess.is_none() {
-                return Err("the query has no guess to confirm: answer with n NAME".into());
+            let q = query()?;
+            if q.guess.is_none() {
+                return Err(format!("{} has no guess to confirm: answer with n NAME", q.qid));
             }
-            json!({"type":"confirm","qid":qid})
+            answer(json!({"type":"confirm"}), q)
         }
         n if n.len() == 1 && n.as_bytes()[0].is_ascii_digit() => {
-            let qid = qid()?;
+            let q = query()?;
             let i = n.parse::<usize>().unwrap_or(0);
-            let name = latest
+            let name = q
                 .candidates
                 .get(i.wrapping_sub(1))
-                .ok_or_else(|| format!("no candidate {n}"))?;
-            json!({"type":"correct","qid":qid,"label":name})
+                .ok_or_else(|| format!("{} has no candidate {n}", q.qid))?;
+            answer(json!({"type":"correct","label":name}), q)
         }
         "c" | "correct" => {
             need(2, "c NAME")?;
-            json!({"type":"correct","qid":qid()?,"label":words[1]})
+            answer(json!({"type":"correct","label":words[1]}), query()?)
         }
         "n" | "new" => {
             need(2, "n NAME [COMMAND...]")?;
-            let mut m = json!({"type":"new","qid":qid()?,"label":words[1]});
+            let mut m = json!({"type":"new","label":words[1]});
             if words.len() > 2 {
                 m["action"] = json!({"command": rest(2)});
             }
-            m
+            answer(m, query()?)
         }
+        "queries" => return Ok(Input::Say(seen.list())),
         "list" | "l" => match words.get(1) {
             None => json!({"type":"list"}),
             Some(from) => {
@@ -162,17 +273,30 @@ pub fn parse(line: &str, latest: &Latest) -> Result<Input, String> {
             need(2, "retrain NAME")?;
             json!({"type":"retrain","gesture":words[1]})
         }
-        "undo" | "u" => match words.get(1..) {
-            Some(["new", label, ..]) => {
-                let mut m = json!({"type":"undo","label":label,"new":true});
-                if words.len() > 3 {
-                    m["action"] = json!({"command": rest(3)});
+        "undo" | "u" => {
+            let mut m = match words.get(1..) {
+                Some(["new", label, ..]) => {
+                    let mut m = json!({"type":"undo","label":label,"new":true});
+                    if words.len() > 3 {
+                        m["action"] = json!({"command": rest(3)});
+                    }
+                    m
                 }
-                m
+                Some([label, ..]) => json!({"type":"undo","label":label}),
+                _ => json!({"type":"undo"}),
+            };
+            match (named_stream, seen.streams.as_slice()) {
+                (Some(stream), _) => m["stream"] = json!(stream),
+                (None, [_, _, ..]) => {
+                    return Err(format!(
+                        "recognitions came from {}: say which stream, as undo @STREAM ...",
+                        seen.streams.join(", ")
+                    ))
+                }
+                (None, _) => {}
             }
-            Some([label, ..]) => json!({"type":"undo","label":label}),
-            _ => json!({"type":"undo"}),
-        },
+            m
+        }
         "forget" => {
             need(3, "forget NAME ID")?;
             let id: u64 = words[2]
@@ -211,11 +335,14 @@ pub fn render(m: &Value) -> String {
                 c.iter()
                     .enumerate()
                     .map(|(i, c)| {
+                        // The score, which candidates are ranked by (the log-likelihood
+                        // less a broad model's penalty), so that the list reads in order.
+                        let score = c["score"].as_f64().or_else(|| c["log_likelihood"].as_f64());
                         format!(
                             "{}={} ({:.1})",
                             i + 1,
                             c["gesture"].as_str().unwrap_or("?"),
-                            c["log_likelihood"].as_f64().unwrap_or(f64::NAN)
+                            score.unwrap_or(f64::NAN)
                         )
                     })
                     .collect::<Vec<_>>()
@@ -223,7 +350,12 @@ pub fn render(m: &Value) -> String {
             })
             .unwrap_or_default()
     };
-    let v = |m: &Value| m["v"].as_f64().map_or("-".into(), |v| format!("{v:.2}"));
+    // V is log10 of the others' likelihood over the best's: -1 and below is sure.
+    let v = |m: &Value| {
+        m["v"]
+            .as_f64()
+            .map_or("-".into(), |v| format!("{v:.2}, sure at -1 and below"))
+    };
     match m["type"].as_str().unwrap_or("") {
         "classified" => format!(
             "[{}] {} {} (V {}){}",
@@ -237,13 +369,20 @@ pub fn render(m: &Value) -> String {
                 format!("  candidates: {}", cands(m))
             }
         ),
-        "query" => format!(
-            "? {} {}: {} — best guess {}. Answer: y (confirm), 1-5, c NAME, n NAME [command]",
-            m["qid"].as_str().unwrap_or("?"),
-            m["reason"].as_str().unwrap_or("?"),
-            m["stream"].as_str().unwrap_or("?"),
-            m["best"].as_str().unwrap_or("none")
-        ),
+        "query" => match m["best"].as_str() {
+            Some(best) => format!(
+                "? {} {}: {} — best guess {best}. Answer: y (confirm), 1-5, c NAME, n NAME [command]",
+                m["qid"].as_str().unwrap_or("?"),
+                m["reason"].as_str().unwrap_or("?"),
+                m["stream"].as_str().unwrap_or("?"),
+            ),
+            None => format!(
+                "? {} {}: {} — no guess. Answer: n NAME [command] (a new gesture), c NAME (a known one)",
+                m["qid"].as_str().unwrap_or("?"),
+                m["reason"].as_str().unwrap_or("?"),
+                m["stream"].as_str().unwrap_or("?"),
+            ),
+        },
         "learned" => format!(
             "learned {} ({} examples{}, {:.2} ms, example {} {}){}",
             m["gesture"].as_str().unwrap_or("?"),
@@ -305,6 +444,12 @@ pub fn render(m: &Value) -> String {
                 }
                 return lines.join("\n");
             }
+            if m["examples"].is_array() && m["gesture"].is_string() {
+                return render_show(m);
+            }
+            if m["uptime_s"].is_number() {
+                return render_stats(m);
+            }
             let mut d = m.clone();
             if let Some(o) = d.as_object_mut() {
                 o.remove("type");
@@ -316,6 +461,110 @@ pub fn render(m: &Value) -> String {
     }
 }
 
+/// How long ago an epoch-milliseconds time was, for a person.
+fn ago(ms: Option<u64>) -> String {
+    let Some(ms) = ms else { return "?".into() };
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64);
+    let s = now.saturating_sub(ms) / 1000;
+    match s {
+        0..=59 => format!("{s} s ago"),
+        60..=3599 => format!("{} min ago", s / 60),
+        3600..=86_399 => format!("{} h ago", s / 3600),
+        _ => format!("{} days ago", s / 86_400),
+    }
+}
+
+/// A `show` reply: the gesture, then a line per example.
+fn render_show(m: &Value) -> String {
+    let mut lines = vec![format!(
+        "{}: {} states, {} examples, action {}, learns from recognitions: {}",
+        m["gesture"].as_str().unwrap_or("?"),
+        m["states"],
+        m["examples_total"]
+            .as_u64()
+            .unwrap_or(m["examples"].as_array().map_or(0, |e| e.len() as u64)),
+        m["action"]["command"].as_str().unwrap_or("none"),
+        if m["auto_learn"] == false { "no" } else { "yes" },
+    )];
+    for e in m["examples"].as_array().into_iter().flatten() {
+        lines.push(format!(
+            "  example {:<5} {:<10} {:>4} symbols {:>5} readings  added {}",
+            e["id"],
+            e["origin"].as_str().unwrap_or("?"),
+            e["symbols"],
+            e["readings"].as_u64().map_or("-".into(), |r| r.to_string()),
+            ago(e["added_ms"].as_u64())
+        ));
+    }
+    if let Some(next) = m["next"].as_u64() {
+        lines.push(format!(
+            "  ... more from example {next}: {{\"type\":\"show\",\"gesture\":\"{}\",\"offset\":{next}}}",
+            m["gesture"].as_str().unwrap_or("")
+        ));
+    }
+    lines.join("\n")
+}
+
+/// A `stats` reply: the counters a person looks at, a line each.
+fn render_stats(m: &Value) -> String {
+    let n = |k: &str| m[k].as_u64().unwrap_or(0);
+    [
+        format!(
+            "up {:.0} s; {} clients, {} collectors, {} streams",
+            m["uptime_s"].as_f64().unwrap_or(0.0),
+            n("clients"),
+            n("collectors"),
+            n("streams")
+        ),
+        format!(
+            "gestures known {}; classified {}: {} certain, {} ambiguous, {} unknown",
+            n("gestures_known"),
+            n("gestures"),
+            n("certain"),
+            n("ambiguous"),
+            n("unknown")
+        ),
+        format!(
+            "queries open {}, answered {}, expired {}; undone {}",
+            n("queries_open"),
+            n("answered"),
+            n("expired"),
+            n("undone")
+        ),
+        format!(
+            "examples learned {} ({} from recognitions, {} refused by the gate, {} evicted, {} drift resets)",
+            n("learned"),
+            n("auto_learned"),
+            n("auto_refused"),
+            n("evicted"),
+            n("drift_resets")
+        ),
+        format!(
+            "actions {}: {} delivered, {} failed",
+            n("actions"),
+            n("actions_delivered"),
+            n("actions_failed")
+        ),
+        format!(
+            "readings {} ({} refused, {} duplicates, {} missing)",
+            n("readings"),
+            n("readings_refused"),
+            n("readings_duplicate"),
+            n("readings_missing")
+        ),
+        format!(
+            "storage errors {}{}",
+            n("storage_errors"),
+            m["storage_failed"]
+                .as_str()
+                .map_or(String::new(), |e| format!(" (storage failed: {e})"))
+        ),
+    ]
+    .join("\n")
+}
+
 /// The id of the ping sent at the end of input: the server replies in request order, so
 /// its reply comes after those of every command typed (or piped) before.
 const LAST_PING: &str = "gestured-client-end-of-input";
@@ -323,24 +572,46 @@ const LAST_PING: &str = "gestured-client-end-of-input";
 /// How long the client waits, at the end of its input, for the replies still to come.
 const DRAIN_FOR: Duration = Duration::from_secs(10);
 
+/// How many times in a row a client with piped input tries to reach the server before it
+/// gives up (some 6 s): a script must not hang on a server that is not there.
+const PIPED_ATTEMPTS: u32 = 5;
+
+/// Prints a line; `false` once stdout is closed (`gestured client | head`), when the client
+/// ends quietly rather than panic.
+fn say(line: &str) -> bool {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{line}").and_then(|_| out.flush()).is_ok()
+}
+
 /// Runs the client on stdin and stdout until `quit`, or end of input and the replies to
 /// what was sent before it.
 pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
+    use std::io::IsTerminal;
+    let piped = !std::io::stdin().is_terminal();
     let mut stdin = BufReader::new(tokio::io::stdin()).lines();
-    let mut latest = Latest::default();
+    let mut seen = Seen::default();
     // Set at the end of input: (when to give up waiting).
     let mut draining: Option<tokio::time::Instant> = None;
     let mut backoff = Duration::from_millis(200);
+    let mut attempts = 0;
     'reconnect: loop {
         let conn = match TcpStream::connect(&server).await {
             Ok(c) => c,
             Err(e) => {
-                eprintln!("cannot reach gestured at {server} ({e}); retrying");
+                attempts += 1;
+                if piped && attempts >= PIPED_ATTEMPTS {
+                    anyhow::bail!("cannot reach gestured at {server} ({e}); gave up after {attempts} tries");
+                }
+                if attempts == 1 {
+                    eprintln!("cannot reach gestured at {server} ({e}); retrying (is `gestured serve` running there?)");
+                }
                 tokio::time::sleep(backoff).await;
                 backoff = (backoff * 2).min(Duration::from_secs(5));
                 continue;
             }
         };
+        attempts = 0;
         backoff = Duration::from_millis(200);
         let (read, mut write) = conn.into_split();
         let mut lines = BufReader::new(read).lines();
@@ -357,28 +628,17 @@ pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
                             return Ok(());
                         }
                         eprintln!("lost the server; reconnecting");
-                        latest = Latest::default();
+                        seen.reset();
                         continue 'reconnect;
                     };
                     let Ok(m) = serde_json::from_str::<Value>(&line) else { continue };
                     if m["re"] == LAST_PING {
                         return Ok(());
                     }
-                    if m["type"] == "query" {
-                        latest = Latest {
-                            qid: m["qid"].as_str().map(String::from),
-                            candidates: m["candidates"].as_array().map(|c| c.iter().filter_map(|c| c["gesture"].as_str().map(String::from)).collect()).unwrap_or_default(),
-                            guess: m["best"].as_str().map(String::from),
-                        };
+                    seen.follow(&m);
+                    if !say(&render(&m)) {
+                        return Ok(());
                     }
-                    if m["type"] == "bank" {
-                        latest.bank_changed(&m);
-                    }
-                    if m["type"] == "learned" || (m["type"] == "ok" && m["stream"].is_string()) {
-                        // The latest query was answered (by us or someone else).
-                        if m["type"] == "ok" { latest = Latest::default(); }
-                    }
-                    println!("{}", render(&m));
                 }
                 _ = tokio::time::sleep_until(draining.unwrap_or_else(tokio::time::Instant::now)), if draining.is_some() => {
                     eprintln!("no reply from the server within {} s of the end of input", DRAIN_FOR.as_secs());
@@ -393,16 +653,21 @@ pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
                         draining = Some(tokio::time::Instant::now() + DRAIN_FOR);
                         continue;
                     };
-                    match parse(&input, &latest) {
+                    let said = match parse(&input, &seen) {
                         Ok(Input::Send(req)) => {
                             if write.write_all(format!("{req}\n").as_bytes()).await.is_err() {
                                 eprintln!("lost the server; reconnecting");
                                 continue 'reconnect;
                             }
+                            true
                         }
-                        Ok(Input::Help) => println!("{HELP}"),
+                        Ok(Input::Say(text)) => say(&text),
+                        Ok(Input::Help) => say(HELP),
                         Ok(Input::Quit) => return Ok(()),
-                        Err(e) => println!("{e}"),
+                        Err(e) => say(&e),
+                    };
+                    if !said {
+                        return Ok(());
                     }
                 }
             }
@@ -414,35 +679,69 @@ pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
-    fn q() -> Latest {
-        Latest {
-            qid: Some("q3".into()),
+    fn query(qid: &str, stream: &str, guess: Option<&str>) -> Query {
+        Query {
+            qid: qid.into(),
+            stream: stream.into(),
             candidates: vec!["A".into(), "B".into()],
-            guess: Some("A".into()),
+            guess: guess.map(String::from),
         }
     }
 
-    fn send(line: &str, l: &Latest) -> Value {
-        match parse(line, l).unwrap() {
+    fn q() -> Seen {
+        Seen {
+            queries: vec![query("q3", "glove-1", Some("A"))],
+            streams: vec!["glove-1".into()],
+        }
+    }
+
+    fn send(line: &str, seen: &Seen) -> Value {
+        match parse(line, seen).unwrap() {
             Input::Send(v) => v,
             other => panic!("{other:?}"),
         }
     }
 
+    fn answer(mut v: Value, qid: &str) -> Value {
+        v["qid"] = json!(qid);
+        v["id"] = json!(format!("answer:{qid}"));
+        v
+    }
+
     #[test]
-    fn answers_go_to_the_latest_query() {
-        assert_eq!(send("", &q()), json!({"type":"confirm","qid":"q3"}));
-        assert_eq!(send("y", &q()), json!({"type":"confirm","qid":"q3"}));
-        assert_eq!(send("2", &q()), json!({"type":"correct","qid":"q3","label":"B"}));
-        assert_eq!(send("c B", &q()), json!({"type":"correct","qid":"q3","label":"B"}));
+    fn answers_go_to_the_newest_query_or_the_one_named() {
+        assert_eq!(send("", &q()), answer(json!({"type":"confirm"}), "q3"));
+        assert_eq!(send("y", &q()), answer(json!({"type":"confirm"}), "q3"));
+        assert_eq!(send("2", &q()), answer(json!({"type":"correct","label":"B"}), "q3"));
+        assert_eq!(send("c B", &q()), answer(json!({"type":"correct","label":"B"}), "q3"));
         assert_eq!(
             send("n halt STOP arm 1", &q()),
-            json!({"type":"new","qid":"q3","label":"halt","action":{"command":"STOP arm 1"}})
+            answer(
+                json!({"type":"new","label":"halt","action":{"command":"STOP arm 1"}}),
+                "q3"
+            )
         );
         assert!(parse("3", &q()).is_err());
         assert!(parse("n", &q()).is_err());
+        // Two open: the newest by default, any by its qid.
+        let mut two = q();
+        two.queries.push(query("q4", "glove-2", None));
+        assert_eq!(send("n wave", &two), answer(json!({"type":"new","label":"wave"}), "q4"));
+        assert_eq!(
+            send("q3 n circle", &two),
+            answer(json!({"type":"new","label":"circle"}), "q3")
+        );
+        assert_eq!(send("q3 y", &two), answer(json!({"type":"confirm"}), "q3"));
+        assert!(parse("q9 y", &two).unwrap_err().contains("q9 is not open"));
+        let Input::Say(list) = parse("queries", &two).unwrap() else {
+            panic!()
+        };
+        assert!(
+            list.contains("q3") && list.contains("glove-1") && list.contains("q4") && list.contains("glove-2"),
+            "{list}"
+        );
         // With no query open, every answer says so, not what the query lacks.
-        let none = Latest::default();
+        let none = Seen::default();
         for answer in ["y", "", "1", "c B", "n halt"] {
             assert_eq!(
                 parse(answer, &none),
@@ -450,29 +749,56 @@ mod tests {
                 "{answer:?}"
             );
         }
-        let unguessed = Latest { guess: None, ..q() };
-        assert!(parse("y", &unguessed).unwrap_err().contains("no guess to confirm"));
+        assert!(parse("y", &two).unwrap_err().contains("no guess to confirm"));
     }
 
     #[test]
-    fn the_latest_query_follows_renames_and_deletes() {
+    fn replies_to_answers_close_their_queries() {
+        let mut seen = Seen::default();
+        seen.follow(&json!({"type":"query","qid":"q1","stream":"s","best":"A","candidates":[{"gesture":"A"}]}));
+        seen.follow(&json!({"type":"query","qid":"q2","stream":"t","best":null,"candidates":[]}));
+        assert_eq!(seen.queries.len(), 2);
+        seen.follow(&json!({"type":"error","code":"already_answered","re":"answer:q1"}));
+        assert_eq!(seen.queries.iter().map(|q| q.qid.as_str()).collect::<Vec<_>>(), ["q2"]);
+        seen.follow(&json!({"type":"ok","re":"answer:q2","gesture":"x"}));
+        assert!(seen.queries.is_empty());
+    }
+
+    #[test]
+    fn the_open_queries_follow_renames_and_deletes() {
         let mut l = q();
         l.bank_changed(&json!({"type":"bank","event":"renamed","gesture":"A","to":"Z"}));
+        let q3 = &l.queries[0];
         assert_eq!(
-            (l.candidates.clone(), l.guess.clone()),
+            (q3.candidates.clone(), q3.guess.clone()),
             (vec!["Z".to_string(), "B".into()], Some("Z".into()))
         );
-        assert_eq!(send("1", &l), json!({"type":"correct","qid":"q3","label":"Z"}));
+        assert_eq!(send("1", &l), answer(json!({"type":"correct","label":"Z"}), "q3"));
         l.bank_changed(&json!({"type":"bank","event":"deleted","gesture":"Z"}));
-        assert_eq!((l.candidates.clone(), l.guess.clone()), (vec!["B".to_string()], None));
+        let q3 = &l.queries[0];
+        assert_eq!((q3.candidates.clone(), q3.guess.clone()), (vec!["B".to_string()], None));
         assert!(parse("y", &l).unwrap_err().contains("no guess"));
         l.bank_changed(&json!({"type":"bank","event":"bound","gesture":"B"}));
-        assert_eq!(l.candidates, ["B"]);
+        assert_eq!(l.queries[0].candidates, ["B"]);
+    }
+
+    #[test]
+    fn undo_names_its_stream_when_several_are_live() {
+        let one = q();
+        assert_eq!(send("undo", &one), json!({"type":"undo"}));
+        let mut two = q();
+        two.streams.push("glove-2".into());
+        assert!(parse("undo", &two).unwrap_err().contains("glove-1, glove-2"));
+        assert_eq!(send("@glove-2 undo", &two), json!({"type":"undo","stream":"glove-2"}));
+        assert_eq!(
+            send("@glove-1 undo new wave", &two),
+            json!({"type":"undo","label":"wave","new":true,"stream":"glove-1"})
+        );
     }
 
     #[test]
     fn bank_commands() {
-        let none = Latest::default();
+        let none = Seen::default();
         assert_eq!(send("rename a b", &none), json!({"type":"rename","from":"a","to":"b"}));
         assert_eq!(
             send("bind a go home", &none),
@@ -509,5 +835,14 @@ mod tests {
     fn renders_queries_readably() {
         let m = json!({"type":"query","qid":"q1","stream":"g","reason":"ambiguous","best":"A","candidates":[]});
         assert!(render(&m).contains("q1 ambiguous"));
+        let unguessed = json!({"type":"query","qid":"q2","stream":"g","reason":"unknown","best":null,"candidates":[]});
+        let line = render(&unguessed);
+        assert!(line.contains("no guess") && !line.contains("confirm"), "{line}");
+        // Candidates in the order they are ranked, by score.
+        let c = json!({"type":"classified","stream":"g","decision":"ambiguous","gesture":"A","v":-0.4,
+            "candidates":[{"gesture":"A","log_likelihood":-3062.2,"score":-3000.0},{"gesture":"L","log_likelihood":-3012.0,"score":-3020.0}]});
+        let line = render(&c);
+        assert!(line.contains("1=A (-3000.0), 2=L (-3020.0)"), "{line}");
+        assert!(line.contains("sure at -1"), "{line}");
     }
 }

@@ -2,7 +2,7 @@
 //! 4, 8), against floors three points below what it measures (two repeats, seed 1), so that
 //! a real loss fails; each set's comment gives the data folder's 1-NN DTW figures beside
 //! them. Skips, saying so, where the data is absent (and fails under CI). Two repeats keep
-//! it quick; README.md has the five-repeat table.
+//! it quick; docs/ACCURACY.md has the five-repeat table.
 
 mod common;
 

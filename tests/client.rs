@@ -101,3 +101,55 @@ async fn a_piped_script_gets_every_reply_before_the_client_exits() {
     }
     server.stop().await;
 }
+
+/// `printf 'list\n' | gestured client | head -0`: the client's stdout closes under it, and
+/// it ends quietly rather than panicking on the broken pipe.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_closed_stdout_ends_the_client_quietly() {
+    let bank = tempfile::tempdir().unwrap();
+    let server = TestServer::start(bank.path()).await;
+    let mut child = tokio::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["client", "--server", &server.addr.to_string()])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all(b"list\nstats\nping\n").await.unwrap();
+    drop(stdin);
+    let out = tokio::time::timeout(Duration::from_secs(15), child.wait_with_output())
+        .await
+        .expect("the client ended")
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(out.status.success(), "{err}");
+    server.stop().await;
+}
+
+/// Piped input and no server: the client gives up after a few tries and says so, where it
+/// used to retry for good.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_piped_input_and_no_server_the_client_gives_up() {
+    // A port nothing listens on: bound, then let go.
+    let addr = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let out = tokio::time::timeout(
+        Duration::from_secs(30),
+        tokio::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
+            .args(["client", "--server", &addr.to_string()])
+            .stdin(Stdio::null())
+            .output(),
+    )
+    .await
+    .expect("the client gave up in time")
+    .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("cannot reach gestured"), "{err}");
+}

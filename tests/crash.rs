@@ -1,6 +1,6 @@
 //! A server child process under a stream of new gestures, killed with SIGKILL at random
 //! moments: after every restart each acknowledged gesture is there, exactly once, and the
-//! bank loads. Rounds: GESTURED_CRASH_ROUNDS (default 6; RELIABILITY.md's 200 were
+//! bank loads. Rounds: GESTURED_CRASH_ROUNDS (default 6; docs/RELIABILITY.md's 200 were
 //! `GESTURED_CRASH_ROUNDS=200 cargo test --release --test crash`).
 
 mod common;

@@ -2,7 +2,7 @@
 //! files are read from /proc: a 100 MB line with no newline, 1,000 connections of which 100
 //! never read while pushes flow, connections that never say hello, parallel token guesses,
 //! and clients that try to take another's stream. The figures are printed (`cargo test
-//! --release --test hostile -- --nocapture`) and RELIABILITY.md quotes them.
+//! --release --test hostile -- --nocapture`) and docs/RELIABILITY.md quotes them.
 
 mod common;
 

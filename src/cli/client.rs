@@ -11,7 +11,9 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    println!("gestured client: type help for commands");
+    use std::io::Write;
+    // Not println!: with stdout closed (`gestured client | head -0`) it would panic.
+    let _ = writeln!(std::io::stdout(), "gestured client: type help for commands");
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(gestured::client::run(a.server, a.token))
 }

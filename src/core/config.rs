@@ -30,7 +30,7 @@ pub enum Preset {
     PaperA,
     /// Paper Figure 3 (b): 64 symbols, 20 Hz, 8-point windows.
     PaperB,
-    /// gestured's default, measured on the real data sets (README.md).
+    /// gestured's default, measured on the real data sets (docs/ACCURACY.md).
     Default,
     /// The default for sensors whose absolute level carries meaning (accelerometers, whose
     /// level is the direction of gravity): channels centred on the training mean, not on
@@ -108,33 +108,27 @@ fn default_config() -> Config {
             resample_hz: 30.0,
             window: 2,
             hop: 1,
-            // One spread for all channels: over seeds 1-12, NATOPS +.011-.021,
-            // CagliariMidAir3D +.002-.015, UWave and BasicMotions within .006 (README.md).
+            // One spread for all channels keeps a move's direction across channels, where
+            // one per channel would blow small channels up (docs/ACCURACY.md has the figures).
             normalization: Normalization::TakeShared,
-            // Measured over seeds 1-6: CagliariMidAir3D +.02-.04, NATOPS +.004-.022, UWave
-            // +.001-.007, BasicMotions -.006-.017 (README.md, "Accuracy on real recordings").
+            // Models need not spend states on the rest before and after a gesture.
             trim: Some(Trim {
                 fraction: 0.3,
                 margin: 3,
             }),
             // Takes that last under 1.3 s are resampled faster, so that the median spans
-            // 40 frames: UWave with its time stamps divided by 20 (0.16 s takes, 5
-            // frames at 30 Hz) went from .54 / .60 / .68 / .78 to .75 / .82 / .87 / .93.
-            // Over 24-94 frames, 36-60 were level on NATOPS, UWave and Cagliari and 24
-            // lost .02-.03 on Cagliari (README.md, "Accuracy on real recordings").
+            // 40 frames: a short take at 30 Hz has too few frames for a model's states.
             min_frames: Some(40),
             // Each channel's level and slope through a small codebook of its own, and the
             // slope and level of all channels together (the direction of the move, and
             // the posture): per-channel codebooks resolve each channel finely with few
             // parameters per state, which one or two examples can fill; the joint ones
-            // judge whether a take is a known gesture at all (README.md, "Accuracy on
-            // real recordings").
+            // judge whether a take is a known gesture at all (docs/ACCURACY.md).
             streams: vec![
                 per_channel(Feature::Mean, 6),
                 per_channel(Feature::Slope, 6),
-                // Counted twice in ranking: over seeds 1-12, UWave +.002 to +.010 and
-                // CagliariMidAir3D +.001 to +.007 at every k, NATOPS and BasicMotions
-                // within .003 (README.md, "Accuracy on real recordings").
+                // Counted twice in ranking: the direction of a move tells gestures apart
+                // best (docs/ACCURACY.md).
                 StreamSpec {
                     rank_weight: 2,
                     ..joint(Feature::Slope, 64)
@@ -150,9 +144,8 @@ fn default_config() -> Config {
             },
             max_jump: 2,
             end_states: 2,
-            // Paths keep within 0.35 × N states of the diagonal: over seeds 1-12, UWave
-            // +.025 / +.018 / +.009 / +.003 at k = 1 / 2 / 4 / 8, CagliariMidAir3D +.015 /
-            // +.013 / +.008 / +.007, NATOPS and BasicMotions within .002 (README.md).
+            // Paths keep within 0.35 × N states of the diagonal: a take is not explained by
+            // racing through one part of a model and dwelling in another (docs/ACCURACY.md).
             pace: Some(0.35),
             train: TrainOptions {
                 max_iterations: 20,
@@ -166,17 +159,11 @@ fn default_config() -> Config {
             },
             restarts: 3,
         },
-        // The unknown test listens to the joint codebooks only (`judges_fit`). Measured
-        // on the emulated glove, 10 of 14 letters taught one or two takes each: at 1.5
-        // nats, 6.9% of taught letters at k = 1 and 0.5% at k = 2 are asked about, 2.0%
-        // and 1.1% of untaught ones are taken for a taught one; at 1.4, 9.0% / 0.9% and
-        // 0.7% / 0.2% (`cargo bench --bench unknown_margin`, with the trim).
-        //
-        // Broad models pay 0.5 × their excess breadth per symbol (`Bank::scores`): on
-        // UWave that took k = 1-8 from .724/.801/.851/.922 to .756/.826/.871/.930 (seed 1,
-        // before the trim),
-        // on CagliariMidAir3D up by .003-.011, NATOPS within -.007/+.004, BasicMotions k = 1
-        // 1.0 -> .987 (README.md, "Accuracy on real recordings").
+        // The unknown test listens to the joint codebooks only (`judges_fit`); its margin
+        // trades taught gestures asked about against untaught ones acted on (`cargo bench
+        // --bench unknown_margin`). Broad models pay 0.5 × their excess breadth per symbol
+        // (`Bank::scores`), so that a model that explains everything does not win
+        // everything (docs/ACCURACY.md).
         decision: DecisionConfig {
             unknown_margin: 1.5,
             breadth_penalty: 0.5,

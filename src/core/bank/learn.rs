@@ -32,7 +32,7 @@ pub struct LearningConfig {
     /// Admission gate: an auto-added example is refused unless a model of the gesture's
     /// user-given examples alone explains it within this many nats per symbol of the worst
     /// of them (the test of `readmit_margin`, made on every auto-added example as it
-    /// comes); `None`: every one is admitted. At 3 (`gestured continual`, README.md) it
+    /// comes); `None`: every one is admitted. At 3 (`gestured continual`, docs/ACCURACY.md) it
     /// refused almost only wrong examples and cost nothing where few were wrong; at 1 and
     /// 2 it gained more where many were wrong but refused right ones too, and cost
     /// CagliariMidAir3D up to .02 (at 1 NATOPS too) where few were. It guards against

@@ -13,7 +13,7 @@ use crate::core::hmm::{DiscreteHmm, Observations};
 /// The symbol streams whose fit decides "unknown" (all of them when empty). Codebooks of
 /// one channel each rank gestures well but say little about whether a take is one of the
 /// known gestures at all: every new take, taught or not, lands in other cells of some
-/// channels. Codebooks of all channels together do tell (README.md, "Accuracy on real
+/// channels. Codebooks of all channels together do tell (docs/ACCURACY.md, "Accuracy on real
 /// recordings").
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(transparent)]

@@ -153,7 +153,7 @@ pub struct RecognizerConfig {
     pub auto_learn: bool,
     /// Most of one core the trainer thread may use (0-1]. On a machine with no core to
     /// spare, training at full speed even at the lowest priority slows classification
-    /// (cache, memory and the scheduler are shared); measured in BENCHMARKS.md.
+    /// (cache, memory and the scheduler are shared); measured in docs/BENCHMARKS.md.
     pub learn_cpu: f64,
     /// The example bound and the safeguards (drift, admission gate).
     pub learning: LearningConfig,
