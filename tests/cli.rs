@@ -376,3 +376,35 @@ fn serve_learns_as_its_configuration_says_unless_a_flag_overrides_it() {
     assert!(stderr.contains("admit_margin must be a finite number"), "{stderr}");
     assert!(!Path::new(bank).exists(), "a refused start made the bank");
 }
+
+/// `serve --listen localhost:0` resolves the name (it was refused as bad syntax), and a
+/// name that does not resolve is refused with what was given.
+#[test]
+fn serve_listens_on_a_host_name() {
+    use std::io::BufRead;
+    let bank = tempfile::tempdir().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["serve", "--listen", "localhost:0", "--bank"])
+        .arg(bank.path())
+        .env("RUST_LOG", "error")
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let line = lines.next().expect("a line").unwrap();
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(line.starts_with("gestured: listening on "), "{line}");
+    let addr: std::net::SocketAddr = line["gestured: listening on ".len()..].trim().parse().unwrap();
+    assert!(addr.ip().is_loopback(), "{addr}");
+    refused(
+        &[
+            "serve",
+            "--listen",
+            "no-such-host.invalid:7878",
+            "--bank",
+            "/nonexistent",
+        ],
+        "no-such-host.invalid:7878",
+    );
+}

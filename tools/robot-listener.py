@@ -4,8 +4,8 @@ gestured forwards (serve --action-endpoint HOST:PORT).
 
     python3 tools/robot-listener.py 127.0.0.1:9000
 """
+import argparse
 import socket
-import sys
 import threading
 from datetime import datetime
 
@@ -15,7 +15,12 @@ def serve(conn, peer):
             print(f"{datetime.now():%H:%M:%S.%f} {peer[0]}:{peer[1]} -> {line.rstrip()}", flush=True)
 
 def main():
-    host, _, port = (sys.argv[1] if len(sys.argv) > 1 else "127.0.0.1:9000").rpartition(":")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] + " " + __doc__.splitlines()[1])
+    parser.add_argument("address", nargs="?", default="127.0.0.1:9000", help="HOST:PORT to listen on (default 127.0.0.1:9000)")
+    address = parser.parse_args().address
+    host, _, port = address.rpartition(":")
+    if not port.isdigit():
+        parser.error(f"{address!r} is not HOST:PORT")
     s = socket.socket()
     s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     s.bind((host or "127.0.0.1", int(port)))

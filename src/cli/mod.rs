@@ -22,7 +22,12 @@ use clap::{Parser, Subcommand};
 /// `serve` and `collect` also take `--settings FILE.toml`, whose keys are their long flag
 /// names (flags on the command line win).
 #[derive(Debug, Parser)]
-#[command(name = "gestured", version, about)]
+#[command(
+    name = "gestured",
+    version,
+    about,
+    after_help = "Research commands (`gestured help COMMAND` for each):\n  continual  a bank left learning from its own recognitions, some wrong\n  peers      gestured's HMM on the peers' fixed workload, for tools/peer\n  tune       search the preprocessing parameters on a recorded data set"
+)]
 pub struct Cli {
     /// Log format on stderr: text or json. Levels follow RUST_LOG (default: info).
     #[arg(long, global = true, default_value = "text", value_parser = ["text", "json"])]
@@ -44,11 +49,14 @@ enum Command {
     Eval(eval::Args),
     /// Leave a bank learning from its own recognitions on a recorded data set, some of them
     /// wrong, and follow its accuracy with and without its safeguards.
+    #[command(hide = true)]
     Continual(continual::Args),
     /// Time gestured's HMM on the peers' fixed workload (../shared/peers), for tools/peer.
+    #[command(hide = true)]
     Peers(peers::Args),
     /// Search the preprocessing parameters by the few-shot protocol on a recorded data set
     /// and write the best configuration (for serve and eval --config).
+    #[command(hide = true)]
     Tune(tune::Args),
     /// Print a preset configuration as JSON (a starting point for --config files).
     Config(preset::Args),
@@ -124,8 +132,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
 fn init_logging(format: &str) {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    use std::io::IsTerminal;
+    // Colours only for a person's terminal: escape codes in a log file are noise.
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr);
     if format == "json" {
         builder.json().init();

@@ -13,9 +13,10 @@ use gestured::server::{self, ServerConfig};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Address to listen on. Anything but loopback needs --token.
+    /// Address to listen on, HOST:PORT (a name such as localhost is resolved). Anything but
+    /// loopback needs --token.
     #[arg(long, default_value = "127.0.0.1:7878")]
-    listen: SocketAddr,
+    listen: String,
     /// Codebook file made by `gestured codebook` (default: the embedded one for the
     /// 22-sensor CyberGlove).
     #[arg(long)]
@@ -155,15 +156,23 @@ fn learning(a: &Args, mut learning: LearningConfig) -> anyhow::Result<LearningCo
     Ok(learning)
 }
 
+/// The address `--listen` names: the first its host resolves to.
+fn resolve(listen: &str) -> anyhow::Result<SocketAddr> {
+    use std::net::ToSocketAddrs;
+    listen
+        .to_socket_addrs()
+        .with_context(|| format!("--listen {listen:?} is not HOST:PORT of this machine"))?
+        .next()
+        .with_context(|| format!("--listen {listen:?} resolves to no address"))
+}
+
 /// The shortest `--max-line` accepted, bytes.
 const MIN_MAX_LINE: usize = 1024;
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    if !a.listen.ip().is_loopback() && a.token.as_deref().is_none_or(str::is_empty) {
-        bail!(
-            "listening on {} (beyond this machine) needs --token or GESTURED_TOKEN",
-            a.listen
-        );
+    let listen = resolve(&a.listen)?;
+    if !listen.ip().is_loopback() && a.token.as_deref().is_none_or(str::is_empty) {
+        bail!("listening on {listen} (beyond this machine) needs --token or GESTURED_TOKEN");
     }
     let model = a.configuration.load()?;
     let learning = learning(&a, model.learning)?;
@@ -227,7 +236,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if config.bank_dir.exists() && !config.bank_dir.is_dir() {
         bail!("the bank {} is not a directory", config.bank_dir.display());
     }
-    let listen = a.listen;
     let channels = encoder.channels();
     let bank_dir = config.bank_dir.clone();
     let server = server::Server::load(encoder, &model, config)?;
