@@ -42,9 +42,25 @@ impl Command {
             Command::Pause(ms) | Command::Unplug(ms) if !(0.0..=MAX_COMMAND_MS).contains(&ms) => {
                 Err(format!("a pause or unplug must be 0-{MAX_COMMAND_MS} ms, not {ms:?}"))
             }
+            Command::Perform(ref letter) => check_letter(letter),
             _ => Ok(()),
         }
     }
+}
+
+/// Refuses a letter the hand cannot perform, saying which it can.
+pub fn check_letter(letter: &str) -> Result<(), String> {
+    if crate::glove::hand::shape(letter).is_some() {
+        return Ok(());
+    }
+    let hint = match letter.to_uppercase() {
+        upper if crate::glove::hand::shape(&upper).is_some() => format!(" (letters are upper case: {upper})"),
+        _ => String::new(),
+    };
+    Err(format!(
+        "cannot perform {letter:?}{hint}; the letters are {}",
+        LETTERS.join(" ")
+    ))
 }
 
 /// One line of the emulator's event output, as JSON.
@@ -107,9 +123,21 @@ struct Hand {
     current: Option<(Performance, Instant, String)>,
     still_until: Instant,
     pose: Pose,
+    /// Whether a reader has asked the glove for data: performances wait for it, or the
+    /// first letters of a script would be performed to nobody.
+    heard: bool,
 }
 
 impl Hand {
+    /// A reader asked for data (a record, or streaming): the queued letters may begin,
+    /// after a moment of rest for the reader to see.
+    fn asked(&mut self) {
+        if !self.heard {
+            self.heard = true;
+            self.still_until = self.still_until.max(Instant::now() + Duration::from_millis(500));
+        }
+    }
+
     /// The pose now, starting queued performances when the hand is free.
     fn pose(&mut self, now: Instant, events: &mut Vec<String>) -> Pose {
         loop {
@@ -122,7 +150,7 @@ impl Hand {
                 events.push(event("done", "letter", letter));
                 self.current = None;
             }
-            if now < self.still_until {
+            if now < self.still_until || !self.heard {
                 break;
             }
             match self.queue.front() {
@@ -178,6 +206,7 @@ pub async fn run(
         current: None,
         still_until: Instant::now() + Duration::from_millis(500),
         pose: REST,
+        heard: false,
     };
     let calibration = Calibration::default_for(config.sensors);
     let mut glove = Glove {
@@ -351,8 +380,14 @@ fn answer(
         }
         let cmd: Vec<u8> = pending.drain(..need).collect();
         match cmd[0] {
-            b'G' => out.extend(record(b'G', glove, hand, calibration, started, events)),
-            b'S' => glove.streaming = true,
+            b'G' => {
+                hand.asked();
+                out.extend(record(b'G', glove, hand, calibration, started, events));
+            }
+            b'S' => {
+                hand.asked();
+                glove.streaming = true;
+            }
             STOP => glove.streaming = false,
             b'^' if cmd[1] == b'c' || cmd[1] == b'C' => glove.streaming = false,
             b'?' => match cmd[1] {
@@ -419,10 +454,14 @@ mod tests {
             assert!(Command::Pause(ms).check().is_err(), "{ms}");
             assert!(Command::Unplug(ms).check().is_err(), "{ms}");
         }
-        assert_eq!(
-            Command::Perform("Z".into()).check(),
-            Ok(()),
-            "letters are checked when performed"
-        );
+    }
+
+    #[test]
+    fn a_letter_the_hand_cannot_perform_is_refused_with_a_hint() {
+        assert_eq!(Command::Perform("A".into()).check(), Ok(()));
+        let e = Command::Perform("Z".into()).check().unwrap_err();
+        assert!(e.contains("the letters are A B C"), "{e}");
+        let e = Command::Perform("w".into()).check().unwrap_err();
+        assert!(e.contains("upper case: W"), "{e}");
     }
 }

@@ -408,3 +408,11 @@ fn serve_listens_on_a_host_name() {
         "no-such-host.invalid:7878",
     );
 }
+
+/// `emulate --script A,b,Q` is checked before anything is performed: it stops at once,
+/// naming the letter, with the hint that letters are upper case.
+#[test]
+fn an_emulator_script_is_checked_first() {
+    let err = refused(&["emulate", "--script", "A,b,Q"], "cannot perform \"b\"");
+    assert!(err.contains("letters are upper case: B"), "{err}");
+}

@@ -74,13 +74,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Commands on stdin, one JSON object per line: {"perform":"A"}, {"pause":500},
-/// {"unplug":2000}, {"garbage":[1,2,3]}.
 fn emulate(a: Args) -> anyhow::Result<()> {
     use gestured::emulator::{self, Command, EmulatorConfig};
     Command::Pause(a.pause_ms)
         .check()
         .map_err(|e| anyhow::anyhow!("--pause-ms: {e}"))?;
+    // The whole script before anything is performed, so that a bad letter stops it at once.
+    for letter in &a.script {
+        emulator::check_letter(letter).map_err(|e| anyhow::anyhow!("--script: {e}"))?;
+    }
     let config = EmulatorConfig {
         link: a.link,
         script: a.script,

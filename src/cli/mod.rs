@@ -61,6 +61,12 @@ enum Command {
     /// Print a preset configuration as JSON (a starting point for --config files).
     Config(preset::Args),
     /// Emulate a CyberGlove on a pseudo-terminal, performing the paper's 14 letters.
+    ///
+    /// Letters are performed once a reader (`gestured collect`) has asked the glove for
+    /// data. Commands on stdin, one JSON object per line: {"perform":"A"} performs a letter,
+    /// {"pause":500} keeps still 500 ms, {"unplug":2000} pulls the cable for 2 s (the pty
+    /// goes away and comes back), {"garbage":[1,2,3]} sends those bytes as they are. Events
+    /// (the pty's path, each letter performed and done) are printed as JSON lines.
     Emulate(emulate::Args),
     /// Read a CyberGlove over RS-232 and stream its readings to the recognizer.
     Collect(collect::Args),
