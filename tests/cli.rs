@@ -416,3 +416,14 @@ fn an_emulator_script_is_checked_first() {
     let err = refused(&["emulate", "--script", "A,b,Q"], "cannot perform \"b\"");
     assert!(err.contains("letters are upper case: B"), "{err}");
 }
+
+/// `collect --port` naming no device gives up after `--port-wait-s`, saying which serial
+/// ports there are, where it used to retry every 2 s for good.
+#[test]
+fn a_missing_serial_port_is_reported_not_retried_for_good() {
+    let err = refused(
+        &["collect", "--port", "/dev/ttyUSB-gestured-none", "--port-wait-s", "0.5"],
+        "cannot open /dev/ttyUSB-gestured-none",
+    );
+    assert!(err.contains("serial ports"), "{err}");
+}

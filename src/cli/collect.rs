@@ -1,6 +1,7 @@
 //! `gestured collect`: stream a CyberGlove to the recognizer.
 
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use gestured::collector::{self, CollectorConfig};
@@ -47,6 +48,65 @@ pub struct Args {
     /// Stop after sending this many readings (0: run until interrupted).
     #[arg(long, default_value_t = 0)]
     max_readings: u64,
+    /// At start, give up (listing the serial ports there are) if the port cannot be opened
+    /// within this many seconds; 0 waits for it for good. Once open, a glove that goes away
+    /// is waited for always.
+    #[arg(long, default_value_t = 10.0)]
+    port_wait_s: f64,
+}
+
+/// The serial devices this machine has, for the message when the one named cannot be
+/// opened: USB adapters, on-board ports and stable names under /dev/serial/by-id.
+fn serial_ports() -> Vec<String> {
+    let mut ports: Vec<String> = std::fs::read_dir("/dev/serial/by-id")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path().display().to_string())
+        .collect();
+    if let Ok(dev) = std::fs::read_dir("/dev") {
+        let mut tty: Vec<String> = dev
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with("ttyUSB") || n.starts_with("ttyACM"))
+            .map(|n| format!("/dev/{n}"))
+            .collect();
+        tty.sort();
+        ports.extend(tty);
+    }
+    ports
+}
+
+/// Opens and closes the port, retrying until `wait` has passed (`None`: for good).
+fn wait_for_port(port: &std::path::Path, baud: u32, wait: Option<Duration>) -> anyhow::Result<()> {
+    let start = Instant::now();
+    let mut warned = false;
+    loop {
+        let error = match tokio_serial::new(port.to_string_lossy(), baud).open_native() {
+            Ok(_) => return Ok(()),
+            Err(e) => e,
+        };
+        if wait.is_some_and(|w| start.elapsed() >= w) {
+            let ports = serial_ports();
+            let there = match ports.is_empty() {
+                true => "no serial ports found (is the glove's USB adapter plugged in?)".to_string(),
+                false => format!("serial ports here: {}", ports.join(", ")),
+            };
+            anyhow::bail!(
+                "cannot open {} ({error}) within {:.0} s; {there}. --port-wait-s 0 waits for it",
+                port.display(),
+                wait.unwrap_or_default().as_secs_f64()
+            );
+        }
+        if !warned {
+            eprintln!(
+                "gestured collect: cannot open {} yet ({error}); waiting for it",
+                port.display()
+            );
+            warned = true;
+        }
+        std::thread::sleep(Duration::from_millis(250));
+    }
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -67,6 +127,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             Some(c)
         }
     };
+    if !(a.port_wait_s.is_finite() && a.port_wait_s >= 0.0) {
+        anyhow::bail!(
+            "--port-wait-s must be a number of seconds, 0 or more (got {})",
+            a.port_wait_s
+        );
+    }
+    let wait = (a.port_wait_s > 0.0).then(|| Duration::from_secs_f64(a.port_wait_s));
+    wait_for_port(&a.port, a.baud, wait)?;
     let mut config = CollectorConfig::new(a.port, a.server);
     config.baud = a.baud;
     config.stream = a.stream;
