@@ -685,6 +685,16 @@ async fn one_connection_holds_a_bounded_share_of_streams_and_readings() {
         (Some("r4"), Some("too_many_streams"))
     );
 
+    // Another connection's small gesture under way is not the one dropped.
+    let mut honest = authed(server.socket_addr()).await;
+    let items: Vec<Value> = (0..20)
+        .map(|i| json!({"seq": i + 1, "t_ms": i as f64 * 5.0, "values": values(i)}))
+        .collect();
+    honest
+        .send(json!({"type":"readings","stream":"h0","items":items,"id":"h"}))
+        .await;
+    assert_eq!(honest.call(json!({"type":"ping"}), "hp").await["pong"], true);
+
     // 1,500 readings of one gesture, 5 ms apart: past the 1,000 held, it is dropped.
     let mut codes = Vec::new();
     for batch in 0..15 {
@@ -710,4 +720,10 @@ async fn one_connection_holds_a_bounded_share_of_streams_and_readings() {
     );
     assert!(codes.iter().any(|c| c == "too_many_readings"), "{codes:?}");
     assert!(stats["gestures_dropped"].as_u64().unwrap() >= 1, "{stats}");
+    assert_eq!(honest.call(json!({"type":"ping"}), "hp2").await["pong"], true);
+    assert!(
+        honest.pending().iter().all(|m| m["type"] != "error"),
+        "the small gesture was dropped: {:?}",
+        honest.pending()
+    );
 }

@@ -27,8 +27,8 @@ pub enum ErrorCode {
     TooManyStreams,
     /// Readings (or a collector's hello) for a stream that another connection owns.
     StreamOwned,
-    /// The server holds as many readings of gestures under way as it may: the stream's
-    /// gesture under way was dropped.
+    /// The server held more readings of gestures under way than it may, and dropped the
+    /// largest gesture under way, this stream's.
     TooManyReadings,
     /// The bank has as many gestures as it may; a new one is refused.
     BankFull,

@@ -91,9 +91,7 @@ impl ServerConfig {
             recognizer: RecognizerConfig::default(),
         }
     }
-}
 
-impl ServerConfig {
     /// Where actions may go.
     pub fn targets(&self) -> actions::Targets {
         actions::Targets {

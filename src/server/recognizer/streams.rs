@@ -88,8 +88,7 @@ impl Recognizer {
                     ));
                     break;
                 }
-                // Saturating: a client can make the gaps sum past u64 (seq 1, then u64::MAX on two
-                // streams), which would panic in a debug build.
+                // Saturating: gaps summed over many streams and a long run could pass u64.
                 self.stats.readings_missing = self.stats.readings_missing.saturating_add(item.seq - last - 1);
             }
             state.last_seq = Some(item.seq);
@@ -100,21 +99,37 @@ impl Recognizer {
         }
         self.held = self.held - held_before + state.segmenter.held();
         if self.held > self.config.max_held_readings {
-            self.held -= state.segmenter.held();
-            state.segmenter.drop_gesture();
-            self.stats.gestures_dropped += 1;
-            refused = Some(proto_err(
-                ErrorCode::TooManyReadings,
-                format!(
-                    "the server holds its limit of {} readings of gestures under way; this stream's gesture was dropped",
-                    self.config.max_held_readings
-                ),
-            ));
+            if let Some(e) = self.drop_largest_gesture(stream) {
+                refused = Some(e);
+            }
         }
         for rec in finished {
             self.gesture(stream, rec);
         }
         refused.map_or(Ok(()), Err)
+    }
+
+    /// Over the limit of readings held: drops the largest gesture under way, the likeliest
+    /// to be a flood, and tells its stream's owner. The error is returned when that is
+    /// `stream`, the one whose readings are being handled.
+    fn drop_largest_gesture(&mut self, stream: &str) -> Option<ProtoError> {
+        let (name, state) = self.streams.iter_mut().max_by_key(|(_, s)| s.segmenter.held())?;
+        self.held -= state.segmenter.held();
+        state.segmenter.drop_gesture();
+        self.stats.gestures_dropped += 1;
+        let e = proto_err(
+            ErrorCode::TooManyReadings,
+            format!(
+                "the server holds its limit of {} readings of gestures under way; the gesture under way on {name:?}, the largest, was dropped",
+                self.config.max_held_readings
+            ),
+        );
+        if name == stream {
+            return Some(e);
+        }
+        let owner = state.owner;
+        self.send(owner, &Message::error(None, &e));
+        None
     }
 
     /// Ends the gesture under way on `stream`, if `client` may, and classifies it.
