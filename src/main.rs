@@ -5,29 +5,32 @@ mod cli;
 
 use std::process::ExitCode;
 
-use clap::Parser;
-
 fn main() -> ExitCode {
     let raw: Vec<std::ffi::OsString> = std::env::args_os().collect();
-    let settings = raw
-        .iter()
-        .position(|a| a == "--settings")
-        .and_then(|i| raw.get(i + 1))
-        .map(|f| f.to_string_lossy().into_owned());
-    let args = match cli::settings::expand(raw) {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("gestured: error: {e:#}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let args = match cli::Cli::try_parse_from(args) {
+    let mut command = <cli::Cli as clap::CommandFactory>::command();
+    let settings = cli::settings::named(&raw);
+    if let Some(file) = &settings {
+        command = match cli::settings::apply(command, std::path::Path::new(file)) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("gestured: error: {e:#}");
+                return ExitCode::FAILURE;
+            }
+        };
+    }
+    let parsed = command
+        .try_get_matches_from(raw)
+        .and_then(|m| <cli::Cli as clap::FromArgMatches>::from_arg_matches(&m));
+    let args = match parsed {
         Ok(a) => a,
         Err(e) => {
             let _ = e.print();
             if let (Some(file), true) = (&settings, e.use_stderr()) {
-                // The flag clap names may have come from the file, not the command line.
-                eprintln!("(the flags include those from the settings file {file}, whose keys are long flag names)");
+                // The value clap names may have come from the file, not the command line.
+                eprintln!(
+                    "(defaults include the settings of {}, keyed by long flag names)",
+                    file.to_string_lossy()
+                );
             }
             return ExitCode::from(u8::try_from(e.exit_code()).unwrap_or(2));
         }

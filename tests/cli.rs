@@ -253,11 +253,45 @@ fn serve_refuses_settings_it_cannot_work_with_before_listening() {
         assert!(!stderr.contains("listening on"), "{args:?} listened first: {stderr}");
     }
     assert!(!Path::new(bank).exists(), "a refused start made the bank");
-    // A key of a settings file that is no flag: the error says where the flag came from.
+    // A key of a settings file that is no flag: the error names the file, the command and
+    // the key.
     let settings = dir.path().join("serve.toml");
-    std::fs::write(&settings, "listen = \"127.0.0.1:0\"\nstil-ms = 400\n").unwrap();
-    let stderr = refused(&["serve", "--settings", settings.to_str().unwrap()], "--stil-ms");
-    assert!(stderr.contains("from the settings file"), "{stderr}");
+    std::fs::write(&settings, "[serve]\nlisten = \"127.0.0.1:0\"\nstil-ms = 400\n").unwrap();
+    let stderr = refused(
+        &["serve", "--settings", settings.to_str().unwrap()],
+        "serve has no flag --stil-ms",
+    );
+    assert!(stderr.contains("serve.toml"), "{stderr}");
+    // A value the flag cannot take: clap's error, and where the defaults came from.
+    std::fs::write(&settings, "[serve]\nstill-ms = \"soon\"\n").unwrap();
+    let stderr = refused(&["serve", "--settings", settings.to_str().unwrap()], "soon");
+    assert!(stderr.contains("defaults include the settings of"), "{stderr}");
+}
+
+/// One settings file serves both commands of a glove host, and `--settings` is in their help.
+#[test]
+fn one_settings_file_has_a_section_per_command_and_is_in_the_help() {
+    for command in ["serve", "collect", "client"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_gestured"))
+            .args([command, "--help"])
+            .output()
+            .unwrap();
+        let help = String::from_utf8_lossy(&out.stdout);
+        assert!(help.contains("--settings"), "{command} --help: {help}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let settings = dir.path().join("host.toml");
+    std::fs::write(
+        &settings,
+        "[serve]\nlisten = \"127.0.0.1:0\"\nmax-gestures = 0\n\n[collect]\nport = \"/dev/ttyUSB-gestured-none\"\nport-wait-s = 0.2\n",
+    )
+    .unwrap();
+    let file = settings.to_str().unwrap();
+    refused(&["serve", "--settings", file], "--max-gestures must be at least 1");
+    refused(
+        &["collect", "--settings", file],
+        "cannot open /dev/ttyUSB-gestured-none",
+    );
 }
 
 /// `collect` refuses a rate the glove cannot be asked for (NaN once reached a timer that

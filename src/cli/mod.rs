@@ -17,10 +17,10 @@ mod tune;
 
 use clap::{Parser, Subcommand};
 
+#[cfg(test)]
+pub(crate) use self::Cli as TestCli;
+
 /// gestured: online, interactive learning of gestures with discrete HMMs.
-///
-/// `serve` and `collect` also take `--settings FILE.toml`, whose keys are their long flag
-/// names (flags on the command line win).
 #[derive(Debug, Parser)]
 #[command(
     name = "gestured",
@@ -32,6 +32,10 @@ pub struct Cli {
     /// Log format on stderr: text or json. Levels follow RUST_LOG (default: info).
     #[arg(long, global = true, default_value = "text", value_parser = ["text", "json"])]
     log_format: String,
+    /// Settings file (TOML): a section per command, as [serve] and [collect], whose keys
+    /// are its long flag names (still-ms = 400); flags on the command line win.
+    #[arg(long, global = true, value_name = "FILE.toml")]
+    settings: Option<std::path::PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
