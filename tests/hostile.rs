@@ -275,11 +275,12 @@ async fn another_connection_cannot_silence_or_end_a_glove() {
     let dir = tempfile::tempdir().unwrap();
     let server = ServerChild::start(dir.path(), &["--token", TOKEN]);
     let addr = server.socket_addr();
+    // The watcher says hello first: pushes reach a connection only from its hello on.
+    let mut watcher = authed(addr).await;
     let (mut glove, _) = Client::connect(addr).await;
     let hello = json!({"type":"hello","proto":1,"token":TOKEN,"role":"collector","name":"glove-1","session":"run-1"});
     assert_eq!(glove.call(hello, "h").await["type"], "ok");
     let mut seq = send_readings(&mut glove, "glove-1", &letter_stream("W", 3, 1, 0.0), 0).await;
-    let mut watcher = authed(addr).await;
     let first = watcher.recv_type("classified").await;
     assert_eq!(first["stream"], "glove-1");
 
