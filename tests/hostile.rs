@@ -303,6 +303,8 @@ async fn another_connection_cannot_silence_or_end_a_glove() {
     seq = send_readings(&mut glove, "glove-1", &letter_stream("W", 3, 2, t0), seq).await;
     let next = watcher.recv_type("classified").await;
     assert_eq!(next["stream"], "glove-1", "{next}");
+    // The glove's own ping: its reply comes after every reading it sent was taken.
+    assert_eq!(glove.call(json!({"type":"ping"}), "gp").await["pong"], true);
     let stats = watcher.call(json!({"type":"stats"}), "s").await;
     assert_eq!(stats["readings_duplicate"], 0, "{stats}");
     assert_eq!(stats["readings"], seq, "{stats}");
