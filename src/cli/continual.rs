@@ -74,6 +74,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         );
         gestured::plot::lines(path, &title, "gestures streamed", "accuracy", &series)
             .with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!("gestured: wrote {}", path.display());
     }
     if a.json {
         println!("{}", serde_json::to_string(&report)?);

@@ -168,16 +168,29 @@ fn curve(
             name: name.to_string(),
             points: points.iter().map(|p| (p.examples as f64, v(p))).collect(),
         };
-        let series = [
-            line("incremental Baum-Welch", &|p| p.mean_v),
-            line("batch, random starts", &|p| p.batch_mean_v),
+        let figure = [
+            gestured::plot::Panel {
+                y_label: "mean V (lower is surer)".into(),
+                series: vec![
+                    line("incremental Baum-Welch", &|p| p.mean_v),
+                    line("batch, random starts", &|p| p.batch_mean_v),
+                ],
+            },
+            gestured::plot::Panel {
+                y_label: "error rate".into(),
+                series: vec![
+                    line("incremental Baum-Welch", &|p| p.error_rate),
+                    line("batch, random starts", &|p| p.batch_error_rate),
+                ],
+            },
         ];
         let title = format!(
-            "{}, preset {}: mean V of held-out takes (lower is surer)",
+            "{}, preset {}: held-out takes as each gesture learns",
             data.name, a.configuration.preset
         );
-        gestured::plot::lines(path, &title, "examples per gesture", "mean V", &series)
+        gestured::plot::panels(path, &title, "examples per gesture", &figure)
             .with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!("gestured: wrote {}", path.display());
     }
     if a.json {
         println!(
