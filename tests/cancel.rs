@@ -40,7 +40,17 @@ async fn a_cancelled_server_lets_its_recognizer_finish() {
     // A client connected when it is cancelled, as one usually is; its hello comes from the
     // recognizer, which is then running.
     let (_client, _) = common::Client::connect(addr).await;
-    assert_eq!(recognizer_threads(), 1);
+    // A thread the recognizer starts (the trainer) bears its creator's name until it has
+    // set its own, early in its start: wait for that rather than count it.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    while recognizer_threads() != 1 {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "{} recognizer threads",
+            recognizer_threads()
+        );
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
     task.abort();
     assert!(task.await.unwrap_err().is_cancelled());
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
