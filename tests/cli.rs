@@ -416,6 +416,7 @@ fn serve_learns_as_its_configuration_says_unless_a_flag_overrides_it() {
 #[test]
 fn serve_listens_on_a_host_name() {
     use std::io::BufRead;
+    let mut listening = None;
     let bank = tempfile::tempdir().unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_gestured"))
         .args(["serve", "--listen", "localhost:0", "--bank"])
@@ -424,11 +425,26 @@ fn serve_listens_on_a_host_name() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
-    let line = lines.next().expect("a line").unwrap();
+    let lines: Vec<String> = std::io::BufReader::new(child.stderr.take().unwrap())
+        .lines()
+        .map_while(Result::ok)
+        .take_while(|l| {
+            !l.starts_with("gestured: listening on ") || {
+                listening = Some(l.clone());
+                false
+            }
+        })
+        .collect();
     let _ = child.kill();
     let _ = child.wait();
-    assert!(line.starts_with("gestured: listening on "), "{line}");
+    let line = listening.unwrap_or_else(|| panic!("never listened: {lines:?}"));
+    // What is in force is said before it listens.
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("embedded CyberGlove codebook (22 channels); preset default")),
+        "{lines:?}"
+    );
     let addr: std::net::SocketAddr = line["gestured: listening on ".len()..].trim().parse().unwrap();
     assert!(addr.ip().is_loopback(), "{addr}");
     refused(
@@ -460,4 +476,32 @@ fn a_missing_serial_port_is_reported_not_retried_for_good() {
         "cannot open /dev/ttyUSB-gestured-none",
     );
     assert!(err.contains("serial ports"), "{err}");
+}
+
+/// A preset that preprocesses otherwise than the codebook is named at start, not run in
+/// silence: the codebook's preprocessing is what runs.
+#[test]
+fn serve_says_when_its_configuration_and_codebook_disagree() {
+    use std::io::BufRead;
+    let bank = tempfile::tempdir().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--preset", "paper", "--bank"])
+        .arg(bank.path())
+        .env("RUST_LOG", "error")
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines: Vec<String> = std::io::BufReader::new(child.stderr.take().unwrap())
+        .lines()
+        .map_while(Result::ok)
+        .take_while(|l| !l.starts_with("gestured: listening on "))
+        .collect();
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("note: preset paper preprocesses otherwise than the codebook")),
+        "{lines:?}"
+    );
 }

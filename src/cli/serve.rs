@@ -238,7 +238,37 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let channels = encoder.channels();
     let bank_dir = config.bank_dir.clone();
+    // What is in force, said once at start: the codebook decides the preprocessing, the
+    // configuration the models and decisions, and a contradiction between them is named.
+    let codebook = a
+        .codebook
+        .as_ref()
+        .map_or("the embedded CyberGlove codebook".to_string(), |p| {
+            p.display().to_string()
+        });
+    let configuration = a
+        .configuration
+        .config
+        .as_ref()
+        .map_or(format!("preset {}", a.configuration.preset), |p| {
+            p.display().to_string()
+        });
+    let (theirs, ours) = (encoder.config(), &model.preprocess);
+    let same_preprocessing = theirs.streams == ours.streams
+        && theirs.normalization == ours.normalization
+        && (theirs.window, theirs.hop) == (ours.window, ours.hop);
     let server = server::Server::load(encoder, &model, config)?;
+    eprintln!(
+        "gestured: {codebook} ({channels} channels); {configuration}; bank {} ({} gestures)",
+        bank_dir.display(),
+        server.gestures()
+    );
+    if !same_preprocessing {
+        eprintln!(
+            "gestured: note: {configuration} preprocesses otherwise than the codebook, whose preprocessing is in force; \
+             the configuration's models and decisions apply (`gestured codebook` with the same configuration fits a codebook for it)"
+        );
+    }
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     runtime.block_on(async move {
         let listener = tokio::net::TcpListener::bind(listen)
