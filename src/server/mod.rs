@@ -435,6 +435,9 @@ async fn serve_connection(
                 while let Some(frame) = framer.next_frame() {
                     let line = match frame {
                         Frame::TooLong => {
+                            if !authed {
+                                break 'conn Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, "say hello with the token first"), None);
+                            }
                             let e = ProtoError::new(ErrorCode::LineTooLong, format!("line longer than {} bytes; discarded", config.max_line));
                             if shared.events.send(reply(e, None)).await.is_err() { break 'conn Close::Eof; }
                             continue;
@@ -446,6 +449,10 @@ async fn serve_connection(
                     }
                     let envelope = match decode(line) {
                         Ok(e) => e,
+                        // Before its hello a connection gets no answer but the one that closes it.
+                        Err((re, _)) if !authed => {
+                            break 'conn Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, "say hello with the token first"), re);
+                        }
                         Err((re, e)) => {
                             if shared.events.send(reply(e, re)).await.is_err() { break 'conn Close::Eof; }
                             continue;
