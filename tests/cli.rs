@@ -411,32 +411,42 @@ fn serve_learns_as_its_configuration_says_unless_a_flag_overrides_it() {
     assert!(!Path::new(bank).exists(), "a refused start made the bank");
 }
 
-/// `serve --listen localhost:0` resolves the name (it was refused as bad syntax), and a
-/// name that does not resolve is refused with what was given.
-#[test]
-fn serve_listens_on_a_host_name() {
+/// `gestured serve ARGS…` (its own bank, logs at error) until it listens: what it printed
+/// before, and its "listening on" line, if it got there.
+fn serve_until_listening(args: &[&str]) -> (Vec<String>, Option<String>) {
     use std::io::BufRead;
-    let mut listening = None;
     let bank = tempfile::tempdir().unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_gestured"))
-        .args(["serve", "--listen", "localhost:0", "--bank"])
+        .arg("serve")
+        .args(args)
+        .arg("--bank")
         .arg(bank.path())
         .env("RUST_LOG", "error")
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let lines: Vec<String> = std::io::BufReader::new(child.stderr.take().unwrap())
+    let mut before = Vec::new();
+    let mut listening = None;
+    for line in std::io::BufReader::new(child.stderr.take().unwrap())
         .lines()
         .map_while(Result::ok)
-        .take_while(|l| {
-            !l.starts_with("gestured: listening on ") || {
-                listening = Some(l.clone());
-                false
-            }
-        })
-        .collect();
+    {
+        if line.starts_with("gestured: listening on ") {
+            listening = Some(line);
+            break;
+        }
+        before.push(line);
+    }
     let _ = child.kill();
     let _ = child.wait();
+    (before, listening)
+}
+
+/// `serve --listen localhost:0` resolves the name (it was refused as bad syntax), and a
+/// name that does not resolve is refused with what was given.
+#[test]
+fn serve_listens_on_a_host_name() {
+    let (lines, listening) = serve_until_listening(&["--listen", "localhost:0"]);
     let line = listening.unwrap_or_else(|| panic!("never listened: {lines:?}"));
     // What is in force is said before it listens.
     assert!(
@@ -482,22 +492,8 @@ fn a_missing_serial_port_is_reported_not_retried_for_good() {
 /// silence: the codebook's preprocessing is what runs.
 #[test]
 fn serve_says_when_its_configuration_and_codebook_disagree() {
-    use std::io::BufRead;
-    let bank = tempfile::tempdir().unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gestured"))
-        .args(["serve", "--listen", "127.0.0.1:0", "--preset", "paper", "--bank"])
-        .arg(bank.path())
-        .env("RUST_LOG", "error")
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let lines: Vec<String> = std::io::BufReader::new(child.stderr.take().unwrap())
-        .lines()
-        .map_while(Result::ok)
-        .take_while(|l| !l.starts_with("gestured: listening on "))
-        .collect();
-    let _ = child.kill();
-    let _ = child.wait();
+    let (lines, listening) = serve_until_listening(&["--listen", "127.0.0.1:0", "--preset", "paper"]);
+    assert!(listening.is_some(), "{lines:?}");
     assert!(
         lines
             .iter()
