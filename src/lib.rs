@@ -15,6 +15,7 @@
 //! - [`collector`]: the serial host's glove reader, streaming to the server.
 //! - [`emulator`]: a CyberGlove on a pseudo-terminal.
 //! - [`demo`]: all of it in one process, learning live.
+//! - `plot`: line charts for the offline tools (the `plot` feature, on by default).
 #![deny(missing_docs)]
 // The numeric kernels index several arrays with one state or time index; iterator chains
 // would hide the recurrences that the comments spell out.
@@ -29,6 +30,7 @@ pub mod demo;
 pub mod emulator;
 pub mod eval;
 pub mod glove;
+#[cfg(feature = "plot")]
 pub mod plot;
 pub mod protocol;
 pub mod server;
