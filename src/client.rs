@@ -450,6 +450,15 @@ pub fn render(m: &Value) -> String {
             if m["uptime_s"].is_number() {
                 return render_stats(m);
             }
+            if let (Some(gesture), Some(examples)) = (m["gesture"].as_str(), m["examples"].as_u64()) {
+                if m["created"].is_boolean() {
+                    // The reply to an answer: the learned push said it too; this says it was ours.
+                    return format!(
+                        "ok: {gesture} taught, {examples} examples{}",
+                        if m["created"] == true { " (new)" } else { "" }
+                    );
+                }
+            }
             let mut d = m.clone();
             if let Some(o) = d.as_object_mut() {
                 o.remove("type");
@@ -844,5 +853,7 @@ mod tests {
         let line = render(&c);
         assert!(line.contains("1=A (-3000.0), 2=L (-3020.0)"), "{line}");
         assert!(line.contains("sure at -1"), "{line}");
+        let taught = json!({"type":"ok","re":"answer:q2","gesture":"first","examples":1,"created":true,"train_ms":0.4,"example":1,"stream":"g"});
+        assert_eq!(render(&taught), "ok: first taught, 1 examples (new)");
     }
 }
