@@ -55,6 +55,11 @@ pub struct Targets {
 }
 
 impl Targets {
+    /// Where an action naming `target` (or none) goes: it, or the default endpoint.
+    pub fn resolve(&self, target: Option<&str>) -> Option<String> {
+        target.map(String::from).or_else(|| self.default.clone())
+    }
+
     /// Whether an action may name `target`.
     pub fn allows(&self, target: &str) -> bool {
         self.default.as_deref() == Some(target) || self.allowed.iter().any(|t| t == target)
@@ -74,7 +79,7 @@ pub async fn forward(
     let mut tasks = JoinSet::new();
     while let Some(action) = rx.recv().await {
         // The recognizer sends only actions that have somewhere to go.
-        let Some(target) = action.target.clone().or_else(|| targets.default.clone()) else {
+        let Some(target) = targets.resolve(action.target.as_deref()) else {
             continue;
         };
         if !targets.allows(&target) {

@@ -632,16 +632,6 @@ impl Store {
         Ok(())
     }
 
-    /// Appends an already framed record as it is, numbered or not: for tests of replay.
-    #[doc(hidden)]
-    pub fn append_raw(&mut self, record: &[u8]) -> Result<(), StoreError> {
-        let mut journal = &*self.journal;
-        journal
-            .write_all(record)
-            .and_then(|_| journal.sync_data())
-            .map_err(io_err(&journal_path(&self.dir, self.generation)))
-    }
-
     /// Whether enough changes have accumulated for a new snapshot: `snapshot_every` of them,
     /// and a journal as large as the last snapshot; never while one is being written.
     pub fn wants_snapshot(&mut self) -> bool {

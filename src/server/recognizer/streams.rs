@@ -344,7 +344,7 @@ impl Recognizer {
             action: action.clone(),
             stream: stream.to_string(),
         });
-        if action.target.is_none() && self.config.targets.default.is_none() {
+        if self.config.targets.resolve(action.target.as_deref()).is_none() {
             // Nowhere to send it: the push is the action, for the clients to act on.
             return;
         }
@@ -365,7 +365,7 @@ impl Recognizer {
             None => Some((line, "this server forwards no actions")),
         };
         if let Some((action, why)) = refused {
-            let target = action.target.clone().or_else(|| self.config.targets.default.clone());
+            let target = self.config.targets.resolve(action.target.as_deref());
             self.action_done(Outcome {
                 action,
                 target,

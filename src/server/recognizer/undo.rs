@@ -86,7 +86,7 @@ impl Recognizer {
         };
         let removed = take_back.as_ref().map(|(_, _, example)| *example);
         let deleted = restored == "deleted";
-        let detail = json!({
+        let mut detail = json!({
             "gesture": entry.gesture,
             "stream": entry.stream,
             "removed": removed,
@@ -143,7 +143,6 @@ impl Recognizer {
         if moved_to.is_none() {
             self.bank_push("undone", &entry.gesture, None);
         }
-        let mut detail = detail;
         if let Some(learned) = moved_to {
             detail["moved_to"] = learned;
         }
