@@ -9,6 +9,7 @@
 //! - [`hmm`]: discrete Bakis HMMs, forward, Viterbi, Baum-Welch.
 //! - [`model`]: how a gesture's HMM is shaped, trained and smoothed.
 //! - [`bank`]: the gesture bank, confidence V and the act-or-ask decision.
+//! - [`spot`]: finding gestures in a continuous stream, with no stillness between them.
 //! - [`config`]: complete configurations and named presets.
 
 pub mod bank;
@@ -21,6 +22,7 @@ pub mod model;
 pub mod recording;
 pub mod resample;
 pub mod segment;
+pub mod spot;
 pub mod vq;
 
 /// Serde default of a flag that was on before files stored it.
