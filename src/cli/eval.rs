@@ -45,6 +45,11 @@ pub struct Args {
     /// (tools/study does).
     #[arg(long, value_name = "FILE")]
     write_splits: Option<PathBuf>,
+    /// Spot gestures in continuous streams instead: each split's test takes joined with
+    /// no stillness, one class left untaught (its takes must be rejected); reports F1,
+    /// latency and the isolated accuracy of the same split, beside SPRING subsequence DTW.
+    #[arg(long)]
+    continuous: bool,
     /// With --curve: also draw mean V against examples seen (.svg or .png; repeatable).
     #[arg(long, value_name = "FILE")]
     plot: Vec<PathBuf>,
@@ -77,6 +82,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     if let Some(path) = &a.export_splits {
         return write_splits(path, &gestured::eval::peers::export_splits(&data, &config, &protocol)?);
+    }
+    if a.continuous {
+        return continuous(&a, &config, &data, &protocol);
     }
     let bar = indicatif::ProgressBar::new(0).with_style(
         indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} splits, {elapsed}")
@@ -117,6 +125,48 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     println!(
         "time: {:.1} s total; codebooks {:.2} s, training {:.2} s, scoring {:.2} s (summed over splits)",
         t.total_s, t.codebook_s, t.train_s, t.score_s
+    );
+    Ok(())
+}
+
+fn continuous(
+    a: &Args,
+    config: &gestured::core::config::Config,
+    data: &gestured::dataset::Dataset,
+    protocol: &Protocol,
+) -> anyhow::Result<()> {
+    let report = gestured::eval::continuous::evaluate(data, config, protocol)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&report)?);
+        return Ok(());
+    }
+    println!("{}: spotting in continuous streams", report.dataset);
+    println!(
+        "{:>3}  {:>6}  {:>9}  {:>6}  {:>8}  {:>8}  {:>8}  {:>7}  {:>7}",
+        "k", "F1", "precision", "recall", "p50 ms", "p95 ms", "isolated", "DTW F1", "DTW p50"
+    );
+    let opt = |x: Option<f64>, digits: usize| x.map_or("-".to_string(), |x| format!("{x:.digits$}"));
+    for r in &report.results {
+        println!(
+            "{:>3}  {:>6.3}  {:>9.3}  {:>6.3}  {:>8.0}  {:>8.0}  {:>8.3}  {:>7}  {:>7}",
+            r.k,
+            r.f1,
+            r.precision,
+            r.recall,
+            r.latency_ms_p50,
+            r.latency_ms_p95,
+            r.accuracy,
+            opt(r.dtw_f1, 3),
+            opt(r.dtw_latency_ms_p50, 0)
+        );
+    }
+    let (takes, untaught) = report
+        .results
+        .iter()
+        .fold((0, 0), |(t, u), r| (t + r.takes, u + r.untaught));
+    println!(
+        "{takes} taught and {untaught} untaught takes in the streams; {:.1} s",
+        report.total_s
     );
     Ok(())
 }

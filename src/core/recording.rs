@@ -125,6 +125,18 @@ impl Recording {
         self.t_ms.iter().copied().zip(self.values.chunks_exact(self.channels))
     }
 
+    /// The readings timed from `from_ms` to `to_ms`, both included, of a recording whose
+    /// time never goes back.
+    pub fn between(&self, from_ms: f64, to_ms: f64) -> Recording {
+        let a = self.t_ms.partition_point(|&t| t < from_ms);
+        let b = self.t_ms.partition_point(|&t| t <= to_ms).max(a);
+        Recording {
+            channels: self.channels,
+            t_ms: self.t_ms[a..b].to_vec(),
+            values: self.values[a * self.channels..b * self.channels].to_vec(),
+        }
+    }
+
     /// Duration from first to last reading, in milliseconds.
     pub fn duration_ms(&self) -> f64 {
         match (self.t_ms.first(), self.t_ms.last()) {

@@ -7,9 +7,11 @@
 //! each gesture learns its k takes one at a time, as it would online.
 
 pub mod continual;
+pub mod continuous;
 pub mod curve;
 pub mod dtw;
 pub mod peers;
+pub mod spring;
 pub mod tune;
 
 use std::sync::Arc;

@@ -1,96 +1,162 @@
 use super::*;
+use crate::core::bank::{Example, Origin};
+use crate::core::config::Preset;
+use crate::core::vq::LbgOptions;
 
-/// Symbols of the test alphabet: 0-2 are gesture "up", 3-5 gesture "across"; what is no
-/// gesture is their pieces in another order.
-const K: usize = 6;
+const RATE_MS: f64 = 20.0;
 
-/// A 3-state left-to-right model, each state emitting its symbol with probability 0.9 and
-/// each other symbol with 0.02; ends in its last state.
-fn model(symbols: [usize; 3]) -> DiscreteHmm {
-    let b: Vec<Vec<f64>> = symbols
+/// A take of 2 channels lasting `ms`: channel `ch` moves by `sign` along a smooth bump
+/// (up and back), with the other still; `wobble` varies the shape a little.
+fn take(ch: usize, sign: f64, ms: f64, wobble: f64) -> Vec<[f64; 2]> {
+    let n = (ms / RATE_MS) as usize;
+    (0..n)
+        .map(|i| {
+            let s = i as f64 / (n - 1) as f64;
+            let bump = (std::f64::consts::PI * s).sin().powi(2) * (1.0 + wobble * (5.0 * s).sin());
+            let mut v = [0.0; 2];
+            // A hook at the end tells the gestures apart by more than their channel.
+            v[ch] = sign * bump;
+            v[1 - ch] = 0.3 * sign * (2.0 * std::f64::consts::PI * s).sin() * s;
+            v
+        })
+        .collect()
+}
+
+fn recording(frames: &[[f64; 2]]) -> Recording {
+    let mut r = Recording::empty(2);
+    for (i, v) in frames.iter().enumerate() {
+        r.push(i as f64 * RATE_MS, v);
+    }
+    r
+}
+
+/// A bank taught "a" (channel 0 up) and "b" (channel 1 up) three times each.
+fn bank() -> (Arc<Encoder>, Bank) {
+    let a: Vec<Recording> = [0.0, 0.1, -0.1]
         .iter()
-        .map(|&s| (0..K).map(|k| if k == s { 0.9 } else { 0.02 }).collect())
+        .map(|&w| recording(&take(0, 1.0, 1000.0, w)))
         .collect();
-    let json = serde_json::json!({
-        "topology": {"states": 3, "max_jump": 1, "end_states": 1},
-        "a": [[0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.0, 0.0, 1.0]],
-        "pi": [1.0, 0.0, 0.0],
-        "b": [b],
-    });
-    serde_json::from_value(json).expect("valid model")
+    let b: Vec<Recording> = [0.0, 0.1, -0.1]
+        .iter()
+        .map(|&w| recording(&take(1, 1.0, 1200.0, w)))
+        .collect();
+    let config = Preset::Default.config();
+    let all: Vec<&Recording> = a.iter().chain(&b).collect();
+    let (encoder, _) = Encoder::fit(&config.preprocess, &all, &LbgOptions::default(), |_, _| {}).expect("fit");
+    let encoder = Arc::new(encoder);
+    let mut bank = Bank::for_encoder(config.model.clone(), config.decision, &encoder).expect("bank");
+    let mut pre = encoder.preprocessor();
+    for (ra, rb) in a.iter().zip(&b) {
+        for (name, r) in [("a", ra), ("b", rb)] {
+            bank.learn(name, Example::new(pre.encode(r), None, Origin::Imported, 0))
+                .expect("learn");
+        }
+    }
+    (encoder, bank)
 }
 
-fn spotter(length: usize, config: SpotConfig) -> Spotter {
-    let (up, across) = (model([0, 1, 2]), model([3, 4, 5]));
-    let target = |hmm| Target {
-        hmm,
-        lengths: (length, length),
-    };
-    Spotter::new(&[target(&up), target(&across)], config)
+/// Takes back to back, each joined to the next by 200 ms of straight movement; returns
+/// the readings and where each take lies.
+fn stream(takes: &[Vec<[f64; 2]>]) -> (Vec<(f64, [f64; 2])>, Vec<(f64, f64)>) {
+    let (mut out, mut spans): (Vec<(f64, [f64; 2])>, Vec<(f64, f64)>) = (Vec::new(), Vec::new());
+    let mut t = 0.0;
+    for take in takes {
+        if let Some(&(_, last)) = out.last() {
+            let next = take[0];
+            for i in 1..10 {
+                let w = i as f64 / 10.0;
+                t += RATE_MS;
+                out.push((
+                    t,
+                    [last[0] + (next[0] - last[0]) * w, last[1] + (next[1] - last[1]) * w],
+                ));
+            }
+            t += RATE_MS;
+        }
+        let start = t;
+        for (i, v) in take.iter().enumerate() {
+            if i > 0 {
+                t += RATE_MS;
+            }
+            out.push((t, *v));
+        }
+        spans.push((start, t));
+    }
+    (out, spans)
 }
 
-fn spot_all(symbols: &[Symbol], length: usize, config: SpotConfig) -> Vec<Spot> {
-    let mut s = spotter(length, config);
-    let mut out: Vec<Spot> = symbols.iter().flat_map(|&k| s.push(&[k])).collect();
-    out.extend(s.finish());
+fn run(spotter: &mut Spotter, bank: &Bank, readings: &[(f64, [f64; 2])]) -> Vec<(f64, Found)> {
+    let mut out: Vec<(f64, Found)> = Vec::new();
+    for (t, v) in readings {
+        out.extend(spotter.push(bank, *t, v).into_iter().map(|f| (*t, f)));
+    }
+    out.extend(spotter.finish().map(|f| (f64::INFINITY, f)));
     out
 }
 
 #[test]
-fn gestures_back_to_back_are_spotted_with_their_bounds() {
-    //           noise  up (2-6)       across (7-11)     noise
-    let stream = [5, 3, 0, 0, 1, 1, 2, 3, 3, 4, 4, 5, 2, 0, 5, 1];
-    let spots = spot_all(&stream, 5, SpotConfig::default());
-    let found: Vec<(usize, u64, u64)> = spots.iter().map(|s| (s.gesture, s.start, s.end)).collect();
-    assert_eq!(found, [(0, 2, 6), (1, 7, 11)], "{spots:?}");
-    assert!(spots.iter().all(|s| s.margin > 0.0));
+fn gestures_back_to_back_are_spotted_in_order_each_over_most_of_its_span() {
+    let (encoder, bank) = bank();
+    let takes = [
+        take(0, 1.0, 1000.0, 0.05),
+        take(1, 1.0, 1200.0, -0.05),
+        take(1, 1.0, 1150.0, 0.0),
+        take(0, 1.0, 950.0, 0.0),
+    ];
+    let (mut readings, spans) = stream(&takes);
+    // Half a second of stillness after the last, so that it is reported as the others were.
+    let (end, last) = readings[readings.len() - 1];
+    readings.extend((1..=25).map(|i| (end + i as f64 * RATE_MS, last)));
+    let mut spotter = Spotter::new(&encoder, &[1000.0, 1200.0], SpotConfig::default());
+    let found = run(&mut spotter, &bank, &readings);
+    let names: Vec<&str> = found
+        .iter()
+        .map(|(_, f)| bank.gestures()[f.gesture].name.as_str())
+        .collect();
+    assert_eq!(names, ["a", "b", "b", "a"], "{found:?}");
+    for ((at, f), (start, end)) in found.iter().zip(&spans) {
+        let cover = (f.end_ms.min(*end) - f.start_ms.max(*start)).max(0.0) / (end - start);
+        assert!(cover >= 0.5, "{f:?} covers {cover:.2} of {start}-{end}");
+        assert!(
+            f.start_ms < f.end_ms && f.end_ms <= *at,
+            "reported after its end: {f:?} at {at}"
+        );
+        // Reported within the evaluation period and the delay of the take's end.
+        let wait = SpotConfig::default().every_ms * (SpotConfig::default().delay + 2) as f64;
+        assert!(*at <= end + wait, "{f:?} reported at {at}, take ended at {end}");
+    }
 }
 
 #[test]
-fn a_gesture_is_reported_after_the_delay_not_before() {
-    let stream = [5, 0, 0, 1, 1, 2, 4, 3, 4, 3, 4, 3];
-    let mut s = spotter(5, SpotConfig::default());
-    let at: Vec<(usize, Vec<Spot>)> = stream
+fn stillness_and_an_untaught_movement_are_not_reported() {
+    let (encoder, bank) = bank();
+    // Still, then channel 0 down (untaught), then still.
+    let mut frames = vec![[0.0, 0.0]; 50];
+    frames.extend(take(0, -1.0, 1000.0, 0.0));
+    frames.extend(vec![[0.0, 0.0]; 50]);
+    let readings: Vec<(f64, [f64; 2])> = frames
         .iter()
         .enumerate()
-        .map(|(t, &k)| (t, s.push(&[k])))
-        .filter(|(_, spots)| !spots.is_empty())
+        .map(|(i, v)| (i as f64 * RATE_MS, *v))
         .collect();
-    assert_eq!(at.len(), 1, "{at:?}");
-    let (t, spots) = &at[0];
-    assert_eq!((spots[0].start, spots[0].end), (1, 5));
-    assert_eq!(*t as u64, spots[0].end + SpotConfig::default().delay as u64);
+    let mut spotter = Spotter::new(&encoder, &[1000.0, 1200.0], SpotConfig::default());
+    let found = run(&mut spotter, &bank, &readings);
+    assert!(found.is_empty(), "{found:?}");
 }
 
 #[test]
-fn pieces_in_the_wrong_order_are_rejected() {
-    // "up" backwards, then "across" with its middle missing, then pieces of both.
-    let stream = [2, 2, 1, 1, 0, 0, 3, 3, 5, 5, 4, 0, 2, 5, 1, 3];
-    let spots = spot_all(&stream, 5, SpotConfig::default());
-    assert!(spots.is_empty(), "{spots:?}");
+fn nothing_is_reported_by_an_empty_bank() {
+    let (encoder, _) = bank();
+    let config = Preset::Default.config();
+    let empty = Bank::for_encoder(config.model.clone(), config.decision, &encoder).expect("bank");
+    let (readings, _) = stream(&[take(0, 1.0, 1000.0, 0.0)]);
+    let mut spotter = Spotter::new(&encoder, &[1000.0], SpotConfig::default());
+    assert!(run(&mut spotter, &empty, &readings).is_empty());
 }
 
 #[test]
-fn segments_outside_the_length_bounds_are_not_reported() {
-    // "up" in 3 steps where its examples took 6.
-    let fast = [5, 3, 0, 1, 2, 4, 3, 5, 4, 3];
-    let strict = SpotConfig {
-        min_length: 0.75,
-        ..SpotConfig::default()
-    };
-    assert!(spot_all(&fast, 6, strict).is_empty());
-    // Half of the shortest example is the default's bound: 3 steps pass it.
-    let found = spot_all(&fast, 6, SpotConfig::default());
-    assert_eq!(found.iter().map(|s| (s.start, s.end)).collect::<Vec<_>>(), [(2, 4)]);
-}
-
-#[test]
-fn a_higher_margin_asks_for_more_evidence() {
-    let stream = [5, 0, 0, 1, 1, 2, 4, 3, 4, 3, 4, 3];
-    assert_eq!(spot_all(&stream, 5, SpotConfig::default()).len(), 1);
-    let strict = SpotConfig {
-        min_margin: 1e3,
-        ..SpotConfig::default()
-    };
-    assert!(spot_all(&stream, 5, strict).is_empty());
+fn stretch_lengths_follow_the_gestures_durations_once_each() {
+    let (encoder, _) = bank();
+    let s = Spotter::new(&encoder, &[1000.0, 1010.0], SpotConfig::default());
+    assert_eq!(s.lengths_ms, [700.0, 850.0, 1000.0, 1150.0, 1300.0]);
 }
