@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::core::bank::{Bank, Classification, Decision};
 use crate::core::encoder::{Encoder, Preprocessor};
+use crate::core::hmm::Observations;
 use crate::core::recording::Recording;
 
 /// When and what the spotter evaluates.
@@ -57,6 +58,10 @@ pub struct Found {
     pub v_per_symbol: f64,
     /// The bank's classification of the stretch (its best candidate is `gesture`).
     pub classification: Classification,
+    /// The stretch's readings.
+    pub recording: Recording,
+    /// Their symbols.
+    pub symbols: Observations,
 }
 
 /// Spots a bank's gestures in a stream of readings.
@@ -66,6 +71,8 @@ pub struct Spotter {
     pre: Preprocessor,
     /// The stretch lengths tried, ms, shortest first.
     lengths_ms: Vec<f64>,
+    /// The bank's gestures and examples when `lengths_ms` was worked out.
+    lengths_for: (usize, usize),
     /// The readings of the longest stretch.
     buffer: Recording,
     next_eval_ms: Option<f64>,
@@ -77,19 +84,12 @@ pub struct Spotter {
 }
 
 impl Spotter {
-    /// A spotter for gestures whose examples last `durations_ms` (one median per gesture).
-    pub fn new(encoder: &Arc<Encoder>, durations_ms: &[f64], config: SpotConfig) -> Self {
-        let mut lengths_ms: Vec<f64> = durations_ms
-            .iter()
-            .flat_map(|d| config.lengths.iter().map(move |f| f * d))
-            .filter(|l| *l > 0.0)
-            .map(|l| (l / config.length_step_ms).round().max(1.0) * config.length_step_ms)
-            .collect();
-        lengths_ms.sort_by(f64::total_cmp);
-        lengths_ms.dedup();
+    /// A spotter reading through `encoder`, the codebook of the banks it is given.
+    pub fn new(encoder: &Arc<Encoder>, config: SpotConfig) -> Self {
         Self {
             pre: encoder.preprocessor(),
-            lengths_ms,
+            lengths_ms: Vec::new(),
+            lengths_for: (0, 0),
             buffer: Recording::empty(encoder.channels()),
             next_eval_ms: None,
             spent_ms: f64::NEG_INFINITY,
@@ -104,6 +104,7 @@ impl Spotter {
     /// # Panics
     /// If `values` does not have the codebook's channel count.
     pub fn push(&mut self, bank: &Bank, t_ms: f64, values: &[f64]) -> Vec<Found> {
+        self.fit_lengths(bank);
         self.buffer.push(t_ms, values);
         let longest = self.lengths_ms.last().copied().unwrap_or(0.0);
         let keep_from = t_ms - longest;
@@ -118,6 +119,38 @@ impl Spotter {
         self.next_eval_ms = Some(t_ms + self.config.every_ms);
         let candidate = self.best_ending(bank, t_ms);
         self.decide(candidate)
+    }
+
+    /// Works the stretch lengths out again when the bank's gestures or examples changed:
+    /// each gesture's median example duration times each of [`SpotConfig::lengths`].
+    /// Examples kept without their readings do not count.
+    fn fit_lengths(&mut self, bank: &Bank) {
+        let key = (bank.len(), bank.gestures().iter().map(|g| g.examples.len()).sum());
+        if key == self.lengths_for {
+            return;
+        }
+        self.lengths_for = key;
+        let config = &self.config;
+        let mut lengths: Vec<f64> = bank
+            .gestures()
+            .iter()
+            .filter_map(|g| {
+                let mut d: Vec<f64> = g
+                    .examples
+                    .iter()
+                    .filter_map(|e| e.recording.as_ref())
+                    .map(|r| r.duration_ms())
+                    .collect();
+                d.sort_by(f64::total_cmp);
+                d.get(d.len() / 2).copied()
+            })
+            .flat_map(|d| config.lengths.iter().map(move |f| f * d))
+            .filter(|l| *l > 0.0)
+            .map(|l| (l / config.length_step_ms).round().max(1.0) * config.length_step_ms)
+            .collect();
+        lengths.sort_by(f64::total_cmp);
+        lengths.dedup();
+        self.lengths_ms = lengths;
     }
 
     /// Ends the stream: reports the candidate still waiting, if any.
@@ -161,6 +194,8 @@ impl Spotter {
                     end_ms,
                     v_per_symbol,
                     classification: c,
+                    recording: segment,
+                    symbols: o,
                 });
             }
         }

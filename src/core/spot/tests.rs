@@ -5,6 +5,9 @@ use crate::core::vq::LbgOptions;
 
 const RATE_MS: f64 = 20.0;
 
+/// Timed readings of two channels.
+type Readings = Vec<(f64, [f64; 2])>;
+
 /// A take of 2 channels lasting `ms`: channel `ch` moves by `sign` along a smooth bump
 /// (up and back), with the other still; `wobble` varies the shape a little.
 fn take(ch: usize, sign: f64, ms: f64, wobble: f64) -> Vec<[f64; 2]> {
@@ -48,7 +51,7 @@ fn bank() -> (Arc<Encoder>, Bank) {
     let mut pre = encoder.preprocessor();
     for (ra, rb) in a.iter().zip(&b) {
         for (name, r) in [("a", ra), ("b", rb)] {
-            bank.learn(name, Example::new(pre.encode(r), None, Origin::Imported, 0))
+            bank.learn(name, Example::new(pre.encode(r), Some(r.clone()), Origin::Imported, 0))
                 .expect("learn");
         }
     }
@@ -57,8 +60,8 @@ fn bank() -> (Arc<Encoder>, Bank) {
 
 /// Takes back to back, each joined to the next by 200 ms of straight movement; returns
 /// the readings and where each take lies.
-fn stream(takes: &[Vec<[f64; 2]>]) -> (Vec<(f64, [f64; 2])>, Vec<(f64, f64)>) {
-    let (mut out, mut spans): (Vec<(f64, [f64; 2])>, Vec<(f64, f64)>) = (Vec::new(), Vec::new());
+fn stream(takes: &[Vec<[f64; 2]>]) -> (Readings, Vec<(f64, f64)>) {
+    let (mut out, mut spans): (Readings, Vec<(f64, f64)>) = (Vec::new(), Vec::new());
     let mut t = 0.0;
     for take in takes {
         if let Some(&(_, last)) = out.last() {
@@ -107,7 +110,7 @@ fn gestures_back_to_back_are_spotted_in_order_each_over_most_of_its_span() {
     // Half a second of stillness after the last, so that it is reported as the others were.
     let (end, last) = readings[readings.len() - 1];
     readings.extend((1..=25).map(|i| (end + i as f64 * RATE_MS, last)));
-    let mut spotter = Spotter::new(&encoder, &[1000.0, 1200.0], SpotConfig::default());
+    let mut spotter = Spotter::new(&encoder, SpotConfig::default());
     let found = run(&mut spotter, &bank, &readings);
     let names: Vec<&str> = found
         .iter()
@@ -134,12 +137,12 @@ fn stillness_and_an_untaught_movement_are_not_reported() {
     let mut frames = vec![[0.0, 0.0]; 50];
     frames.extend(take(0, -1.0, 1000.0, 0.0));
     frames.extend(vec![[0.0, 0.0]; 50]);
-    let readings: Vec<(f64, [f64; 2])> = frames
+    let readings: Readings = frames
         .iter()
         .enumerate()
         .map(|(i, v)| (i as f64 * RATE_MS, *v))
         .collect();
-    let mut spotter = Spotter::new(&encoder, &[1000.0, 1200.0], SpotConfig::default());
+    let mut spotter = Spotter::new(&encoder, SpotConfig::default());
     let found = run(&mut spotter, &bank, &readings);
     assert!(found.is_empty(), "{found:?}");
 }
@@ -150,13 +153,18 @@ fn nothing_is_reported_by_an_empty_bank() {
     let config = Preset::Default.config();
     let empty = Bank::for_encoder(config.model.clone(), config.decision, &encoder).expect("bank");
     let (readings, _) = stream(&[take(0, 1.0, 1000.0, 0.0)]);
-    let mut spotter = Spotter::new(&encoder, &[1000.0], SpotConfig::default());
+    let mut spotter = Spotter::new(&encoder, SpotConfig::default());
     assert!(run(&mut spotter, &empty, &readings).is_empty());
 }
 
 #[test]
-fn stretch_lengths_follow_the_gestures_durations_once_each() {
-    let (encoder, _) = bank();
-    let s = Spotter::new(&encoder, &[1000.0, 1010.0], SpotConfig::default());
-    assert_eq!(s.lengths_ms, [700.0, 850.0, 1000.0, 1150.0, 1300.0]);
+fn stretch_lengths_follow_the_gestures_median_durations_once_each() {
+    let (encoder, bank) = bank();
+    let mut s = Spotter::new(&encoder, SpotConfig::default());
+    s.fit_lengths(&bank);
+    // "a" lasts 980 ms, "b" 1180 ms: 0.7-1.3 times each, to the nearest 50 ms.
+    assert_eq!(
+        s.lengths_ms,
+        [700.0, 850.0, 1000.0, 1150.0, 1200.0, 1250.0, 1350.0, 1550.0]
+    );
 }

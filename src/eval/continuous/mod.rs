@@ -127,19 +127,15 @@ fn teach(bank: &mut Bank, encoder: &Arc<Encoder>, per_class: &[(String, Vec<&Rec
     for round in 0..rounds {
         for (name, takes) in per_class {
             if let Some(r) = takes.get(round) {
-                bank.learn(name, Example::new(pre.encode(r), None, Origin::Imported, 0))
-                    .map_err(|e| pipeline_err(&e))?;
+                bank.learn(
+                    name,
+                    Example::new(pre.encode(r), Some((*r).clone()), Origin::Imported, 0),
+                )
+                .map_err(|e| pipeline_err(&e))?;
             }
         }
     }
     Ok(())
-}
-
-/// The median of the takes' durations, ms.
-fn median_duration_ms(takes: &[&Recording]) -> f64 {
-    let mut d: Vec<f64> = takes.iter().map(|r| r.duration_ms()).collect();
-    d.sort_by(f64::total_cmp);
-    d.get(d.len() / 2).copied().unwrap_or(0.0)
 }
 
 fn run_split(data: &Dataset, config: &Config, split: &Split, p: &Protocol) -> Result<SplitOutcome, EvalError> {
@@ -178,9 +174,7 @@ fn run_split(data: &Dataset, config: &Config, split: &Split, p: &Protocol) -> Re
     order.shuffle(&mut rng);
     let stream = join(&order, &mut rng);
 
-    // Bank order is teaching order, so gesture i was taught from per_class[i].
-    let durations: Vec<f64> = per_class.iter().map(|(_, t)| median_duration_ms(t)).collect();
-    let detections = spot(&stream, &encoder, &bank, &durations);
+    let detections = spot(&stream, &encoder, &bank);
     let gestured = Tally::of(&stream.truth, &detections);
     let dtw = p
         .dtw
@@ -196,8 +190,8 @@ fn run_split(data: &Dataset, config: &Config, split: &Split, p: &Protocol) -> Re
 }
 
 /// gestured's detections on a stream.
-fn spot(stream: &Continuous, encoder: &Arc<Encoder>, bank: &Bank, durations_ms: &[f64]) -> Vec<Detection> {
-    let mut spotter = Spotter::new(encoder, durations_ms, SpotConfig::default());
+fn spot(stream: &Continuous, encoder: &Arc<Encoder>, bank: &Bank) -> Vec<Detection> {
+    let mut spotter = Spotter::new(encoder, SpotConfig::default());
     let detection = |f: Found, at_ms: f64| Detection {
         label: bank.gestures()[f.gesture].name.clone(),
         start_ms: f.start_ms,
