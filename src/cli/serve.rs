@@ -78,6 +78,10 @@ pub struct Args {
     /// Also cut gestures where the hand speeds up sharply after slowing (scale units/s²).
     #[arg(long)]
     accel_threshold: Option<f64>,
+    /// Spot taught gestures as they flow, with no pause between them (stillness still cuts
+    /// the gestures spotting does not know, to ask about them).
+    #[arg(long)]
+    spotting: bool,
     /// Do not learn from certain recognitions, only from answered queries (clients can also
     /// switch it per gesture or for the bank with auto_learn).
     #[arg(long)]
@@ -224,6 +228,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.recognizer.segmenter.still_ms = a.still_ms;
     config.recognizer.segmenter.accel_threshold = a.accel_threshold;
     config.recognizer.auto_learn = !a.no_auto_learn;
+    config.recognizer.spotting = a.spotting;
     config.recognizer.learn_cpu = a.learn_cpu.clamp(0.05, 1.0);
     config.recognizer.learning = learning;
     config

@@ -45,6 +45,15 @@ pub enum QueryReason {
     Unknown,
 }
 
+/// Where a gesture lies in its stream, in the stream's t_ms.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Span {
+    /// Its first reading's time.
+    pub start_ms: f64,
+    /// Its last reading's time.
+    pub end_ms: f64,
+}
+
 /// Everything the server sends. Replies carry "re" (the request's id); pushes carry "seq".
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -108,6 +117,9 @@ pub enum Message {
         /// Query id when the server asks about it.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         qid: Option<String>,
+        /// Where the gesture lies in the stream: t_ms of its first and last reading.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        span: Option<Span>,
     },
     /// The server asks what a gesture was.
     Query {
@@ -125,6 +137,10 @@ pub enum Message {
         candidates: Vec<CandidateMsg>,
         /// Seconds until it expires.
         expires_s: f64,
+        /// Where the gesture asked about lies in the stream (answering teaches from exactly
+        /// these readings).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        span: Option<Span>,
     },
     /// A gesture was (re)trained.
     Learned {

@@ -11,7 +11,7 @@ mod request;
 
 pub use codec::{decode, reading_line};
 pub use error::{ErrorCode, ProtoError};
-pub use message::{CandidateMsg, GestureSummary, Message, QueryReason};
+pub use message::{CandidateMsg, GestureSummary, Message, QueryReason, Span};
 pub use request::{Envelope, ReadingItem, Request, Role, Topic, REQUEST_TYPES};
 
 /// The protocol version this build speaks.

@@ -177,6 +177,10 @@ pub struct RecognizerConfig {
     pub max_held_readings: usize,
     /// Most gestures in the bank; a new one past it is refused (`bank_full`).
     pub max_gestures: usize,
+    /// Spot gestures in every stream as they flow, with no stillness between them
+    /// ([`crate::core::spot`]); stillness still cuts gestures the spotter did not find,
+    /// so that an untaught one is asked about.
+    pub spotting: bool,
 }
 
 impl Default for RecognizerConfig {
@@ -201,6 +205,7 @@ impl Default for RecognizerConfig {
             orphan_idle: Duration::from_secs(60),
             max_held_readings: 1 << 18,
             max_gestures: 1000,
+            spotting: false,
         }
     }
 }

@@ -6,14 +6,21 @@ use std::time::Instant;
 use tokio::sync::mpsc;
 
 use crate::core::bank::{Classification, Decision};
+use crate::core::hmm::Observations;
 use crate::core::recording::Recording;
 use crate::core::segment::Segmenter;
-use crate::protocol::{CandidateMsg, ErrorCode, Message, ProtoError, QueryReason, ReadingItem};
+use crate::core::spot::{SpotConfig, Spotter};
+use crate::protocol::{CandidateMsg, ErrorCode, Message, ProtoError, QueryReason, ReadingItem, Span};
 
 use super::{proto_err, ActionLine, ClientId, Outcome, Recognizer};
 
 pub(super) struct StreamState {
     pub(super) segmenter: Segmenter,
+    /// Present when the stream is spotted.
+    spotter: Option<Spotter>,
+    /// The end of the last gesture the spotter found: a stillness segment reaching back
+    /// past it was recognised already.
+    spotted_ms: f64,
     pub(super) last_seq: Option<u64>,
     /// When its latest reading arrived.
     last_seen: Instant,
@@ -69,6 +76,7 @@ impl Recognizer {
         state.last_seen = now;
         self.last_reading = now;
         let mut finished = Vec::new();
+        let mut spotted = Vec::new();
         let mut refused = None;
         for (i, item) in items.iter().enumerate() {
             if let Some(last) = state.last_seq {
@@ -93,8 +101,17 @@ impl Recognizer {
             }
             state.last_seq = Some(item.seq);
             self.stats.readings += 1;
+            if let Some(spotter) = &mut state.spotter {
+                for found in spotter.push(&self.bank, item.t_ms, &item.values) {
+                    state.spotted_ms = found.end_ms;
+                    spotted.push(found);
+                }
+            }
             if let Some(seg) = state.segmenter.push(item.t_ms, &item.values) {
-                finished.push(seg.recording);
+                let start = seg.recording.times().first().copied().unwrap_or(f64::INFINITY);
+                if start >= state.spotted_ms {
+                    finished.push(seg.recording);
+                }
             }
         }
         self.held = self.held - held_before + state.segmenter.held();
@@ -102,6 +119,9 @@ impl Recognizer {
             if let Some(e) = self.drop_largest_gesture(stream) {
                 refused = Some(e);
             }
+        }
+        for found in spotted {
+            self.decide(stream, found.recording, found.symbols, found.classification);
         }
         for rec in finished {
             self.gesture(stream, rec);
@@ -206,6 +226,11 @@ impl Recognizer {
         }
         let state = StreamState {
             segmenter: Segmenter::with_scales(self.config.segmenter.clone(), self.scales.clone()),
+            spotter: self
+                .config
+                .spotting
+                .then(|| Spotter::new(&self.encoder, SpotConfig::default())),
+            spotted_ms: f64::NEG_INFINITY,
             last_seq: None,
             last_seen: Instant::now(),
             session,
@@ -273,7 +298,22 @@ impl Recognizer {
         let symbols = self.preprocessor.encode(&recording);
         let c = self.bank.classify(&symbols);
         self.stats.classify_ms_total += t0.elapsed().as_secs_f64() * 1e3;
+        self.decide(stream, recording, symbols, c)
+    }
+
+    /// Pushes a gesture's classification and acts or asks. Returns the qid when it asks.
+    fn decide(
+        &mut self,
+        stream: &str,
+        recording: Recording,
+        symbols: Observations,
+        c: Classification,
+    ) -> Option<String> {
         self.stats.gestures += 1;
+        let span = match (recording.times().first(), recording.times().last()) {
+            (Some(&start_ms), Some(&end_ms)) => Some(Span { start_ms, end_ms }),
+            _ => None,
+        };
         let names: Vec<CandidateMsg> = self.candidates(&c);
         let best = c.best().map(|i| self.bank.gestures()[i].name.clone());
         let v = c.v.is_finite().then_some(c.v);
@@ -302,6 +342,7 @@ impl Recognizer {
             symbols: n_symbols,
             candidates: names.clone(),
             qid: qid.clone(),
+            span,
         });
         match (&qid, certain) {
             (None, Some((recording, symbols))) => {
@@ -324,6 +365,7 @@ impl Recognizer {
                     best,
                     candidates: names,
                     expires_s: self.config.query_ttl.as_secs_f64(),
+                    span,
                 });
             }
             (None, None) => unreachable!("a gesture is either certain or asked about"),
