@@ -221,8 +221,15 @@ pub fn write_take(
     channels: &[String],
     recording: &Recording,
 ) -> Result<PathBuf, DatasetError> {
-    use std::fmt::Write as _;
     let path = dir.join(format!("{class}__{id}.csv"));
+    write_csv(&path, channels, recording)?;
+    Ok(path)
+}
+
+/// Writes a recording as one CSV file of the layout: a `t_ms,<channels>` header, a row per
+/// reading.
+pub fn write_csv(path: &Path, channels: &[String], recording: &Recording) -> Result<(), DatasetError> {
+    use std::fmt::Write as _;
     let mut text = String::from("t_ms");
     for c in channels {
         text.push(',');
@@ -236,11 +243,10 @@ pub fn write_take(
         }
         text.push('\n');
     }
-    fs::write(&path, text).map_err(|error| DatasetError::Io {
-        path: path.clone(),
+    fs::write(path, text).map_err(|error| DatasetError::Io {
+        path: path.to_path_buf(),
         error,
-    })?;
-    Ok(path)
+    })
 }
 
 /// Splits a JSON-lines recording (lines of `{"type":"reading","stream":..,"t_ms":..,

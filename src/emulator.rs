@@ -23,6 +23,8 @@ use crate::glove::protocol::{encode_record, Calibration, Record, REBOOT, REINIT,
 pub enum Command {
     /// Perform a letter.
     Perform(String),
+    /// Make a movement that is no letter (`{"no_letter":null}`).
+    NoLetter(()),
     /// Keep still this long, ms.
     Pause(f64),
     /// Pull the glove's cable for this long, ms: the pty goes away and comes back.
@@ -30,6 +32,10 @@ pub enum Command {
     /// Send these bytes as they are (to test a reader against garbage).
     Garbage(Vec<u8>),
 }
+
+/// In fluid mode, one in this many random letters is followed by a movement that is no
+/// letter.
+pub const NO_LETTER_EVERY: usize = 5;
 
 /// The longest pause or unplug a command may ask for, ms (an hour).
 pub const MAX_COMMAND_MS: f64 = 3_600_000.0;
@@ -91,6 +97,9 @@ pub struct EmulatorConfig {
     pub sensors: usize,
     /// Exit when the script is done (else keep still and keep answering).
     pub exit_when_done: bool,
+    /// Perform the letters back to back, with no pause between them, and after about one in
+    /// five random ones a movement that is no letter.
+    pub fluid: bool,
 }
 
 impl Default for EmulatorConfig {
@@ -103,6 +112,7 @@ impl Default for EmulatorConfig {
             pause_ms: 1000.0,
             sensors: SENSORS,
             exit_when_done: false,
+            fluid: false,
         }
     }
 }
@@ -120,7 +130,7 @@ struct Hand {
     performer: Performer,
     rng: ChaCha8Rng,
     queue: VecDeque<Command>,
-    current: Option<(Performance, Instant, String)>,
+    current: Option<(Performance, Instant, Option<String>)>,
     still_until: Instant,
     pose: Pose,
     /// Whether a reader has asked the glove for data: performances wait for it, or the
@@ -163,7 +173,13 @@ impl Hand {
                     }
                     let p = Performance::new(&letter, &self.performer, &mut self.rng);
                     events.push(event("perform", "letter", &letter));
-                    self.current = Some((p, now, letter));
+                    self.current = Some((p, now, Some(letter)));
+                }
+                Some(Command::NoLetter(())) => {
+                    self.queue.pop_front();
+                    let p = Performance::no_letter(&self.performer, &mut self.rng);
+                    events.push(event("perform", "letter", serde_json::Value::Null));
+                    self.current = Some((p, now, None));
                 }
                 Some(Command::Pause(ms)) => {
                     self.still_until = now + Duration::from_secs_f64(ms.max(0.0) / 1e3);
@@ -195,9 +211,14 @@ pub async fn run(
     let mut queue: VecDeque<Command> = VecDeque::new();
     let mut letters: Vec<String> = config.script.clone();
     letters.extend((0..config.random).map(|_| LETTERS[rng.gen_range(0..LETTERS.len())].to_string()));
-    for l in letters {
+    let scripted = config.script.len();
+    for (i, l) in letters.into_iter().enumerate() {
         queue.push_back(Command::Perform(l));
-        queue.push_back(Command::Pause(config.pause_ms));
+        if !config.fluid {
+            queue.push_back(Command::Pause(config.pause_ms));
+        } else if i >= scripted && rng.gen_range(0..NO_LETTER_EVERY) == 0 {
+            queue.push_back(Command::NoLetter(()));
+        }
     }
     let mut hand = Hand {
         performer,

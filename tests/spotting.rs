@@ -5,32 +5,28 @@
 mod common;
 
 use common::{letter_stream, send_readings, Client, TestServer};
+use gestured::glove::hand::Performer;
+use gestured::glove::synth::{self, Performed};
 use gestured::server::ServerConfig;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
 
-/// Timed readings.
-type Readings = Vec<(f64, Vec<f64>)>;
-
-/// Letters performed back to back from `t0`: no stillness between them. Returns the
-/// readings and where each letter lies.
-fn fluid(letters: &[(&str, u64)], t0: f64) -> (Readings, Vec<(f64, f64)>) {
-    let (mut out, mut spans): (Readings, Vec<(f64, f64)>) = (Vec::new(), Vec::new());
-    let mut t = t0;
-    for &(letter, take) in letters {
-        // letter_stream pads 900 ms of stillness after the letter: leave it out.
-        let mut one = letter_stream(letter, 1, take, 0.0);
-        one.truncate(one.len() - 90);
-        let start = t;
-        for (dt, v) in one {
-            out.push((start + dt, v));
-        }
-        t = out.last().unwrap().0 + 10.0;
-        spans.push((start, t - 10.0));
+/// Letters performed back to back from `t0` by letter_stream's performer 1, with no
+/// stillness between them and a movement that is no letter after about one in two, then
+/// still: the readings, and what was performed when.
+fn fluid(letters: &[&str], t0: f64) -> (Vec<(f64, Vec<f64>)>, Vec<Performed>) {
+    let who = Performer::random(&mut ChaCha8Rng::seed_from_u64(1));
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (recording, mut performed) = synth::fluid(letters, 2, &who, synth::Sampling::default(), &mut rng);
+    let mut out: Vec<(f64, Vec<f64>)> = recording.readings().map(|(t, v)| (t0 + t, v.to_vec())).collect();
+    for p in &mut performed {
+        p.start_ms += t0;
+        p.end_ms += t0;
     }
-    // Then still, so that the last is reported too.
     let (last_t, last_v) = out.last().cloned().unwrap();
     out.extend((1..=90).map(|i| (last_t + i as f64 * 10.0, last_v.clone())));
-    (out, spans)
+    (out, performed)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -38,6 +34,9 @@ async fn letters_taught_from_queries_are_spotted_back_to_back_in_order() {
     let dir = tempfile::tempdir().unwrap();
     let mut config = ServerConfig::new(dir.path().to_path_buf());
     config.recognizer.spotting = true;
+    // Learning from certain recognitions runs in the background: the models would depend
+    // on how fast it ran.
+    config.recognizer.auto_learn = false;
     let server = TestServer::start_with(config).await;
     let (mut glove, _) = Client::connect(server.addr).await;
     let (mut user, _) = Client::connect(server.addr).await;
@@ -68,25 +67,33 @@ async fn letters_taught_from_queries_are_spotted_back_to_back_in_order() {
             assert_eq!(r["type"], "ok", "{r}");
         }
     }
-    // Not a pause between them.
-    let order = [("L", 20), ("B", 21), ("Y", 22), ("L", 23), ("B", 24)];
-    let (readings, spans) = fluid(&order, t + 1000.0);
+    // Not a pause between them, and movements that are no letter among them.
+    let order = ["L", "B", "Y", "L", "B", "Y"];
+    let (readings, performed) = fluid(&order, t + 1000.0);
+    let letters: Vec<&Performed> = performed.iter().filter(|p| p.letter.is_some()).collect();
+    assert!(
+        performed.len() > letters.len(),
+        "some movement is no letter: {performed:?}"
+    );
     send_readings(&mut glove, "glove", &readings, seq).await;
     let mut heard: Vec<Value> = Vec::new();
     while heard.len() < order.len() {
         heard.push(user.recv_type("classified").await);
     }
     let names: Vec<&str> = heard.iter().map(|c| c["gesture"].as_str().unwrap_or("?")).collect();
-    assert_eq!(names, order.map(|(l, _)| l), "{heard:#?}");
-    for (c, (start, end)) in heard.iter().zip(&spans) {
+    assert_eq!(names, order, "{heard:#?}");
+    for (c, p) in heard.iter().zip(&letters) {
         assert_eq!(c["decision"], "certain", "{c}");
         let (a, b) = (
             c["span"]["start_ms"].as_f64().unwrap(),
             c["span"]["end_ms"].as_f64().unwrap(),
         );
-        let cover = (b.min(*end) - a.max(*start)).max(0.0) / (end - start);
-        assert!(cover >= 0.5, "{c} covers {cover:.2} of {start}-{end}");
+        let cover = (b.min(p.end_ms) - a.max(p.start_ms)).max(0.0) / (p.end_ms - p.start_ms);
+        assert!(cover >= 0.5, "{c} covers {cover:.2} of {p:?}");
     }
+    // Every reading handled (the glove's requests are served in order), and nothing else
+    // was taken for a gesture.
+    glove.call(json!({"type":"ping"}), "p").await;
     let stats = user.call(json!({"type":"stats"}), "s").await;
     assert_eq!(stats["gestures"], 6 + order.len() as u64, "{stats}");
     server.stop().await;
@@ -113,4 +120,52 @@ fn spotting_real_takes_beats_subsequence_dtw() {
             assert!(r.takes > 0 && r.untaught > 0, "{r:?}");
         }
     }
+}
+
+/// `gestured emulate --write-stream` writes a fluid performance and its truth: the script's
+/// letters first, in order, then the random ones, each movement starting a reading after
+/// the one before ended, some of them no letter, all inside the recording.
+#[test]
+fn the_emulator_writes_a_fluid_stream_with_its_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("fluid.csv");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args([
+            "emulate",
+            "--script",
+            "L,Y,B",
+            "--random",
+            "12",
+            "--seed",
+            "3",
+            "--write-stream",
+        ])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (_, recording) = gestured::dataset::parse_csv(&std::fs::read_to_string(&csv).unwrap()).unwrap();
+    let truth: Vec<Value> =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("fluid.truth.json")).unwrap()).unwrap();
+    let letters: Vec<&str> = truth.iter().filter_map(|t| t["letter"].as_str()).collect();
+    assert_eq!(letters.len(), 15);
+    assert_eq!(letters[..3], ["L", "Y", "B"]);
+    assert!(truth.iter().any(|t| t["letter"].is_null()), "{truth:?}");
+    let times = recording.times();
+    assert_eq!(truth[0]["start_ms"], 0.0);
+    for w in truth.windows(2) {
+        let gap = w[1]["start_ms"].as_f64().unwrap() - w[0]["end_ms"].as_f64().unwrap();
+        assert!(gap > 0.0 && gap <= 12.0, "no stillness between movements: {gap} ms");
+    }
+    assert_eq!(
+        truth.last().unwrap()["end_ms"].as_f64().unwrap(),
+        *times.last().unwrap()
+    );
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["emulate", "--script", "L,Z", "--write-stream"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--script"));
 }

@@ -19,6 +19,15 @@ pub struct Args {
     /// Stillness between letters, ms.
     #[arg(long, default_value_t = 1000.0)]
     pause_ms: f64,
+    /// Perform the letters back to back, with no pause between them, and after about one
+    /// in five random ones a movement that is no letter (for `serve --spotting`).
+    #[arg(long, conflicts_with = "pause_ms")]
+    fluid: bool,
+    /// Instead of emulating a glove, write the script and random letters performed fluidly
+    /// as one continuous recording to this CSV file, and what was performed when to the
+    /// same path with `.truth.json`, and exit.
+    #[arg(long, value_name = "FILE")]
+    write_stream: Option<PathBuf>,
     /// Exit once the script is done and stdin is closed.
     #[arg(long)]
     exit_when_done: bool,
@@ -38,6 +47,9 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
+    if let Some(path) = &a.write_stream {
+        return write_stream(&a, path);
+    }
     let Some(dir) = a.write_dataset else {
         return emulate(a);
     };
@@ -74,6 +86,38 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--write-stream`: a fluid performance as a recording, with its truth.
+fn write_stream(a: &Args, path: &std::path::Path) -> anyhow::Result<()> {
+    use gestured::glove::hand::{Performer, LETTERS};
+    use rand::{Rng, SeedableRng};
+    for letter in &a.script {
+        gestured::emulator::check_letter(letter).map_err(|e| anyhow::anyhow!("--script: {e}"))?;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let who = Performer::random(&mut rng);
+    let mut letters: Vec<&str> = a.script.iter().map(String::as_str).collect();
+    letters.extend((0..a.random).map(|_| LETTERS[rng.gen_range(0..LETTERS.len())]));
+    if letters.is_empty() {
+        anyhow::bail!("--write-stream needs letters: give --script or --random");
+    }
+    let sampling = gestured::glove::synth::Sampling::default();
+    let every = gestured::emulator::NO_LETTER_EVERY;
+    let (recording, performed) = gestured::glove::synth::fluid(&letters, every, &who, sampling, &mut rng);
+    let channels: Vec<String> = SENSOR_NAMES.iter().map(|s| s.to_string()).collect();
+    gestured::dataset::write_csv(path, &channels, &recording)?;
+    let truth = path.with_extension("truth.json");
+    std::fs::write(&truth, serde_json::to_string_pretty(&performed)?)
+        .with_context(|| format!("cannot write {}", truth.display()))?;
+    eprintln!(
+        "wrote {} readings of {} movements to {} and what they were to {}",
+        recording.len(),
+        performed.len(),
+        path.display(),
+        truth.display()
+    );
+    Ok(())
+}
+
 fn emulate(a: Args) -> anyhow::Result<()> {
     use gestured::emulator::{self, Command, EmulatorConfig};
     Command::Pause(a.pause_ms)
@@ -90,6 +134,7 @@ fn emulate(a: Args) -> anyhow::Result<()> {
         seed: a.seed,
         pause_ms: a.pause_ms,
         exit_when_done: a.exit_when_done,
+        fluid: a.fluid,
         ..EmulatorConfig::default()
     };
     let runtime = tokio::runtime::Runtime::new()?;

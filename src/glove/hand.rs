@@ -296,7 +296,23 @@ impl Performance {
     /// # Panics
     /// If `letter` is not one of [`LETTERS`].
     pub fn new<R: Rng>(letter: &str, who: &Performer, rng: &mut R) -> Self {
-        let shape = shape(letter).expect("one of the 14 letters");
+        Self::towards(shape(letter).expect("one of the 14 letters"), who, rng)
+    }
+
+    /// Plans a movement that is no letter: to a pose halfway between two letters' shapes,
+    /// each sensor from either at random, and back (what a hand does between signs, or
+    /// fidgeting).
+    pub fn no_letter<R: Rng>(who: &Performer, rng: &mut R) -> Self {
+        let a = shape(LETTERS[rng.gen_range(0..LETTERS.len())]).expect("a letter");
+        let b = shape(LETTERS[rng.gen_range(0..LETTERS.len())]).expect("a letter");
+        let pose: Pose = std::array::from_fn(|i| {
+            let w: f64 = rng.gen_range(0.2..0.8);
+            REST[i] + w * (if rng.gen_bool(0.5) { a[i] } else { b[i] } - REST[i])
+        });
+        Self::towards(pose, who, rng)
+    }
+
+    fn towards<R: Rng>(shape: Pose, who: &Performer, rng: &mut R) -> Self {
         let mut rest = REST;
         let mut target = [0.0; SENSORS];
         let finger_amp: [f64; 6] = std::array::from_fn(|_| rng.gen_range(0.9..1.1));

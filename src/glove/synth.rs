@@ -30,6 +30,61 @@ impl Default for Sampling {
 /// One performance of `letter`, from rest to rest, as a recording with times from 0.
 pub fn perform<R: Rng>(letter: &str, who: &Performer, sampling: Sampling, rng: &mut R) -> Recording {
     let p = Performance::new(letter, who, rng);
+    sample(&p, sampling, rng)
+}
+
+/// What a fluid performance did, and when: a letter, or `None` for a movement that is no
+/// letter.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Performed {
+    /// The letter.
+    pub letter: Option<String>,
+    /// Its first reading's time, ms.
+    pub start_ms: f64,
+    /// Its last reading's time, ms.
+    pub end_ms: f64,
+}
+
+/// Letters performed back to back, with no stillness between them, and after about one in
+/// `no_letter_every` a movement that is no letter (none when 0): one recording, and what
+/// was performed when.
+pub fn fluid<R: Rng>(
+    letters: &[&str],
+    no_letter_every: usize,
+    who: &Performer,
+    sampling: Sampling,
+    rng: &mut R,
+) -> (Recording, Vec<Performed>) {
+    let mut out = Recording::empty(SENSORS);
+    let mut performed = Vec::new();
+    let mut add = |p: Performance, letter: Option<String>, out: &mut Recording, rng: &mut R| {
+        let take = sample(&p, sampling, rng);
+        let offset = out.times().last().map_or(0.0, |t| t + 1000.0 / sampling.rate_hz);
+        for (t, v) in take.readings() {
+            out.push(t + offset, v);
+        }
+        performed.push(Performed {
+            letter,
+            start_ms: offset + take.times()[0],
+            end_ms: offset + take.times()[take.len() - 1],
+        });
+    };
+    for letter in letters {
+        add(
+            Performance::new(letter, who, rng),
+            Some(letter.to_string()),
+            &mut out,
+            rng,
+        );
+        if no_letter_every > 0 && rng.gen_range(0..no_letter_every) == 0 {
+            add(Performance::no_letter(who, rng), None, &mut out, rng);
+        }
+    }
+    (out, performed)
+}
+
+/// Samples a planned performance as the glove would, with times from 0.
+fn sample<R: Rng>(p: &Performance, sampling: Sampling, rng: &mut R) -> Recording {
     let calibration = Calibration::default_for(SENSORS);
     let period = 1000.0 / sampling.rate_hz;
     let mut rec = Recording::empty(SENSORS);
