@@ -153,6 +153,17 @@ impl Spotter {
         self.lengths_ms = lengths;
     }
 
+    /// Readings it holds (at most those of its longest stretch, twice over).
+    pub fn held(&self) -> usize {
+        self.buffer.len()
+    }
+
+    /// Forgets the readings it holds (the server is over its limit of readings held); the
+    /// stretches that end in the next moments are shorter for it.
+    pub fn drop_readings(&mut self) {
+        self.buffer = Recording::empty(self.buffer.channels());
+    }
+
     /// Ends the stream: reports the candidate still waiting, if any.
     pub fn finish(&mut self) -> Option<Found> {
         self.pending.take()

@@ -32,6 +32,13 @@ pub(super) struct StreamState {
     owner: ClientId,
 }
 
+impl StreamState {
+    /// Readings it holds: of the gesture under way, and the spotter's.
+    fn held(&self) -> usize {
+        self.segmenter.held() + self.spotter.as_ref().map_or(0, Spotter::held)
+    }
+}
+
 /// The most `seq` may advance from one reading of a stream to the next: some 500 days of
 /// readings at 100 Hz, past anything a collector's buffer drops, short of the jump that
 /// would make every later reading a duplicate.
@@ -72,7 +79,7 @@ impl Recognizer {
             }
         }
         let state = self.streams.get_mut(stream).expect("owned or claimed");
-        let held_before = state.segmenter.held();
+        let held_before = state.held();
         state.last_seen = now;
         self.last_reading = now;
         let mut finished = Vec::new();
@@ -114,7 +121,7 @@ impl Recognizer {
                 }
             }
         }
-        self.held = self.held - held_before + state.segmenter.held();
+        self.held = self.held - held_before + state.held();
         if self.held > self.config.max_held_readings {
             if let Some(e) = self.drop_largest_gesture(stream) {
                 refused = Some(e);
@@ -133,9 +140,12 @@ impl Recognizer {
     /// to be a flood, and tells its stream's owner. The error is returned when that is
     /// `stream`, the one whose readings are being handled.
     fn drop_largest_gesture(&mut self, stream: &str) -> Option<ProtoError> {
-        let (name, state) = self.streams.iter_mut().max_by_key(|(_, s)| s.segmenter.held())?;
-        self.held -= state.segmenter.held();
+        let (name, state) = self.streams.iter_mut().max_by_key(|(_, s)| s.held())?;
+        self.held -= state.held();
         state.segmenter.drop_gesture();
+        if let Some(spotter) = &mut state.spotter {
+            spotter.drop_readings();
+        }
         self.stats.gestures_dropped += 1;
         let e = proto_err(
             ErrorCode::TooManyReadings,
@@ -169,7 +179,7 @@ impl Recognizer {
     /// Stops following `stream`, dropping any gesture under way.
     fn forget_stream(&mut self, stream: &str) {
         if let Some(state) = self.streams.remove(stream) {
-            self.held -= state.segmenter.held();
+            self.held -= state.held();
         }
     }
 
@@ -285,7 +295,7 @@ impl Recognizer {
             let limit = if clients.contains_key(&s.owner) { idle } else { orphan };
             let keep = now.duration_since(s.last_seen) < limit;
             if !keep {
-                *held -= s.segmenter.held();
+                *held -= s.held();
             }
             keep
         });
