@@ -50,9 +50,8 @@ impl UsedSymbols {
     }
 
     /// True when restricted tables would have at most three quarters of the columns of
-    /// whole ones. Restricting costs a copy of the sequences and of the tables; below
-    /// that saving it did not pay (20 examples of 10 symbols over 64 use about 61 of
-    /// them, and one incremental update took 170 µs restricted against 164 µs whole).
+    /// whole ones. Restricting costs a copy of the sequences and of the tables, which a
+    /// smaller saving did not repay (docs/BENCHMARKS.md).
     pub(super) fn worth_restricting(&self) -> bool {
         let restricted: usize = (0..self.alphabet.len())
             .map(|s| self.used[s].len() + usize::from(self.unused(s) > 0))

@@ -5,8 +5,8 @@
 //! are constants of each instance).
 //!
 //! One sequence's five states fill a register and a quarter (`states` takes them that
-//! way: some 190 instructions a step under callgrind, shifts and spills among them); four
-//! sequences fill each state's register, some 330 instructions a step for the four. The
+//! way, with shifts and spills among them); four sequences fill each state's register,
+//! for well under twice the instructions a step of one. The
 //! emissions of a step are the four lanes' columns of the table, turned into one register
 //! per state by a 4 × 4 transpose and kept for the backward pass; its posteriors are
 //! turned back the same way to be added to the four columns of counts. A lane past its

@@ -83,11 +83,9 @@ impl<'s> Accumulator<'s> {
     pub(super) fn add_all(&mut self, m: &DiscreteHmm, sequences: &[&'s Observations]) -> f64 {
         // Where it can, a model of few states and one stream takes its sequences four to
         // a register, each state in a register of its own, and two left over share one
-        // register's lanes with their forward and backward passes side by side
-        // (BasicMotions' fits at k = 2: 46.8-47.6 against 56.2-56.6 µs one at a time, and
-        // 41-43 since the pairs of one length take a kernel of their own);
-        // one left over would cost a batch of two or four, more than one at a time with
-        // its states across registers (47.6-48.8 against 34.3-35.3 µs at k = 1).
+        // register's lanes with their forward and backward passes side by side; one left
+        // over would cost a batch of two or four, more than one at a time with its states
+        // across registers (docs/BENCHMARKS.md has the timings).
         #[cfg(target_arch = "x86_64")]
         if sequences.len() >= 2 && few_states::takes(m) {
             let left = match sequences.len() % 4 {

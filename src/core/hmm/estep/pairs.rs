@@ -18,11 +18,10 @@
 //! Each lane's arithmetic is `few_states`' but for the order of some sums and where the
 //! backward variables are rescaled: the last bits can differ.
 //!
-//! For two BasicMotions sequences (5 states, 48 steps) an E-step is some 10,400
-//! instructions under callgrind against 16,800 one at a time with their states across
-//! registers, about 180 a step of them in the second and third passes, which take half
-//! the steps. A single sequence leaves half the lanes empty and is dearer so than one at
-//! a time (see `super::Accumulator::add_all`).
+//! Two sequences a register take fewer instructions than two one at a time with their
+//! states across registers. A single sequence leaves half the lanes empty and is dearer
+//! so than one at a time (see `super::Accumulator::add_all`; docs/BENCHMARKS.md has the
+//! counts).
 
 use super::columns::Kernel;
 use super::few_states::{
@@ -137,9 +136,8 @@ fn rows<const N: usize>(buffer: &mut Vec<f64>, count: usize) -> &mut [Row<N>] {
 
 /// One or two sequences; `SAME`, two of the same length (as all of BasicMotions' are).
 /// Then every lane is in its sequence at every step of the recursions, which need not
-/// mask their emissions nor look for lanes starting: BasicMotions' fits at k = 2 took
-/// about 42 µs against 47 (a scratch loop over its splits, rounds alternated), though
-/// callgrind counts about as many instructions (10,360 an E-step against 10,230).
+/// mask their emissions nor look for lanes starting, and that is measurably faster
+/// though it runs about as many instructions.
 #[inline(always)]
 fn add_pair<'s, const N: usize, const W: usize, const SAME: bool>(
     acc: &mut Accumulator<'s>,

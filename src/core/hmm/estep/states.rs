@@ -488,13 +488,11 @@ impl<const L: usize, V: Register<L>, const R: usize> Steps<'_, L, V, R> {
 /// its states across registers, as the E-step runs it, where its probabilities need no
 /// underflow checks (as the emission tables say) and a register type here
 /// takes the model (see [`takes`]); None otherwise, and where a symbol is outside the
-/// alphabet. Under callgrind, a BasicMotions sequence of 48 symbols against a 5-state
-/// model: 1,520 instructions in AVX2, where the forward pass a state at a time
-/// (`DiscreteHmm::forward_band`) took some 8,700, as many as an E-step of that sequence.
-/// Other models keep that pass, which works out the open states alone: with a pace band
-/// of 0.35 the registers' masks made a 16-state model's score (`cargo bench --bench core
-/// -- forward`) 1.10-1.17 against 1.03-1.06 µs, and the default's 46 streams, multiplied
-/// over every state of a register, scored NATOPS and UWave 12-15% slower.
+/// alphabet. It runs a fraction of the instructions of the forward pass a state at a
+/// time (`DiscreteHmm::forward_band`). Other models keep that pass, which works out the
+/// open states alone: with a pace band the registers' masks, and with the default's many
+/// streams the products over every state of a register, made scoring slower
+/// (docs/BENCHMARKS.md).
 pub(in crate::core::hmm) fn log_likelihood(m: &DiscreteHmm, o: &Observations) -> Option<f64> {
     if !m.b.unchecked() || o.is_empty() || m.symbols().len() != 1 || m.topology.pace.is_some() {
         return None;
