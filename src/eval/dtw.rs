@@ -26,6 +26,11 @@ impl DtwSeries {
         Self { channels: c, values }
     }
 
+    /// Series already scaled as the caller wants, (T, C) time-major, taken as they are.
+    pub fn scaled(channels: usize, values: Vec<f64>) -> Self {
+        Self { channels, values }
+    }
+
     fn len(&self) -> usize {
         self.values.len() / self.channels
     }

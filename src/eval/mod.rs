@@ -235,25 +235,45 @@ pub fn fit_encoder_and_bank(config: &Config, train: &[&Recording]) -> Result<(Ar
     Ok((Arc::new(encoder), bank))
 }
 
+/// Teaches `bank` each class's takes (named by the class) one at a time, round robin over
+/// the classes, as a user would; with `keep_recordings`, each example keeps its readings.
+pub fn teach(
+    bank: &mut Bank,
+    encoder: &Arc<Encoder>,
+    per_class: &[(String, Vec<&Recording>)],
+    keep_recordings: bool,
+) -> Result<(), EvalError> {
+    let mut pre = encoder.preprocessor();
+    let rounds = per_class.iter().map(|(_, t)| t.len()).max().unwrap_or(0);
+    for round in 0..rounds {
+        for (name, takes) in per_class {
+            if let Some(r) = takes.get(round) {
+                let kept = keep_recordings.then(|| (*r).clone());
+                bank.learn(name, Example::new(pre.encode(r), kept, Origin::Imported, 0))
+                    .map_err(|e| pipeline_err(&e))?;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Runs gestured (and DTW) on one split.
 pub fn run_split(data: &Dataset, config: &Config, split: &Split, dtw: bool) -> Result<SplitResult, EvalError> {
-    let err = |e: &dyn std::fmt::Display| pipeline_err(e);
     let rec = |i: usize| &data.takes[i].recording;
     let train: Vec<&Recording> = split.train.iter().flatten().map(|&i| rec(i)).collect();
     let t0 = Instant::now();
     let (encoder, mut bank) = fit_encoder_and_bank(config, &train)?;
     let codebook_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let mut pre = encoder.preprocessor();
-    // Learn one example at a time, round robin over classes, as a user would teach them.
-    for round in 0..split.k {
-        for (c, takes) in split.train.iter().enumerate() {
-            let symbols = pre.encode(rec(takes[round]));
-            bank.learn(&format!("c{c}"), Example::new(symbols, None, Origin::Imported, 0))
-                .map_err(|e| err(&e))?;
-        }
-    }
+    let per_class: Vec<(String, Vec<&Recording>)> = split
+        .train
+        .iter()
+        .enumerate()
+        .map(|(c, takes)| (format!("c{c}"), takes[..split.k].iter().map(|&i| rec(i)).collect()))
+        .collect();
+    teach(&mut bank, &encoder, &per_class, false)?;
     let train_s = t1.elapsed().as_secs_f64();
+    let mut pre = encoder.preprocessor();
     let t2 = Instant::now();
     let (mut correct, mut tested, mut v) = (0, 0, Vec::new());
     let classes = split.test.len();

@@ -1,7 +1,8 @@
 //! The spotting baseline: subsequence DTW by SPRING (Sakurai, Faloutsos and Yamamuro,
 //! ICDE 2007), one matcher per training take, each with a threshold from the training
 //! takes, on channels z-scored with the training takes' statistics (a stream has no
-//! takes to normalise each over).
+//! takes to normalise each over). Thresholds come from full DTW between the training takes
+//! ([`crate::eval::dtw::distance`], with the same local cost).
 
 use crate::core::recording::Recording;
 
@@ -138,25 +139,6 @@ pub fn scaled(r: &Recording, (mean, inv): &(Vec<f64>, Vec<f64>)) -> Vec<f64> {
         .collect()
 }
 
-/// Full DTW distance between two (T, C) series, with the matchers' local cost.
-pub fn dtw(a: &[f64], b: &[f64], channels: usize) -> f64 {
-    let (n, m) = (a.len() / channels, b.len() / channels);
-    let mut prev = vec![f64::INFINITY; m + 1];
-    let mut row = vec![f64::INFINITY; m + 1];
-    prev[0] = 0.0;
-    for i in 0..n {
-        row[0] = f64::INFINITY;
-        let x = &a[i * channels..(i + 1) * channels];
-        for j in 0..m {
-            let y = &b[j * channels..(j + 1) * channels];
-            let cost: f64 = x.iter().zip(y).map(|(p, q)| (p - q) * (p - q)).sum();
-            row[j + 1] = cost + prev[j].min(prev[j + 1]).min(row[j]);
-        }
-        std::mem::swap(&mut prev, &mut row);
-    }
-    prev[m]
-}
-
 /// A template's threshold from its DTW distances to the other training takes of its own
 /// class and of the others: halfway from the farthest of its own to the nearest of the
 /// others', or half the nearest of the others' when it is its class's only take.
@@ -172,13 +154,15 @@ pub fn threshold(own: &[f64], others: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::dtw::{distance, DtwSeries};
 
     /// Every subsequence's DTW distance to the template, by brute force.
     fn best_subsequence(stream: &[f64], template: &[f64]) -> (usize, usize, f64) {
+        let series = |v: &[f64]| DtwSeries::scaled(1, v.to_vec());
         let mut best = (0, 0, f64::INFINITY);
         for a in 0..stream.len() {
             for b in a..stream.len() {
-                let d = dtw(&stream[a..=b], template, 1);
+                let d = distance(&series(&stream[a..=b]), &series(template));
                 if d < best.2 {
                     best = (a, b, d);
                 }

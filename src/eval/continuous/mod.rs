@@ -16,8 +16,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use super::{fit_encoder_and_bank, parallel_map, pipeline_err, splits, spring, EvalError, Protocol, Split};
-use crate::core::bank::{best_index, Bank, Example, Origin};
+use super::{dtw, fit_encoder_and_bank, parallel_map, splits, spring, teach, EvalError, Protocol, Split};
+use crate::core::bank::{best_index, Bank};
 use crate::core::config::Config;
 use crate::core::encoder::Encoder;
 use crate::core::recording::Recording;
@@ -120,24 +120,6 @@ pub fn evaluate(data: &Dataset, config: &Config, p: &Protocol) -> Result<Continu
     })
 }
 
-/// Teaches `bank` each class's takes one at a time, round robin, as a user would.
-fn teach(bank: &mut Bank, encoder: &Arc<Encoder>, per_class: &[(String, Vec<&Recording>)]) -> Result<(), EvalError> {
-    let mut pre = encoder.preprocessor();
-    let rounds = per_class.iter().map(|(_, t)| t.len()).max().unwrap_or(0);
-    for round in 0..rounds {
-        for (name, takes) in per_class {
-            if let Some(r) = takes.get(round) {
-                bank.learn(
-                    name,
-                    Example::new(pre.encode(r), Some((*r).clone()), Origin::Imported, 0),
-                )
-                .map_err(|e| pipeline_err(&e))?;
-            }
-        }
-    }
-    Ok(())
-}
-
 fn run_split(data: &Dataset, config: &Config, split: &Split, p: &Protocol) -> Result<SplitOutcome, EvalError> {
     let classes = &data.classes();
     let rec = |i: usize| &data.takes[i].recording;
@@ -150,7 +132,8 @@ fn run_split(data: &Dataset, config: &Config, split: &Split, p: &Protocol) -> Re
         .collect();
     let train: Vec<&Recording> = per_class.iter().flat_map(|(_, t)| t.iter().copied()).collect();
     let (encoder, mut bank) = fit_encoder_and_bank(config, &train)?;
-    teach(&mut bank, &encoder, &per_class)?;
+    // Kept with their readings: the spotter takes its stretch lengths from them.
+    teach(&mut bank, &encoder, &per_class, true)?;
 
     // Isolated accuracy on the same test takes.
     let mut pre = encoder.preprocessor();
@@ -220,25 +203,30 @@ fn spring_detections(stream: &Continuous, per_class: &[(String, Vec<&Recording>)
         .flat_map(|(c, (_, takes))| takes.iter().map(move |r| (c, *r)))
         .map(|(c, r)| (c, spring::scaled(r, &stats)))
         .collect();
+    // Full DTW between every two training takes, each pair once.
+    let series: Vec<dtw::DtwSeries> = templates
+        .iter()
+        .map(|(_, q)| dtw::DtwSeries::scaled(channels, q.clone()))
+        .collect();
+    let n = templates.len();
+    let mut distances = vec![0.0; n * n];
+    for i in 0..n {
+        for j in i + 1..n {
+            let d = dtw::distance(&series[i], &series[j]);
+            (distances[i * n + j], distances[j * n + i]) = (d, d);
+        }
+    }
     let mut matchers: Vec<(usize, spring::Spring)> = templates
         .iter()
         .enumerate()
         .map(|(i, (c, q))| {
             let (mut own, mut others) = (Vec::new(), Vec::new());
-            for (j, (d, other)) in templates.iter().enumerate() {
-                if i != j {
-                    let dist = spring::dtw(q, other, channels);
-                    if d == c {
-                        own.push(dist)
-                    } else {
-                        others.push(dist)
-                    }
-                }
+            for j in (0..n).filter(|&j| j != i) {
+                let side = if templates[j].0 == *c { &mut own } else { &mut others };
+                side.push(distances[i * n + j]);
             }
-            (
-                *c,
-                spring::Spring::new(q.clone(), channels, spring::threshold(&own, &others)),
-            )
+            let epsilon = spring::threshold(&own, &others);
+            (*c, spring::Spring::new(q.clone(), channels, epsilon))
         })
         .collect();
     let series = spring::scaled(&stream.recording, &stats);
