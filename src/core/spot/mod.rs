@@ -9,8 +9,8 @@
 //!
 //! Classifying whole stretches keeps the bank's normalisation over a gesture and needs no
 //! model or codebook beyond those taught. A threshold-model spotter (Lee and Kim 1999)
-//! over symbols from a streaming codebook was measured against it and lost
-//! (docs/SPOTTING.md).
+//! over symbols from a streaming codebook, which needs both, was measured against it and
+//! did as well only on one set at one k (docs/SPOTTING.md).
 
 use std::sync::Arc;
 
@@ -54,14 +54,20 @@ pub struct Found {
     pub start_ms: f64,
     /// Its stretch of the stream, ms.
     pub end_ms: f64,
-    /// The bank's confidence V in it (paper section 6: lower is surer), per symbol.
-    pub v_per_symbol: f64,
     /// The bank's classification of the stretch (its best candidate is `gesture`).
     pub classification: Classification,
     /// The stretch's readings.
     pub recording: Recording,
     /// Their symbols.
     pub symbols: Observations,
+}
+
+impl Found {
+    /// The bank's confidence V in it (paper section 6: lower is surer), per symbol: V grows
+    /// with a stretch's length, so stretches of different lengths are compared by this.
+    pub fn v_per_symbol(&self) -> f64 {
+        self.classification.v / self.symbols.len() as f64
+    }
 }
 
 /// Spots a bank's gestures in a stream of readings.
@@ -195,19 +201,18 @@ impl Spotter {
             if c.decision == Decision::Unknown {
                 continue;
             }
-            // Per symbol, as V grows with the stretch's length: otherwise the longest
-            // stretch would win, reaching into the gestures either side.
-            let v_per_symbol = c.v / o.len() as f64;
-            if best.as_ref().is_none_or(|b| v_per_symbol < b.v_per_symbol) {
-                best = Some(Found {
-                    gesture: g,
-                    start_ms: start,
-                    end_ms,
-                    v_per_symbol,
-                    classification: c,
-                    recording: segment,
-                    symbols: o,
-                });
+            let found = Found {
+                gesture: g,
+                start_ms: start,
+                end_ms,
+                classification: c,
+                recording: segment,
+                symbols: o,
+            };
+            // Per symbol: otherwise the longest stretch would win, reaching into the
+            // gestures either side.
+            if best.as_ref().is_none_or(|b| found.v_per_symbol() < b.v_per_symbol()) {
+                best = Some(found);
             }
         }
         best
@@ -222,7 +227,7 @@ impl Spotter {
                     out.extend(self.pending.replace(c));
                     self.waited = 0;
                 }
-                Some(p) if c.v_per_symbol >= p.v_per_symbol => {}
+                Some(p) if c.v_per_symbol() >= p.v_per_symbol() => {}
                 _ => {
                     self.pending = Some(c);
                     self.waited = 0;
