@@ -32,6 +32,11 @@ learning from recognitions (on the only stream, or on @STREAM, said first):
                         it was a gesture not taught yet: take it back, name it NAME
   forget NAME ID        remove example ID (from show) of gesture NAME
   auto on|off [NAME]    learn from certain recognitions, for the bank or gesture NAME
+how gestures are cut (for every stream, or for @STREAM, said first; kept by the server):
+  spotting on|off|default
+                        on: find taught gestures with no pause between them; off: at
+                        stillness; default: as the server (or its command line) says
+  spotting              how each stream is cut now
   stats | codebook | ping
   {...}                 any JSON request, as is
   help | quit";
@@ -316,6 +321,20 @@ pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
                 None => json!({"type":"auto_learn","on":on}),
             }
         }
+        "spotting" => {
+            let mut m = json!({"type":"segmentation"});
+            match words.get(1).copied() {
+                Some("on") => m["mode"] = json!("spotting"),
+                Some("off") => m["mode"] = json!("stillness"),
+                Some("default") => m["mode"] = json!("default"),
+                Some(other) => return Err(format!("spotting {other:?}: say on, off or default")),
+                None => {}
+            }
+            if let Some(stream) = named_stream {
+                m["stream"] = json!(stream);
+            }
+            m
+        }
         "stats" => json!({"type":"stats"}),
         "codebook" => json!({"type":"codebook"}),
         "ping" => json!({"type":"ping"}),
@@ -450,6 +469,9 @@ pub fn render(m: &Value) -> String {
             if m["uptime_s"].is_number() {
                 return render_stats(m);
             }
+            if m["command_line"].is_string() {
+                return render_segmentation(m);
+            }
             if let (Some(gesture), Some(examples)) = (m["gesture"].as_str(), m["examples"].as_u64()) {
                 if m["created"].is_boolean() {
                     // The reply to an answer: the learned push said it too; this says it was ours.
@@ -468,6 +490,28 @@ pub fn render(m: &Value) -> String {
         }
         _ => m.to_string(),
     }
+}
+
+/// The reply to `segmentation`: the mode of the stream asked about, the server's, and the
+/// streams with one of their own.
+fn render_segmentation(m: &Value) -> String {
+    let mode = |v: &Value| v.as_str().unwrap_or("?").to_string();
+    let mut out = match m["stream"].as_str() {
+        Some(stream) => format!("{stream}: {}; ", mode(&m["mode"])),
+        None => String::new(),
+    };
+    out.push_str(&format!("server: {}", mode(&m["server"])));
+    if m["server"] != m["command_line"] {
+        out.push_str(&format!(
+            " (set by a client; the command line says {})",
+            mode(&m["command_line"])
+        ));
+    }
+    if let Some(own) = m["streams"].as_object().filter(|o| !o.is_empty()) {
+        let list: Vec<String> = own.iter().map(|(s, v)| format!("{s} {}", mode(v))).collect();
+        out.push_str(&format!("; streams of their own: {}", list.join(", ")));
+    }
+    out
 }
 
 /// How long ago an epoch-milliseconds time was, for a person.
@@ -836,6 +880,20 @@ mod tests {
             json!({"type":"auto_learn","gesture":"go","on":true})
         );
         assert!(parse("auto maybe", &none).is_err());
+        assert_eq!(send("spotting", &none), json!({"type":"segmentation"}));
+        assert_eq!(
+            send("@glove-2 spotting on", &none),
+            json!({"type":"segmentation","mode":"spotting","stream":"glove-2"})
+        );
+        assert_eq!(
+            send("spotting off", &none),
+            json!({"type":"segmentation","mode":"stillness"})
+        );
+        assert_eq!(
+            send("spotting default", &none),
+            json!({"type":"segmentation","mode":"default"})
+        );
+        assert!(parse("spotting maybe", &none).is_err());
         assert_eq!(parse("quit", &none), Ok(Input::Quit));
         assert!(parse("fly", &none).is_err());
     }
@@ -855,5 +913,11 @@ mod tests {
         assert!(line.contains("sure at -1"), "{line}");
         let taught = json!({"type":"ok","re":"answer:q2","gesture":"first","examples":1,"created":true,"train_ms":0.4,"example":1,"stream":"g"});
         assert_eq!(render(&taught), "ok: first taught, 1 examples (new)");
+        let seg = json!({"type":"ok","re":"x","server":"spotting","command_line":"stillness",
+            "streams":{"phone":"stillness"},"stream":"glove","mode":"spotting"});
+        assert_eq!(
+            render(&seg),
+            "glove: spotting; server: spotting (set by a client; the command line says stillness); streams of their own: phone stillness"
+        );
     }
 }

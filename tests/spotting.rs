@@ -1,6 +1,7 @@
-//! Spotting as its users use it: a server with spotting on, over real TCP. A user teaches
-//! letters from the queries that stillness-cut gestures raise, then performs letters back to
-//! back with no pause, and each is recognised in order with where it lies in the stream.
+//! Spotting as its users use it, over real TCP. A user teaches letters from the queries
+//! that stillness-cut gestures raise, switches the glove's stream to spotting, then performs
+//! letters back to back with no pause, and each is recognised in order with where it lies in
+//! the stream.
 
 mod common;
 
@@ -33,7 +34,6 @@ fn fluid(letters: &[&str], t0: f64) -> (Vec<(f64, Vec<f64>)>, Vec<Performed>) {
 async fn letters_taught_from_queries_are_spotted_back_to_back_in_order() {
     let dir = tempfile::tempdir().unwrap();
     let mut config = ServerConfig::new(dir.path().to_path_buf());
-    config.recognizer.spotting = true;
     // Learning from certain recognitions runs in the background: the models would depend
     // on how fast it ran.
     config.recognizer.auto_learn = false;
@@ -67,6 +67,12 @@ async fn letters_taught_from_queries_are_spotted_back_to_back_in_order() {
             assert_eq!(r["type"], "ok", "{r}");
         }
     }
+    // The glove's stream, followed since its first reading, is spotted from now on.
+    let r = user
+        .call(json!({"type":"segmentation","stream":"glove","mode":"spotting"}), "seg")
+        .await;
+    assert_eq!(r["mode"], "spotting", "{r}");
+    assert_eq!(r["server"], "stillness", "{r}");
     // Not a pause between them, and movements that are no letter among them.
     let order = ["L", "B", "Y", "L", "B", "Y"];
     let (readings, performed) = fluid(&order, t + 1000.0);
@@ -96,6 +102,77 @@ async fn letters_taught_from_queries_are_spotted_back_to_back_in_order() {
     glove.call(json!({"type":"ping"}), "p").await;
     let stats = user.call(json!({"type":"stats"}), "s").await;
     assert_eq!(stats["gestures"], 6 + order.len() as u64, "{stats}");
+    server.stop().await;
+}
+
+/// A `segmentation` request sets the server's mode or one stream's, is kept with the bank
+/// across a restart, and says what is wrong with a bad one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn segmentation_chosen_by_request_outlives_a_restart_and_bad_ones_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = ServerConfig::new(dir.path().to_path_buf());
+    let server = TestServer::start_with(config.clone()).await;
+    let (mut user, _) = Client::connect(server.addr).await;
+    let now = user.call(json!({"type":"segmentation"}), "a").await;
+    assert_eq!(now["server"], "stillness", "{now}");
+    assert_eq!(now["command_line"], "stillness", "{now}");
+    assert_eq!(now["streams"], json!({}), "{now}");
+    for (request, code) in [
+        (json!({"type":"segmentation","mode":"fast"}), "bad_field"),
+        (
+            json!({"type":"segmentation","stream":"","mode":"spotting"}),
+            "bad_value",
+        ),
+        (
+            json!({"type":"segmentation","stream":"x".repeat(65),"mode":"spotting"}),
+            "bad_value",
+        ),
+        (
+            json!({"type":"segmentation","mode":"spotting","every":true}),
+            "bad_field",
+        ),
+    ] {
+        let r = user.call(request.clone(), "bad").await;
+        assert_eq!(
+            (r["type"].as_str(), r["code"].as_str()),
+            (Some("error"), Some(code)),
+            "{request} gave {r}"
+        );
+    }
+    let r = user.call(json!({"type":"segmentation","mode":"spotting"}), "b").await;
+    assert_eq!(r["server"], "spotting", "{r}");
+    let r = user
+        .call(json!({"type":"segmentation","stream":"phone","mode":"stillness"}), "c")
+        .await;
+    assert_eq!(
+        (r["stream"].as_str(), r["mode"].as_str()),
+        (Some("phone"), Some("stillness")),
+        "{r}"
+    );
+    assert_eq!(r["streams"], json!({"phone":"stillness"}), "{r}");
+    server.stop().await;
+
+    let server = TestServer::start_with(config).await;
+    let (mut user, _) = Client::connect(server.addr).await;
+    let r = user.call(json!({"type":"segmentation"}), "d").await;
+    assert_eq!(r["server"], "spotting", "kept with the bank: {r}");
+    assert_eq!(r["command_line"], "stillness", "{r}");
+    assert_eq!(r["streams"], json!({"phone":"stillness"}), "{r}");
+    let r = user.call(json!({"type":"segmentation","stream":"glove"}), "e").await;
+    assert_eq!(
+        r["mode"], "spotting",
+        "a stream with no choice follows the server's: {r}"
+    );
+    let r = user
+        .call(json!({"type":"segmentation","stream":"phone","mode":"default"}), "f")
+        .await;
+    assert_eq!(
+        (r["mode"].as_str(), &r["streams"]),
+        (Some("spotting"), &json!({})),
+        "{r}"
+    );
+    let r = user.call(json!({"type":"segmentation","mode":"default"}), "g").await;
+    assert_eq!(r["server"], "stillness", "the command line's again: {r}");
     server.stop().await;
 }
 

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context};
-use gestured::core::bank::LearningConfig;
+use gestured::core::bank::{LearningConfig, Segmentation};
 use gestured::core::encoder::Encoder;
 use gestured::server::recognizer::RecognizerConfig;
 use gestured::server::{self, ServerConfig};
@@ -79,7 +79,8 @@ pub struct Args {
     #[arg(long)]
     accel_threshold: Option<f64>,
     /// Spot taught gestures as they flow, with no pause between them (stillness still cuts
-    /// the gestures spotting does not know, to ask about them).
+    /// the gestures spotting does not know, to ask about them). A client's `segmentation`
+    /// request, kept with the bank, wins over it.
     #[arg(long)]
     spotting: bool,
     /// Do not learn from certain recognitions, only from answered queries (clients can also
@@ -228,7 +229,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.recognizer.segmenter.still_ms = a.still_ms;
     config.recognizer.segmenter.accel_threshold = a.accel_threshold;
     config.recognizer.auto_learn = !a.no_auto_learn;
-    config.recognizer.spotting = a.spotting;
+    config.recognizer.segmentation = if a.spotting {
+        Segmentation::Spotting
+    } else {
+        Segmentation::Stillness
+    };
     config.recognizer.learn_cpu = a.learn_cpu.clamp(0.05, 1.0);
     config.recognizer.learning = learning;
     config

@@ -197,6 +197,7 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
             })
         }
         Request::End { stream } => check_id("stream", stream),
+        Request::Segmentation { stream, .. } => stream.iter().try_for_each(|s| check_id("stream", s)),
         Request::Gesture { stream, t_ms, values } => {
             check_id("stream", stream)?;
             if t_ms.is_empty() || t_ms.len() != values.len() {

@@ -23,7 +23,8 @@ pub enum ErrorCode {
     BadLabel,
     /// No such gesture, query or stream.
     NotFound,
-    /// A reading would start a stream beyond the server's limit of streams it follows.
+    /// A reading would start a stream beyond the server's limit of streams it follows (or a
+    /// `segmentation` request would give one stream more a mode of its own than the bank keeps).
     TooManyStreams,
     /// Readings (or a collector's hello) for a stream that another connection owns.
     StreamOwned,

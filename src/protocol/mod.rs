@@ -12,7 +12,7 @@ mod request;
 pub use codec::{decode, reading_line};
 pub use error::{ErrorCode, ProtoError};
 pub use message::{CandidateMsg, GestureSummary, Message, QueryReason, Span};
-pub use request::{Envelope, ReadingItem, Request, Role, Topic, REQUEST_TYPES};
+pub use request::{Envelope, ReadingItem, Request, Role, SegmentationChoice, Topic, REQUEST_TYPES};
 
 /// The protocol version this build speaks.
 pub const PROTO_VERSION: u32 = 1;

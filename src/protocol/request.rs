@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::core::bank::Action;
+use crate::core::bank::{Action, Segmentation};
 
 /// Who a client is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -40,6 +40,29 @@ impl Topic {
         Topic::Action,
         Topic::Bank,
     ];
+}
+
+/// A mode a `segmentation` request may set.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SegmentationChoice {
+    /// Gestures end at stillness.
+    Stillness,
+    /// Taught gestures are spotted as they flow.
+    Spotting,
+    /// No choice of its own: a stream follows the server's, the server its command line.
+    Default,
+}
+
+impl SegmentationChoice {
+    /// The mode it sets; `None` clears the choice.
+    pub fn mode(self) -> Option<Segmentation> {
+        match self {
+            SegmentationChoice::Stillness => Some(Segmentation::Stillness),
+            SegmentationChoice::Spotting => Some(Segmentation::Spotting),
+            SegmentationChoice::Default => None,
+        }
+    }
 }
 
 /// One reading inside a batch.
@@ -219,6 +242,16 @@ pub enum Request {
         /// On or off.
         on: bool,
     },
+    /// Chooses how a stream, or every stream without a choice of its own, is cut into
+    /// gestures (durably); without `mode`, only says how they are.
+    Segmentation {
+        /// The stream; the server's choice when absent.
+        #[serde(default)]
+        stream: Option<String>,
+        /// The mode to set.
+        #[serde(default)]
+        mode: Option<SegmentationChoice>,
+    },
     /// What the codebook is.
     Codebook {},
     /// Server counters.
@@ -262,6 +295,7 @@ impl Request {
             Request::Undo { .. } => "undo",
             Request::RemoveExample { .. } => "remove_example",
             Request::AutoLearn { .. } => "auto_learn",
+            Request::Segmentation { .. } => "segmentation",
             Request::Codebook {} => "codebook",
             Request::Stats {} => "stats",
             Request::Ping {} => "ping",
@@ -271,7 +305,7 @@ impl Request {
 }
 
 /// Every request type, for "unknown type" messages.
-pub const REQUEST_TYPES: [&str; 22] = [
+pub const REQUEST_TYPES: [&str; 23] = [
     "hello",
     "reading",
     "readings",
@@ -290,6 +324,7 @@ pub const REQUEST_TYPES: [&str; 22] = [
     "undo",
     "remove_example",
     "auto_learn",
+    "segmentation",
     "codebook",
     "stats",
     "ping",

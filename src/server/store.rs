@@ -29,7 +29,7 @@ use std::sync::{mpsc, Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
-use crate::core::bank::{Action, Bank, BankError, Revision, Trained};
+use crate::core::bank::{Action, Bank, BankError, Revision, Segmentation, Trained};
 use crate::core::hmm::DiscreteHmm;
 
 /// Errors from the store.
@@ -113,6 +113,16 @@ pub enum Op {
         /// On or off.
         on: bool,
     },
+    /// How one stream, or every stream without a choice of its own, is cut into gestures
+    /// was chosen (or, with no mode, the choice cleared).
+    SetSegmentation {
+        /// The stream; `None` for the server's choice.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        stream: Option<String>,
+        /// The mode; `None` clears the choice.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        mode: Option<Segmentation>,
+    },
     /// A gesture was renamed.
     Rename {
         /// Old name.
@@ -163,6 +173,7 @@ impl Op {
             Op::SetAutoLearn {
                 gesture: Some(gesture), ..
             } => exists(gesture),
+            Op::SetSegmentation { stream, mode } => bank.segmentation().check(stream.as_deref(), *mode),
             Op::Rename { from, to } => {
                 exists(from)?;
                 crate::core::bank::check_name(to)?;
@@ -194,6 +205,7 @@ impl Op {
             Op::Learn { gesture, trained } => bank.apply_trained(&gesture, *trained).map(|_| ()),
             Op::Revise { gesture, revision } => bank.apply_revision(&gesture, *revision),
             Op::SetAutoLearn { gesture, on } => bank.set_auto_learn(gesture.as_deref(), on),
+            Op::SetSegmentation { stream, mode } => bank.set_segmentation(stream.as_deref(), mode),
             Op::Rename { from, to } => bank.rename(&from, &to),
             Op::Delete { gesture } => bank.delete(&gesture).map(|_| ()),
             Op::SetAction { gesture, action } => bank.set_action(&gesture, action),

@@ -185,6 +185,8 @@ impl Bank {
             gestures: self.get(name).cloned().into_iter().collect(),
             kernels: self.kernels.clone(),
             auto_learn: self.auto_learn,
+            // Training needs none of the streams' settings.
+            segmentation: Default::default(),
             next_id: self.next_id,
             learning: self.learning,
             breadth: Default::default(),

@@ -12,9 +12,11 @@ use super::recording::Recording;
 
 mod breadth;
 mod learn;
+mod segmentation;
 mod streams;
 pub use breadth::{COHORT_MAX, COHORT_PER_GESTURE};
 pub use learn::{Drift, LearningConfig, Refusal, Revision, Trained, Update};
+pub use segmentation::{Segmentation, Segmentations, MAX_STREAM_CHOICES};
 pub use streams::{FitModel, FitStreams, RankWeights};
 
 /// Format tag of a bank file.
@@ -47,6 +49,9 @@ pub enum BankError {
     /// A bank file of another format or version, or inconsistent.
     #[error("bad bank file: {0}")]
     File(String),
+    /// One stream more would have a segmentation of its own than the bank keeps.
+    #[error("{} streams have a segmentation of their own, the most the bank keeps; set the server's, or clear one with \"default\"", segmentation::MAX_STREAM_CHOICES)]
+    TooManyStreamChoices,
 }
 
 /// Where an example came from.
@@ -350,6 +355,8 @@ pub struct Bank {
     kernels: Kernels,
     /// Whether certain recognitions add examples at all (each gesture can opt out too).
     auto_learn: bool,
+    /// How streams are cut into gestures, where a client chose.
+    segmentation: Segmentations,
     /// The id the next example gets.
     next_id: u64,
     /// The example bound and the safeguards (a run-time setting; not stored).
@@ -373,6 +380,8 @@ struct BankFile {
     gestures: Vec<Gesture>,
     #[serde(default = "crate::core::yes")]
     auto_learn: bool,
+    #[serde(default, skip_serializing_if = "Segmentations::is_empty")]
+    segmentation: Segmentations,
     #[serde(default)]
     next_id: u64,
 }
@@ -389,6 +398,7 @@ impl From<Bank> for BankFile {
             rank_weights: b.rank_weights,
             gestures: b.gestures,
             auto_learn: b.auto_learn,
+            segmentation: b.segmentation,
             next_id: b.next_id,
         }
     }
@@ -460,6 +470,7 @@ impl TryFrom<BankFile> for Bank {
             gestures: f.gestures,
             kernels: None,
             auto_learn: f.auto_learn,
+            segmentation: f.segmentation,
             next_id,
             learning: LearningConfig::default(),
             breadth: Default::default(),
@@ -501,6 +512,7 @@ impl Bank {
             gestures: Vec::new(),
             kernels,
             auto_learn: true,
+            segmentation: Segmentations::default(),
             next_id: 1,
             learning: LearningConfig::default(),
             breadth: Default::default(),
@@ -552,6 +564,17 @@ impl Bank {
             }
         }
         Ok(())
+    }
+
+    /// How streams are cut into gestures, where a client chose.
+    pub fn segmentation(&self) -> &Segmentations {
+        &self.segmentation
+    }
+
+    /// Chooses how one stream, or with `None` every stream without a choice of its own, is
+    /// cut into gestures; `mode` `None` clears the choice.
+    pub fn set_segmentation(&mut self, stream: Option<&str>, mode: Option<Segmentation>) -> Result<(), BankError> {
+        self.segmentation.set(stream, mode)
     }
 
     /// Rebuilds the smoothing kernels after loading (they are derived from the encoder).

@@ -102,6 +102,8 @@ impl Recognizer {
         v["gestures_known"] = json!(self.bank.len());
         v["queries_open"] = json!(self.queries.len());
         v["streams"] = json!(self.streams.len());
+        v["streams_spotted"] = json!(self.streams_spotted());
+        v["segmentation"] = json!(self.bank.segmentation().server_mode(self.config.segmentation).as_str());
         v["bank_generation"] = json!(self.store.generation());
         v["storage_failed"] = json!(self.store.failed());
         v["auto_learn"] = json!(self.config.auto_learn && self.bank.auto_learn());

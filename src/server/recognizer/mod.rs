@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
 use tokio::sync::{mpsc, Notify};
 
-use crate::core::bank::{Bank, BankError, LearningConfig};
+use crate::core::bank::{Bank, BankError, LearningConfig, Segmentation};
 use crate::core::encoder::{Encoder, Preprocessor};
 use crate::core::recording::Recording;
 use crate::core::segment::{ChannelScales, SegmenterConfig};
@@ -177,10 +177,9 @@ pub struct RecognizerConfig {
     pub max_held_readings: usize,
     /// Most gestures in the bank; a new one past it is refused (`bank_full`).
     pub max_gestures: usize,
-    /// Spot gestures in every stream as they flow, with no stillness between them
-    /// ([`crate::core::spot`]); stillness still cuts gestures the spotter did not find,
-    /// so that an untaught one is asked about.
-    pub spotting: bool,
+    /// How streams are cut into gestures where no `segmentation` request chose (the bank
+    /// keeps what requests chose).
+    pub segmentation: Segmentation,
 }
 
 impl Default for RecognizerConfig {
@@ -205,7 +204,7 @@ impl Default for RecognizerConfig {
             orphan_idle: Duration::from_secs(60),
             max_held_readings: 1 << 18,
             max_gestures: 1000,
-            spotting: false,
+            segmentation: Segmentation::Stillness,
         }
     }
 }
@@ -323,6 +322,7 @@ fn bank_err(e: BankError) -> ProtoError {
         BankError::BadName(_) => ErrorCode::BadLabel,
         BankError::Exists(_) => ErrorCode::Exists,
         BankError::BadExample(_) => ErrorCode::BadValue,
+        BankError::TooManyStreamChoices => ErrorCode::TooManyStreams,
         BankError::Hmm(_) | BankError::File(_) => ErrorCode::Internal,
     };
     proto_err(code, e.to_string())
@@ -343,6 +343,14 @@ impl Recognizer {
     ) -> Self {
         let mut bank = bank;
         bank.set_learning(config.learning);
+        let chosen = bank.segmentation();
+        if !chosen.is_empty() {
+            tracing::info!(
+                server = chosen.server_mode(config.segmentation).as_str(),
+                streams = chosen.streams.len(),
+                "segmentation as clients chose it, kept with the bank (a segmentation request with mode \"default\" gives the command line's back)"
+            );
+        }
         let dirty = bank.gestures().iter().map(|g| g.name.clone()).collect();
         Self {
             rng: ChaCha8Rng::seed_from_u64(config.seed),
@@ -677,6 +685,7 @@ impl Recognizer {
                     } && self.config.auto_learn;
                     json!({ "gesture": gesture, "on": on, "effective": effective })
                 }),
+            Request::Segmentation { stream, mode } => self.segmentation(stream, mode),
             Request::Codebook {} => Ok(self.codebook_info()),
             Request::Stats {} => Ok(self.stats_json()),
             Request::Ping {} => Ok(json!({ "pong": true })),

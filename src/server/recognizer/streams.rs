@@ -5,12 +5,15 @@ use std::time::Instant;
 
 use tokio::sync::mpsc;
 
-use crate::core::bank::{Classification, Decision};
+use crate::core::bank::{Classification, Decision, Segmentation};
 use crate::core::hmm::Observations;
 use crate::core::recording::Recording;
 use crate::core::segment::Segmenter;
 use crate::core::spot::{SpotConfig, Spotter};
-use crate::protocol::{CandidateMsg, ErrorCode, Message, ProtoError, QueryReason, ReadingItem, Span};
+use crate::protocol::{
+    CandidateMsg, ErrorCode, Message, ProtoError, QueryReason, ReadingItem, SegmentationChoice, Span,
+};
+use crate::server::store::Op;
 
 use super::{proto_err, ActionLine, ClientId, Outcome, Recognizer};
 
@@ -236,10 +239,7 @@ impl Recognizer {
         }
         let state = StreamState {
             segmenter: Segmenter::with_scales(self.config.segmenter.clone(), self.scales.clone()),
-            spotter: self
-                .config
-                .spotting
-                .then(|| Spotter::new(&self.encoder, SpotConfig::default())),
+            spotter: self.spotter_for(stream),
             spotted_ms: f64::NEG_INFINITY,
             last_seq: None,
             last_seen: Instant::now(),
@@ -248,6 +248,59 @@ impl Recognizer {
         };
         self.streams.insert(stream.to_string(), state);
         Ok(())
+    }
+
+    /// A spotter for `stream`, if it is to be spotted.
+    fn spotter_for(&self, stream: &str) -> Option<Spotter> {
+        let mode = self.bank.segmentation().mode(stream, self.config.segmentation);
+        (mode == Segmentation::Spotting).then(|| Spotter::new(&self.encoder, SpotConfig::default()))
+    }
+
+    /// A `segmentation` request: sets (durably) how `stream`, or every stream without a
+    /// choice of its own, is cut into gestures, and says how they are now.
+    pub(super) fn segmentation(
+        &mut self,
+        stream: Option<String>,
+        choice: Option<SegmentationChoice>,
+    ) -> Result<serde_json::Value, ProtoError> {
+        if let Some(choice) = choice {
+            self.change(Op::SetSegmentation {
+                stream: stream.clone(),
+                mode: choice.mode(),
+            })?;
+            self.resegment_streams();
+        }
+        let chosen = self.bank.segmentation();
+        let mut reply = serde_json::json!({
+            "server": chosen.server_mode(self.config.segmentation).as_str(),
+            "command_line": self.config.segmentation.as_str(),
+            "streams": chosen.streams,
+        });
+        if let Some(stream) = stream {
+            reply["mode"] = chosen.mode(&stream, self.config.segmentation).as_str().into();
+            reply["stream"] = stream.into();
+        }
+        Ok(reply)
+    }
+
+    /// How many streams followed are spotted.
+    pub(super) fn streams_spotted(&self) -> usize {
+        self.streams.values().filter(|s| s.spotter.is_some()).count()
+    }
+
+    /// Gives each stream followed a spotter, or takes it away, as its mode now says. A
+    /// stream that stops spotting keeps its gesture under way, which stillness will end.
+    fn resegment_streams(&mut self) {
+        let names: Vec<String> = self.streams.keys().cloned().collect();
+        for name in names {
+            let spotter = self.spotter_for(&name);
+            let state = self.streams.get_mut(&name).expect("listed");
+            if spotter.is_some() != state.spotter.is_some() {
+                self.held -= state.held();
+                state.spotter = spotter;
+                self.held += state.held();
+            }
+        }
     }
 
     /// A collector's hello naming its stream and run (kept with the connection: streams
