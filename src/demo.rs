@@ -7,13 +7,16 @@
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use rand::seq::SliceRandom;
+use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
+use tokio::io::Lines;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::mpsc;
 
@@ -34,6 +37,9 @@ pub struct DemoConfig {
     pub pause_ms: f64,
     /// Where to keep the bank (a fresh temporary folder by default).
     pub bank: Option<PathBuf>,
+    /// Then, with spotting on, this many rounds of the letters performed back to back with
+    /// no pause (and now and then a movement that is no letter); 0 for none.
+    pub fluid_rounds: usize,
 }
 
 /// What the demo measured.
@@ -57,32 +63,68 @@ pub struct DemoReport {
     /// movement between letters): the labeller leaves their queries unanswered and takes
     /// back their actions, as a user would.
     pub unperformed: usize,
+    /// What the fluid rounds gave, if there were any.
+    pub fluid: Option<FluidReport>,
 }
 
-/// Sends `msg` with the next id and waits for its reply, an error unless it is `ok`; the
-/// pushes that come first go to `backlog`, to be read after it (a classification among
-/// them is a gesture to answer).
-async fn call(
-    write: &mut tokio::net::tcp::OwnedWriteHalf,
-    lines: &mut tokio::io::Lines<BufReader<tokio::net::tcp::OwnedReadHalf>>,
-    backlog: &mut VecDeque<String>,
-    next_id: &mut u64,
-    mut msg: Value,
-) -> anyhow::Result<Value> {
-    *next_id += 1;
-    let id = format!("a{next_id}");
-    msg["id"] = json!(id);
-    write.write_all(format!("{msg}\n").as_bytes()).await?;
-    loop {
-        let Some(l) = lines.next_line().await? else {
-            anyhow::bail!("the recognizer went away")
-        };
-        let r: Value = serde_json::from_str(&l)?;
-        if r["re"] == id.as_str() {
-            anyhow::ensure!(r["type"] == "ok", "the recognizer refused {msg}: {r}");
-            return Ok(r);
+/// What the letters performed back to back, with spotting on, gave.
+#[derive(Clone, Debug, Default)]
+pub struct FluidReport {
+    /// Letters performed.
+    pub letters: usize,
+    /// Movements that were no letter, among them.
+    pub no_letters: usize,
+    /// Gestures the recognizer named (spotted, or cut at stillness).
+    pub heard: usize,
+    /// Letters heard in the order performed: the longest common subsequence of the letters
+    /// and the names heard.
+    pub in_order: usize,
+    /// For each letter heard in order, its push's arrival less the end of its performance,
+    /// ms of wall-clock time (negative when the spotter named it before the hand finished).
+    pub latency_ms: Vec<f64>,
+}
+
+/// The labelling client's connection to the recognizer.
+struct Labeller {
+    write: OwnedWriteHalf,
+    lines: Lines<BufReader<OwnedReadHalf>>,
+    /// Lines that came while it waited for a reply, in order, to be read after it (a
+    /// classification among them is a gesture to answer).
+    backlog: VecDeque<String>,
+    next_id: u64,
+}
+
+impl Labeller {
+    async fn connect(addr: std::net::SocketAddr) -> anyhow::Result<Self> {
+        let (read, mut write) = TcpStream::connect(addr).await?.into_split();
+        write
+            .write_all(b"{\"type\":\"subscribe\",\"topics\":[\"classified\",\"learned\"]}\n")
+            .await?;
+        Ok(Self {
+            write,
+            lines: BufReader::new(read).lines(),
+            backlog: VecDeque::new(),
+            next_id: 0,
+        })
+    }
+
+    /// Sends `msg` with the next id and waits for its reply, an error unless it is `ok`.
+    async fn call(&mut self, mut msg: Value) -> anyhow::Result<Value> {
+        self.next_id += 1;
+        let id = format!("a{}", self.next_id);
+        msg["id"] = json!(id);
+        self.write.write_all(format!("{msg}\n").as_bytes()).await?;
+        loop {
+            let Some(l) = self.lines.next_line().await? else {
+                anyhow::bail!("the recognizer went away")
+            };
+            let r: Value = serde_json::from_str(&l)?;
+            if r["re"] == id.as_str() {
+                anyhow::ensure!(r["type"] == "ok", "the recognizer refused {msg}: {r}");
+                return Ok(r);
+            }
+            self.backlog.push_back(l);
         }
-        backlog.push_back(l);
     }
 }
 
@@ -164,7 +206,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         exit_when_done: false,
         ..EmulatorConfig::default()
     };
-    let (_cmd_tx, cmd_rx) = mpsc::channel(1);
+    let (cmd_tx, cmd_rx) = mpsc::channel(64);
     let (events_tx, mut events_rx) = mpsc::unbounded_channel::<String>();
     let emu = tokio::spawn(emulator::run(emu_config, cmd_rx, events_tx));
     // Wait for the pty, then start the collector on it.
@@ -186,21 +228,13 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         "#", "letter", "decision", "guess", "V", "answer", "examples", "update"
     );
 
-    let stream = TcpStream::connect(addr).await?;
-    let (read, mut write) = stream.into_split();
-    let mut lines = BufReader::new(read).lines();
-    write
-        .write_all(b"{\"type\":\"subscribe\",\"topics\":[\"classified\",\"learned\"]}\n")
-        .await?;
+    let mut labeller = Labeller::connect(addr).await?;
     let mut performed = Performed::default();
     let mut taught = std::collections::HashSet::new();
     let mut report = DemoReport::default();
     let mut n = 0usize;
-    let mut next_id = 0u64;
-    // Lines that came while the labeller waited for a reply, in order.
-    let mut backlog: VecDeque<String> = VecDeque::new();
     while report.gestures - report.unperformed < total {
-        let line = match backlog.pop_front() {
+        let line = match labeller.backlog.pop_front() {
             Some(line) => line,
             None => tokio::select! {
                 e = events_rx.recv() => {
@@ -208,7 +242,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
                     performed.note(&e);
                     continue;
                 }
-                line = lines.next_line() => match line? {
+                line = labeller.lines.next_line() => match line? {
                     Some(line) => line,
                     None => break,
                 },
@@ -236,7 +270,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
                 Some(_) => "(left open)".to_string(),
                 None => {
                     let undo = json!({"type":"undo","stream":m["stream"]});
-                    call(&mut write, &mut lines, &mut backlog, &mut next_id, undo).await?;
+                    labeller.call(undo).await?;
                     "undo".to_string()
                 }
             };
@@ -277,7 +311,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         let (answer, examples, update) = match request {
             None => ("(acted)".to_string(), String::new(), String::new()),
             Some((kind, msg)) => {
-                let reply = call(&mut write, &mut lines, &mut backlog, &mut next_id, msg).await?;
+                let reply = labeller.call(msg).await?;
                 if undo {
                     report.undone += 1;
                 } else {
@@ -309,18 +343,11 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
             guess.unwrap_or_else(|| "-".into())
         );
     }
-    let stats = {
-        write.write_all(b"{\"type\":\"stats\",\"id\":\"stats\"}\n").await?;
-        loop {
-            let Some(l) = lines.next_line().await? else {
-                break Value::Null;
-            };
-            let r: Value = serde_json::from_str(&l)?;
-            if r["re"] == "stats" {
-                break r;
-            }
-        }
-    };
+    if config.fluid_rounds > 0 {
+        let fluid = fluid(&mut labeller, &cmd_tx, &mut events_rx, config.fluid_rounds, &mut rng).await?;
+        report.fluid = Some(fluid);
+    }
+    let stats = labeller.call(json!({"type":"stats"})).await?;
     // The collector first, and waited for: with the glove gone first it would warn that
     // the glove was unplugged.
     collector.abort();
@@ -350,6 +377,16 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
             report.unperformed
         );
     }
+    if let Some(f) = &report.fluid {
+        println!(
+            "Back to back, with spotting: {} of {} letters heard in order, and {} other gestures named; a letter's push came {:.0} ms (median) and {:.0} ms (95th percentile) after it ended.",
+            f.in_order,
+            f.letters,
+            f.heard - f.in_order,
+            quantile(&f.latency_ms, 0.5),
+            quantile(&f.latency_ms, 0.95)
+        );
+    }
     println!(
         "{} queries answered, {} wrong actions taken back; readings {}; mean training time per update {:.2} ms.",
         report.answered,
@@ -358,6 +395,157 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         stats["train_ms_total"].as_f64().unwrap_or(0.0) / stats["learned"].as_f64().unwrap_or(1.0).max(1.0)
     );
     Ok(report)
+}
+
+/// The fluid rounds: spotting switched on as a user would (a `segmentation` request), then
+/// the letters performed back to back, with now and then a movement that is no letter. The
+/// labeller answers nothing here; it prints what the glove performs and what the
+/// recognizer hears, and at the end how many letters were heard in order.
+async fn fluid(
+    labeller: &mut Labeller,
+    glove: &mpsc::Sender<emulator::Command>,
+    events: &mut mpsc::UnboundedReceiver<String>,
+    rounds: usize,
+    rng: &mut ChaCha8Rng,
+) -> anyhow::Result<FluidReport> {
+    labeller.call(json!({"type":"segmentation","mode":"spotting"})).await?;
+    let mut script = Vec::new();
+    for _ in 0..rounds {
+        let mut round: Vec<&str> = LETTERS.to_vec();
+        round.shuffle(rng);
+        for letter in round {
+            script.push(emulator::Command::Perform(letter.to_string()));
+            if rng.gen_range(0..emulator::NO_LETTER_EVERY) == 0 {
+                script.push(emulator::Command::NoLetter(()));
+            }
+        }
+    }
+    let mut report = FluidReport {
+        letters: rounds * LETTERS.len(),
+        no_letters: script.len() - rounds * LETTERS.len(),
+        ..FluidReport::default()
+    };
+    println!(
+        "\nSpotting on. The glove performs {} letters back to back, with no pause, and {} movements that are no letter among them; nothing is answered now.\n",
+        report.letters, report.no_letters
+    );
+    let performances = script.len();
+    for c in script {
+        glove.send(c).await?;
+    }
+    // Each letter performed, with when its performance ended; each name heard, with when.
+    let mut performed: Vec<(Option<String>, Option<Instant>)> = Vec::new();
+    let mut heard: Vec<(String, Instant)> = Vec::new();
+    let ended = |p: &[(Option<String>, Option<Instant>)]| p.len() == performances && p.iter().all(|(_, e)| e.is_some());
+    // After the last performance, the hand rests: stillness ends a gesture it was in.
+    let settle = Duration::from_secs(2);
+    loop {
+        let line = match labeller.backlog.pop_front() {
+            Some(line) => line,
+            None => tokio::select! {
+                e = events.recv() => {
+                    let Some(e) = e else { break };
+                    let Ok(e) = serde_json::from_str::<Value>(&e) else { continue };
+                    let letter = e["letter"].as_str().map(String::from);
+                    match e["event"].as_str() {
+                        Some("perform") => {
+                            println!("     glove performs {}", letter.as_deref().unwrap_or("a movement that is no letter"));
+                            performed.push((letter, None));
+                        }
+                        Some("done") => {
+                            if let Some(p) = performed.iter_mut().find(|(_, end)| end.is_none()) {
+                                p.1 = Some(Instant::now());
+                            }
+                        }
+                        _ => {}
+                    }
+                    continue;
+                }
+                line = labeller.lines.next_line() => match line? {
+                    Some(line) => line,
+                    None => anyhow::bail!("the recognizer went away"),
+                },
+                _ = tokio::time::sleep(settle), if ended(&performed) => break,
+                _ = tokio::time::sleep(Duration::from_secs(30)) => {
+                    anyhow::bail!("nothing happened for 30 s: the glove, collector or recognizer is stuck");
+                }
+            },
+        };
+        let m: Value = serde_json::from_str(&line)?;
+        if m["type"] != "classified" {
+            continue;
+        }
+        let at = Instant::now();
+        let span = &m["span"];
+        println!(
+            "  heard {:<6} {:<9} V {:>6}  {:.0} ms of stream",
+            m["gesture"].as_str().unwrap_or("-"),
+            m["decision"].as_str().unwrap_or("?"),
+            m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}")),
+            span["end_ms"].as_f64().unwrap_or(0.0) - span["start_ms"].as_f64().unwrap_or(0.0),
+        );
+        if let Some(name) = m["gesture"].as_str() {
+            heard.push((name.to_string(), at));
+        }
+    }
+    let letters: Vec<(&str, Instant)> = performed
+        .iter()
+        .filter_map(|(l, end)| Some((l.as_deref()?, (*end)?)))
+        .collect();
+    let names: Vec<&str> = heard.iter().map(|(n, _)| n.as_str()).collect();
+    let pairs = in_order(&letters.iter().map(|(l, _)| *l).collect::<Vec<_>>(), &names);
+    report.heard = heard.len();
+    report.in_order = pairs.len();
+    report.latency_ms = pairs
+        .iter()
+        .map(|&(i, j)| {
+            let (end, at) = (letters[i].1, heard[j].1);
+            if at >= end {
+                (at - end).as_secs_f64() * 1e3
+            } else {
+                -(end - at).as_secs_f64() * 1e3
+            }
+        })
+        .collect();
+    Ok(report)
+}
+
+/// The longest common subsequence of `a` and `b`, as pairs of their indices in order.
+fn in_order(a: &[&str], b: &[&str]) -> Vec<(usize, usize)> {
+    // best[i][j]: the longest common subsequence of a[i..] and b[j..].
+    let mut best = vec![vec![0usize; b.len() + 1]; a.len() + 1];
+    for i in (0..a.len()).rev() {
+        for j in (0..b.len()).rev() {
+            best[i][j] = if a[i] == b[j] {
+                best[i + 1][j + 1] + 1
+            } else {
+                best[i + 1][j].max(best[i][j + 1])
+            };
+        }
+    }
+    let (mut i, mut j, mut pairs) = (0, 0, Vec::new());
+    while i < a.len() && j < b.len() {
+        if a[i] == b[j] {
+            pairs.push((i, j));
+            i += 1;
+            j += 1;
+        } else if best[i + 1][j] >= best[i][j + 1] {
+            i += 1;
+        } else {
+            j += 1;
+        }
+    }
+    pairs
+}
+
+/// The `q`-quantile of `values` (nearest rank), or NaN when there are none.
+fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n => v[((q * n as f64).ceil() as usize).clamp(1, n) - 1],
+    }
 }
 
 #[cfg(test)]
@@ -386,5 +574,28 @@ mod tests {
         p.note(r#"{"event":"pty","path":"/dev/pts/9"}"#);
         p.note("not json");
         assert_eq!(p.pair().as_deref(), Some("C"));
+    }
+
+    #[test]
+    fn letters_heard_in_order_are_the_longest_common_subsequence() {
+        let pairs = in_order(&["A", "B", "C", "D"], &["A", "X", "C", "B", "D"]);
+        assert_eq!(pairs.len(), 3);
+        assert!(
+            pairs.windows(2).all(|w| w[0].0 < w[1].0 && w[0].1 < w[1].1),
+            "{pairs:?}"
+        );
+        assert!(pairs
+            .iter()
+            .all(|&(i, j)| ["A", "B", "C", "D"][i] == ["A", "X", "C", "B", "D"][j]));
+        assert_eq!(in_order(&["A"], &[]), vec![]);
+        assert_eq!(in_order(&["A", "A"], &["A", "A", "A"]), vec![(0, 0), (1, 1)]);
+    }
+
+    #[test]
+    fn quantiles_by_nearest_rank() {
+        assert!(quantile(&[], 0.5).is_nan());
+        assert_eq!(quantile(&[3.0, 1.0, 2.0], 0.5), 2.0);
+        assert_eq!(quantile(&[3.0, 1.0, 2.0], 0.95), 3.0);
+        assert_eq!(quantile(&[5.0], 0.0), 5.0);
     }
 }

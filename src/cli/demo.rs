@@ -18,6 +18,12 @@ pub struct Args {
     /// Keep the learned bank in this folder (default: a temporary one, removed at the end).
     #[arg(long)]
     bank: Option<PathBuf>,
+    /// Then switch spotting on and perform the letters back to back, with no pause.
+    #[arg(long)]
+    continuous: bool,
+    /// With --continuous: rounds of the 14 letters performed back to back.
+    #[arg(long, default_value_t = 2)]
+    fluid_rounds: usize,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -32,6 +38,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             seed: a.seed,
             pause_ms: a.pause_ms,
             bank: a.bank,
+            fluid_rounds: if a.continuous { a.fluid_rounds } else { 0 },
         };
         tokio::select! {
             r = demo::run(config) => r.map(|_| ()),
