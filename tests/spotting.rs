@@ -81,7 +81,7 @@ async fn letters_taught_from_queries_are_spotted_back_to_back_in_order() {
         performed.len() > letters.len(),
         "some movement is no letter: {performed:?}"
     );
-    send_readings(&mut glove, "glove", &readings, seq).await;
+    let seq = send_readings(&mut glove, "glove", &readings, seq).await;
     let mut heard: Vec<Value> = Vec::new();
     while heard.len() < order.len() {
         heard.push(user.recv_type("classified").await);
@@ -102,6 +102,19 @@ async fn letters_taught_from_queries_are_spotted_back_to_back_in_order() {
     glove.call(json!({"type":"ping"}), "p").await;
     let stats = user.call(json!({"type":"stats"}), "s").await;
     assert_eq!(stats["gestures"], 6 + order.len() as u64, "{stats}");
+    // A letter, a moment's rest shorter than stillness takes, and `end`: the spotter named
+    // it already, so `end` has no other gesture to classify.
+    let t = readings.last().unwrap().0 + 10.0;
+    let (mut one, _) = fluid(&["Y"], t);
+    one.truncate(one.len() - 90 + 30);
+    send_readings(&mut glove, "glove", &one, seq).await;
+    let spotted = user.recv_type("classified").await;
+    assert_eq!(spotted["gesture"], "Y", "{spotted}");
+    let r = glove.call(json!({"type":"end","stream":"glove"}), "end").await;
+    assert_eq!(r["ended"], false, "{r}");
+    glove.call(json!({"type":"ping"}), "p2").await;
+    let stats = user.call(json!({"type":"stats"}), "s2").await;
+    assert_eq!(stats["gestures"], 7 + order.len() as u64, "{stats}");
     server.stop().await;
 }
 

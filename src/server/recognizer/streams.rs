@@ -175,6 +175,12 @@ impl Recognizer {
         let Some(segment) = state.segmenter.flush() else {
             return Ok(false);
         };
+        // As for a segment stillness ends: one reaching back past a spotted gesture was
+        // recognised already.
+        let start = segment.recording.times().first().copied().unwrap_or(f64::INFINITY);
+        if start < state.spotted_ms {
+            return Ok(false);
+        }
         self.gesture(stream, segment.recording);
         Ok(true)
     }
