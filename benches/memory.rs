@@ -2,7 +2,7 @@
 //! over a random cycle with one pointer per 64-byte line, so that every load waits for
 //! the one before and no prefetcher can guess the next. It gives the cost of a cache miss
 //! at each level, against which a step whose state is out of cache is bounded
-//! (docs/BENCHMARKS.md, segmenting).
+//! (docs/BENCHMARKS.md, the recognition core's segmenting rows).
 //!
 //!     cargo bench --bench memory
 

@@ -51,7 +51,7 @@ impl UsedSymbols {
 
     /// True when restricted tables would have at most three quarters of the columns of
     /// whole ones. Restricting costs a copy of the sequences and of the tables, which a
-    /// smaller saving did not repay (docs/BENCHMARKS.md).
+    /// smaller saving did not repay (measured in the history of docs/BENCHMARKS.md).
     pub(super) fn worth_restricting(&self) -> bool {
         let restricted: usize = (0..self.alphabet.len())
             .map(|s| self.used[s].len() + usize::from(self.unused(s) > 0))

@@ -85,7 +85,7 @@ impl<'s> Accumulator<'s> {
         // a register, each state in a register of its own, and two left over share one
         // register's lanes with their forward and backward passes side by side; one left
         // over would cost a batch of two or four, more than one at a time with its states
-        // across registers (docs/BENCHMARKS.md has the timings).
+        // across registers (the history of docs/BENCHMARKS.md has the timings).
         #[cfg(target_arch = "x86_64")]
         if sequences.len() >= 2 && few_states::takes(m) {
             let left = match sequences.len() % 4 {

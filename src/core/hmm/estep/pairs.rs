@@ -20,8 +20,8 @@
 //!
 //! Two sequences a register take fewer instructions than two one at a time with their
 //! states across registers. A single sequence leaves half the lanes empty and is dearer
-//! so than one at a time (see `super::Accumulator::add_all`; docs/BENCHMARKS.md has the
-//! counts).
+//! so than one at a time (see `super::Accumulator::add_all`; the history of
+//! docs/BENCHMARKS.md has the counts).
 
 use super::columns::Kernel;
 use super::few_states::{

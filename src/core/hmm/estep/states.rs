@@ -492,7 +492,7 @@ impl<const L: usize, V: Register<L>, const R: usize> Steps<'_, L, V, R> {
 /// time (`DiscreteHmm::forward_band`). Other models keep that pass, which works out the
 /// open states alone: with a pace band the registers' masks, and with the default's many
 /// streams the products over every state of a register, made scoring slower
-/// (docs/BENCHMARKS.md).
+/// (the history of docs/BENCHMARKS.md).
 pub(in crate::core::hmm) fn log_likelihood(m: &DiscreteHmm, o: &Observations) -> Option<f64> {
     if !m.b.unchecked() || o.is_empty() || m.symbols().len() != 1 || m.topology.pace.is_some() {
         return None;
