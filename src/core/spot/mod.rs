@@ -77,8 +77,9 @@ pub struct Spotter {
     pre: Preprocessor,
     /// The stretch lengths tried, ms, shortest first.
     lengths_ms: Vec<f64>,
-    /// The bank's gestures and examples when `lengths_ms` was worked out.
-    lengths_for: (usize, usize),
+    /// The bank's examples when `lengths_ms` was worked out: their count and the sum of
+    /// their ids (ids are never reused, so an example replaced at the bound changes it).
+    lengths_for: (usize, u64),
     /// The readings of the longest stretch.
     buffer: Recording,
     next_eval_ms: Option<f64>,
@@ -110,7 +111,12 @@ impl Spotter {
     /// # Panics
     /// If `values` does not have the codebook's channel count.
     pub fn push(&mut self, bank: &Bank, t_ms: f64, values: &[f64]) -> Vec<Found> {
-        self.fit_lengths(bank);
+        // Looking the bank's examples over is cheap beside an evaluation, not beside a
+        // reading: it is done at each evaluation, and until there are lengths at all.
+        let due = self.next_eval_ms.is_none_or(|next| t_ms >= next);
+        if due || self.lengths_ms.is_empty() {
+            self.fit_lengths(bank);
+        }
         self.buffer.push(t_ms, values);
         let longest = self.lengths_ms.last().copied().unwrap_or(0.0);
         let keep_from = t_ms - longest;
@@ -131,7 +137,11 @@ impl Spotter {
     /// each gesture's median example duration times each of [`SpotConfig::lengths`].
     /// Examples kept without their readings do not count.
     fn fit_lengths(&mut self, bank: &Bank) {
-        let key = (bank.len(), bank.gestures().iter().map(|g| g.examples.len()).sum());
+        let key = bank
+            .gestures()
+            .iter()
+            .flat_map(|g| &g.examples)
+            .fold((0, 0u64), |(n, ids), e| (n + 1, ids.wrapping_add(e.id)));
         if key == self.lengths_for {
             return;
         }

@@ -1,5 +1,5 @@
 use super::*;
-use crate::core::bank::{Example, Origin};
+use crate::core::bank::{Example, LearningConfig, Origin};
 use crate::core::config::Preset;
 use crate::core::vq::LbgOptions;
 
@@ -166,5 +166,33 @@ fn stretch_lengths_follow_the_gestures_median_durations_once_each() {
     assert_eq!(
         s.lengths_ms,
         [700.0, 850.0, 1000.0, 1150.0, 1200.0, 1250.0, 1350.0, 1550.0]
+    );
+}
+
+#[test]
+fn stretch_lengths_follow_examples_replaced_at_the_bound() {
+    let (encoder, mut bank) = bank();
+    bank.set_learning(LearningConfig {
+        max_examples: 3,
+        ..LearningConfig::default()
+    });
+    let mut s = Spotter::new(&encoder, SpotConfig::default());
+    s.fit_lengths(&bank);
+    let before = s.lengths_ms.clone();
+    // Two takes of "a" twice as long replace two of its three: its median doubles, with
+    // as many gestures and examples as before.
+    let mut pre = encoder.preprocessor();
+    for w in [0.05, -0.05] {
+        let r = recording(&take(0, 1.0, 2000.0, w));
+        bank.learn("a", Example::new(pre.encode(&r), Some(r.clone()), Origin::Imported, 0))
+            .expect("learn");
+    }
+    assert_eq!(bank.gestures().iter().map(|g| g.examples.len()).sum::<usize>(), 6);
+    s.fit_lengths(&bank);
+    assert_ne!(s.lengths_ms, before);
+    assert!(
+        s.lengths_ms.contains(&1400.0),
+        "0.7 times a's 1980 ms: {:?}",
+        s.lengths_ms
     );
 }
