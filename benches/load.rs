@@ -9,6 +9,11 @@
 //!
 //!     cargo bench --bench load -- [--gloves 200] [--clients 50] [--seconds 20]
 //!                                 [--auto-learn 1] [--learn-cpu-pct P] [--lockstep 0]
+//!                                 [--spotting 0]
+//!
+//! `--spotting 1` spots every stream (`serve --spotting`): a letter is then often named
+//! before its last reading, so latency is from the last reading of the letter whose end is
+//! nearest the push (negative when it came first), each letter timed once per client.
 //!
 //! `--sweep 1,10,100` runs once per glove count instead (each against a fresh server) and
 //! draws latency and readings per second against the gloves into benches/figures.
@@ -69,6 +74,9 @@ fn field<'a>(line: &'a str, key: &str) -> Option<&'a str> {
     line[at..].split('"').next()
 }
 
+/// By stream, its latest letters, numbered, with when each one's last reading goes out.
+type LetterEnds = HashMap<String, Vec<(usize, Instant)>>;
+
 /// One run's settings.
 #[derive(Clone, Copy)]
 struct Load {
@@ -78,6 +86,7 @@ struct Load {
     auto_learn: bool,
     lockstep: bool,
     learn_cpu_pct: u64,
+    spotting: bool,
 }
 
 /// What one run measured.
@@ -96,6 +105,7 @@ fn main() {
         auto_learn: arg("--auto-learn", 1) != 0,
         lockstep: arg("--lockstep", 0) != 0,
         learn_cpu_pct: arg("--learn-cpu-pct", 0),
+        spotting: arg("--spotting", 0) != 0,
     };
     let args: Vec<String> = std::env::args().collect();
     let Some(sweep) = args.iter().position(|a| a == "--sweep").and_then(|i| args.get(i + 1)) else {
@@ -149,6 +159,7 @@ fn run(load: Load) -> Outcome {
         auto_learn,
         lockstep,
         learn_cpu_pct,
+        spotting,
     } = load;
     let rt = common::runtime();
     let dir = tempfile::tempdir().unwrap();
@@ -161,6 +172,9 @@ fn run(load: Load) -> Outcome {
     }
     if !auto_learn {
         flags.push("--no-auto-learn");
+    }
+    if spotting {
+        flags.push("--spotting");
     }
     let server = ServerChild::start(dir.path(), &flags);
     let pid = server.pid();
@@ -180,12 +194,15 @@ fn run(load: Load) -> Outcome {
                 }
             }
         }
-        // When each stream's last gesture ended, by stream.
+        // When each stream's last gesture ended, by stream; and, for spotting, when each
+        // stream's latest letters end (numbered), from their first reading on.
         let ends: Arc<Mutex<HashMap<String, Instant>>> = Arc::default();
+        let letters: Arc<Mutex<LetterEnds>> = Arc::default();
         let latencies: Arc<Mutex<Vec<f64>>> = Arc::default();
         let mut listeners = Vec::new();
         for _ in 0..clients {
             let (ends, latencies) = (Arc::clone(&ends), Arc::clone(&latencies));
+            let letters = Arc::clone(&letters);
             let s = TcpStream::connect(addr).await.unwrap();
             listeners.push(tokio::spawn(async move {
                 let (r, mut w) = s.into_split();
@@ -194,12 +211,31 @@ fn run(load: Load) -> Outcome {
                 // The end each stream's last latency was measured from: a gesture the
                 // segmenter closed on stillness before its `end` line is not timed.
                 let mut timed: HashMap<String, Instant> = HashMap::new();
+                let mut timed_letters: HashMap<String, usize> = HashMap::new();
                 while let Ok(Some(line)) = lines.next_line().await {
                     if !line.starts_with("{\"type\":\"classified\"") {
                         continue;
                     }
                     let now = Instant::now();
                     let Some(stream) = field(&line, "stream") else { continue };
+                    if spotting {
+                        let nearest = letters.lock().unwrap().get(stream).and_then(|l| {
+                            l.iter().copied().min_by_key(|&(_, end)| {
+                                if end > now { end - now } else { now - end }
+                            })
+                        });
+                        let Some((n, end)) = nearest else { continue };
+                        if timed_letters.get(stream).is_none_or(|&last| n > last) {
+                            timed_letters.insert(stream.to_string(), n);
+                            let ms = if now >= end {
+                                (now - end).as_secs_f64() * 1e3
+                            } else {
+                                -(end - now).as_secs_f64() * 1e3
+                            };
+                            latencies.lock().unwrap().push(ms);
+                        }
+                        continue;
+                    }
                     let Some(&end) = ends.lock().unwrap().get(stream) else { continue };
                     if timed.insert(stream.to_string(), end) != Some(end) {
                         latencies.lock().unwrap().push((now - end).as_secs_f64() * 1e3);
@@ -211,7 +247,7 @@ fn run(load: Load) -> Outcome {
         let mut drivers = Vec::new();
         let mut starts = ChaCha8Rng::seed_from_u64(5);
         for g in 0..gloves {
-            let (perf, ends) = (Arc::clone(&perf), Arc::clone(&ends));
+            let (perf, ends, letters) = (Arc::clone(&perf), Arc::clone(&ends), Arc::clone(&letters));
             let delay = if lockstep { 0 } else { starts.gen_range(0..1000u64) };
             drivers.push(tokio::spawn(async move {
                 tokio::time::sleep(Duration::from_millis(delay)).await;
@@ -232,6 +268,16 @@ fn run(load: Load) -> Outcome {
                 while Instant::now() < deadline {
                     let (_, readings) = &perf[k % perf.len()];
                     k += 1;
+                    if spotting {
+                        // Its last reading goes out some 10 ms a reading from now.
+                        let end = Instant::now() + Duration::from_millis(10 * readings.len() as u64);
+                        let mut all = letters.lock().unwrap();
+                        let mine = all.entry(stream.clone()).or_default();
+                        mine.push((k, end));
+                        if mine.len() > 3 {
+                            mine.remove(0);
+                        }
+                    }
                     for (_, v) in readings {
                         tick.tick().await;
                         seq += 1;
@@ -268,11 +314,13 @@ fn run(load: Load) -> Outcome {
         let mut lat = latencies.lock().unwrap().clone();
         lat.sort_by(f64::total_cmp);
         println!(
-            "{gloves} gloves at 100 Hz{}, {clients} listening clients, {elapsed:.1} s: sent {sent} readings, server ingested {} ({:.0}/s); {} gestures classified; latency end → classified at a client over {} deliveries: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+            "{gloves} gloves at 100 Hz{}{}, {clients} listening clients, {elapsed:.1} s: sent {sent} readings, server ingested {} ({:.0}/s); {} gestures classified; latency {} → classified at a client over {} deliveries: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
             if lockstep { " in lockstep" } else { "" },
+            if spotting { ", spotting" } else { "" },
             stats["readings"],
             stats["readings"].as_f64().unwrap_or(0.0) / elapsed,
             stats["gestures"].as_u64().unwrap_or(0).saturating_sub(perf.len() as u64),
+            if spotting { "letter's last reading" } else { "end" },
             lat.len(),
             percentile(&lat, 0.5),
             percentile(&lat, 0.99),
