@@ -40,6 +40,12 @@ impl StreamState {
     fn held(&self) -> usize {
         self.segmenter.held() + self.spotter.as_ref().map_or(0, Spotter::held)
     }
+
+    /// Whether a segment that stillness (or `end`) cut reaches back past a gesture the
+    /// spotter found: that gesture was recognised already.
+    fn spotted_already(&self, segment: &Recording) -> bool {
+        segment.times().first().is_some_and(|&start| start < self.spotted_ms)
+    }
 }
 
 /// The most `seq` may advance from one reading of a stream to the next: some 500 days of
@@ -118,8 +124,7 @@ impl Recognizer {
                 }
             }
             if let Some(seg) = state.segmenter.push(item.t_ms, &item.values) {
-                let start = seg.recording.times().first().copied().unwrap_or(f64::INFINITY);
-                if start >= state.spotted_ms {
+                if !state.spotted_already(&seg.recording) {
                     finished.push(seg.recording);
                 }
             }
@@ -175,10 +180,7 @@ impl Recognizer {
         let Some(segment) = state.segmenter.flush() else {
             return Ok(false);
         };
-        // As for a segment stillness ends: one reaching back past a spotted gesture was
-        // recognised already.
-        let start = segment.recording.times().first().copied().unwrap_or(f64::INFINITY);
-        if start < state.spotted_ms {
+        if state.spotted_already(&segment.recording) {
             return Ok(false);
         }
         self.gesture(stream, segment.recording);
@@ -256,10 +258,15 @@ impl Recognizer {
         Ok(())
     }
 
+    /// Whether `stream` is to be spotted.
+    fn spots(&self, stream: &str) -> bool {
+        self.bank.segmentation().mode(stream, self.config.segmentation) == Segmentation::Spotting
+    }
+
     /// A spotter for `stream`, if it is to be spotted.
     fn spotter_for(&self, stream: &str) -> Option<Spotter> {
-        let mode = self.bank.segmentation().mode(stream, self.config.segmentation);
-        (mode == Segmentation::Spotting).then(|| Spotter::new(&self.encoder, SpotConfig::default()))
+        self.spots(stream)
+            .then(|| Spotter::new(&self.encoder, SpotConfig::default()))
     }
 
     /// A `segmentation` request: sets (durably) how `stream`, or every stream without a
@@ -299,13 +306,14 @@ impl Recognizer {
     fn resegment_streams(&mut self) {
         let names: Vec<String> = self.streams.keys().cloned().collect();
         for name in names {
+            if self.spots(&name) == self.streams[&name].spotter.is_some() {
+                continue;
+            }
             let spotter = self.spotter_for(&name);
             let state = self.streams.get_mut(&name).expect("listed");
-            if spotter.is_some() != state.spotter.is_some() {
-                self.held -= state.held();
-                state.spotter = spotter;
-                self.held += state.held();
-            }
+            self.held -= state.held();
+            state.spotter = spotter;
+            self.held += state.held();
         }
     }
 
