@@ -23,6 +23,7 @@ use tokio::sync::mpsc;
 use crate::collector::{self, CollectorConfig};
 use crate::core::config::Preset;
 use crate::emulator::{self, EmulatorConfig};
+use crate::eval::continuous::score::quantile;
 use crate::glove::hand::LETTERS;
 use crate::server::{self, ServerConfig};
 
@@ -538,16 +539,6 @@ fn in_order(a: &[&str], b: &[&str]) -> Vec<(usize, usize)> {
     pairs
 }
 
-/// The `q`-quantile of `values` (nearest rank), or NaN when there are none.
-fn quantile(values: &[f64], q: f64) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => f64::NAN,
-        n => v[((q * n as f64).ceil() as usize).clamp(1, n) - 1],
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -589,13 +580,5 @@ mod tests {
             .all(|&(i, j)| ["A", "B", "C", "D"][i] == ["A", "X", "C", "B", "D"][j]));
         assert_eq!(in_order(&["A"], &[]), vec![]);
         assert_eq!(in_order(&["A", "A"], &["A", "A", "A"]), vec![(0, 0), (1, 1)]);
-    }
-
-    #[test]
-    fn quantiles_by_nearest_rank() {
-        assert!(quantile(&[], 0.5).is_nan());
-        assert_eq!(quantile(&[3.0, 1.0, 2.0], 0.5), 2.0);
-        assert_eq!(quantile(&[3.0, 1.0, 2.0], 0.95), 3.0);
-        assert_eq!(quantile(&[5.0], 0.0), 5.0);
     }
 }

@@ -93,12 +93,17 @@ impl Tally {
 
     /// The `q` quantile of the latencies (nearest rank), ms; NaN when nothing was found.
     pub fn latency_ms(&self, q: f64) -> f64 {
-        let mut l = self.latencies_ms.clone();
-        l.sort_by(f64::total_cmp);
-        if l.is_empty() {
-            return f64::NAN;
-        }
-        l[((q * l.len() as f64).ceil() as usize).clamp(1, l.len()) - 1]
+        quantile(&self.latencies_ms, q)
+    }
+}
+
+/// The `q`-quantile of `values` (nearest rank), or NaN when there are none.
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n => v[((q * n as f64).ceil() as usize).clamp(1, n) - 1],
     }
 }
 
@@ -155,5 +160,13 @@ mod tests {
         assert_eq!(t.latency_ms(0.95), 50.0);
         assert_eq!(t.latency_ms(0.2), 10.0);
         assert!(Tally::default().latency_ms(0.5).is_nan());
+    }
+
+    #[test]
+    fn quantiles_by_nearest_rank() {
+        assert!(quantile(&[], 0.5).is_nan());
+        assert_eq!(quantile(&[3.0, 1.0, 2.0], 0.5), 2.0);
+        assert_eq!(quantile(&[3.0, 1.0, 2.0], 0.95), 3.0);
+        assert_eq!(quantile(&[5.0], 0.0), 5.0);
     }
 }
