@@ -11,6 +11,7 @@
 //! - [`eval`]: the few-shot evaluation protocol and the DTW baseline.
 //! - [`protocol`]: the wire protocol's messages, decoding and line framing (no I/O).
 //! - [`server`]: the recognizer service over TCP, and the bank's durable store.
+//! - [`web`]: the web page and its WebSocket (`serve --http`), served by the server.
 //! - [`client`]: the interactive labelling client.
 //! - [`collector`]: the serial host's glove reader, streaming to the server.
 //! - [`emulator`]: a CyberGlove on a pseudo-terminal.
@@ -34,3 +35,4 @@ pub mod glove;
 pub mod plot;
 pub mod protocol;
 pub mod server;
+pub mod web;

@@ -20,17 +20,11 @@ async fn the_interactive_loop_learns_a_gesture_from_one_example() {
     config.action_endpoint = Some(robot_addr.to_string());
     let server = TestServer::start_with(config).await;
 
-    let (mut glove, hello) = Client::connect(server.addr).await;
+    let (_, hello) = Client::connect(server.addr).await;
     assert_eq!(hello["channels"], 22);
     assert_eq!(hello["proto"], 1);
     let (mut user, _) = Client::connect(server.addr).await;
-    let r = glove
-        .call(
-            json!({"type":"hello","proto":1,"role":"collector","name":"glove-1"}),
-            "h",
-        )
-        .await;
-    assert_eq!(r["type"], "ok", "{r}");
+    let mut glove = Client::collector(server.addr, "glove-1").await;
 
     // 1. A gesture nobody taught: the server asks.
     let seq = send_readings(&mut glove, "glove-1", &letter_stream("L", 1, 10, 0.0), 0).await;

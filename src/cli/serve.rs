@@ -17,6 +17,10 @@ pub struct Args {
     /// loopback needs --token.
     #[arg(long, default_value = "127.0.0.1:7878")]
     listen: String,
+    /// Also serve the web page (to watch and teach) at http://HOST:PORT/, with the protocol
+    /// over a WebSocket at /ws. Anything but loopback needs --token, as for --listen.
+    #[arg(long, value_name = "HOST:PORT")]
+    http: Option<String>,
     /// Codebook file made by `gestured codebook` (default: the embedded one for the
     /// 22-sensor CyberGlove).
     #[arg(long)]
@@ -161,23 +165,26 @@ fn learning(a: &Args, mut learning: LearningConfig) -> anyhow::Result<LearningCo
     Ok(learning)
 }
 
-/// The address `--listen` names: the first its host resolves to.
-fn resolve(listen: &str) -> anyhow::Result<SocketAddr> {
+/// The address a listening flag names: the first its host resolves to.
+fn resolve(flag: &str, listen: &str) -> anyhow::Result<SocketAddr> {
     use std::net::ToSocketAddrs;
     listen
         .to_socket_addrs()
-        .with_context(|| format!("--listen {listen:?} is not HOST:PORT of this machine"))?
+        .with_context(|| format!("{flag} {listen:?} is not HOST:PORT of this machine"))?
         .next()
-        .with_context(|| format!("--listen {listen:?} resolves to no address"))
+        .with_context(|| format!("{flag} {listen:?} resolves to no address"))
 }
 
 /// The shortest `--max-line` accepted, bytes.
 const MIN_MAX_LINE: usize = 1024;
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let listen = resolve(&a.listen)?;
-    if !listen.ip().is_loopback() && a.token.as_deref().is_none_or(str::is_empty) {
-        bail!("listening on {listen} (beyond this machine) needs --token or GESTURED_TOKEN");
+    let listen = resolve("--listen", &a.listen)?;
+    let http = a.http.as_deref().map(|h| resolve("--http", h)).transpose()?;
+    for addr in std::iter::once(listen).chain(http) {
+        if !addr.ip().is_loopback() && a.token.as_deref().is_none_or(str::is_empty) {
+            bail!("listening on {addr} (beyond this machine) needs --token or GESTURED_TOKEN");
+        }
     }
     let model = a.configuration.load()?;
     let learning = learning(&a, model.learning)?;
@@ -292,6 +299,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             "gestured serving"
         );
         eprintln!("gestured: listening on {}", listener.local_addr()?);
+        let server = match http {
+            None => server,
+            Some(addr) => {
+                let web = tokio::net::TcpListener::bind(addr)
+                    .await
+                    .with_context(|| format!("cannot listen on {addr} (--http)"))?;
+                eprintln!("gestured: the web page is at http://{}/", web.local_addr()?);
+                server.with_http(web)
+            }
+        };
         server.serve(listener, super::shutdown_signal()).await?;
         Ok(())
     })

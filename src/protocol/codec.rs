@@ -213,6 +213,9 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
         Request::Bind { action, .. } => check_action(Some(action)),
         Request::Undo { action, .. } => check_action(action.as_ref()),
         Request::Confirm { qid } | Request::Correct { qid, .. } => check_id("qid", qid),
+        Request::Example { points: Some(p), .. } if !(2..=super::MAX_EXAMPLE_POINTS).contains(p) => {
+            bad(format!("points must be 2 to {}, not {p}", super::MAX_EXAMPLE_POINTS))
+        }
         Request::Hello { proto, .. } if *proto == 0 => bad("proto must be at least 1".into()),
         // The name goes into every log line about the connection.
         Request::Hello { name, session, .. } => {

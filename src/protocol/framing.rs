@@ -3,7 +3,6 @@
 //! the next newline. Pure: bytes in, frames out.
 
 /// One frame cut from the stream.
-/// One frame cut from the stream.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Frame<'a> {
     /// A complete line, without its `\n` (and without a trailing `\r`), borrowed from the

@@ -204,6 +204,17 @@ pub enum Message {
         /// Why, for a person.
         reason: String,
     },
+    /// A stream's latest readings, thinned (topic `signal`).
+    Signal {
+        /// Push sequence number.
+        seq: u64,
+        /// The stream.
+        stream: String,
+        /// The readings' times, the stream's t_ms, oldest first.
+        t_ms: Vec<f64>,
+        /// One list of values per reading, rounded to hundredths.
+        values: Vec<Vec<f64>>,
+    },
     /// The bank changed otherwise.
     Bank {
         /// Push sequence number.
@@ -227,6 +238,7 @@ impl Message {
             Message::Learned { .. } | Message::Drift { .. } => Some(Topic::Learned),
             Message::Action { .. } | Message::ActionFailed { .. } => Some(Topic::Action),
             Message::Bank { .. } => Some(Topic::Bank),
+            Message::Signal { .. } => Some(Topic::Signal),
             _ => None,
         }
     }

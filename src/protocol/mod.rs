@@ -32,3 +32,9 @@ pub const MAX_PAGE: usize = 100;
 /// Most bytes of items in one reply: a page ends early rather than pass it (with at least
 /// one item), so that no reply outgrows what a client may leave unread.
 pub const MAX_PAGE_BYTES: usize = 256 * 1024;
+
+/// Readings of an example in an `example` reply, unless the request says otherwise.
+pub const DEFAULT_EXAMPLE_POINTS: usize = 100;
+
+/// Most readings of an example in one reply (some 150 kB with 22 channels).
+pub const MAX_EXAMPLE_POINTS: usize = 1000;

@@ -29,11 +29,14 @@ pub enum Topic {
     Action,
     /// `bank` pushes: renames, deletions, bindings, retraining.
     Bank,
+    /// `signal` pushes: every stream's readings, thinned, for plotting. Not among a new
+    /// connection's topics: only a watcher that asks for it gets the traffic.
+    Signal,
 }
 
 impl Topic {
-    /// Every topic.
-    pub const ALL: [Topic; 5] = [
+    /// The topics a new connection gets: all but `signal`.
+    pub const DEFAULT: [Topic; 5] = [
         Topic::Classified,
         Topic::Query,
         Topic::Learned,
@@ -252,6 +255,17 @@ pub enum Request {
         #[serde(default)]
         mode: Option<SegmentationChoice>,
     },
+    /// One example's readings, thinned to at most `points`, for plotting.
+    Example {
+        /// The gesture.
+        gesture: String,
+        /// The example's id.
+        example: u64,
+        /// Most readings in the reply (default [`super::DEFAULT_EXAMPLE_POINTS`], at most
+        /// [`super::MAX_EXAMPLE_POINTS`]).
+        #[serde(default)]
+        points: Option<usize>,
+    },
     /// What the codebook is.
     Codebook {},
     /// Server counters.
@@ -296,6 +310,7 @@ impl Request {
             Request::RemoveExample { .. } => "remove_example",
             Request::AutoLearn { .. } => "auto_learn",
             Request::Segmentation { .. } => "segmentation",
+            Request::Example { .. } => "example",
             Request::Codebook {} => "codebook",
             Request::Stats {} => "stats",
             Request::Ping {} => "ping",
@@ -305,7 +320,7 @@ impl Request {
 }
 
 /// Every request type, for "unknown type" messages.
-pub const REQUEST_TYPES: [&str; 23] = [
+pub const REQUEST_TYPES: [&str; 24] = [
     "hello",
     "reading",
     "readings",
@@ -325,6 +340,7 @@ pub const REQUEST_TYPES: [&str; 23] = [
     "remove_example",
     "auto_learn",
     "segmentation",
+    "example",
     "codebook",
     "stats",
     "ping",

@@ -14,17 +14,16 @@ mod priority;
 pub mod recognizer;
 pub mod store;
 mod trainer;
+pub mod transport;
 
 use std::future::Future;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::Context;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch, Notify, Semaphore};
 use tokio::task::JoinSet;
 
@@ -35,6 +34,7 @@ use crate::protocol::framing::{Frame, LineFramer};
 use crate::protocol::{decode, ErrorCode, Message, ProtoError, Request, PROTO_VERSION};
 use recognizer::{ClientHandle, Event, Recognizer, RecognizerConfig};
 use store::Store;
+use transport::{Inbound, Outbound, Tcp, Transport};
 
 /// Default port.
 pub const DEFAULT_PORT: u16 = 7878;
@@ -171,6 +171,7 @@ pub struct Server {
     config: ServerConfig,
     opened: Opened,
     actions: mpsc::Receiver<recognizer::ActionLine>,
+    http: Option<TcpListener>,
 }
 
 impl Server {
@@ -196,7 +197,14 @@ impl Server {
             config,
             opened,
             actions,
+            http: None,
         })
+    }
+
+    /// Also serves the web page and its WebSocket (the same protocol) on `listener`.
+    pub fn with_http(mut self, listener: TcpListener) -> Self {
+        self.http = Some(listener);
+        self
     }
 
     /// Gestures in the loaded bank.
@@ -227,6 +235,7 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
         config,
         opened,
         actions: action_rx,
+        http,
     } = server;
     let (events, rx) = mpsc::channel(4096);
     let targets = config.targets();
@@ -274,8 +283,18 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
         throttle: auth::Throttle::new(GUESS_INTERVAL),
     });
     let (stop_tx, stop_rx) = watch::channel(false);
-    let next_client = AtomicU64::new(1);
+    let mut next_client = 1;
     let mut tasks = JoinSet::new();
+    // The web layer hands each upgraded WebSocket over here, to be admitted and served
+    // exactly as a TCP connection is.
+    let (web_tx, mut web_rx) = mpsc::channel(64);
+    let mut web = JoinSet::new();
+    if let Some(http) = http {
+        let gate = crate::web::Gate::new(config.token.is_some(), config.max_line, web_tx);
+        web.spawn(crate::web::serve(http, gate, stop_rx.clone()));
+    } else {
+        drop(web_tx);
+    }
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
@@ -290,32 +309,22 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
                     }
                 };
                 let _ = socket.set_nodelay(true);
-                let client = next_client.fetch_add(1, Ordering::Relaxed);
-                // With a token, a connection takes its permit at its hello: until then it
-                // waits among at most `max_unauthenticated`.
-                let admitted = match &config.token {
-                    Some(_) => Ok(Admitted::Waiting(shared.waiting.admit(client))),
-                    None => Arc::clone(&permits).try_acquire_owned().map(Admitted::Served),
-                };
-                match admitted {
-                    Ok(admitted) => {
-                        let shared = Arc::clone(&shared);
-                        let stop = stop_rx.clone();
-                        tasks.spawn(connection(socket, peer, client, shared, admitted, stop));
-                    }
-                    Err(_) => {
-                        tasks.spawn(refuse(socket, ProtoError::new(ErrorCode::ServerBusy, "too many connections; try again later")));
-                    }
-                }
-                // Reap finished connections so the set does not grow.
-                while tasks.try_join_next().is_some() {}
+                admit(&mut tasks, Tcp(socket), peer, next_client, &shared, &stop_rx);
+                next_client += 1;
+            }
+            Some((socket, peer)) = web_rx.recv() => {
+                admit(&mut tasks, socket, peer, next_client, &shared, &stop_rx);
+                next_client += 1;
             }
             _ = &mut shutdown => break,
         }
+        // Reap finished connections so the set does not grow.
+        while tasks.try_join_next().is_some() {}
     }
     tracing::info!("shutting down");
     drop(listener);
     let _ = stop_tx.send(true);
+    web.abort_all();
     let drain = async { while tasks.join_next().await.is_some() {} };
     if tokio::time::timeout(Duration::from_secs(5), drain).await.is_err() {
         tracing::warn!("some connections did not close in 5 s");
@@ -331,10 +340,49 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
     Ok(bank)
 }
 
+/// Starts serving a new connection, or refuses it when the server is full.
+fn admit<T: Transport>(
+    tasks: &mut JoinSet<()>,
+    socket: T,
+    peer: SocketAddr,
+    client: u64,
+    shared: &Arc<Shared>,
+    stop: &watch::Receiver<bool>,
+) {
+    // With a token, a connection takes its permit at its hello: until then it waits among
+    // at most `max_unauthenticated`.
+    let admitted = match &shared.config.token {
+        Some(_) => Ok(Admitted::Waiting(shared.waiting.admit(client))),
+        None => Arc::clone(&shared.permits).try_acquire_owned().map(Admitted::Served),
+    };
+    match admitted {
+        Ok(admitted) => {
+            tasks.spawn(connection(
+                socket,
+                peer,
+                client,
+                Arc::clone(shared),
+                admitted,
+                stop.clone(),
+            ));
+        }
+        Err(_) => {
+            tasks.spawn(refuse(
+                socket,
+                ProtoError::new(ErrorCode::ServerBusy, "too many connections; try again later"),
+            ));
+        }
+    }
+}
+
 /// Tells a connection why it is refused, then closes it.
-async fn refuse(mut socket: TcpStream, e: ProtoError) {
+async fn refuse<T: Transport>(socket: T, e: ProtoError) {
+    let (_, mut writer) = socket.split();
     let line = Message::error(None, &e).encode();
-    let _ = tokio::time::timeout(Duration::from_secs(1), socket.write_all(line.as_bytes())).await;
+    let sent = tokio::time::timeout(Duration::from_secs(1), writer.write_lines(line.as_bytes())).await;
+    if matches!(sent, Ok(Ok(()))) {
+        writer.close().await;
+    }
 }
 
 /// Where a new connection stands.
@@ -353,8 +401,8 @@ enum Close {
     Killed,
 }
 
-async fn connection(
-    socket: TcpStream,
+async fn connection<T: Transport>(
+    socket: T,
     peer: SocketAddr,
     client: u64,
     shared: Arc<Shared>,
@@ -369,8 +417,8 @@ async fn connection(
     shared.waiting.leave(client);
 }
 
-async fn serve_connection(
-    socket: TcpStream,
+async fn serve_connection<T: Transport>(
+    socket: T,
     peer: SocketAddr,
     client: u64,
     shared: &Shared,
@@ -379,7 +427,7 @@ async fn serve_connection(
     mut stop: watch::Receiver<bool>,
 ) {
     let config = &shared.config;
-    let (mut reader, writer) = socket.into_split();
+    let (mut reader, writer) = socket.split();
     let (tx, rx) = outbox::outbox(config.send_queue_bytes);
     let kill = Arc::new(Notify::new());
     let mut authed = config.token.is_none();
@@ -391,7 +439,6 @@ async fn serve_connection(
     let mut write_task = JoinSet::new();
     write_task.spawn(write_loop(writer, rx, config.write_timeout));
     let mut framer = LineFramer::new(config.max_line);
-    let mut buf = vec![0u8; 16 * 1024];
     // One idle timer and one kill and stop listener for the connection's life, not one per
     // read: at a reading every 10 ms from each glove, per-read ones were 7% of the CPU.
     let idle = config.idle_timeout.unwrap_or(Duration::MAX);
@@ -421,17 +468,16 @@ async fn serve_connection(
             // cooperative budget makes even a flooded socket's read wait after some 128
             // operations of one poll of the task, so a flood cannot starve them.
             biased;
-            read = reader.read(&mut buf) => {
+            read = reader.read_into(&mut framer) => {
                 last_read = tokio::time::Instant::now();
-                let n = match read {
+                match read {
                     Err(e) => {
                         tracing::debug!(client, cause = %e, "read failed");
                         break Close::Eof;
                     }
-                    Ok(0) => break Close::Eof,
-                    Ok(n) => n,
-                };
-                framer.push(&buf[..n]);
+                    Ok(false) => break Close::Eof,
+                    Ok(true) => {}
+                }
                 while let Some(frame) = framer.next_frame() {
                     let line = match frame {
                         Frame::TooLong => {
@@ -532,14 +578,14 @@ async fn serve_connection(
 /// Most bytes of queued lines written in one go.
 const WRITE_BATCH: usize = 64 * 1024;
 
-async fn write_loop(mut writer: tokio::net::tcp::OwnedWriteHalf, mut rx: outbox::Inbox, timeout: Duration) {
+async fn write_loop<W: Outbound>(mut writer: W, mut rx: outbox::Inbox, timeout: Duration) {
     let mut batch = Vec::with_capacity(WRITE_BATCH);
     while rx.recv_batch(&mut batch, WRITE_BATCH).await {
-        match tokio::time::timeout(timeout, writer.write_all(&batch)).await {
+        match tokio::time::timeout(timeout, writer.write_lines(&batch)).await {
             Ok(Ok(())) => rx.written(batch.len()),
             _ => return,
         }
         batch.clear();
     }
-    let _ = writer.shutdown().await;
+    writer.close().await;
 }

@@ -48,6 +48,8 @@ pub fn shared_data(name: &str) -> Option<gestured::dataset::Dataset> {
 /// A server running in this process on a port-0 listener.
 pub struct TestServer {
     pub addr: SocketAddr,
+    /// The web page's address, when started with one.
+    pub http: Option<SocketAddr>,
     stop: Option<oneshot::Sender<()>>,
     task: Option<JoinHandle<anyhow::Result<gestured::core::bank::Bank>>>,
 }
@@ -70,19 +72,41 @@ impl TestServer {
 
     /// With exactly this configuration (idle retraining as it says).
     pub async fn start_exact(addr: &str, config: ServerConfig) -> Self {
+        Self::start_full(addr, None, config).await
+    }
+
+    /// With the web page too, on a port of its own.
+    pub async fn start_web(mut config: ServerConfig) -> Self {
+        config.recognizer.idle_retrain_after = Duration::from_secs(3600);
+        Self::start_full("127.0.0.1:0", Some("127.0.0.1:0"), config).await
+    }
+
+    /// On these addresses, with the web page where `http` says.
+    pub async fn start_full(addr: &str, http: Option<&str>, config: ServerConfig) -> Self {
         let listener = TcpListener::bind(addr).await.unwrap();
         let addr = listener.local_addr().unwrap();
+        let web = match http {
+            Some(h) => Some(TcpListener::bind(h).await.unwrap()),
+            None => None,
+        };
+        let http = web.as_ref().map(|w| w.local_addr().unwrap());
         let (tx, rx) = oneshot::channel();
         let encoder = Arc::new(gestured::assets::default_encoder());
+        let model = Preset::Default.config();
         let task = tokio::spawn(async move {
-            let model = Preset::Default.config();
-            server::run(listener, encoder, &model, config, async {
-                let _ = rx.await;
-            })
-            .await
+            let mut loaded = server::Server::load(encoder, &model, config)?;
+            if let Some(web) = web {
+                loaded = loaded.with_http(web);
+            }
+            loaded
+                .serve(listener, async {
+                    let _ = rx.await;
+                })
+                .await
         });
         Self {
             addr,
+            http,
             stop: Some(tx),
             task: Some(task),
         }
@@ -118,6 +142,16 @@ impl Client {
         let hello = c.recv().await.expect("hello");
         assert_eq!(hello["type"], "hello", "{hello}");
         (c, hello)
+    }
+
+    /// Connects as the collector of `stream`, past its hello.
+    pub async fn collector(addr: SocketAddr, stream: &str) -> Self {
+        let (mut c, _) = Self::connect(addr).await;
+        let r = c
+            .call(json!({"type":"hello","proto":1,"role":"collector","name":stream}), "h")
+            .await;
+        assert_eq!(r["type"], "ok", "{r}");
+        c
     }
 
     pub async fn send_raw(&mut self, bytes: &[u8]) {

@@ -3,7 +3,7 @@
 use serde_json::{json, Value};
 
 use crate::core::recording::Recording;
-use crate::protocol::{ErrorCode, GestureSummary, ProtoError, Role, MAX_PAGE, MAX_PAGE_BYTES};
+use crate::protocol::{ErrorCode, GestureSummary, ProtoError, Role, DEFAULT_EXAMPLE_POINTS, MAX_PAGE, MAX_PAGE_BYTES};
 
 use super::{proto_err, Recognizer};
 
@@ -29,6 +29,20 @@ fn page<T: serde::Serialize>(
     }
     let end = offset.min(total) + out.len();
     (out, (end < total).then_some(end))
+}
+
+/// At most `most` of the indices `0..n`, spread evenly, the first and last among them.
+pub(super) fn thin(n: usize, most: usize) -> Vec<usize> {
+    if n <= most {
+        return (0..n).collect();
+    }
+    let most = most.max(2);
+    (0..most).map(|i| (i * (n - 1) + (most - 1) / 2) / (most - 1)).collect()
+}
+
+/// Values rounded to hundredths: a plot needs no more, and lines stay short.
+pub(super) fn hundredths(values: &[f64]) -> Vec<f64> {
+    values.iter().map(|v| (v * 100.0).round() / 100.0).collect()
 }
 
 impl Recognizer {
@@ -75,6 +89,30 @@ impl Recognizer {
         }))
     }
 
+    /// One example's readings, at most `points` of them spread evenly over it.
+    pub(super) fn example(&self, name: &str, id: u64, points: Option<usize>) -> Result<Value, ProtoError> {
+        let g = self
+            .bank
+            .get(name)
+            .ok_or_else(|| proto_err(ErrorCode::NotFound, format!("no gesture named {name:?}")))?;
+        let e = g
+            .examples
+            .iter()
+            .find(|e| e.id == id)
+            .ok_or_else(|| proto_err(ErrorCode::NotFound, format!("{name:?} has no example {id}")))?;
+        let readings: Vec<(f64, &[f64])> = e.recording.as_deref().map_or(Vec::new(), |r| r.readings().collect());
+        let chosen = thin(readings.len(), points.unwrap_or(DEFAULT_EXAMPLE_POINTS));
+        Ok(json!({
+            "gesture": g.name,
+            "example": e.id,
+            "origin": e.origin,
+            "added_ms": e.added_ms,
+            "readings": readings.len(),
+            "t_ms": chosen.iter().map(|&i| readings[i].0).collect::<Vec<_>>(),
+            "values": chosen.iter().map(|&i| hundredths(readings[i].1)).collect::<Vec<_>>(),
+        }))
+    }
+
     pub(super) fn codebook_info(&self) -> Value {
         let c = self.encoder.config();
         let streams: Vec<Value> = self
@@ -111,5 +149,26 @@ impl Recognizer {
         v["drift_margin"] = json!(self.bank.learning().drift_margin);
         v["admit_margin"] = json!(self.bank.learning().admit_margin);
         v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thinning_keeps_the_ends_and_spreads_the_rest_evenly() {
+        assert_eq!(thin(3, 10), vec![0, 1, 2]);
+        assert_eq!(thin(0, 10), Vec::<usize>::new());
+        assert_eq!(thin(11, 3), vec![0, 5, 10]);
+        assert_eq!(thin(10, 2), vec![0, 9]);
+        let t = thin(1000, 100);
+        assert_eq!((t.len(), t[0], t[99]), (100, 0, 999));
+        assert!(t.windows(2).all(|w| (10..=11).contains(&(w[1] - w[0]))), "{t:?}");
+    }
+
+    #[test]
+    fn hundredths_round_half_away_from_zero() {
+        assert_eq!(hundredths(&[1.234, -1.236, 40.0, 0.005]), vec![1.23, -1.24, 40.0, 0.01]);
     }
 }

@@ -27,6 +27,7 @@ mod changes;
 mod fair;
 mod info;
 mod queries;
+mod signal;
 mod streams;
 mod undo;
 
@@ -75,7 +76,7 @@ impl ClientHandle {
 
     fn topics(authed: bool) -> HashSet<Topic> {
         match authed {
-            true => Topic::ALL.into_iter().collect(),
+            true => Topic::DEFAULT.into_iter().collect(),
             false => HashSet::new(),
         }
     }
@@ -289,6 +290,8 @@ pub struct Recognizer {
     clients: HashMap<ClientId, ClientHandle>,
     next_qid: u64,
     push_seq: u64,
+    /// Whether any client wants `signal` pushes (see [`signal`]).
+    signal_watched: bool,
     stats: Stats,
     started: Instant,
     last_reading: Instant,
@@ -368,6 +371,7 @@ impl Recognizer {
             clients: HashMap::new(),
             next_qid: 1,
             push_seq: 0,
+            signal_watched: false,
             stats: Stats::default(),
             started: Instant::now(),
             last_reading: Instant::now(),
@@ -463,6 +467,7 @@ impl Recognizer {
             }
             Event::Disconnect { client } => {
                 self.clients.remove(&client);
+                self.watch_signals();
             }
             Event::Request { client, id, request } => {
                 // A request whose answer involves the bank's models or examples sees (and
@@ -686,6 +691,11 @@ impl Recognizer {
                     json!({ "gesture": gesture, "on": on, "effective": effective })
                 }),
             Request::Segmentation { stream, mode } => self.segmentation(stream, mode),
+            Request::Example {
+                gesture,
+                example,
+                points,
+            } => self.example(&gesture, example, points),
             Request::Codebook {} => Ok(self.codebook_info()),
             Request::Stats {} => Ok(self.stats_json()),
             Request::Ping {} => Ok(json!({ "pong": true })),
@@ -693,6 +703,7 @@ impl Recognizer {
                 if let Some(c) = self.clients.get_mut(&client) {
                     c.topics = topics.iter().copied().collect();
                 }
+                self.watch_signals();
                 Ok(json!({ "topics": topics }))
             }
             Request::Hello {
@@ -707,6 +718,7 @@ impl Recognizer {
     }
 
     fn tick(&mut self) {
+        self.push_signals();
         self.expire_queries();
         self.forget_idle_streams();
         // While nobody is gesturing, try batch training from random starts on one changed

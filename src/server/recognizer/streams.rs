@@ -33,6 +33,8 @@ pub(super) struct StreamState {
     /// The connection whose readings it takes; another may take it over only once that one
     /// has gone, or as a reconnection of the same collector run.
     owner: ClientId,
+    /// Readings waiting for the next `signal` push.
+    pub(super) tap: super::signal::Tap,
 }
 
 impl StreamState {
@@ -94,6 +96,7 @@ impl Recognizer {
         let mut finished = Vec::new();
         let mut spotted = Vec::new();
         let mut refused = None;
+        let watched = self.signal_watched;
         for (i, item) in items.iter().enumerate() {
             if let Some(last) = state.last_seq {
                 if item.seq <= last {
@@ -117,6 +120,9 @@ impl Recognizer {
             }
             state.last_seq = Some(item.seq);
             self.stats.readings += 1;
+            if watched {
+                state.tap.offer(item.t_ms, &item.values);
+            }
             if let Some(spotter) = &mut state.spotter {
                 for found in spotter.push(&self.bank, item.t_ms, &item.values) {
                     state.spotted_ms = found.end_ms;
@@ -253,6 +259,7 @@ impl Recognizer {
             last_seen: Instant::now(),
             session,
             owner,
+            tap: Default::default(),
         };
         self.streams.insert(stream.to_string(), state);
         Ok(())
