@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use chromiumoxide::browser::{Browser, BrowserConfig};
+use chromiumoxide::cdp::browser_protocol::emulation::SetDeviceMetricsOverrideParams;
 use chromiumoxide::page::ScreenshotParams;
 use chromiumoxide::Page;
 use common::{letter_stream, send_readings, Client, TestServer};
@@ -282,6 +283,19 @@ async fn a_gesture_is_taught_with_clicks_recognised_next_time_and_the_page_outli
     .await;
     assert!(bank.as_str().unwrap().contains("example"), "{bank}");
     screenshot(&page, "page-after-restart.png").await;
+
+    // On a tablet held upright, the page fits its width: nothing to scroll sideways.
+    page.execute(SetDeviceMetricsOverrideParams::new(820, 1180, 1.0, true))
+        .await
+        .unwrap();
+    let fits = wait_for(
+        &page,
+        "document.documentElement.scrollWidth <= window.innerWidth ? true : document.documentElement.scrollWidth",
+        "the layout",
+    )
+    .await;
+    assert_eq!(fits, true, "the page is wider than a tablet");
+    screenshot(&page, "page-tablet.png").await;
     server.stop().await;
 }
 

@@ -248,11 +248,24 @@ fn serve_refuses_settings_it_cannot_work_with_before_listening() {
             vec!["--bank", bank, "--query-ttl-s", "0"],
             "--query-ttl-s must be at least 1",
         ),
+        // The web page's listener is held to the TCP one's rule.
+        (
+            vec!["--bank", bank, "--http", "0.0.0.0:0"],
+            "--http 0.0.0.0:0 reaches beyond this machine, so it needs --token",
+        ),
+        (
+            vec!["--bank", bank, "--http", "no-port"],
+            "--http \"no-port\" is not HOST:PORT",
+        ),
     ] {
         let stderr = refused(&[&["serve", "--listen", "127.0.0.1:0"][..], &args].concat(), says);
         assert!(!stderr.contains("listening on"), "{args:?} listened first: {stderr}");
     }
     assert!(!Path::new(bank).exists(), "a refused start made the bank");
+    refused(
+        &["serve", "--bank", bank, "--listen", "0.0.0.0:0"],
+        "--listen 0.0.0.0:0 reaches beyond this machine, so it needs --token",
+    );
     // A key of a settings file that is no flag: the error names the file, the command and
     // the key.
     let settings = dir.path().join("serve.toml");

@@ -181,9 +181,9 @@ const MIN_MAX_LINE: usize = 1024;
 pub fn run(a: Args) -> anyhow::Result<()> {
     let listen = resolve("--listen", &a.listen)?;
     let http = a.http.as_deref().map(|h| resolve("--http", h)).transpose()?;
-    for addr in std::iter::once(listen).chain(http) {
+    for (flag, addr) in std::iter::once(("--listen", listen)).chain(http.map(|h| ("--http", h))) {
         if !addr.ip().is_loopback() && a.token.as_deref().is_none_or(str::is_empty) {
-            bail!("listening on {addr} (beyond this machine) needs --token or GESTURED_TOKEN");
+            bail!("{flag} {addr} reaches beyond this machine, so it needs --token or GESTURED_TOKEN");
         }
     }
     let model = a.configuration.load()?;
