@@ -282,6 +282,19 @@ async fn a_gesture_is_taught_with_clicks_recognised_next_time_and_the_page_outli
     )
     .await;
     assert!(bank.as_str().unwrap().contains("example"), "{bank}");
+    // The new run's clock began again below the old one's: the plot shows the new gesture
+    // on the new clock, and none of the old run's.
+    let spans = wait_for(
+        &page,
+        "(s => s && s.t.length && s.t[0] >= 20000 ? JSON.stringify(s.segments.map(g => g.start_ms)) : null)(state.streams.get('glove-1'))",
+        "the plot on the new clock",
+    )
+    .await;
+    let starts: Vec<f64> = serde_json::from_str(spans.as_str().unwrap()).unwrap();
+    assert!(
+        !starts.is_empty() && starts.iter().all(|&t| (20_000.0..30_000.0).contains(&t)),
+        "{starts:?}"
+    );
     screenshot(&page, "page-after-restart.png").await;
 
     // On a tablet held upright, the page fits its width: nothing to scroll sideways.

@@ -189,8 +189,14 @@ const state = {
 const PUSHES = {
   signal(m) {
     const s = stream(m.stream);
+    s.pushes += 1;
     for (let i = 0; i < m.t_ms.length; i++) {
-      if (s.t.length && m.t_ms[i] < s.t[s.t.length - 1]) { s.t = []; s.v = []; s.segments = []; }
+      if (s.t.length && m.t_ms[i] < s.t[s.t.length - 1]) {
+        // The stream's clock began again (its collector restarted): only the segments
+        // announced since the last signal push lie on the new clock.
+        s.t = []; s.v = [];
+        s.segments = s.segments.filter((g) => g.pushes === s.pushes - 1);
+      }
       s.t.push(m.t_ms[i]);
       s.v.push(m.values[i]);
     }
@@ -204,7 +210,7 @@ const PUSHES = {
   classified(m) {
     if (m.span) {
       const s = stream(m.stream);
-      s.segments.push({ ...m.span, gesture: m.gesture, decision: m.decision, v: m.v });
+      s.segments.push({ ...m.span, gesture: m.gesture, decision: m.decision, v: m.v, pushes: s.pushes });
       s.dirty = true;
     }
     if (m.gesture && m.v !== null) {
@@ -258,7 +264,7 @@ function stream(name) {
       el("h3", {}, name, " ", el("button", { class: "small undo", title: "Take back this stream's newest recognition", onclick: () => undo(name) }, "undo last")),
       canvas);
     $("#streams").append(card);
-    s = { t: [], v: [], segments: [], canvas, dirty: true };
+    s = { t: [], v: [], segments: [], pushes: 0, canvas, dirty: true };
     state.streams.set(name, s);
   }
   return s;
