@@ -328,3 +328,28 @@ async fn signal_pushes_go_only_to_who_asks_and_examples_come_back_thinned() {
     }
     server.stop().await;
 }
+
+#[tokio::test]
+async fn idle_http_connections_are_bounded_and_cannot_crowd_out_the_tcp_port() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::new(dir.path().into());
+    config.max_connections = 3;
+    let (server, http) = web_server(config).await;
+    // Three connections that never send a request fill the web listener.
+    let mut idle = Vec::new();
+    for _ in 0..3 {
+        idle.push(tokio::net::TcpStream::connect(http).await.unwrap());
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let host = http.to_string();
+    let waiting = tokio::spawn(async move { get(http, "/", &host, None).await.0 });
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(!waiting.is_finished(), "a fourth connection was served beside three");
+    // The protocol's own port is not theirs to take.
+    let (mut tcp, _) = Client::connect(server.addr).await;
+    assert_eq!(tcp.call(json!({"type":"ping"}), "p").await["pong"], true);
+    // One closes: the waiting request is served.
+    drop(idle.pop());
+    assert_eq!(tokio::time::timeout(TIMEOUT, waiting).await.unwrap().unwrap(), 200);
+    server.stop().await;
+}

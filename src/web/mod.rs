@@ -5,6 +5,7 @@
 //! The page's files are compiled into the binary.
 
 mod gate;
+mod limit;
 mod socket;
 
 use std::net::SocketAddr;
@@ -29,8 +30,9 @@ const FILES: [(&str, &str, &str); 3] = [
     ("/style.css", "text/css; charset=utf-8", include_str!("page/style.css")),
 ];
 
-/// Serves the page and upgrades `/ws` until `stop` changes.
-pub async fn serve(listener: TcpListener, gate: Gate, mut stop: watch::Receiver<bool>) {
+/// Serves the page and upgrades `/ws` until `stop` changes, holding at most
+/// `max_connections` connections at once.
+pub async fn serve(listener: TcpListener, max_connections: usize, gate: Gate, mut stop: watch::Receiver<bool>) {
     let gate = Arc::new(gate);
     let mut app = Router::new().route("/ws", get(upgrade));
     for (path, kind, body) in FILES {
@@ -45,11 +47,11 @@ pub async fn serve(listener: TcpListener, gate: Gate, mut stop: watch::Receiver<
         );
     }
     let app = app.with_state(gate);
-    let served = axum::serve(listener, app.into_make_service_with_connect_info::<SocketAddr>()).with_graceful_shutdown(
-        async move {
+    let listener = limit::Limited::new(listener, max_connections);
+    let served = axum::serve(listener, app.into_make_service_with_connect_info::<limit::Peer>())
+        .with_graceful_shutdown(async move {
             let _ = stop.changed().await;
-        },
-    );
+        });
     if let Err(e) = served.await {
         tracing::error!(cause = %e, "the web listener failed");
     }
@@ -74,7 +76,7 @@ fn file(kind: &'static str, body: &'static str) -> Response {
 
 async fn upgrade(
     State(gate): State<Arc<Gate>>,
-    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    ConnectInfo(limit::Peer(peer)): ConnectInfo<limit::Peer>,
     headers: HeaderMap,
     ws: WebSocketUpgrade,
 ) -> Response {
