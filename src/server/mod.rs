@@ -291,7 +291,7 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
     let mut web = JoinSet::new();
     if let Some(http) = http {
         let gate = crate::web::Gate::new(config.token.is_some(), config.max_line, web_tx);
-        web.spawn(crate::web::serve(http, config.max_connections, gate, stop_rx.clone()));
+        web.spawn(crate::web::serve(http, config.max_connections, gate));
     } else {
         drop(web_tx);
     }

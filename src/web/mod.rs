@@ -18,7 +18,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
 use tokio::net::TcpListener;
-use tokio::sync::{mpsc, watch};
+use tokio::sync::mpsc;
 
 pub use gate::Gate;
 pub use socket::Socket;
@@ -30,9 +30,10 @@ const FILES: [(&str, &str, &str); 3] = [
     ("/style.css", "text/css; charset=utf-8", include_str!("page/style.css")),
 ];
 
-/// Serves the page and upgrades `/ws` until `stop` changes, holding at most
-/// `max_connections` connections at once.
-pub async fn serve(listener: TcpListener, max_connections: usize, gate: Gate, mut stop: watch::Receiver<bool>) {
+/// Serves the page and upgrades `/ws`, holding at most `max_connections` connections at
+/// once, until the task is aborted (the server aborts it when it stops, having closed the
+/// WebSockets with its other connections).
+pub async fn serve(listener: TcpListener, max_connections: usize, gate: Gate) {
     let gate = Arc::new(gate);
     let mut app = Router::new().route("/ws", get(upgrade));
     for (path, kind, body) in FILES {
@@ -48,10 +49,7 @@ pub async fn serve(listener: TcpListener, max_connections: usize, gate: Gate, mu
     }
     let app = app.with_state(gate);
     let listener = limit::Limited::new(listener, max_connections);
-    let served = axum::serve(listener, app.into_make_service_with_connect_info::<limit::Peer>())
-        .with_graceful_shutdown(async move {
-            let _ = stop.changed().await;
-        });
+    let served = axum::serve(listener, app.into_make_service_with_connect_info::<limit::Peer>());
     if let Err(e) = served.await {
         tracing::error!(cause = %e, "the web listener failed");
     }

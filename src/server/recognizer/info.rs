@@ -100,16 +100,20 @@ impl Recognizer {
             .iter()
             .find(|e| e.id == id)
             .ok_or_else(|| proto_err(ErrorCode::NotFound, format!("{name:?} has no example {id}")))?;
-        let readings: Vec<(f64, &[f64])> = e.recording.as_deref().map_or(Vec::new(), |r| r.readings().collect());
-        let chosen = thin(readings.len(), points.unwrap_or(DEFAULT_EXAMPLE_POINTS));
+        let rec = e.recording.as_deref();
+        let n = rec.map_or(0, Recording::len);
+        let chosen: Vec<(f64, &[f64])> = thin(n, points.unwrap_or(DEFAULT_EXAMPLE_POINTS))
+            .into_iter()
+            .filter_map(|i| rec.map(|r| r.reading(i)))
+            .collect();
         Ok(json!({
             "gesture": g.name,
             "example": e.id,
             "origin": e.origin,
             "added_ms": e.added_ms,
-            "readings": readings.len(),
-            "t_ms": chosen.iter().map(|&i| readings[i].0).collect::<Vec<_>>(),
-            "values": chosen.iter().map(|&i| hundredths(readings[i].1)).collect::<Vec<_>>(),
+            "readings": n,
+            "t_ms": chosen.iter().map(|r| r.0).collect::<Vec<_>>(),
+            "values": chosen.iter().map(|r| hundredths(r.1)).collect::<Vec<_>>(),
         }))
     }
 
