@@ -214,7 +214,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
     while !link.exists() {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
-    let collector = tokio::spawn(collector::run(CollectorConfig::new(link.clone(), addr.to_string())));
+    let collector = tokio::spawn(collector::run(CollectorConfig::glove(link.clone(), addr.to_string())));
 
     println!(
         "gestured demo: recognizer on {addr}, emulated CyberGlove on {}",

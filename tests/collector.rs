@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use gestured::collector::{self, CollectorConfig};
+use gestured::collector::{self, CollectorConfig, GloveSource, Source};
 use gestured::emulator::{self, Command, EmulatorConfig};
 use serde_json::Value;
 use tokio::io::AsyncBufReadExt;
@@ -80,7 +80,7 @@ async fn start_emulator(link: PathBuf, script: &[&str]) -> mpsc::Sender<Command>
 
 /// Runs a collector on the glove at `link` until it has sent `readings` to `addr`.
 async fn collect(link: PathBuf, addr: String, readings: u64) -> collector::CollectorStats {
-    let mut config = CollectorConfig::new(link, addr);
+    let mut config = CollectorConfig::glove(link, addr);
     config.max_readings = readings;
     tokio::time::timeout(Duration::from_secs(20), collector::run(config))
         .await
@@ -124,7 +124,7 @@ async fn garbage_and_an_unplugged_glove_are_survived() {
     let dir = tempfile::tempdir().unwrap();
     let emu = start_emulator(link(&dir), &[]).await;
     let (addr, got) = sink(None).await;
-    let mut config = CollectorConfig::new(link(&dir), addr);
+    let mut config = CollectorConfig::glove(link(&dir), addr);
     config.max_readings = 400;
     let run = tokio::spawn(collector::run(config));
     tokio::time::sleep(Duration::from_millis(800)).await;
@@ -156,7 +156,7 @@ async fn a_cancelled_collector_leaves_the_glove_to_the_next() {
     let dir = tempfile::tempdir().unwrap();
     let _emu = start_emulator(link(&dir), &[]).await;
     let (addr, got) = sink(None).await;
-    let first = tokio::spawn(collector::run(CollectorConfig::new(link(&dir), addr)));
+    let first = tokio::spawn(collector::run(CollectorConfig::glove(link(&dir), addr)));
     let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
     while got.lock().unwrap().len() < 50 {
         assert!(
@@ -180,7 +180,7 @@ async fn a_server_restart_loses_no_reading_within_the_buffer() {
     let dir = tempfile::tempdir().unwrap();
     let _emu = start_emulator(link(&dir), &["B"]).await;
     let (addr, got) = sink(Some(100)).await;
-    let mut config = CollectorConfig::new(link(&dir), addr);
+    let mut config = CollectorConfig::glove(link(&dir), addr);
     config.max_readings = 250;
     let stats = tokio::time::timeout(Duration::from_secs(30), collector::run(config))
         .await
@@ -208,7 +208,7 @@ async fn readings_past_the_buffer_are_dropped_oldest_first_and_counted() {
     let _emu = start_emulator(link(&dir), &["C", "D"]).await;
     // A port with no server behind it yet.
     let addr = TcpListener::bind("127.0.0.1:0").await.unwrap().local_addr().unwrap();
-    let mut config = CollectorConfig::new(link(&dir), addr.to_string());
+    let mut config = CollectorConfig::glove(link(&dir), addr.to_string());
     config.buffer = 50;
     config.max_readings = 150;
     let run = tokio::spawn(collector::run(config));
@@ -238,7 +238,7 @@ async fn recordings_and_csv_takes_can_be_replayed_and_read() {
     let (addr, _) = sink(None).await;
     let record = dir.path().join("session.jsonl");
     let csv = dir.path().join("takes");
-    let mut config = CollectorConfig::new(link(&dir), addr);
+    let mut config = CollectorConfig::glove(link(&dir), addr);
     config.max_readings = 450;
     config.record = Some(record.clone());
     config.csv = Some(csv.clone());
@@ -307,8 +307,11 @@ async fn a_polled_glove_announces_the_letters_it_performs() {
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
     let (addr, _got) = sink(None).await;
-    let mut config = CollectorConfig::new(link(&dir), addr);
-    config.poll = true;
+    let glove = GloveSource {
+        poll: true,
+        ..GloveSource::new(link(&dir))
+    };
+    let config = CollectorConfig::new(Source::Glove(glove), addr);
     tokio::spawn(collector::run(config));
     let mut performed = Vec::new();
     let deadline = tokio::time::Instant::now() + Duration::from_secs(20);

@@ -1,17 +1,37 @@
-//! `gestured collect`: stream a CyberGlove to the recognizer.
+//! `gestured collect`: stream a CyberGlove, or another program's readings on stdin, to the
+//! recognizer.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use gestured::collector::{self, CollectorConfig};
+use gestured::collector::{self, CollectorConfig, GloveSource, LineFormat, LinesSource, Source};
 use gestured::glove::protocol::Calibration;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Serial device of the glove (or the path `gestured emulate` prints).
+    #[arg(long, conflicts_with = "stdin")]
+    port: Option<PathBuf>,
+    /// Read readings from stdin instead of a glove: CSV in the data-set layout (a header
+    /// t_ms,<channel names>, then one row per reading) or JSON lines ({"t_ms":…,"values":[…]},
+    /// t_ms optional). A blank line, a repeated header or {"end":true} ends a gesture; the
+    /// collector exits once stdin ends and all is sent.
     #[arg(long)]
-    port: PathBuf,
+    stdin: bool,
+    /// With --stdin: how the input is written.
+    #[arg(long, value_enum, default_value_t = LineFormat::Auto, requires = "stdin")]
+    format: LineFormat,
+    /// With --stdin: the device's name, declared to the recognizer (streams may share one).
+    #[arg(long, default_value = "stdin", requires = "stdin")]
+    device: String,
+    /// With --stdin: the channels' names, comma-separated, for JSON lines that do not
+    /// declare them (a CSV header names them).
+    #[arg(long, value_delimiter = ',', requires = "stdin")]
+    channels: Option<Vec<String>>,
+    /// With --stdin: the values' units, declared to the recognizer.
+    #[arg(long, requires = "stdin")]
+    units: Option<String>,
     /// Line speed.
     #[arg(long, default_value_t = 115_200)]
     baud: u32,
@@ -21,9 +41,10 @@ pub struct Args {
     /// Stream name the readings carry.
     #[arg(long, default_value = "glove-1")]
     stream: String,
-    /// Samples per second asked of the glove.
-    #[arg(long, default_value_t = 100.0)]
-    rate: f64,
+    /// Samples per second asked of the glove (default 100); with --stdin, the device's
+    /// nominal rate, declared to the recognizer.
+    #[arg(long)]
+    rate: Option<f64>,
     /// Poll with G at the rate instead of letting the glove stream.
     #[arg(long)]
     poll: bool,
@@ -111,13 +132,46 @@ fn wait_for_port(port: &std::path::Path, baud: u32, wait: Option<Duration>) -> a
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     // Refused here, not by the recognizer reading by reading, nor by a panic in the timer.
-    if !(1.0..=1000.0).contains(&a.rate) {
-        anyhow::bail!("--rate must be 1-1000 samples per second (got {})", a.rate);
+    if let Some(rate) = a.rate.filter(|r| !(1.0..=1000.0).contains(r)) {
+        anyhow::bail!("--rate must be 1-1000 samples per second (got {rate})");
     }
     let max_stream = gestured::protocol::MAX_ID_LEN;
     if a.stream.is_empty() || a.stream.len() > max_stream {
         anyhow::bail!("--stream must be 1-{max_stream} bytes (got {:?})", a.stream);
     }
+    // Not clap's `required_unless_present`: a port from a settings file is a default, which
+    // that rule does not count.
+    let source = match (a.port.clone(), a.stdin) {
+        (_, true) => Source::Lines(lines(&a)?),
+        (Some(port), false) => Source::Glove(glove(port, &a)?),
+        (None, false) => {
+            anyhow::bail!("give --port PATH (a glove's serial port) or --stdin (readings from another program)")
+        }
+    };
+    let mut config = CollectorConfig::new(source, a.server);
+    config.stream = a.stream;
+    config.buffer = a.buffer.max(1);
+    config.token = a.token;
+    config.record = a.record;
+    config.csv = a.csv;
+    config.max_readings = a.max_readings;
+    // One device and one server: a single thread has all the work, and a reading handed
+    // from the source's task to the socket task wakes no other thread.
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    runtime.block_on(async move {
+        tokio::select! {
+            stats = collector::run(config) => {
+                let stats = stats?;
+                eprintln!("gestured collect: {}", serde_json::to_string(&stats)?);
+                Ok(())
+            }
+            _ = super::shutdown_signal() => Ok(()),
+        }
+    })
+}
+
+/// The glove on `port`, once it can be opened.
+fn glove(port: PathBuf, a: &Args) -> anyhow::Result<GloveSource> {
     let calibration = match &a.calibration {
         None => None,
         Some(p) => {
@@ -134,29 +188,33 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         );
     }
     let wait = (a.port_wait_s > 0.0).then(|| Duration::from_secs_f64(a.port_wait_s));
-    wait_for_port(&a.port, a.baud, wait)?;
-    let mut config = CollectorConfig::new(a.port, a.server);
-    config.baud = a.baud;
-    config.stream = a.stream;
-    config.rate_hz = a.rate;
-    config.poll = a.poll;
-    config.calibration = calibration;
-    config.buffer = a.buffer.max(1);
-    config.token = a.token;
-    config.record = a.record;
-    config.csv = a.csv;
-    config.max_readings = a.max_readings;
-    // One glove and one server: a single thread has all the work, and a reading handed
-    // from the serial task to the socket task wakes no other thread.
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-    runtime.block_on(async move {
-        tokio::select! {
-            stats = collector::run(config) => {
-                let stats = stats?;
-                eprintln!("gestured collect: {}", serde_json::to_string(&stats)?);
-                Ok(())
-            }
-            _ = super::shutdown_signal() => Ok(()),
-        }
+    wait_for_port(&port, a.baud, wait)?;
+    Ok(GloveSource {
+        baud: a.baud,
+        rate_hz: a.rate.unwrap_or(100.0),
+        poll: a.poll,
+        calibration,
+        ..GloveSource::new(port)
     })
+}
+
+/// Stdin, with the device the flags declare checked as the recognizer would check it.
+fn lines(a: &Args) -> anyhow::Result<LinesSource> {
+    let source = LinesSource {
+        format: a.format,
+        device: a.device.clone(),
+        channels: a.channels.clone(),
+        units: a.units.clone(),
+        rate_hz: a.rate,
+    };
+    let probe = gestured::protocol::Device {
+        name: source.device.clone(),
+        channels: source.channels.clone().unwrap_or_else(|| vec!["v0".into()]),
+        units: source.units.clone(),
+        rate_hz: source.rate_hz,
+    };
+    probe
+        .check()
+        .map_err(|e| anyhow::anyhow!("--device, --channels, --units: {e}"))?;
+    Ok(source)
 }

@@ -196,7 +196,7 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
                 check_values(&i.values)
             })
         }
-        Request::End { stream } => check_id("stream", stream),
+        Request::End { stream, .. } => check_id("stream", stream),
         Request::Segmentation { stream, .. } => stream.iter().try_for_each(|s| check_id("stream", s)),
         Request::Gesture { stream, t_ms, values } => {
             check_id("stream", stream)?;
@@ -218,9 +218,12 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
         }
         Request::Hello { proto, .. } if *proto == 0 => bad("proto must be at least 1".into()),
         // The name goes into every log line about the connection.
-        Request::Hello { name, session, .. } => {
+        Request::Hello {
+            name, session, device, ..
+        } => {
             name.iter().try_for_each(|n| check_id("name", n))?;
-            session.iter().try_for_each(|s| check_id("session", s))
+            session.iter().try_for_each(|s| check_id("session", s))?;
+            device.iter().try_for_each(|d| d.check().or_else(bad))
         }
         _ => Ok(()),
     }

@@ -5,11 +5,13 @@
 pub mod framing;
 
 mod codec;
+mod device;
 mod error;
 mod message;
 mod request;
 
 pub use codec::{decode, reading_line};
+pub use device::{Device, MAX_RATE_HZ};
 pub use error::{ErrorCode, ProtoError};
 pub use message::{CandidateMsg, GestureSummary, Message, QueryReason, Span};
 pub use request::{Envelope, ReadingItem, Request, Role, SegmentationChoice, Topic, REQUEST_TYPES};

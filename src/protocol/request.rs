@@ -105,6 +105,10 @@ pub enum Request {
         /// clock begin again.
         #[serde(default)]
         session: Option<String>,
+        /// A collector's device: its channels, units and rate. The readings of the streams
+        /// the connection sends must have as many values as it has channels.
+        #[serde(default)]
+        device: Option<super::Device>,
         /// Ignored by the server (a server hello echoed back is harmless).
         #[serde(default, rename = "server")]
         _server: Option<Value>,
@@ -131,6 +135,10 @@ pub enum Request {
     End {
         /// Stream name.
         stream: String,
+        /// The seq of the gesture's last reading, from a collector that may resend the
+        /// request after a reconnection: an end at a seq the stream has ended at is ignored.
+        #[serde(default)]
+        seq: Option<u64>,
     },
     /// A whole, already segmented gesture.
     Gesture {

@@ -568,7 +568,7 @@ impl Recognizer {
                     .map(Err)
             }
             Request::Readings { stream, items } => return self.readings(client, &stream, &items).err().map(Err),
-            Request::End { stream } => self.end(client, &stream).map(|found| json!({ "ended": found })),
+            Request::End { stream, seq } => self.end(client, &stream, seq).map(|found| json!({ "ended": found })),
             Request::Gesture { stream, t_ms, values } => {
                 let channels = self.encoder.channels();
                 if let Some(v) = values.iter().find(|v| v.len() != channels) {
@@ -706,6 +706,15 @@ impl Recognizer {
                 self.watch_signals();
                 Ok(json!({ "topics": topics }))
             }
+            Request::Hello { device: Some(d), .. } if d.channels.len() != self.encoder.channels() => Err(proto_err(
+                ErrorCode::WrongChannels,
+                format!(
+                    "device {:?} has {} channels, but this server's codebook takes {}: give the server a codebook made for this device (gestured codebook on its recordings, then serve --codebook FILE)",
+                    d.name,
+                    d.channels.len(),
+                    self.encoder.channels()
+                ),
+            )),
             Request::Hello {
                 role: Role::Collector,
                 name: Some(stream),

@@ -25,6 +25,8 @@ pub(super) struct StreamState {
     /// past it was recognised already.
     spotted_ms: f64,
     pub(super) last_seq: Option<u64>,
+    /// The seq the latest `end` that named one ended the stream's gesture at.
+    ended_seq: Option<u64>,
     /// When its latest reading arrived.
     last_seen: Instant,
     /// The run of the collector whose readings started it, from its connection's hello
@@ -177,11 +179,17 @@ impl Recognizer {
     }
 
     /// Ends the gesture under way on `stream`, if `client` may, and classifies it.
-    pub(super) fn end(&mut self, client: ClientId, stream: &str) -> Result<bool, ProtoError> {
+    pub(super) fn end(&mut self, client: ClientId, stream: &str, seq: Option<u64>) -> Result<bool, ProtoError> {
         self.check_owner(client, stream)?;
         let Some(state) = self.streams.get_mut(stream) else {
             return Ok(false);
         };
+        if let Some(seq) = seq {
+            if state.ended_seq.is_some_and(|ended| seq <= ended) {
+                return Ok(false);
+            }
+            state.ended_seq = Some(seq);
+        }
         self.held -= state.segmenter.held();
         let Some(segment) = state.segmenter.flush() else {
             return Ok(false);
@@ -256,6 +264,7 @@ impl Recognizer {
             spotter: self.spotter_for(stream),
             spotted_ms: f64::NEG_INFINITY,
             last_seq: None,
+            ended_seq: None,
             last_seen: Instant::now(),
             session,
             owner,

@@ -1,0 +1,204 @@
+//! `gestured collect --stdin` as its users run it: a separate process that another program
+//! pipes readings into, streaming to a real `gestured serve` process over TCP.
+
+mod common;
+
+use std::io::{Read, Write};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::child::ServerChild;
+use common::Client;
+use gestured::core::recording::Recording;
+use serde_json::{json, Value};
+
+const CHANNELS: [&str; 3] = ["ax", "ay", "az"];
+
+/// A take of a 3-axis device at 50 Hz: one of two shapes, in motion throughout.
+fn take(shape: usize, n: usize, phase: f64) -> Recording {
+    let mut values = Vec::new();
+    let times: Vec<f64> = (0..n).map(|i| i as f64 * 20.0).collect();
+    for i in 0..n {
+        let x = i as f64 / n as f64 * std::f64::consts::TAU + phase;
+        match shape {
+            0 => values.extend([x.sin() * 5.0, x.cos() * 5.0, 1.0]),
+            _ => values.extend([x * 2.0, -x, (2.0 * x).sin() * 3.0]),
+        }
+    }
+    Recording::new(CHANNELS.len(), times, values).unwrap()
+}
+
+/// A codebook for the device, fitted by `gestured codebook` on takes of both shapes.
+fn codebook(dir: &Path) -> std::path::PathBuf {
+    let data = dir.join("takes");
+    std::fs::create_dir_all(&data).unwrap();
+    let names: Vec<String> = CHANNELS.iter().map(|c| c.to_string()).collect();
+    for shape in 0..2 {
+        for k in 0..4 {
+            let id = format!("{k}");
+            gestured::dataset::write_take(
+                &data,
+                &format!("shape{shape}"),
+                &id,
+                &names,
+                &take(shape, 60, k as f64 * 0.2),
+            )
+            .unwrap();
+        }
+    }
+    let out = dir.join("codebook.json");
+    let status = Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["codebook", "--data"])
+        .arg(&data)
+        .arg("--output")
+        .arg(&out)
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    out
+}
+
+/// The CSV of takes one after another, the header repeated before each, as a script that
+/// concatenates data-set files would write it.
+fn csv(takes: &[Recording]) -> String {
+    let mut text = String::new();
+    for t in takes {
+        text.push_str(&format!("t_ms,{}\n", CHANNELS.join(",")));
+        for (time, v) in t.readings() {
+            let row: Vec<String> = v.iter().map(|x| x.to_string()).collect();
+            text.push_str(&format!("{time},{}\n", row.join(",")));
+        }
+    }
+    text
+}
+
+/// Runs `gestured collect --stdin ARGS` with `input` on its stdin; its exit status and
+/// stderr, within 30 s.
+fn collect(addr: &str, args: &[&str], input: &str) -> (std::process::ExitStatus, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gestured"))
+        .args(["collect", "--stdin", "--server", addr])
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    let mut child = common::child::KillOnDrop(child);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = child.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "collect --stdin did not exit within 30 s");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut err = String::new();
+    child.0.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    (status, err)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn piped_takes_reach_the_server_as_gestures_of_the_declared_device() {
+    let dir = tempfile::tempdir().unwrap();
+    let codebook = codebook(dir.path());
+    let server = ServerChild::start(&dir.path().join("bank"), &["--codebook", codebook.to_str().unwrap()]);
+    let (mut watcher, hello) = Client::connect(server.socket_addr()).await;
+    assert_eq!(hello["channels"], 3);
+    let takes = [take(0, 50, 0.1), take(1, 50, 0.3)];
+    let addr = server.addr.clone();
+    let input = csv(&takes);
+    let (status, err) = tokio::task::spawn_blocking(move || {
+        collect(
+            &addr,
+            &["--stream", "phone-1", "--device", "phone", "--rate", "50"],
+            &input,
+        )
+    })
+    .await
+    .unwrap();
+    assert!(status.success(), "{err}");
+    let stats: Value = err
+        .lines()
+        .find_map(|l| l.strip_prefix("gestured collect: "))
+        .map(|s| serde_json::from_str(s).unwrap())
+        .unwrap_or_else(|| panic!("no stats in {err}"));
+    assert_eq!(stats["taken"], 100, "{stats}");
+    assert_eq!(stats["sent"], 100, "{stats}");
+    assert_eq!(stats["bad_records"], 0, "{stats}");
+    // Each take is a gesture (the repeated header and the end of input end them), asked
+    // about since the bank is empty.
+    for _ in 0..2 {
+        let q = watcher.recv_type("query").await;
+        assert_eq!(q["stream"], "phone-1", "{q}");
+    }
+    let s = watcher.call(json!({"type":"stats"}), "s").await;
+    assert_eq!(s["readings"], 100, "{s}");
+    assert_eq!(s["gestures"], 2, "{s}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_device_the_codebook_does_not_fit_is_named_and_the_collector_exits() {
+    let dir = tempfile::tempdir().unwrap();
+    // The embedded codebook is the 22-sensor glove's.
+    let server = ServerChild::start(&dir.path().join("bank"), &[]);
+    let addr = server.addr.clone();
+    let input = csv(&[take(0, 20, 0.0)]);
+    let (status, err) = tokio::task::spawn_blocking(move || collect(&addr, &["--device", "phone"], &input))
+        .await
+        .unwrap();
+    assert!(!status.success(), "{err}");
+    assert!(
+        err.contains("wrong_channels") && err.contains("device \"phone\" has 3 channels") && err.contains("takes 22"),
+        "{err}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_lines_are_skipped_and_counted_and_json_lines_work_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let codebook = codebook(dir.path());
+    let server = ServerChild::start(&dir.path().join("bank"), &["--codebook", codebook.to_str().unwrap()]);
+    let (mut watcher, _) = Client::connect(server.socket_addr()).await;
+    let mut input = String::from("{\"channels\":[\"ax\",\"ay\",\"az\"]}\n");
+    for (t, v) in take(1, 40, 0.0).readings() {
+        input.push_str(&format!("{}\n", json!({"t_ms": t, "values": v})));
+    }
+    input.push_str("{\"values\":[1,2]}\nnot json\n\u{0}\u{1}\n{\"values\":[1,\"x\",3]}\n{\"end\":true}\n");
+    let addr = server.addr.clone();
+    let (status, err) = tokio::task::spawn_blocking(move || collect(&addr, &["--format", "json"], &input))
+        .await
+        .unwrap();
+    assert!(status.success(), "{err}");
+    assert!(err.contains("2 values where the device has 3 channels"), "{err}");
+    let stats: Value =
+        serde_json::from_str(err.lines().find_map(|l| l.strip_prefix("gestured collect: ")).unwrap()).unwrap();
+    assert_eq!(
+        (stats["sent"].as_u64(), stats["bad_records"].as_u64()),
+        (Some(40), Some(4)),
+        "{stats}"
+    );
+    let q = watcher.recv_type("query").await;
+    assert_eq!(q["stream"], "glove-1", "{q}");
+}
+
+#[tokio::test]
+async fn an_end_resent_after_a_reconnection_does_not_cut_the_next_gesture() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = common::TestServer::start(dir.path()).await;
+    let mut c = Client::collector(server.addr, "g").await;
+    // Each letter without the stillness after it, so only an end can end it.
+    let a: Vec<_> = common::letter_stream("A", 1, 1, 0.0).into_iter().take(60).collect();
+    let seq = common::send_readings(&mut c, "g", &a, 0).await;
+    let r = c.call(json!({"type":"end","stream":"g","seq":seq}), "e1").await;
+    assert_eq!(r["ended"], true, "{r}");
+    let l: Vec<_> = common::letter_stream("L", 1, 2, 2000.0).into_iter().take(60).collect();
+    let last = common::send_readings(&mut c, "g", &l, seq).await;
+    let r = c.call(json!({"type":"end","stream":"g","seq":seq}), "e2").await;
+    assert_eq!(r["ended"], false, "a resent end must not end L: {r}");
+    let r = c.call(json!({"type":"end","stream":"g","seq":last}), "e3").await;
+    assert_eq!(r["ended"], true, "{r}");
+}
