@@ -202,3 +202,66 @@ async fn an_end_resent_after_a_reconnection_does_not_cut_the_next_gesture() {
     let r = c.call(json!({"type":"end","stream":"g","seq":last}), "e3").await;
     assert_eq!(r["ended"], true, "{r}");
 }
+
+/// Runs tools/sensor-client.py with `args` and `input` on its stdin; its stdout, or None
+/// where there is no python3 (a skip, or a failure under CI).
+fn python_client(args: &[&str], input: &str) -> Option<String> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/sensor-client.py");
+    let child = Command::new("python3")
+        .arg(script)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn();
+    let Ok(mut child) = child else {
+        common::skip("python3 is not installed");
+        return None;
+    };
+    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{args:?}: {stderr}");
+    Some(String::from_utf8(out.stdout).unwrap())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_python_client_declares_its_device_streams_takes_and_teaches_from_the_keyboard() {
+    let dir = tempfile::tempdir().unwrap();
+    let codebook = codebook(dir.path());
+    let server = ServerChild::start(&dir.path().join("bank"), &["--codebook", codebook.to_str().unwrap()]);
+    let names: Vec<String> = CHANNELS.iter().map(|c| c.to_string()).collect();
+    let files: Vec<String> = (0..2)
+        .map(|shape| {
+            let path =
+                gestured::dataset::write_take(dir.path(), &format!("new{shape}"), "0", &names, &take(shape, 50, 0.5))
+                    .unwrap();
+            path.to_str().unwrap().to_string()
+        })
+        .collect();
+    let addr = server.addr.clone();
+    let (first, second) = tokio::task::spawn_blocking(move || {
+        let common = ["--server", &addr, "--fast", "--device", "phone"];
+        let first = python_client(&[&common[..], &["--answer", "circle", &files[0]]].concat(), "");
+        // Typed at the keyboard (here, piped): the second shape is named as it is asked about.
+        let second = python_client(&[&common[..], &[&files[1]]].concat(), "zigzag\n");
+        (first, second)
+    })
+    .await
+    .unwrap();
+    let (Some(first), Some(second)) = (first, second) else {
+        return;
+    };
+    assert!(
+        first.contains("device 'phone' with 3 channels; 0 gesture(s) known"),
+        "{first}"
+    );
+    assert!(first.contains("learned circle: 1 example(s)"), "{first}");
+    assert!(
+        second.contains("1 gesture(s) known") && second.contains("learned zigzag: 1 example(s)"),
+        "{second}"
+    );
+    let (mut c, _) = Client::connect(server.socket_addr()).await;
+    let list = c.call(json!({"type":"list"}), "l").await;
+    assert_eq!(common::gesture_names(&list), ["circle", "zigzag"], "{list}");
+}
