@@ -152,3 +152,62 @@ fn configs_that_could_not_segment_are_refused() {
         assert!(c.check().is_err(), "{c:?}");
     }
 }
+
+/// A gesture begun by hand (push-to-talk) takes exactly the readings from `begin` to
+/// `flush`, the still ones among them, with no pre-roll and no trimmed tail.
+#[test]
+fn a_begun_gesture_holds_every_reading_until_it_is_ended() {
+    let readings = stream(&[(500.0, 1500.0), (2500.0, 3300.0)], 5000.0);
+    let mut s = Segmenter::new(SegmenterConfig::default(), &[1.0, 1.0]);
+    let mut cut = Vec::new();
+    for (t, v) in &readings {
+        if *t == 300.0 {
+            assert!(s.begin().is_none(), "nothing was under way");
+            assert!(s.is_held());
+        }
+        if let Some(seg) = s.push(*t, v) {
+            cut.push(seg);
+        }
+        if *t == 4000.0 {
+            let seg = s.flush().expect("the held gesture");
+            assert_eq!(seg.end, SegmentEnd::Flush);
+            assert_eq!(seg.recording.times()[0], 300.0);
+            assert_eq!(*seg.recording.times().last().unwrap(), 4000.0);
+            assert_eq!(seg.recording.len(), 371);
+            assert!(!s.is_held());
+        }
+    }
+    assert!(cut.is_empty(), "stillness cut a held gesture: {cut:?}");
+
+    // Begun while a gesture is under way: that one ends first; and the length limit ends a
+    // hold too, after which stillness segments again.
+    let config = SegmenterConfig {
+        max_ms: 1500.0,
+        ..SegmenterConfig::default()
+    };
+    let mut s = Segmenter::new(config, &[1.0, 1.0]);
+    let mut got = Vec::new();
+    for (t, v) in &readings {
+        if *t == 1000.0 {
+            let first = s.begin().expect("the gesture under way since about 500 ms");
+            assert!(first.recording.times()[0] < 600.0, "{:?}", first.recording.times()[0]);
+        }
+        if let Some(seg) = s.push(*t, v) {
+            got.push((seg.end, seg.recording.times()[0]));
+        }
+    }
+    assert_eq!(got[0], (SegmentEnd::MaxLength, 1000.0), "{got:?}");
+    assert_eq!(got.len(), 2, "{got:?}");
+    assert_eq!(got[1].0, SegmentEnd::Still, "{got:?}");
+
+    // Ended before any reading, or too short: nothing, and nothing counted as a twitch.
+    let mut s = Segmenter::new(SegmenterConfig::default(), &[1.0, 1.0]);
+    s.begin();
+    assert!(s.flush().is_none());
+    assert_eq!(s.dropped_short(), 0);
+    s.begin();
+    s.push(0.0, &[0.0, 0.0]);
+    s.push(50.0, &[0.0, 0.0]);
+    assert!(s.flush().is_none());
+    assert_eq!(s.dropped_short(), 1);
+}

@@ -626,3 +626,51 @@ async fn gaps_in_seq_are_counted_and_implausible_jumps_refused() {
     assert_eq!(stats["readings_refused"], 2, "{stats}");
     server.stop().await;
 }
+
+#[tokio::test]
+async fn an_end_resent_after_a_reconnection_does_not_cut_the_next_gesture() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = common::TestServer::start(dir.path()).await;
+    let mut c = Client::collector(server.addr, "g").await;
+    // Each letter without the stillness after it, so only an end can end it.
+    let a: Vec<_> = common::letter_stream("A", 1, 1, 0.0).into_iter().take(60).collect();
+    let seq = common::send_readings(&mut c, "g", &a, 0).await;
+    let r = c.call(json!({"type":"end","stream":"g","seq":seq}), "e1").await;
+    assert_eq!(r["ended"], true, "{r}");
+    let l: Vec<_> = common::letter_stream("L", 1, 2, 2000.0).into_iter().take(60).collect();
+    let last = common::send_readings(&mut c, "g", &l, seq).await;
+    let r = c.call(json!({"type":"end","stream":"g","seq":seq}), "e2").await;
+    assert_eq!(r["ended"], false, "a resent end must not end L: {r}");
+    let r = c.call(json!({"type":"end","stream":"g","seq":last}), "e3").await;
+    assert_eq!(r["ended"], true, "{r}");
+}
+
+/// `start` holds a gesture open through the still moments a stillness cut would end it at,
+/// until `end`; a resent `start` (its seq seen already) begins nothing.
+#[tokio::test]
+async fn a_started_gesture_lasts_until_its_end_and_a_resent_start_is_ignored() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = common::TestServer::start(dir.path()).await;
+    let mut c = common::Client::collector(server.addr, "g").await;
+    let r = c.call(json!({"type":"start","stream":"g","seq":0}), "s1").await;
+    assert_eq!(r["started"], true, "{r}");
+    // A letter with its stillness after it, then another: two gestures by stillness.
+    let a = common::letter_stream("A", 1, 1, 0.0);
+    let t = a.last().unwrap().0 + 10.0;
+    let b = common::letter_stream("B", 1, 2, t);
+    let seq = common::send_readings(&mut c, "g", &a, 0).await;
+    let seq = common::send_readings(&mut c, "g", &b, seq).await;
+    let r = c.call(json!({"type":"start","stream":"g","seq":0}), "s2").await;
+    assert_eq!(r["started"], false, "a resent start: {r}");
+    let r = c.call(json!({"type":"end","stream":"g","seq":seq}), "e").await;
+    assert_eq!(r["ended"], true, "{r}");
+    let q = c.recv_type("classified").await;
+    let span = &q["span"];
+    assert_eq!(
+        (span["start_ms"].as_f64(), span["end_ms"].as_f64()),
+        (Some(a[0].0), Some(b.last().unwrap().0)),
+        "{q}"
+    );
+    let s = c.call(json!({"type":"stats"}), "st").await;
+    assert_eq!(s["gestures"], 1, "one gesture from start to end: {s}");
+}

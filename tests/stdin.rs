@@ -185,24 +185,6 @@ async fn bad_lines_are_skipped_and_counted_and_json_lines_work_too() {
     assert_eq!(q["stream"], "glove-1", "{q}");
 }
 
-#[tokio::test]
-async fn an_end_resent_after_a_reconnection_does_not_cut_the_next_gesture() {
-    let dir = tempfile::tempdir().unwrap();
-    let server = common::TestServer::start(dir.path()).await;
-    let mut c = Client::collector(server.addr, "g").await;
-    // Each letter without the stillness after it, so only an end can end it.
-    let a: Vec<_> = common::letter_stream("A", 1, 1, 0.0).into_iter().take(60).collect();
-    let seq = common::send_readings(&mut c, "g", &a, 0).await;
-    let r = c.call(json!({"type":"end","stream":"g","seq":seq}), "e1").await;
-    assert_eq!(r["ended"], true, "{r}");
-    let l: Vec<_> = common::letter_stream("L", 1, 2, 2000.0).into_iter().take(60).collect();
-    let last = common::send_readings(&mut c, "g", &l, seq).await;
-    let r = c.call(json!({"type":"end","stream":"g","seq":seq}), "e2").await;
-    assert_eq!(r["ended"], false, "a resent end must not end L: {r}");
-    let r = c.call(json!({"type":"end","stream":"g","seq":last}), "e3").await;
-    assert_eq!(r["ended"], true, "{r}");
-}
-
 /// Runs tools/sensor-client.py with `args` and `input` on its stdin; its stdout, or None
 /// where there is no python3 (a skip, or a failure under CI).
 fn python_client(args: &[&str], input: &str) -> Option<String> {
@@ -264,4 +246,45 @@ async fn the_python_client_declares_its_device_streams_takes_and_teaches_from_th
     let (mut c, _) = Client::connect(server.socket_addr()).await;
     let list = c.call(json!({"type":"list"}), "l").await;
     assert_eq!(common::gesture_names(&list), ["circle", "zigzag"], "{list}");
+}
+
+/// A take that rests for a second in its middle: stillness would cut it in two.
+fn take_with_a_rest(shape: usize) -> Recording {
+    let moving = take(shape, 30, 0.0);
+    let c = CHANNELS.len();
+    let mut times: Vec<f64> = moving.times().to_vec();
+    let mut values = moving.values().to_vec();
+    let last: Vec<f64> = values[values.len() - c..].to_vec();
+    for i in 1..=50 {
+        times.push(times[29] + i as f64 * 20.0);
+        values.extend(&last);
+    }
+    let again = take(shape, 30, 0.0);
+    let t0 = *times.last().unwrap();
+    times.extend(again.times().iter().map(|t| t0 + 20.0 + t));
+    values.extend(again.values());
+    Recording::new(c, times, values).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn as_whole_takes_each_piped_file_is_one_gesture_still_moments_and_all() {
+    let dir = tempfile::tempdir().unwrap();
+    let codebook = codebook(dir.path());
+    let server = ServerChild::start(&dir.path().join("bank"), &["--codebook", codebook.to_str().unwrap()]);
+    let (mut watcher, _) = Client::connect(server.socket_addr()).await;
+    let takes = [take_with_a_rest(0), take_with_a_rest(1)];
+    let input = csv(&takes);
+    let addr = server.addr.clone();
+    let (status, err) = tokio::task::spawn_blocking(move || collect(&addr, &["--takes", "--rate", "50"], &input))
+        .await
+        .unwrap();
+    assert!(status.success(), "{err}");
+    for t in &takes {
+        let q = watcher.recv_type("query").await;
+        let span = &q["span"];
+        let length = span["end_ms"].as_f64().unwrap() - span["start_ms"].as_f64().unwrap();
+        assert_eq!(length, t.duration_ms(), "the whole take, first reading to last: {q}");
+    }
+    let s = watcher.call(json!({"type":"stats"}), "s").await;
+    assert_eq!(s["gestures"], 2, "{s}");
 }

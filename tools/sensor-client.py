@@ -80,7 +80,9 @@ def read_take(path):
 
 
 def stream_take(conn, stream, readings, seq, t0, pace):
-    """Sends a take's readings in batches, then its end; returns the last seq and time."""
+    """Sends a take as one gesture: start, its readings in batches, end. Returns the last
+    seq and time."""
+    conn.send({"type": "start", "stream": stream, "seq": seq})
     start = time.monotonic()
     t = t0
     for i in range(0, len(readings), 50):

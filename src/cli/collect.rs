@@ -15,8 +15,8 @@ pub struct Args {
     port: Option<PathBuf>,
     /// Read readings from stdin instead of a glove: CSV in the data-set layout (a header
     /// t_ms,<channel names>, then one row per reading) or JSON lines ({"t_ms":…,"values":[…]},
-    /// t_ms optional). A blank line, a repeated header or {"end":true} ends a gesture; the
-    /// collector exits once stdin ends and all is sent.
+    /// t_ms optional). A blank line, a repeated header or {"end":true} ends a gesture,
+    /// {"start":true} begins one; the collector exits once stdin ends and all is sent.
     #[arg(long)]
     stdin: bool,
     /// With --stdin: how the input is written.
@@ -32,6 +32,11 @@ pub struct Args {
     /// With --stdin: the values' units, declared to the recognizer.
     #[arg(long, requires = "stdin")]
     units: Option<String>,
+    /// With --stdin: the input is whole takes (data-set CSV files one after another): each
+    /// header begins a gesture, which the next header or the input's end ends, still
+    /// moments and all.
+    #[arg(long, requires = "stdin")]
+    takes: bool,
     /// Line speed.
     #[arg(long, default_value_t = 115_200)]
     baud: u32,
@@ -206,6 +211,7 @@ fn lines(a: &Args) -> anyhow::Result<LinesSource> {
         channels: a.channels.clone(),
         units: a.units.clone(),
         rate_hz: a.rate,
+        takes: a.takes,
     };
     let probe = gestured::protocol::Device {
         name: source.device.clone(),

@@ -1,7 +1,9 @@
 //! The stdin source: readings another program writes, one per line, as CSV in the data-set
 //! layout (a header `t_ms,<channel names>`, then one row per reading) or as JSON lines
 //! (`{"t_ms":12.5,"values":[...]}`, `t_ms` optional). A blank line, a repeated CSV header or
-//! `{"end":true}` ends the gesture under way, for devices that are never still.
+//! `{"end":true}` ends the gesture under way, and `{"start":true}` begins one, for devices
+//! that are never still. With `takes`, the input is whole takes (data-set files one after
+//! another): each CSV header begins a gesture that the next one, or the input's end, ends.
 
 use std::sync::Arc;
 
@@ -43,6 +45,9 @@ pub struct LinesSource {
     pub units: Option<String>,
     /// Nominal readings per second: the spacing put between takes whose clocks restart.
     pub rate_hz: Option<f64>,
+    /// Each CSV header begins a gesture (the input is whole takes), rather than only a
+    /// repeated one ending the gesture under way.
+    pub takes: bool,
 }
 
 impl LinesSource {
@@ -54,6 +59,7 @@ impl LinesSource {
             channels: None,
             units: None,
             rate_hz: None,
+            takes: false,
         }
     }
 }
@@ -73,12 +79,16 @@ enum Parsed {
     Reading(Option<f64>, Vec<f64>),
     /// The gesture under way ends.
     End,
+    /// A gesture begins, whatever the hand does, until an end.
+    Start,
 }
 
 /// Reads lines in one format, learning it (and the channels) from the first.
 #[derive(Debug)]
 struct Parser {
     format: LineFormat,
+    /// A repeated CSV header begins a take rather than ending one.
+    takes: bool,
     /// The CSV header's text: a line equal to it begins another take.
     header: Option<String>,
     /// Values per reading, once known.
@@ -88,9 +98,10 @@ struct Parser {
 }
 
 impl Parser {
-    fn new(format: LineFormat, channels: Option<usize>) -> Self {
+    fn new(format: LineFormat, channels: Option<usize>, takes: bool) -> Self {
         Self {
             format,
+            takes,
             header: None,
             channels,
             started: false,
@@ -118,7 +129,10 @@ impl Parser {
 
     fn csv(&mut self, line: &str, first: bool) -> Result<Parsed, String> {
         if self.header.as_deref() == Some(line) {
-            return Ok(Parsed::End);
+            return Ok(match self.takes {
+                true => Parsed::Start,
+                false => Parsed::End,
+            });
         }
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         if first {
@@ -149,6 +163,9 @@ impl Parser {
             serde_json::from_str(line).map_err(|e| format!("not JSON ({e}): {:?}", truncate(line)))?;
         if v.get("end").and_then(serde_json::Value::as_bool) == Some(true) {
             return Ok(Parsed::End);
+        }
+        if v.get("start").and_then(serde_json::Value::as_bool) == Some(true) {
+            return Ok(Parsed::Start);
         }
         if let Some(names) = v.get("channels") {
             if !first {
@@ -251,9 +268,9 @@ async fn read_from(
     shared: Arc<Shared>,
 ) {
     let declared = source.channels.clone();
-    let mut parser = Parser::new(source.format, declared.as_ref().map(Vec::len));
+    let mut parser = Parser::new(source.format, declared.as_ref().map(Vec::len), source.takes);
     let mut clock = Clock::new(source.rate_hz);
-    let mut takes: Option<TakeWriter> = None;
+    let mut writer: Option<TakeWriter> = None;
     let (mut seq, mut line_no, mut bad, mut since_end) = (0u64, 0u64, 0u64, 0usize);
     let mut buf = Vec::new();
     let mut named = false;
@@ -293,7 +310,17 @@ async fn read_from(
                     }
                 }
                 named = true;
-                declare(&source, names, &config, &shared, &mut takes);
+                declare(&source, names, &config, &shared, &mut writer);
+                if source.takes {
+                    items.push(mark_item("start", &config.stream, seq));
+                }
+            }
+            Ok(Some(Parsed::Start)) => {
+                items.push(mark_item("start", &config.stream, seq));
+                if let Some(w) = writer.as_mut() {
+                    w.end();
+                }
+                since_end = 0;
             }
             Ok(Some(Parsed::Reading(t, values))) => {
                 if !named {
@@ -301,12 +328,12 @@ async fn read_from(
                         .clone()
                         .unwrap_or_else(|| (0..values.len()).map(|i| format!("v{i}")).collect());
                     named = true;
-                    declare(&source, names, &config, &shared, &mut takes);
+                    declare(&source, names, &config, &shared, &mut writer);
                 }
                 seq += 1;
                 since_end += 1;
                 let t_ms = clock.stamp(t);
-                if let Some(w) = takes.as_mut() {
+                if let Some(w) = writer.as_mut() {
                     w.push(t_ms, &values);
                 }
                 items.push(Item {
@@ -317,8 +344,8 @@ async fn read_from(
             }
             Ok(Some(Parsed::End)) => {
                 if since_end > 0 {
-                    items.push(end_item(&config.stream, seq));
-                    if let Some(w) = takes.as_mut() {
+                    items.push(mark_item("end", &config.stream, seq));
+                    if let Some(w) = writer.as_mut() {
                         w.end();
                     }
                 }
@@ -336,8 +363,8 @@ async fn read_from(
         shared.enqueue(config.buffer, items, 0, 0);
     }
     if since_end > 0 {
-        shared.enqueue(config.buffer, vec![end_item(&config.stream, seq)], 0, 0);
-        if let Some(w) = takes.as_mut() {
+        shared.enqueue(config.buffer, vec![mark_item("end", &config.stream, seq)], 0, 0);
+        if let Some(w) = writer.as_mut() {
             w.end();
         }
     }
@@ -364,22 +391,25 @@ async fn skip_line(input: &mut (impl AsyncBufRead + Unpin)) {
     }
 }
 
-fn end_item(stream: &str, seq: u64) -> Item {
+/// A `start` or `end` of the gesture on `stream` after the reading `seq`, which the server
+/// ignores when resent after a reconnection.
+fn mark_item(kind: &str, stream: &str, seq: u64) -> Item {
     Item {
         seq,
-        line: serde_json::json!({"type": "end", "stream": stream, "seq": seq}).to_string(),
+        line: serde_json::json!({"type": kind, "stream": stream, "seq": seq}).to_string(),
         reading: false,
     }
 }
 
+/// Declares the device, for the hello, and opens the `--csv` writer for its channels.
 fn declare(
     source: &LinesSource,
     channels: Vec<String>,
     config: &CollectorConfig,
     shared: &Shared,
-    takes: &mut Option<TakeWriter>,
+    writer: &mut Option<TakeWriter>,
 ) {
-    *takes = config
+    *writer = config
         .csv
         .as_ref()
         .map(|dir| TakeWriter::new(dir.clone(), &config.stream, channels.clone()));
@@ -397,7 +427,7 @@ mod tests {
     use super::*;
 
     fn parse_all(format: LineFormat, text: &str) -> Vec<Result<Option<Parsed>, String>> {
-        let mut p = Parser::new(format, None);
+        let mut p = Parser::new(format, None, false);
         text.lines().map(|l| p.parse(l)).collect()
     }
 
@@ -417,6 +447,17 @@ mod tests {
                 Ok(Some(Parsed::Reading(Some(0.0), vec![1.0, 1.0]))),
                 Ok(Some(Parsed::End)),
             ]
+        );
+    }
+
+    #[test]
+    fn as_whole_takes_a_repeated_header_begins_one_and_json_may_say_start() {
+        let mut p = Parser::new(LineFormat::Csv, None, true);
+        let got: Vec<_> = "t_ms,a\n0,1\nt_ms,a\n0,2".lines().map(|l| p.parse(l)).collect();
+        assert_eq!(got[2], Ok(Some(Parsed::Start)));
+        assert_eq!(
+            parse_all(LineFormat::Json, "{\"start\":true}"),
+            vec![Ok(Some(Parsed::Start))]
         );
     }
 

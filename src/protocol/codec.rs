@@ -196,7 +196,7 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
                 check_values(&i.values)
             })
         }
-        Request::End { stream, .. } => check_id("stream", stream),
+        Request::Start { stream, .. } | Request::End { stream, .. } => check_id("stream", stream),
         Request::Segmentation { stream, .. } => stream.iter().try_for_each(|s| check_id("stream", s)),
         Request::Gesture { stream, t_ms, values } => {
             check_id("stream", stream)?;

@@ -131,6 +131,16 @@ pub enum Request {
         /// The readings, oldest first.
         items: Vec<ReadingItem>,
     },
+    /// Begins a gesture on a stream at its next reading, to be ended by `end` whatever the
+    /// hand does (a push-to-talk button, for a device that is never still).
+    Start {
+        /// Stream name.
+        stream: String,
+        /// The seq of the reading before the gesture, from a collector that may resend the
+        /// request after a reconnection: a start the stream has had is ignored.
+        #[serde(default)]
+        seq: Option<u64>,
+    },
     /// Ends the gesture under way on a stream (as if the hand had stopped).
     End {
         /// Stream name.
@@ -302,6 +312,7 @@ impl Request {
             Request::Hello { .. } => "hello",
             Request::Reading { .. } => "reading",
             Request::Readings { .. } => "readings",
+            Request::Start { .. } => "start",
             Request::End { .. } => "end",
             Request::Gesture { .. } => "gesture",
             Request::Confirm { .. } => "confirm",
@@ -328,10 +339,11 @@ impl Request {
 }
 
 /// Every request type, for "unknown type" messages.
-pub const REQUEST_TYPES: [&str; 24] = [
+pub const REQUEST_TYPES: [&str; 25] = [
     "hello",
     "reading",
     "readings",
+    "start",
     "end",
     "gesture",
     "confirm",

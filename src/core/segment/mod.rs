@@ -158,6 +158,9 @@ pub struct Segmenter {
     moving_len: usize,
     last_moving_t: f64,
     dropped_short: u64,
+    /// A gesture was begun by [`Segmenter::begin`]: it takes every reading, still or not,
+    /// until [`Segmenter::flush`] (or its length limit) ends it.
+    held: bool,
 }
 
 impl Segmenter {
@@ -181,6 +184,7 @@ impl Segmenter {
             moving_len: 0,
             last_moving_t: 0.0,
             dropped_short: 0,
+            held: false,
         }
     }
 
@@ -203,6 +207,24 @@ impl Segmenter {
     pub fn drop_gesture(&mut self) {
         self.current = None;
         self.dip = None;
+        self.held = false;
+    }
+
+    /// Begins a gesture at the next reading, whatever the hand does (a push-to-talk
+    /// button, for a device that is never still): it takes every reading until
+    /// [`Segmenter::flush`] ends it, or it reaches `max_ms` or `max_readings`. A gesture
+    /// under way is ended first, and returned.
+    pub fn begin(&mut self) -> Option<Segment> {
+        let finished = self.close(SegmentEnd::Flush);
+        self.current = Some(Recording::empty(self.scales.channels()));
+        self.moving_len = 0;
+        self.held = true;
+        finished
+    }
+
+    /// Whether a gesture begun by [`Segmenter::begin`] is under way.
+    pub fn is_held(&self) -> bool {
+        self.held
     }
 
     /// Feeds one reading; returns a gesture if this reading finished one. Readings whose time
@@ -216,6 +238,9 @@ impl Segmenter {
         let held = self.history.len();
         if held == 0 {
             self.history.push(t_ms, values, 1.0);
+            if self.held {
+                self.current.as_mut().expect("a held gesture").push(t_ms, values);
+            }
             return None;
         }
         let dt = t_ms - self.history.time(held - 1);
@@ -246,7 +271,15 @@ impl Segmenter {
         let moving = speed > self.config.speed_threshold;
         let mut finished = None;
 
-        if let Some(rec) = &self.current {
+        if self.held {
+            let rec = self.current.as_mut().expect("a held gesture");
+            rec.push(t_ms, values);
+            self.moving_len = rec.len();
+            self.last_moving_t = t_ms;
+            if rec.duration_ms() >= self.config.max_ms || rec.len() >= self.config.max_readings {
+                finished = self.close(SegmentEnd::MaxLength);
+            }
+        } else if let Some(rec) = &self.current {
             if !moving && self.dip.is_none_or(|(_, s)| speed < s) {
                 self.dip = Some((t_ms, speed));
             }
@@ -319,7 +352,16 @@ impl Segmenter {
 
     fn close(&mut self, end: SegmentEnd) -> Option<Segment> {
         self.dip = None;
+        // A held gesture has no pre-roll and no still tail: it is exactly what was asked.
+        let held = std::mem::take(&mut self.held);
         let rec = self.current.take()?;
+        if held {
+            if rec.is_empty() || rec.duration_ms() < self.config.min_ms {
+                self.dropped_short += u64::from(!rec.is_empty());
+                return None;
+            }
+            return Some(Segment { recording: rec, end });
+        }
         // Speed is measured across a window and on smoothed readings, so it stays above the
         // threshold for about half a window plus the smoothing lag after the hand stops.
         let last = self.last_moving_t - self.config.speed_window_ms / 2.0 - self.config.smooth_ms;

@@ -478,6 +478,7 @@ impl Recognizer {
                     request,
                     Request::Reading { .. }
                         | Request::Readings { .. }
+                        | Request::Start { .. }
                         | Request::End { .. }
                         | Request::Hello { .. }
                         | Request::Ping {}
@@ -568,6 +569,7 @@ impl Recognizer {
                     .map(Err)
             }
             Request::Readings { stream, items } => return self.readings(client, &stream, &items).err().map(Err),
+            Request::Start { stream, seq } => self.start(client, &stream, seq).map(|begun| json!({ "started": begun })),
             Request::End { stream, seq } => self.end(client, &stream, seq).map(|found| json!({ "ended": found })),
             Request::Gesture { stream, t_ms, values } => {
                 let channels = self.encoder.channels();

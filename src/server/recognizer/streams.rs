@@ -27,6 +27,8 @@ pub(super) struct StreamState {
     pub(super) last_seq: Option<u64>,
     /// The seq the latest `end` that named one ended the stream's gesture at.
     ended_seq: Option<u64>,
+    /// The seq the latest `start` that named one began a gesture after.
+    started_seq: Option<u64>,
     /// When its latest reading arrived.
     last_seen: Instant,
     /// The run of the collector whose readings started it, from its connection's hello
@@ -185,7 +187,8 @@ impl Recognizer {
             return Ok(false);
         };
         if let Some(seq) = seq {
-            if state.ended_seq.is_some_and(|ended| seq <= ended) {
+            // A start at the same seq came after this end: only a later end is a new one.
+            if state.ended_seq.is_some_and(|ended| seq <= ended) || state.started_seq.is_some_and(|s| seq < s) {
                 return Ok(false);
             }
             state.ended_seq = Some(seq);
@@ -198,6 +201,32 @@ impl Recognizer {
             return Ok(false);
         }
         self.gesture(stream, segment.recording);
+        Ok(true)
+    }
+
+    /// Begins a gesture on `stream` at its next reading (ending one under way), if
+    /// `client` may; the stream is followed from now if it was not.
+    pub(super) fn start(&mut self, client: ClientId, stream: &str, seq: Option<u64>) -> Result<bool, ProtoError> {
+        if self.streams.get(stream).is_none_or(|s| s.owner != client) {
+            self.claim_stream(client, stream)?;
+        }
+        let state = self.streams.get_mut(stream).expect("owned or claimed");
+        if let Some(seq) = seq {
+            // An end at the same seq came before this start: only a later start is a new one.
+            if state.started_seq.is_some_and(|s| seq <= s) || state.ended_seq.is_some_and(|ended| seq < ended) {
+                return Ok(false);
+            }
+            state.started_seq = Some(seq);
+        }
+        state.last_seen = Instant::now();
+        self.held -= state.segmenter.held();
+        let finished = state
+            .segmenter
+            .begin()
+            .filter(|seg| !state.spotted_already(&seg.recording));
+        if let Some(seg) = finished {
+            self.gesture(stream, seg.recording);
+        }
         Ok(true)
     }
 
@@ -265,6 +294,7 @@ impl Recognizer {
             spotted_ms: f64::NEG_INFINITY,
             last_seq: None,
             ended_seq: None,
+            started_seq: None,
             last_seen: Instant::now(),
             session,
             owner,
