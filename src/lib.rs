@@ -31,6 +31,7 @@ pub mod demo;
 pub mod emulator;
 pub mod eval;
 pub mod glove;
+pub mod osc;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod protocol;

@@ -323,6 +323,10 @@ fn collect_and_demo_refuse_settings_that_cannot_work() {
         let collect = ["collect", "--port", "/nonexistent/glove", "--server", "127.0.0.1:9"];
         refused(&[&collect[..], &args].concat(), says);
     }
+    refused(
+        &["serve", "--osc-in", "0.0.0.0:0", "--bank", "/nonexistent"],
+        "OSC carries no token: name the hosts it may take packets from with --osc-allow IP",
+    );
     refused(&["collect"], "give --port PATH (a glove's serial port) or --stdin");
     refused(&["collect", "--stdin", "--channels", "a,a"], "named twice");
     refused(&["demo", "--rounds", "0"], "--rounds must be at least 1");

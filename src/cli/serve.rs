@@ -21,6 +21,23 @@ pub struct Args {
     /// over a WebSocket at /ws. Anything but loopback needs --token, as for --listen.
     #[arg(long, value_name = "HOST:PORT")]
     http: Option<String>,
+    /// Also take readings as OSC messages over UDP on HOST:PORT (/gestured/reading STREAM
+    /// values…, /gestured/start STREAM, /gestured/end STREAM, Wekinator's /wek/inputs;
+    /// proto/PROTOCOL.md). OSC carries no token: packets from other hosts than this one are
+    /// dropped unless --osc-allow names them.
+    #[arg(long, value_name = "HOST:PORT")]
+    osc_in: Option<String>,
+    /// A host whose OSC packets --osc-in takes (repeatable); needed to bind beyond loopback.
+    #[arg(long = "osc-allow", value_name = "IP")]
+    osc_allow: Vec<std::net::IpAddr>,
+    /// The stream that Wekinator's /wek/inputs readings belong to.
+    #[arg(long, default_value = "osc-1")]
+    osc_stream: String,
+    /// Also send each classification, query and action as an OSC message over UDP to
+    /// HOST:PORT (/gestured/classified STREAM GESTURE DECISION [V], /gestured/query,
+    /// /gestured/action).
+    #[arg(long, value_name = "HOST:PORT")]
+    osc_out: Option<String>,
     /// Codebook file made by `gestured codebook` (default: the embedded one for the
     /// 22-sensor CyberGlove).
     #[arg(long)]
@@ -186,6 +203,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             bail!("{flag} {addr} reaches beyond this machine, so it needs --token or GESTURED_TOKEN");
         }
     }
+    let osc_in = a.osc_in.as_deref().map(|o| resolve("--osc-in", o)).transpose()?;
+    let osc_out = a.osc_out.as_deref().map(|o| resolve("--osc-out", o)).transpose()?;
+    if let Some(addr) = osc_in.filter(|addr| !addr.ip().is_loopback() && a.osc_allow.is_empty()) {
+        bail!("--osc-in {addr} reaches beyond this machine, and OSC carries no token: name the hosts it may take packets from with --osc-allow IP");
+    }
+    if a.osc_stream.is_empty() || a.osc_stream.len() > gestured::protocol::MAX_ID_LEN {
+        bail!("--osc-stream must be 1-{} bytes", gestured::protocol::MAX_ID_LEN);
+    }
     let model = a.configuration.load()?;
     let learning = learning(&a, model.learning)?;
     let encoder = Arc::new(load_encoder(a.codebook.as_ref())?);
@@ -309,6 +334,20 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 server.with_http(web)
             }
         };
+        let input = match osc_in {
+            None => None,
+            Some(addr) => {
+                let socket =
+                    std::net::UdpSocket::bind(addr).with_context(|| format!("cannot bind {addr} (--osc-in)"))?;
+                eprintln!("gestured: OSC in on udp {}", socket.local_addr()?);
+                Some(gestured::osc::OscIn {
+                    socket,
+                    allow: a.osc_allow,
+                    wek_stream: a.osc_stream,
+                })
+            }
+        };
+        let server = server.with_osc(gestured::osc::Osc { input, output: osc_out });
         server.serve(listener, super::shutdown_signal()).await?;
         Ok(())
     })

@@ -172,6 +172,7 @@ pub struct Server {
     opened: Opened,
     actions: mpsc::Receiver<recognizer::ActionLine>,
     http: Option<TcpListener>,
+    osc: crate::osc::Osc,
 }
 
 impl Server {
@@ -198,12 +199,19 @@ impl Server {
             opened,
             actions,
             http: None,
+            osc: Default::default(),
         })
     }
 
     /// Also serves the web page and its WebSocket (the same protocol) on `listener`.
     pub fn with_http(mut self, listener: TcpListener) -> Self {
         self.http = Some(listener);
+        self
+    }
+
+    /// Also takes readings, and sends recognitions, as OSC over UDP.
+    pub fn with_osc(mut self, osc: crate::osc::Osc) -> Self {
+        self.osc = osc;
         self
     }
 
@@ -236,6 +244,7 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
         opened,
         actions: action_rx,
         http,
+        osc,
     } = server;
     let (events, rx) = mpsc::channel(4096);
     let targets = config.targets();
@@ -288,12 +297,32 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
     // The web layer hands each upgraded WebSocket over here, to be admitted and served
     // exactly as a TCP connection is.
     let (web_tx, mut web_rx) = mpsc::channel(64);
-    let mut web = JoinSet::new();
+    // The web and OSC layers' tasks.
+    let mut layers = JoinSet::new();
     if let Some(http) = http {
         let gate = crate::web::Gate::new(config.token.is_some(), config.max_line, web_tx);
-        web.spawn(crate::web::serve(http, config.max_connections, gate));
+        layers.spawn(crate::web::serve(http, config.max_connections, gate));
     } else {
         drop(web_tx);
+    }
+    // The OSC directions hand over a connection of their own the same way.
+    let (osc_in_tx, mut osc_in_rx) = mpsc::channel(1);
+    let (osc_out_tx, mut osc_out_rx) = mpsc::channel(1);
+    if let Some(input) = osc.input {
+        let token = config.token.clone();
+        layers.spawn(async move {
+            if let Err(e) = crate::osc::run_input(input, token, osc_in_tx).await {
+                tracing::error!(cause = %e, "OSC input stopped");
+            }
+        });
+    }
+    if let Some(target) = osc.output {
+        let token = config.token.clone();
+        layers.spawn(async move {
+            if let Err(e) = crate::osc::run_output(target, token, osc_out_tx).await {
+                tracing::error!(cause = %e, "OSC output stopped");
+            }
+        });
     }
     tokio::pin!(shutdown);
     loop {
@@ -316,6 +345,14 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
                 admit(&mut tasks, socket, peer, next_client, &shared, &stop_rx);
                 next_client += 1;
             }
+            Some((osc, peer)) = osc_in_rx.recv() => {
+                admit(&mut tasks, osc, peer, next_client, &shared, &stop_rx);
+                next_client += 1;
+            }
+            Some((osc, peer)) = osc_out_rx.recv() => {
+                admit(&mut tasks, osc, peer, next_client, &shared, &stop_rx);
+                next_client += 1;
+            }
             _ = &mut shutdown => break,
         }
         // Reap finished connections so the set does not grow.
@@ -324,7 +361,7 @@ async fn serve(server: Server, listener: TcpListener, shutdown: impl Future<Outp
     tracing::info!("shutting down");
     drop(listener);
     let _ = stop_tx.send(true);
-    web.abort_all();
+    layers.abort_all();
     let drain = async { while tasks.join_next().await.is_some() {} };
     if tokio::time::timeout(Duration::from_secs(5), drain).await.is_err() {
         tracing::warn!("some connections did not close in 5 s");
