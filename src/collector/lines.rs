@@ -12,7 +12,7 @@ use tokio::time::Instant;
 
 use super::takes::TakeWriter;
 use super::{CollectorConfig, Item, Shared};
-use crate::protocol::{reading_line, Device, MAX_CHANNELS};
+use crate::protocol::{reading_line, Device, Request, MAX_CHANNELS};
 
 /// Longest input line, bytes: a reading of 256 channels is a few kilobytes.
 const MAX_LINE: usize = 64 * 1024;
@@ -394,9 +394,14 @@ async fn skip_line(input: &mut (impl AsyncBufRead + Unpin)) {
 /// A `start` or `end` of the gesture on `stream` after the reading `seq`, which the server
 /// ignores when resent after a reconnection.
 fn mark_item(kind: &str, stream: &str, seq: u64) -> Item {
+    let (stream, seq_) = (stream.to_string(), Some(seq));
+    let request = match kind {
+        "start" => Request::Start { stream, seq: seq_ },
+        _ => Request::End { stream, seq: seq_ },
+    };
     Item {
         seq,
-        line: serde_json::json!({"type": kind, "stream": stream, "seq": seq}).to_string(),
+        line: serde_json::to_string(&request).expect("a request serialises"),
         reading: false,
     }
 }

@@ -17,7 +17,7 @@ use tokio::sync::{mpsc, oneshot};
 use tokio::time::Instant;
 
 use crate::protocol::framing::LineFramer;
-use crate::protocol::reading_line;
+use crate::protocol::{reading_line, Request};
 use crate::server::transport::{Inbound, Outbound, Transport};
 
 /// An OSC direction asks the server for a new connection this long after its last ended.
@@ -60,6 +60,11 @@ fn hello(name: &str, role: &str, token: Option<&str>) -> String {
             .to_string();
     line.push('\n');
     line
+}
+
+/// A request as its line (without the newline).
+fn mark(request: Request) -> String {
+    serde_json::to_string(&request).expect("a request serialises")
 }
 
 /// Counts problems, reporting the first few and then one in a thousand.
@@ -156,14 +161,14 @@ impl InputReader {
                     *last_t = now.max(*last_t + 0.01);
                     out.push_str(&reading_line(stream, *seq, *last_t, values));
                 }
-                codec::Input::Start(_) | codec::Input::End(_) => {
-                    let kind = if matches!(input, codec::Input::Start(_)) {
-                        "start"
-                    } else {
-                        "end"
-                    };
-                    out.push_str(&serde_json::json!({"type": kind, "stream": stream, "seq": *seq}).to_string());
-                }
+                codec::Input::Start(_) => out.push_str(&mark(Request::Start {
+                    stream: stream.clone(),
+                    seq: Some(*seq),
+                })),
+                codec::Input::End(_) => out.push_str(&mark(Request::End {
+                    stream: stream.clone(),
+                    seq: Some(*seq),
+                })),
             }
             out.push('\n');
         }
