@@ -101,11 +101,24 @@ fn collect(addr: &str, args: &[&str], input: &str) -> (std::process::ExitStatus,
     (status, err)
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn piped_takes_reach_the_server_as_gestures_of_the_declared_device() {
+/// A `gestured serve` process with a codebook for the 3-channel device, in a directory of
+/// its own (kept while the test runs).
+fn device_server() -> (tempfile::TempDir, ServerChild) {
     let dir = tempfile::tempdir().unwrap();
     let codebook = codebook(dir.path());
     let server = ServerChild::start(&dir.path().join("bank"), &["--codebook", codebook.to_str().unwrap()]);
+    (dir, server)
+}
+
+/// The counts `gestured collect` prints on stderr as it exits.
+fn collect_stats(err: &str) -> Value {
+    let line = err.lines().find_map(|l| l.strip_prefix("gestured collect: "));
+    serde_json::from_str(line.unwrap_or_else(|| panic!("no stats in {err}"))).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn piped_takes_reach_the_server_as_gestures_of_the_declared_device() {
+    let (_dir, server) = device_server();
     let (mut watcher, hello) = Client::connect(server.socket_addr()).await;
     assert_eq!(hello["channels"], 3);
     let takes = [take(0, 50, 0.1), take(1, 50, 0.3)];
@@ -121,11 +134,7 @@ async fn piped_takes_reach_the_server_as_gestures_of_the_declared_device() {
     .await
     .unwrap();
     assert!(status.success(), "{err}");
-    let stats: Value = err
-        .lines()
-        .find_map(|l| l.strip_prefix("gestured collect: "))
-        .map(|s| serde_json::from_str(s).unwrap())
-        .unwrap_or_else(|| panic!("no stats in {err}"));
+    let stats = collect_stats(&err);
     assert_eq!(stats["taken"], 100, "{stats}");
     assert_eq!(stats["sent"], 100, "{stats}");
     assert_eq!(stats["bad_records"], 0, "{stats}");
@@ -159,9 +168,7 @@ async fn a_device_the_codebook_does_not_fit_is_named_and_the_collector_exits() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_lines_are_skipped_and_counted_and_json_lines_work_too() {
-    let dir = tempfile::tempdir().unwrap();
-    let codebook = codebook(dir.path());
-    let server = ServerChild::start(&dir.path().join("bank"), &["--codebook", codebook.to_str().unwrap()]);
+    let (_dir, server) = device_server();
     let (mut watcher, _) = Client::connect(server.socket_addr()).await;
     let mut input = String::from("{\"channels\":[\"ax\",\"ay\",\"az\"]}\n");
     for (t, v) in take(1, 40, 0.0).readings() {
@@ -174,8 +181,7 @@ async fn bad_lines_are_skipped_and_counted_and_json_lines_work_too() {
         .unwrap();
     assert!(status.success(), "{err}");
     assert!(err.contains("2 values where the device has 3 channels"), "{err}");
-    let stats: Value =
-        serde_json::from_str(err.lines().find_map(|l| l.strip_prefix("gestured collect: ")).unwrap()).unwrap();
+    let stats = collect_stats(&err);
     assert_eq!(
         (stats["sent"].as_u64(), stats["bad_records"].as_u64()),
         (Some(40), Some(4)),
@@ -209,9 +215,7 @@ fn python_client(args: &[&str], input: &str) -> Option<String> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_python_client_declares_its_device_streams_takes_and_teaches_from_the_keyboard() {
-    let dir = tempfile::tempdir().unwrap();
-    let codebook = codebook(dir.path());
-    let server = ServerChild::start(&dir.path().join("bank"), &["--codebook", codebook.to_str().unwrap()]);
+    let (dir, server) = device_server();
     let names: Vec<String> = CHANNELS.iter().map(|c| c.to_string()).collect();
     let files: Vec<String> = (0..2)
         .map(|shape| {
@@ -268,9 +272,7 @@ fn take_with_a_rest(shape: usize) -> Recording {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn as_whole_takes_each_piped_file_is_one_gesture_still_moments_and_all() {
-    let dir = tempfile::tempdir().unwrap();
-    let codebook = codebook(dir.path());
-    let server = ServerChild::start(&dir.path().join("bank"), &["--codebook", codebook.to_str().unwrap()]);
+    let (_dir, server) = device_server();
     let (mut watcher, _) = Client::connect(server.socket_addr()).await;
     let takes = [take_with_a_rest(0), take_with_a_rest(1)];
     let input = csv(&takes);
