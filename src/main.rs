@@ -9,8 +9,9 @@ fn main() -> ExitCode {
     let raw: Vec<std::ffi::OsString> = std::env::args_os().collect();
     let mut command = <cli::Cli as clap::CommandFactory>::command();
     let settings = cli::settings::named(&raw);
+    let mut configuration = None;
     if let Some(file) = &settings {
-        command = match cli::settings::apply(command, std::path::Path::new(file)) {
+        (command, configuration) = match cli::settings::apply(command, std::path::Path::new(file)) {
             Ok(c) => c,
             Err(e) => {
                 eprintln!("gestured: error: {e:#}");
@@ -35,7 +36,7 @@ fn main() -> ExitCode {
             return ExitCode::from(u8::try_from(e.exit_code()).unwrap_or(2));
         }
     };
-    match cli::run(args) {
+    match cli::run(args, configuration) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("gestured: error: {e:#}");

@@ -347,7 +347,8 @@ fn collect_and_demo_refuse_settings_that_cannot_work() {
 }
 
 /// `serve` takes its example bound and safeguards from the configuration's `learning`
-/// section, a flag given beside it wins, and settings out of range are refused by name.
+/// section (of a --config file, or of the --settings file beside [serve]), a flag given
+/// beside it wins, and settings out of range are refused by name.
 #[test]
 fn serve_learns_as_its_configuration_says_unless_a_flag_overrides_it() {
     use std::io::{BufRead, BufReader, Write};
@@ -361,7 +362,7 @@ fn serve_learns_as_its_configuration_says_unless_a_flag_overrides_it() {
     let stats = |flags: &[&str]| -> serde_json::Value {
         let bank = tempfile::tempdir().unwrap();
         let mut server = Command::new(env!("CARGO_BIN_EXE_gestured"))
-            .args(["serve", "--listen", "127.0.0.1:0", "--config", file, "--bank"])
+            .args(["serve", "--listen", "127.0.0.1:0", "--bank"])
             .arg(bank.path())
             .args(flags)
             .stderr(Stdio::piped())
@@ -390,14 +391,39 @@ fn serve_learns_as_its_configuration_says_unless_a_flag_overrides_it() {
         server.wait().unwrap();
         stats
     };
-    let from_file = stats(&[]);
+    let from_file = stats(&["--config", file]);
     assert_eq!(from_file["max_examples"], 7, "{from_file}");
     assert_eq!(from_file["admit_margin"], serde_json::Value::Null, "{from_file}");
     assert_eq!(from_file["drift_margin"], 1.0, "{from_file}");
-    let overridden = stats(&["--admit-margin", "2.5", "--max-examples", "9", "--no-drift-guard"]);
+    let overridden = stats(&[
+        "--config",
+        file,
+        "--admit-margin",
+        "2.5",
+        "--max-examples",
+        "9",
+        "--no-drift-guard",
+    ]);
     assert_eq!(overridden["max_examples"], 9, "{overridden}");
     assert_eq!(overridden["admit_margin"], 2.5, "{overridden}");
     assert_eq!(overridden["drift_margin"], serde_json::Value::Null, "{overridden}");
+    // The same sections in a settings file, beside its [serve]; a --config file's fields
+    // are laid over them.
+    let settings = dir.path().join("host.toml");
+    std::fs::write(
+        &settings,
+        "[serve]\nmax-streams = 9\n\n[learning]\nmax_examples = 6\ndrift_margin = 0.5\n",
+    )
+    .unwrap();
+    let settings = settings.to_str().unwrap();
+    let from_settings = stats(&["--settings", settings]);
+    assert_eq!(from_settings["max_examples"], 6, "{from_settings}");
+    assert_eq!(from_settings["drift_margin"], 0.5, "{from_settings}");
+    let partial = dir.path().join("partial.toml");
+    std::fs::write(&partial, "[learning]\nmax_examples = 8\n").unwrap();
+    let both = stats(&["--settings", settings, "--config", partial.to_str().unwrap()]);
+    assert_eq!(both["max_examples"], 8, "{both}");
+    assert_eq!(both["drift_margin"], 0.5, "{both}");
 
     let bank = dir.path().join("bank");
     let bank = bank.to_str().unwrap();

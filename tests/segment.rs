@@ -211,3 +211,73 @@ fn a_begun_gesture_holds_every_reading_until_it_is_ended() {
     assert!(s.flush().is_none());
     assert_eq!(s.dropped_short(), 1);
 }
+
+/// `stream` with white noise of `sigma` added to every value, from a fixed seed.
+fn noisy(moves: &[(f64, f64)], total_ms: f64, sigma: f64) -> Vec<(f64, Vec<f64>)> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let mut normal = || {
+        let (u, v): (f64, f64) = (rng.gen_range(1e-12..1.0), rng.gen());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    stream(moves, total_ms)
+        .into_iter()
+        .map(|(t, v)| (t, v.into_iter().map(|x| x + sigma * normal()).collect()))
+        .collect()
+}
+
+fn segments(config: SegmenterConfig, readings: &[(f64, Vec<f64>)]) -> Vec<(f64, f64)> {
+    let mut s = Segmenter::new(config, &[1.0, 1.0]);
+    let mut got: Vec<_> = readings.iter().filter_map(|(t, v)| s.push(*t, v)).collect();
+    got.extend(s.flush());
+    got.iter()
+        .map(|g| (g.recording.times()[0], *g.recording.times().last().unwrap()))
+        .collect()
+}
+
+/// A sensor noisier than the fixed threshold allows seems to move all the time; with the
+/// threshold taken from its noise, its two moves are found where they are.
+#[test]
+fn a_threshold_from_the_streams_noise_holds_where_a_fixed_one_cannot() {
+    let moves = [(3000.0, 4000.0), (6000.0, 7000.0)];
+    let readings = noisy(&moves, 9000.0, 0.3);
+    let fixed = segments(SegmenterConfig::default(), &readings);
+    assert!(
+        fixed.len() != 2,
+        "the noise should defeat the fixed threshold: {fixed:?}"
+    );
+    let calibrated = SegmenterConfig {
+        noise_factor: Some(2.0),
+        ..SegmenterConfig::default()
+    };
+    let got = segments(calibrated, &readings);
+    assert_eq!(got.len(), 2, "{got:?}");
+    for ((start, end), (a, b)) in got.iter().zip(moves) {
+        assert!(
+            (start - a).abs() <= 300.0 && (end - b).abs() <= 300.0,
+            "{start}..{end} for {a}..{b}"
+        );
+    }
+}
+
+/// Until a second has been measured nothing moves; a sensor that repeats its readings
+/// exactly when still gets `min_speed_threshold`, not zero.
+#[test]
+fn a_noise_threshold_starts_fixed_and_has_a_floor() {
+    let config = SegmenterConfig {
+        noise_factor: Some(2.0),
+        min_speed_threshold: 0.3,
+        ..SegmenterConfig::default()
+    };
+    let mut s = Segmenter::new(config, &[1.0, 1.0]);
+    for (t, v) in stream(&[], 500.0) {
+        s.push(t, &v);
+    }
+    assert_eq!(s.speed_threshold(), f64::INFINITY);
+    assert_eq!(s.noise_level(), None);
+    for (t, v) in stream(&[], 3000.0).into_iter().skip(51) {
+        s.push(t, &v);
+    }
+    assert_eq!(s.noise_level(), Some(0.0));
+    assert_eq!(s.speed_threshold(), 0.3);
+}

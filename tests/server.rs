@@ -674,3 +674,53 @@ async fn a_started_gesture_lasts_until_its_end_and_a_resent_start_is_ignored() {
     let s = c.call(json!({"type":"stats"}), "st").await;
     assert_eq!(s["gestures"], 1, "one gesture from start to end: {s}");
 }
+
+/// A glove whose readings come in units four times finer than its codebook's, with its
+/// noise: the fixed motion threshold takes its rest for motion, and a threshold from each
+/// stream's own noise (`--noise-factor`) finds its two letters, after a second of rest to
+/// calibrate on. Counted by the `classified` pushes, one a gesture cut.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_threshold_from_the_noise_cuts_a_sensor_in_other_units() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let mut noisy = |readings: Vec<(f64, Vec<f64>)>| -> Vec<(f64, Vec<f64>)> {
+        readings
+            .into_iter()
+            .map(|(t, v)| {
+                let v = v
+                    .iter()
+                    .map(|x| 4.0 * (x + 2.0 * (rng.gen::<f64>() - 0.5) * 3.46))
+                    .collect();
+                (t, v)
+            })
+            .collect()
+    };
+    // 1.5 s of rest, A, 1 s of rest (beside the 0.9 s of each letter's own), B: 10 ms apart.
+    let a = letter_stream("A", 1, 1, 1500.0);
+    let mut readings: Vec<(f64, Vec<f64>)> = (0..150).map(|i| (i as f64 * 10.0, a[0].1.clone())).collect();
+    readings.extend(a);
+    let (t, last) = readings.last().cloned().unwrap();
+    readings.extend((1..=100).map(|i| (t + i as f64 * 10.0, last.clone())));
+    readings.extend(letter_stream("B", 1, 2, t + 1010.0));
+    let stream = noisy(readings);
+    let cuts = |noise_factor: Option<f64>| {
+        let stream = stream.clone();
+        async move {
+            let dir = tempfile::tempdir().unwrap();
+            let mut config = ServerConfig::new(dir.path().to_path_buf());
+            config.recognizer.segmenter.noise_factor = noise_factor;
+            let server = TestServer::start_with(config).await;
+            let (mut user, _) = Client::connect(server.addr).await;
+            let mut glove = Client::collector(server.addr, "glove-1").await;
+            send_readings(&mut glove, "glove-1", &stream, 0).await;
+            glove.call(json!({"type":"end","stream":"glove-1"}), "e").await;
+            user.call(json!({"type":"ping"}), "p").await;
+            let cut = user.pending().iter().filter(|m| m["type"] == "classified").count();
+            server.stop().await;
+            cut
+        }
+    };
+    let fixed = cuts(None).await;
+    assert_ne!(fixed, 2, "the fixed threshold should fail on this sensor: {fixed} cut");
+    assert_eq!(cuts(Some(2.0)).await, 2);
+}

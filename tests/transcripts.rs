@@ -63,3 +63,40 @@ async fn every_transcript_replays() {
     }
     assert!(replayed >= 2, "transcripts in proto/examples");
 }
+
+/// `teach.jsonl` names the queries an empty bank numbers, so its hello requires one: piped
+/// at a used bank, the connection gets `bank_not_empty` and is closed, and nothing it sent
+/// after the hello changes the bank.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_teaching_transcript_refuses_a_used_bank() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let transcript =
+        std::fs::read(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("proto/examples/teach.jsonl")).unwrap();
+    let bank = tempfile::tempdir().unwrap();
+    let server = TestServer::start(bank.path()).await;
+    let (mut c, _) = Client::connect(server.addr).await;
+    c.send_raw(&transcript).await;
+    let before = c.reply("l2").await;
+    assert_eq!(common::gesture_names(&before), ["halt"], "{before}");
+
+    let mut again = tokio::net::TcpStream::connect(server.addr).await.unwrap();
+    // The server may close before it has read every line; what it sent is still whole.
+    let _ = again.write_all(&transcript).await;
+    let mut got = String::new();
+    tokio::time::timeout(std::time::Duration::from_secs(20), again.read_to_string(&mut got))
+        .await
+        .expect("the server closes the connection")
+        .unwrap();
+    let lines: Vec<Value> = got.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 2, "the server's hello, the refusal, nothing else: {got}");
+    assert_eq!(lines[1]["code"], "bank_not_empty", "{got}");
+    assert_eq!(lines[1]["re"], "h1", "{got}");
+    assert_eq!(lines[1]["fatal"], true, "{got}");
+
+    let after = c.call(serde_json::json!({"type":"list"}), "l").await;
+    assert_eq!(
+        after["gestures"], before["gestures"],
+        "the refused lines changed the bank"
+    );
+    server.stop().await;
+}

@@ -44,7 +44,7 @@ fuzz_target!(|data: &[u8]| {
     let (tx, _inbox) = outbox::outbox(1 << 20);
     r.handle(Event::Connect {
         client: 1,
-        handle: ClientHandle::new(tx, Arc::new(tokio::sync::Notify::new()), true),
+        handle: ClientHandle::new(tx, Arc::new(tokio::sync::Notify::new()), Arc::new(tokio::sync::Notify::new()), true),
     });
     for line in lines {
         match decode(&line) {

@@ -18,7 +18,7 @@ pub struct Args {
     #[arg(long)]
     emulated: bool,
     #[command(flatten)]
-    configuration: super::preset::Choice,
+    pub(super) configuration: super::preset::Choice,
     /// Codewords of the first stream's codebook (default: the configuration's).
     #[arg(long)]
     size: Option<usize>,

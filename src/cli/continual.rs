@@ -32,7 +32,7 @@ pub struct Args {
     #[arg(long)]
     natural: bool,
     #[command(flatten)]
-    configuration: super::preset::Choice,
+    pub(super) configuration: super::preset::Choice,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,

@@ -24,7 +24,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     #[command(flatten)]
-    configuration: super::preset::Choice,
+    pub(super) configuration: super::preset::Choice,
     /// Skip the DTW baseline.
     #[arg(long)]
     no_dtw: bool,

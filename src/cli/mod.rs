@@ -33,7 +33,8 @@ pub struct Cli {
     #[arg(long, global = true, default_value = "text", value_parser = ["text", "json"])]
     log_format: String,
     /// Settings file (TOML): a section per command, as [serve] and [collect], whose keys
-    /// are its long flag names (still-ms = 400); flags on the command line win.
+    /// are its long flag names (still-ms = 400), and the recognizer's configuration in the
+    /// sections `gestured config` prints; flags on the command line win.
     #[arg(long, global = true, value_name = "FILE.toml")]
     settings: Option<std::path::PathBuf>,
     #[command(subcommand)]
@@ -46,7 +47,7 @@ enum Command {
     /// glove, collector and an auto-labelling client.
     Demo(demo::Args),
     /// Run the recognizer service: one JSON object per line over TCP.
-    Serve(serve::Args),
+    Serve(Box<serve::Args>),
     /// Build a codebook file by LBG from recordings (the offline half of the preprocessor).
     Codebook(codebook::Args),
     /// Run the few-shot evaluation protocol on a recorded data set, beside 1-NN DTW.
@@ -62,7 +63,8 @@ enum Command {
     /// and write the best configuration (for serve and eval --config).
     #[command(hide = true)]
     Tune(tune::Args),
-    /// Print a preset configuration as JSON (a starting point for --config files).
+    /// Print a preset configuration as TOML (a starting point for --settings and --config
+    /// files).
     Config(preset::Args),
     /// Emulate a CyberGlove on a pseudo-terminal, performing the paper's 14 letters.
     ///
@@ -81,6 +83,18 @@ enum Command {
 }
 
 impl Command {
+    /// The configuration choice of a command that takes one.
+    fn configuration(&mut self) -> Option<&mut preset::Choice> {
+        match self {
+            Command::Serve(a) => Some(&mut a.configuration),
+            Command::Eval(a) => Some(&mut a.configuration),
+            Command::Codebook(a) => Some(&mut a.configuration),
+            Command::Continual(a) => Some(&mut a.configuration),
+            Command::Tune(a) => Some(&mut a.configuration),
+            _ => None,
+        }
+    }
+
     /// Whether it only reads files and writes reports: no sockets, no serial port.
     fn is_offline(&self) -> bool {
         matches!(
@@ -117,15 +131,18 @@ fn finite_non_negative(flag: &str, value: f64) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs the chosen subcommand.
-pub fn run(cli: Cli) -> anyhow::Result<()> {
+/// Runs the chosen subcommand, with the configuration sections of the `--settings` file.
+pub fn run(mut cli: Cli, configuration: Option<preset::Overlay>) -> anyhow::Result<()> {
     init_logging(&cli.log_format);
+    if let Some(choice) = cli.command.configuration() {
+        choice.settings = configuration.map(Box::new);
+    }
     if cli.command.is_offline() {
         end_quietly_on_closed_pipe();
     }
     match cli.command {
         Command::Demo(a) => demo::run(a),
-        Command::Serve(a) => serve::run(a),
+        Command::Serve(a) => serve::run(*a),
         Command::Eval(a) => eval::run(a),
         Command::Continual(a) => continual::run(a),
         Command::Peers(a) => peers::run(a),

@@ -43,7 +43,7 @@ pub struct Args {
     #[arg(long)]
     codebook: Option<PathBuf>,
     #[command(flatten)]
-    configuration: super::preset::Choice,
+    pub(super) configuration: super::preset::Choice,
     /// Directory of the gesture bank (default: $XDG_DATA_HOME/gestured/bank or
     /// ~/.local/share/gestured/bank).
     #[arg(long)]
@@ -96,6 +96,16 @@ pub struct Args {
     /// A gesture ends after the hand is still this long, ms.
     #[arg(long, default_value_t = 500.0)]
     still_ms: f64,
+    /// Take each stream's motion threshold from its own noise: moving when its speed
+    /// exceeds this many times how fast it seems to move in its stiller seconds (2 suits
+    /// the sets measured), after a first second of calibration. For a sensor whose units or
+    /// noise the codebook's scales do not match [default: the fixed --speed-threshold].
+    #[arg(long)]
+    noise_factor: Option<f64>,
+    /// Moving when a stream's speed exceeds this many of the codebook's channel scales per
+    /// second.
+    #[arg(long, default_value_t = 1.0)]
+    speed_threshold: f64,
     /// Also cut gestures where the hand speeds up sharply after slowing (scale units/s²).
     #[arg(long)]
     accel_threshold: Option<f64>,
@@ -211,7 +221,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.osc_stream.is_empty() || a.osc_stream.len() > gestured::protocol::MAX_ID_LEN {
         bail!("--osc-stream must be 1-{} bytes", gestured::protocol::MAX_ID_LEN);
     }
-    let model = a.configuration.load()?;
+    let chosen = a.configuration.load_described()?;
+    let (model, configuration) = (chosen.config, chosen.described);
     let learning = learning(&a, model.learning)?;
     let encoder = Arc::new(load_encoder(a.codebook.as_ref())?);
     let mut config = ServerConfig::new(a.bank.unwrap_or_else(server::default_bank_dir));
@@ -260,6 +271,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.recognizer.query_ttl = Duration::from_secs(a.query_ttl_s);
     config.recognizer.segmenter.still_ms = a.still_ms;
     config.recognizer.segmenter.accel_threshold = a.accel_threshold;
+    config.recognizer.segmenter.speed_threshold = a.speed_threshold;
+    config.recognizer.segmenter.noise_factor = a.noise_factor;
     config.recognizer.auto_learn = !a.no_auto_learn;
     config.recognizer.segmentation = if a.spotting {
         Segmentation::Spotting
@@ -268,11 +281,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
     config.recognizer.learn_cpu = a.learn_cpu.clamp(0.05, 1.0);
     config.recognizer.learning = learning;
-    config
-        .recognizer
-        .segmenter
-        .check()
-        .map_err(|e| anyhow::anyhow!("segmenter: {e} (see --still-ms, --accel-threshold)"))?;
+    config.recognizer.segmenter.check().map_err(|e| {
+        anyhow::anyhow!("segmenter: {e} (see --still-ms, --speed-threshold, --noise-factor, --accel-threshold)")
+    })?;
     super::finite_non_negative("--learn-cpu", a.learn_cpu)?;
     // Before listening: a client must not reach a server that is about to stop.
     if config.bank_dir.exists() && !config.bank_dir.is_dir() {
@@ -286,13 +297,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .codebook
         .as_ref()
         .map_or("the embedded CyberGlove codebook".to_string(), |p| {
-            p.display().to_string()
-        });
-    let configuration = a
-        .configuration
-        .config
-        .as_ref()
-        .map_or(format!("preset {}", a.configuration.preset), |p| {
             p.display().to_string()
         });
     let (theirs, ours) = (encoder.config(), &model.preprocess);

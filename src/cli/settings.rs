@@ -12,7 +12,9 @@
 //! poll = true
 //! ```
 //!
-//! Keys outside a section apply to every command that has such a flag. Each setting becomes
+//! Keys outside a section apply to every command that has such a flag. The sections
+//! [preprocess], [model], [decision] and [learning] are the recognizer's configuration, as
+//! `gestured config` prints it, for every command that takes one. Each setting becomes
 //! the flag's default before clap parses the command line, so clap checks its value as it
 //! checks a flag's, and a flag given on the command line (or its environment variable) wins.
 
@@ -21,6 +23,8 @@ use std::path::Path;
 
 use anyhow::{bail, Context};
 use clap::{ArgAction, Command};
+
+use super::preset::{Overlay, SECTIONS};
 
 /// The file `--settings` names in `args` (`--settings FILE` or `--settings=FILE`), if any:
 /// it must be read before clap parses, since it changes what clap parses with.
@@ -35,15 +39,21 @@ pub fn named(args: &[OsString]) -> Option<OsString> {
     })
 }
 
-/// `cli` with the settings of the file at `path` as its subcommands' defaults.
-pub fn apply(cli: Command, path: &Path) -> anyhow::Result<Command> {
+/// `cli` with the settings of the file at `path` as its subcommands' defaults, and the
+/// file's configuration sections.
+pub fn apply(cli: Command, path: &Path) -> anyhow::Result<(Command, Option<Overlay>)> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read settings {}", path.display()))?;
     let table: toml::Table = text
         .parse()
         .with_context(|| format!("{} is not valid TOML", path.display()))?;
+    let overlay = Overlay::from_settings(&table, path)
+        .with_context(|| format!("{} is not a valid configuration", path.display()))?;
     let mut cli = cli;
     let mut loose = Vec::new();
     for (key, value) in table {
+        if SECTIONS.contains(&key.as_str()) {
+            continue;
+        }
         match value {
             toml::Value::Table(section) => {
                 if cli.find_subcommand(&key).is_none() {
@@ -73,7 +83,7 @@ pub fn apply(cli: Command, path: &Path) -> anyhow::Result<Command> {
             cli = set(cli, &name, &flag, &value, path)?;
         }
     }
-    Ok(cli)
+    Ok((cli, overlay))
 }
 
 /// Sets one setting as the default of subcommand `name`'s flag `--key`.
@@ -119,7 +129,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let f = dir.path().join("s.toml");
         std::fs::write(&f, file).unwrap();
-        let cli = apply(super::super::TestCli::command(), &f)?;
+        let (cli, _) = apply(super::super::TestCli::command(), &f)?;
         let args: Vec<&str> = ["gestured"].iter().chain(args).copied().collect();
         Ok(cli.try_get_matches_from(args)?)
     }

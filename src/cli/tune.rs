@@ -19,7 +19,7 @@ pub struct Args {
     #[arg(long)]
     grid: Option<String>,
     #[command(flatten)]
-    configuration: super::preset::Choice,
+    pub(super) configuration: super::preset::Choice,
     /// Training takes per class, comma-separated: a combination scores the mean accuracy.
     #[arg(long, value_delimiter = ',', default_value = "2,4")]
     examples: Vec<usize>,
@@ -32,7 +32,8 @@ pub struct Args {
     /// Seed of the splits.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Where to write the best configuration (serve and eval take it with --config).
+    /// Where to write the best configuration, JSON if it ends in .json, else TOML (serve and
+    /// eval take it with --config).
     #[arg(short, long, default_value = "tuned.json")]
     output: PathBuf,
     /// Progress file: each finished combination is appended, and a rerun skips them
@@ -42,7 +43,8 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let base = a.configuration.load()?;
+    let chosen = a.configuration.load_described()?;
+    let base = &chosen.config;
     let grid = match &a.grid {
         Some(spec) => Grid::parse(spec).map_err(|e| anyhow::anyhow!("--grid: {e}"))?,
         None => Grid::around_default(),
@@ -56,7 +58,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         dtw: false,
         ..Protocol::default()
     };
-    let candidates = grid.candidates(&base);
+    let candidates = grid.candidates(base);
     if candidates.is_empty() {
         bail!("the grid has no valid combination (is every hop longer than every window?)");
     }
@@ -71,7 +73,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let header = serde_json::json!({
         "tune": 1,
         "data": data.name,
-        "base": serde_json::to_value(&base)?,
+        "base": serde_json::to_value(base)?,
         "examples": a.examples,
         "test_per_class": a.test_per_class,
         "repeats": a.repeats,
@@ -144,7 +146,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .find(|c| c.key == best.key)
         .expect("ranked from candidates")
         .config;
-    std::fs::write(&a.output, serde_json::to_string_pretty(config)? + "\n")
+    let json = a.output.extension().is_some_and(|e| e == "json");
+    std::fs::write(&a.output, super::preset::render(config, chosen.base, json)?)
         .with_context(|| format!("cannot write {}", a.output.display()))?;
     println!("best: {} -> {}", best.key, a.output.display());
     Ok(())

@@ -401,7 +401,7 @@ fn mark_item(kind: &str, stream: &str, seq: u64) -> Item {
     };
     Item {
         seq,
-        line: serde_json::to_string(&request).expect("a request serialises"),
+        line: request.line(),
         reading: false,
     }
 }

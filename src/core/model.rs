@@ -7,8 +7,9 @@ use serde::{Deserialize, Serialize};
 use super::hmm::{DiscreteHmm, HmmError, Observations, Topology, TrainOptions, TrainReport, MAX_STATES};
 
 /// How many states a new gesture's model gets.
+// Unknown fields are refused here, as a tagged enum's cannot be reported as ignored.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "rule")]
+#[serde(rename_all = "snake_case", tag = "rule", deny_unknown_fields)]
 pub enum StateRule {
     /// Always this many (the paper used 5).
     Fixed {

@@ -62,11 +62,6 @@ fn hello(name: &str, role: &str, token: Option<&str>) -> String {
     line
 }
 
-/// A request as its line (without the newline).
-fn mark(request: Request) -> String {
-    serde_json::to_string(&request).expect("a request serialises")
-}
-
 /// Counts problems, reporting the first few and then one in a thousand.
 #[derive(Default)]
 struct Reports(u64);
@@ -161,14 +156,20 @@ impl InputReader {
                     *last_t = now.max(*last_t + 0.01);
                     out.push_str(&reading_line(stream, *seq, *last_t, values));
                 }
-                codec::Input::Start(_) => out.push_str(&mark(Request::Start {
-                    stream: stream.clone(),
-                    seq: Some(*seq),
-                })),
-                codec::Input::End(_) => out.push_str(&mark(Request::End {
-                    stream: stream.clone(),
-                    seq: Some(*seq),
-                })),
+                codec::Input::Start(_) => out.push_str(
+                    &Request::Start {
+                        stream: stream.clone(),
+                        seq: Some(*seq),
+                    }
+                    .line(),
+                ),
+                codec::Input::End(_) => out.push_str(
+                    &Request::End {
+                        stream: stream.clone(),
+                        seq: Some(*seq),
+                    }
+                    .line(),
+                ),
             }
             out.push('\n');
         }

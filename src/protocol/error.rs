@@ -33,6 +33,9 @@ pub enum ErrorCode {
     TooManyReadings,
     /// The bank has as many gestures as it may; a new one is refused.
     BankFull,
+    /// A hello that requires an empty bank, on a bank with gestures. Fatal, so that the
+    /// lines sent after it (a transcript's teaching) change nothing.
+    BankNotEmpty,
     /// A reading whose `seq` jumps implausibly far past the stream's last.
     BadSeq,
     /// A gesture of that name exists already.
@@ -76,6 +79,7 @@ impl ErrorCode {
                 | ErrorCode::SlowConsumer
                 | ErrorCode::IdleTimeout
                 | ErrorCode::ShuttingDown
+                | ErrorCode::BankNotEmpty
         )
     }
 }

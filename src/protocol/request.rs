@@ -109,6 +109,10 @@ pub enum Request {
         /// the connection sends must have as many values as it has channels.
         #[serde(default)]
         device: Option<super::Device>,
+        /// Refuse the connection unless the bank has no gestures: for scripts whose
+        /// answers name the queries an empty bank numbers (`q1`, `q2`, …).
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        require_empty_bank: bool,
         /// Ignored by the server (a server hello echoed back is harmless).
         #[serde(default, rename = "server")]
         _server: Option<Value>,
@@ -306,6 +310,11 @@ fn default_stream() -> String {
 }
 
 impl Request {
+    /// The request as its line (without the newline).
+    pub fn line(&self) -> String {
+        serde_json::to_string(self).expect("a request serialises")
+    }
+
     /// The type name, as on the wire.
     pub fn kind(&self) -> &'static str {
         match self {

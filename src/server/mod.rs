@@ -435,8 +435,15 @@ enum Close {
     Eof,
     /// A fatal error, with the id of the request that caused it.
     Fatal(ProtoError, Option<serde_json::Value>),
+    /// Refused by the recognizer, whose reply is queued.
+    Finished,
     Killed,
 }
+
+/// How long a connection the recognizer refused goes on reading (and discarding) after its
+/// last reply is written: closing with unread bytes would reset the connection, and the
+/// peer (`nc < transcript`) could lose that reply.
+const LINGER: Duration = Duration::from_secs(1);
 
 async fn connection<T: Transport>(
     socket: T,
@@ -466,9 +473,9 @@ async fn serve_connection<T: Transport>(
     let config = &shared.config;
     let (mut reader, writer) = socket.split();
     let (tx, rx) = outbox::outbox(config.send_queue_bytes);
-    let kill = Arc::new(Notify::new());
+    let (kill, finish) = (Arc::new(Notify::new()), Arc::new(Notify::new()));
     let mut authed = config.token.is_none();
-    let handle = ClientHandle::new(tx.clone(), Arc::clone(&kill), authed);
+    let handle = ClientHandle::new(tx.clone(), Arc::clone(&kill), Arc::clone(&finish), authed);
     if shared.events.send(Event::Connect { client, handle }).await.is_err() {
         return;
     }
@@ -484,6 +491,8 @@ async fn serve_connection<T: Transport>(
     tokio::pin!(idle_timer);
     let killed = kill.notified();
     tokio::pin!(killed);
+    let finished = finish.notified();
+    tokio::pin!(finished);
     let stopping = stop.changed();
     tokio::pin!(stopping);
     let hello_by = tokio::time::Instant::now() + config.hello_timeout;
@@ -583,6 +592,8 @@ async fn serve_connection<T: Transport>(
             _ = &mut hello_deadline, if !authed => break Close::Fatal(ProtoError::new(ErrorCode::Unauthorized, format!("no hello with the token within {} s of connecting", config.hello_timeout.as_secs_f64())), None),
             _ = &mut made_room, if !authed => break Close::Fatal(ProtoError::new(ErrorCode::ServerBusy, "too many connections waiting to say hello; the one waiting longest is closed"), None),
             _ = &mut killed => break Close::Killed,
+            // The recognizer refused it for good and queued its last reply: flush, close.
+            _ = &mut finished => break Close::Finished,
             _ = &mut stopping => break Close::Fatal(ProtoError::new(ErrorCode::ShuttingDown, "the server is stopping"), None),
         }
     };
@@ -595,12 +606,20 @@ async fn serve_connection<T: Transport>(
     let _ = shared.events.send(Event::Disconnect { client }).await;
     drop(tx);
     match close {
-        Close::Eof | Close::Fatal(..) => {
+        Close::Eof | Close::Fatal(..) | Close::Finished => {
             if tokio::time::timeout(config.write_timeout, write_task.join_next())
                 .await
                 .is_err()
             {
                 tracing::debug!(client, "gave up flushing to a closing client");
+            }
+            if matches!(close, Close::Finished) {
+                let drain = async {
+                    while let Ok(true) = reader.read_into(&mut framer).await {
+                        while framer.next_frame().is_some() {}
+                    }
+                };
+                let _ = tokio::time::timeout(LINGER, drain).await;
             }
         }
         Close::Killed => {

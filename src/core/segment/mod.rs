@@ -9,9 +9,14 @@
 //! detected. An optional acceleration threshold also cuts a gesture where the hand speeds
 //! up sharply again after slowing, for gestures that run into each other without a pause.
 //!
+//! The motion threshold is fixed, or taken from the stream's own noise level
+//! (`noise_factor`): a sensor in other units, or noisier than the one the threshold was
+//! set for, is still when it is still.
+//!
 //! Memory is bounded: the window by `MAX_HISTORY` readings, a gesture by `max_readings`.
 
 mod history;
+mod noise;
 
 use std::sync::Arc;
 
@@ -19,6 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use super::recording::Recording;
 use history::History;
+use noise::NoiseFloor;
 
 /// Most readings kept for the speed window.
 const MAX_HISTORY: usize = 256;
@@ -26,8 +32,20 @@ const MAX_HISTORY: usize = 256;
 /// Segmenter parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SegmenterConfig {
-    /// Moving when the scaled speed exceeds this, in scale units per second.
+    /// Moving when the scaled speed exceeds this, in scale units per second (unless
+    /// `noise_factor` is set).
     pub speed_threshold: f64,
+    /// Moving when the speed exceeds this many times the stream's noise level (how fast it
+    /// seems to move in its stiller seconds, `noise.rs`), but never below
+    /// `min_speed_threshold`. No gesture starts before the stream's first second has been
+    /// measured (a fixed threshold in unknown units would cut its noise into gestures).
+    /// `None`: `speed_threshold`, fixed.
+    #[serde(default)]
+    pub noise_factor: Option<f64>,
+    /// The lowest threshold `noise_factor` may give, scale units per second: a sensor that
+    /// repeats its readings exactly when still would otherwise make any change motion.
+    #[serde(default = "default_min_speed")]
+    pub min_speed_threshold: f64,
     /// A gesture ends after this long below the speed threshold, in ms.
     pub still_ms: f64,
     /// Time constant of the smoothing before speed is measured, ms (0: none).
@@ -45,10 +63,16 @@ pub struct SegmenterConfig {
     pub max_readings: usize,
 }
 
+fn default_min_speed() -> f64 {
+    0.25
+}
+
 impl Default for SegmenterConfig {
     fn default() -> Self {
         Self {
             speed_threshold: 1.0,
+            noise_factor: None,
+            min_speed_threshold: default_min_speed(),
             still_ms: 500.0,
             smooth_ms: 40.0,
             speed_window_ms: 100.0,
@@ -77,6 +101,8 @@ impl SegmenterConfig {
             ("speed_threshold", self.speed_threshold),
             ("speed_window_ms", self.speed_window_ms),
             ("accel_threshold", self.accel_threshold.unwrap_or(1.0)),
+            ("noise_factor", self.noise_factor.unwrap_or(1.0)),
+            ("min_speed_threshold", self.min_speed_threshold),
         ];
         if let Some((name, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
             return Err(format!("{name} must be a finite number above 0 (got {v})"));
@@ -161,6 +187,7 @@ pub struct Segmenter {
     /// A gesture was begun by [`Segmenter::begin`]: it takes every reading, still or not,
     /// until [`Segmenter::flush`] (or its length limit) ends it.
     held: bool,
+    noise: NoiseFloor,
 }
 
 impl Segmenter {
@@ -185,7 +212,23 @@ impl Segmenter {
             last_moving_t: 0.0,
             dropped_short: 0,
             held: false,
+            noise: NoiseFloor::default(),
         }
+    }
+
+    /// The speed above which the stream is moving now, scale units per second; infinite
+    /// while a threshold taken from the noise waits for the stream's first second.
+    pub fn speed_threshold(&self) -> f64 {
+        match (self.config.noise_factor, self.noise.level()) {
+            (None, _) => self.config.speed_threshold,
+            (Some(f), Some(level)) => (f * level).max(self.config.min_speed_threshold),
+            (Some(_), None) => f64::INFINITY,
+        }
+    }
+
+    /// The stream's noise level (see [`SegmenterConfig::noise_factor`]), once measured.
+    pub fn noise_level(&self) -> Option<f64> {
+        self.noise.level()
     }
 
     /// Gestures dropped for being shorter than `min_ms`.
@@ -268,7 +311,10 @@ impl Segmenter {
             .push_measuring(t_ms, values, alpha, base, &self.scales.inverse);
         let speed = (distance / values.len() as f64).sqrt() / span;
         let newest = self.history.len() - 1;
-        let moving = speed > self.config.speed_threshold;
+        if self.config.noise_factor.is_some() {
+            self.noise.observe(t_ms, speed);
+        }
+        let moving = speed > self.speed_threshold();
         let mut finished = None;
 
         if self.held {

@@ -47,8 +47,12 @@ pub struct ClientHandle {
     /// Outbound lines, bounded in bytes: when it is full the client is too slow and is
     /// dropped.
     pub tx: super::outbox::Outbox,
-    /// Wakes the connection to close it.
+    /// Wakes the connection to close it at once, dropping what is queued.
     pub kill: Arc<Notify>,
+    /// Wakes the connection to close it once what is queued is written.
+    pub finish: Arc<Notify>,
+    /// Refused for good: its requests still queued are dropped unanswered.
+    pub closing: bool,
     /// Pushes it wants: none until it may have them (said hello with the token, where one
     /// is needed).
     pub topics: HashSet<Topic>,
@@ -63,10 +67,12 @@ pub struct ClientHandle {
 
 impl ClientHandle {
     /// A new connection's: every topic once `authed`, a client until its hello says otherwise.
-    pub fn new(tx: super::outbox::Outbox, kill: Arc<Notify>, authed: bool) -> Self {
+    pub fn new(tx: super::outbox::Outbox, kill: Arc<Notify>, finish: Arc<Notify>, authed: bool) -> Self {
         Self {
             tx,
             kill,
+            finish,
+            closing: false,
             topics: Self::topics(authed),
             authed,
             role: Role::Client,
@@ -470,6 +476,9 @@ impl Recognizer {
                 self.watch_signals();
             }
             Event::Request { client, id, request } => {
+                if self.clients.get(&client).is_some_and(|c| c.closing) {
+                    return;
+                }
                 // A request whose answer involves the bank's models or examples sees (and
                 // classifies with) every recognition before it learned. Readings, and the
                 // requests that read no model, do not wait: under load the queue of
@@ -707,6 +716,22 @@ impl Recognizer {
                 }
                 self.watch_signals();
                 Ok(json!({ "topics": topics }))
+            }
+            Request::Hello {
+                require_empty_bank: true,
+                ..
+            } if !self.bank.is_empty() => {
+                if let Some(c) = self.clients.get_mut(&client) {
+                    c.closing = true;
+                    c.finish.notify_one();
+                }
+                Err(proto_err(
+                    ErrorCode::BankNotEmpty,
+                    format!(
+                        "this bank has {} gestures, and the hello requires an empty one: give the server a bank of its own (gestured serve --bank \"$(mktemp -d)\")",
+                        self.bank.len()
+                    ),
+                ))
             }
             Request::Hello { device: Some(d), .. } if d.channels.len() != self.encoder.channels() => Err(proto_err(
                 ErrorCode::WrongChannels,
