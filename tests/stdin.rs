@@ -151,17 +151,19 @@ async fn piped_takes_reach_the_server_as_gestures_of_the_declared_device() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_device_the_codebook_does_not_fit_is_named_and_the_collector_exits() {
-    let dir = tempfile::tempdir().unwrap();
-    // The embedded codebook is the 22-sensor glove's.
-    let server = ServerChild::start(&dir.path().join("bank"), &[]);
+    // The codebook given is for the 3-channel device; this one has 2.
+    let (_dir, server) = device_server();
     let addr = server.addr.clone();
-    let input = csv(&[take(0, 20, 0.0)]);
-    let (status, err) = tokio::task::spawn_blocking(move || collect(&addr, &["--device", "phone"], &input))
+    let mut input = String::from("t_ms,x,y\n");
+    for (t, v) in take(0, 20, 0.0).readings() {
+        input.push_str(&format!("{t},{},{}\n", v[0], v[1]));
+    }
+    let (status, err) = tokio::task::spawn_blocking(move || collect(&addr, &["--device", "pad"], &input))
         .await
         .unwrap();
     assert!(!status.success(), "{err}");
     assert!(
-        err.contains("wrong_channels") && err.contains("device \"phone\" has 3 channels") && err.contains("takes 22"),
+        err.contains("wrong_channels") && err.contains("device \"pad\" has 2 channels") && err.contains("takes 3"),
         "{err}"
     );
 }

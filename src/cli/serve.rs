@@ -289,7 +289,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if config.bank_dir.exists() && !config.bank_dir.is_dir() {
         bail!("the bank {} is not a directory", config.bank_dir.display());
     }
-    let channels = encoder.channels();
+    config.recognizer.fit_codebook = a.codebook.is_none();
     let bank_dir = config.bank_dir.clone();
     // What is in force, said once at start: the codebook decides the preprocessing, the
     // configuration the models and decisions, and a contradiction between them is named.
@@ -304,12 +304,21 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         && theirs.normalization == ours.normalization
         && (theirs.window, theirs.hop) == (ours.window, ours.hop);
     let server = server::Server::load(encoder, &model, config)?;
+    let channels = server.opened().channels;
+    let codebook = match server.opened().fitted_on {
+        Some(0) => "the bank's own codebook, to be fitted on its first example".to_string(),
+        Some(n) => format!("the bank's own codebook, fitted on {n} examples"),
+        None if a.codebook.is_none() => format!(
+            "{codebook} (a device with other channels, declared to an empty bank, gets one fitted from its examples)"
+        ),
+        None => codebook,
+    };
     eprintln!(
         "gestured: {codebook} ({channels} channels); {configuration}; bank {} ({} gestures)",
         bank_dir.display(),
         server.gestures()
     );
-    if !same_preprocessing {
+    if !same_preprocessing && server.opened().fitted_on.is_none() {
         eprintln!(
             "gestured: note: {configuration} preprocesses otherwise than the codebook, whose preprocessing is in force; \
              the configuration's models and decisions apply (`gestured codebook` with the same configuration fits a codebook for it)"

@@ -9,6 +9,7 @@
 //! - [`hmm`]: discrete Bakis HMMs, forward, Viterbi, Baum-Welch.
 //! - [`model`]: how a gesture's HMM is shaped, trained and smoothed.
 //! - [`bank`]: the gesture bank, confidence V and the act-or-ask decision.
+//! - [`refit`]: a codebook a bank fits from its own examples, for a device with none.
 //! - [`spot`]: finding gestures in a continuous stream, with no stillness between them.
 //! - [`config`]: complete configurations and named presets.
 
@@ -20,6 +21,7 @@ pub mod features;
 pub mod hmm;
 pub mod model;
 pub mod recording;
+pub mod refit;
 pub mod resample;
 pub mod segment;
 pub mod spot;

@@ -9,6 +9,7 @@
 
 pub mod actions;
 pub mod auth;
+pub mod codebooks;
 pub mod outbox;
 mod priority;
 pub mod recognizer;
@@ -33,7 +34,7 @@ use crate::core::encoder::Encoder;
 use crate::protocol::framing::{Frame, LineFramer};
 use crate::protocol::{decode, ErrorCode, Message, ProtoError, Request, PROTO_VERSION};
 use recognizer::{ClientHandle, Event, Recognizer, RecognizerConfig};
-use store::Store;
+use store::{Store, StoreError};
 use transport::{Inbound, Outbound, Tcp, Transport};
 
 /// Default port.
@@ -133,36 +134,62 @@ pub struct Opened {
     pub recognizer: Recognizer,
     /// Gestures loaded.
     pub gestures: usize,
+    /// Channels of the codebook in force.
+    pub channels: usize,
+    /// For a codebook the bank fitted itself, the examples it was fitted on.
+    pub fitted_on: Option<usize>,
     /// What loading found.
     pub report: store::LoadReport,
 }
 
-/// Loads (or creates) the bank and builds the recognizer.
+/// Loads (or creates) the bank and builds the recognizer. A bank that fitted its own
+/// codebook is loaded with it, unless the operator gave a codebook (`fit_codebook` off):
+/// then a bank of another codebook is refused, as always.
 pub fn open(
     encoder: Arc<Encoder>,
     model: &Config,
     config: &ServerConfig,
     actions: Option<mpsc::Sender<recognizer::ActionLine>>,
 ) -> anyhow::Result<Opened> {
-    let fingerprint = store::fingerprint(&serde_json::to_vec(&*encoder).expect("encoders serialise"));
-    let (store, bank, report) = Store::open(
-        &config.bank_dir,
-        fingerprint,
-        config.snapshot_every,
-        || Bank::for_encoder(model.model.clone(), model.decision, &encoder).expect("checked config"),
-        |b| b.attach_distances(&encoder.all_codeword_distances()),
-    )
-    .with_context(|| format!("cannot open the bank in {}", config.bank_dir.display()))?;
+    let dir = &config.bank_dir;
+    let context = || format!("cannot open the bank in {}", dir.display());
+    let (encoder, own, (store, bank, report)) = match open_store(&encoder, model, config) {
+        Err(StoreError::OtherCodebook(d, theirs, ours)) if config.recognizer.fit_codebook => {
+            let Some(own) = codebooks::read(dir, theirs).with_context(context)? else {
+                return Err(anyhow::Error::new(StoreError::OtherCodebook(d, theirs, ours)).context(context()));
+            };
+            let fitted = Arc::new(own.encoder);
+            let opened = open_store(&fitted, model, config).with_context(context)?;
+            (fitted, Some(own.fitted_on), opened)
+        }
+        opened => (encoder, None, opened.with_context(context)?),
+    };
     let mut rconfig = config.recognizer.clone();
     rconfig.max_line = config.max_line;
     rconfig.auth_required = config.token.is_some();
     rconfig.targets = config.targets();
-    let gestures = bank.len();
+    rconfig.preprocess = model.preprocess.clone();
     Ok(Opened {
-        recognizer: Recognizer::new(rconfig, encoder, bank, store, actions),
-        gestures,
+        gestures: bank.len(),
+        channels: encoder.channels(),
+        fitted_on: own,
+        recognizer: Recognizer::new(rconfig, encoder, own, bank, store, actions),
         report,
     })
+}
+
+fn open_store(
+    encoder: &Arc<Encoder>,
+    model: &Config,
+    config: &ServerConfig,
+) -> Result<(Store, Bank, store::LoadReport), StoreError> {
+    Store::open(
+        &config.bank_dir,
+        codebooks::fingerprint_of(encoder),
+        config.snapshot_every,
+        || Bank::for_encoder(model.model.clone(), model.decision, encoder).expect("checked config"),
+        |b| b.attach_distances(&encoder.all_codeword_distances()),
+    )
 }
 
 /// A loaded server, not yet listening: the bank is read (and locked) before any client can
@@ -218,6 +245,11 @@ impl Server {
     /// Gestures in the loaded bank.
     pub fn gestures(&self) -> usize {
         self.opened.gestures
+    }
+
+    /// What was loaded.
+    pub fn opened(&self) -> &Opened {
+        &self.opened
     }
 
     /// Serves on `listener` until `shutdown` resolves, then closes every connection and

@@ -595,6 +595,23 @@ impl Store {
         &self.dir
     }
 
+    /// The fingerprint of the codebook the bank is built with.
+    pub fn codebook(&self) -> u64 {
+        self.codebook
+    }
+
+    /// Writes `bank`, now built with the codebook of fingerprint `codebook`, as the next
+    /// generation's snapshot (see [`Self::snapshot`]); the store goes on with that codebook
+    /// only once the snapshot is on disk.
+    pub fn snapshot_with_codebook(&mut self, bank: &Bank, codebook: u64) -> Result<(), StoreError> {
+        self.reap_snapshot(true);
+        let next = self.rotate()?;
+        let bytes = write_snapshot(&self.dir, next, codebook, self.changes, bank)?;
+        self.codebook = codebook;
+        self.snapshot_bytes = bytes;
+        Ok(())
+    }
+
     /// The current generation.
     pub fn generation(&self) -> u64 {
         self.generation
@@ -657,11 +674,7 @@ impl Store {
     /// Writes `bank` as the next generation's snapshot, starts its journal, and removes the
     /// generations before the previous one. Waits for a snapshot being written first.
     pub fn snapshot(&mut self, bank: &Bank) -> Result<(), StoreError> {
-        self.reap_snapshot(true);
-        let next = self.rotate()?;
-        let bytes = write_snapshot(&self.dir, next, self.codebook, self.changes, bank)?;
-        self.snapshot_bytes = bytes;
-        Ok(())
+        self.snapshot_with_codebook(bank, self.codebook)
     }
 
     /// Like [`Self::snapshot`], but serialises and writes on a thread of its own, so that

@@ -101,6 +101,11 @@ impl<T: Send + 'static> Trainer<T> {
         !self.busy && Instant::now() >= self.rested_at
     }
 
+    /// Whether a job is running.
+    pub fn busy(&self) -> bool {
+        self.busy
+    }
+
     /// Starts a job; gives it back if the thread is gone.
     pub fn submit(&mut self, job: Job<T>) -> Result<(), Box<Job<T>>> {
         debug_assert!(!self.busy, "one job at a time");

@@ -12,6 +12,7 @@ use super::recording::Recording;
 
 mod breadth;
 mod learn;
+mod recode;
 mod segmentation;
 mod streams;
 pub use breadth::{COHORT_MAX, COHORT_PER_GESTURE};

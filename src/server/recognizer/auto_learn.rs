@@ -41,7 +41,7 @@ impl Recognizer {
         if self.config.auto_learn && self.bank.learns_from_recognition(index) {
             let example = Example::new(
                 symbols.clone(),
-                self.config.keep_recordings.then(|| recording.clone()),
+                self.keeps_recordings().then(|| recording.clone()),
                 Origin::Auto,
                 now_ms(),
             );

@@ -133,6 +133,8 @@ impl Recognizer {
             "hop": c.hop,
             "normalization": c.normalization,
             "streams": streams,
+            // Absent for a codebook the operator gave (or the embedded one).
+            "fitted_on": self.codebook_fitted_on(),
         })
     }
 

@@ -13,6 +13,7 @@ use tokio::sync::{mpsc, Notify};
 
 use crate::core::bank::{Bank, BankError, LearningConfig, Segmentation};
 use crate::core::encoder::{Encoder, Preprocessor};
+use crate::core::features::PreprocessConfig;
 use crate::core::recording::Recording;
 use crate::core::segment::{ChannelScales, SegmenterConfig};
 use crate::protocol::{ErrorCode, Message, ProtoError, ReadingItem, Request, Role, Topic};
@@ -24,6 +25,7 @@ use super::trainer::Trainer;
 
 mod auto_learn;
 mod changes;
+mod codebook;
 mod fair;
 mod info;
 mod queries;
@@ -187,6 +189,11 @@ pub struct RecognizerConfig {
     /// How streams are cut into gestures where no `segmentation` request chose (the bank
     /// keeps what requests chose).
     pub segmentation: Segmentation,
+    /// No codebook was given: a device whose channels the codebook does not take, declared
+    /// to an empty bank, gets a codebook fitted from its own examples.
+    pub fit_codebook: bool,
+    /// The preprocessing such a codebook is fitted with.
+    pub preprocess: PreprocessConfig,
 }
 
 impl Default for RecognizerConfig {
@@ -212,6 +219,8 @@ impl Default for RecognizerConfig {
             max_held_readings: 1 << 18,
             max_gestures: 1000,
             segmentation: Segmentation::Stillness,
+            fit_codebook: false,
+            preprocess: crate::core::config::Preset::Default.config().preprocess,
         }
     }
 }
@@ -262,6 +271,8 @@ pub struct Stats {
     pub retrain_attempts: u64,
     /// Changes refused because storage failed.
     pub storage_errors: u64,
+    /// Codebooks the bank fitted from its own examples and went on with.
+    pub codebook_fits: u64,
     /// Clients dropped for not reading.
     pub slow_consumers: u64,
     /// Gestures under way dropped because the server held its limit of readings.
@@ -313,6 +324,10 @@ pub struct Recognizer {
     /// Counts the changes to the bank, so that a model trained on a copy is applied only
     /// to the bank it was trained from.
     version: u64,
+    /// Set when the bank fits its own codebook.
+    own: Option<codebook::Own>,
+    /// Wakes the run loop from another thread (set by [`Self::run`]).
+    wake: Option<Arc<dyn Fn() + Send + Sync>>,
 }
 
 fn now_ms() -> u64 {
@@ -346,6 +361,7 @@ impl Recognizer {
     pub fn new(
         config: RecognizerConfig,
         encoder: Arc<Encoder>,
+        fitted_on: Option<usize>,
         bank: Bank,
         store: Store,
         actions: Option<mpsc::Sender<ActionLine>>,
@@ -388,19 +404,22 @@ impl Recognizer {
             next_ticket: 1,
             trainer: None,
             version: 0,
+            own: fitted_on.map(codebook::Own::new),
+            wake: None,
         }
     }
 
     /// Runs until `Shutdown` arrives or every sender is gone, then writes a snapshot.
     /// `waker` lets the trainer thread wake it when a job is done.
     pub fn run(mut self, mut events: mpsc::Receiver<Event>, waker: mpsc::WeakSender<Event>) -> Bank {
-        let wake = move || {
+        let wake = Arc::new(move || {
             if let Some(tx) = waker.upgrade() {
                 // A full queue needs no wake-up: the loop looks for results between events.
                 let _ = tx.try_send(Event::Trained);
             }
-        };
-        match Trainer::spawn(self.config.learn_cpu, wake) {
+        });
+        self.wake = Some(wake.clone());
+        match Trainer::spawn(self.config.learn_cpu, move || wake()) {
             Ok(t) => self.trainer = Some(t),
             Err(e) => tracing::warn!(cause = %e, "no training thread; learning from recognitions when idle"),
         }
@@ -411,6 +430,7 @@ impl Recognizer {
                 self.finish_job(done);
             }
             self.start_job();
+            self.refit_codebook(false);
             while !senders_gone && waiting.len() < fair::AHEAD {
                 match events.try_recv() {
                     Ok(event) => waiting.push(event),
@@ -733,7 +753,10 @@ impl Recognizer {
                     ),
                 ))
             }
-            Request::Hello { device: Some(d), .. } if d.channels.len() != self.encoder.channels() => Err(proto_err(
+            Request::Hello { device: Some(d), .. }
+                if d.channels.len() != self.encoder.channels() && !self.may_fit_codebook() =>
+            {
+                Err(proto_err(
                 ErrorCode::WrongChannels,
                 format!(
                     "device {:?} has {} channels, but this server's codebook takes {}: give the server a codebook made for this device (gestured codebook on its recordings, then serve --codebook FILE)",
@@ -741,22 +764,44 @@ impl Recognizer {
                     d.channels.len(),
                     self.encoder.channels()
                 ),
-            )),
+            ))
+            }
             Request::Hello {
-                role: Role::Collector,
-                name: Some(stream),
-                session: Some(session),
+                role,
+                name,
+                session,
+                device,
                 ..
-            } => self.collector_hello(client, &stream, session).map(|()| json!({})),
-            Request::Hello { .. } => Ok(json!({})),
+            } => self.hello(client, role, name, session, device).map(|()| json!({})),
         };
         Some(result)
+    }
+
+    /// A hello that passed the checks: a device the codebook does not take gets one of its
+    /// own, and a collector's hello names its stream and run.
+    fn hello(
+        &mut self,
+        client: ClientId,
+        role: Role,
+        name: Option<String>,
+        session: Option<String>,
+        device: Option<crate::protocol::Device>,
+    ) -> Result<(), ProtoError> {
+        if let Some(d) = device.filter(|d| d.channels.len() != self.encoder.channels()) {
+            self.adopt_device(&d)?;
+        }
+        match (role, name, session) {
+            (Role::Collector, Some(stream), Some(session)) => self.collector_hello(client, &stream, session),
+            _ => Ok(()),
+        }
     }
 
     fn tick(&mut self) {
         self.push_signals();
         self.expire_queries();
         self.forget_idle_streams();
+        let idle = self.last_reading.elapsed() >= self.config.idle_retrain_after;
+        self.refit_codebook(idle);
         // While nobody is gesturing, try batch training from random starts on one changed
         // gesture per tick (paper section 7); keep it only if it explains the examples better.
         if self.last_reading.elapsed() >= self.config.idle_retrain_after && self.store.failed().is_none() {

@@ -126,7 +126,7 @@ impl Recognizer {
         };
         let example = Example::new(
             q.symbols.clone(),
-            self.config.keep_recordings.then(|| q.recording.clone()),
+            self.keeps_recordings().then(|| q.recording.clone()),
             origin,
             now_ms(),
         );

@@ -363,6 +363,23 @@ impl Recognizer {
         }
     }
 
+    /// Every spotted stream's spotter made again, for a new codebook.
+    pub(super) fn respot_streams(&mut self) {
+        let names: Vec<String> = self
+            .streams
+            .iter()
+            .filter(|(_, s)| s.spotter.is_some())
+            .map(|(n, _)| n.clone())
+            .collect();
+        for name in names {
+            let spotter = self.spotter_for(&name);
+            let state = self.streams.get_mut(&name).expect("listed");
+            self.held -= state.held();
+            state.spotter = spotter;
+            self.held += state.held();
+        }
+    }
+
     /// A collector's hello naming its stream and run (kept with the connection: streams
     /// its readings start belong to that run). The same run again is a reconnection, whose
     /// resent readings are dropped by `seq`. Another run is a restarted collector, whose

@@ -111,7 +111,7 @@ impl Recognizer {
                 };
                 let example = Example::new(
                     entry.symbols.clone(),
-                    self.config.keep_recordings.then(|| entry.recording.clone()),
+                    self.keeps_recordings().then(|| entry.recording.clone()),
                     origin,
                     now_ms(),
                 );
