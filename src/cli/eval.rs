@@ -50,6 +50,12 @@ pub struct Args {
     /// latency and the isolated accuracy of the same split, beside SPRING subsequence DTW.
     #[arg(long)]
     continuous: bool,
+    /// Measure through real servers instead: each split streams its takes to a `gestured
+    /// serve` process of its own (empty bank, no codebook: it fits its own) as readings of
+    /// a declared device, teaches the training takes by answering its queries, and counts
+    /// what it says of the test takes. No DTW.
+    #[arg(long)]
+    through_server: bool,
     /// With --curve: also draw mean V against examples seen (.svg or .png; repeatable).
     #[arg(long, value_name = "FILE")]
     plot: Vec<PathBuf>,
@@ -92,10 +98,22 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     bar.set_message(data.name.clone());
-    let report = gestured::eval::evaluate_with_progress(&data, &config, &protocol, |done, total| {
+    let progress = |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
-    })?;
+    };
+    let report = if a.through_server {
+        let file = super::through_server::ConfigFile::write(&config)?;
+        let protocol = Protocol { dtw: false, ..protocol };
+        gestured::eval::evaluate_each(
+            &data,
+            &protocol,
+            |s| super::through_server::run_split(&data, &file.0, s),
+            progress,
+        )?
+    } else {
+        gestured::eval::evaluate_with_progress(&data, &config, &protocol, progress)?
+    };
     bar.finish_and_clear();
     if a.json {
         println!("{}", serde_json::to_string(&report)?);

@@ -13,6 +13,7 @@ mod recordings;
 mod replay;
 mod serve;
 pub mod settings;
+mod through_server;
 mod tune;
 
 use clap::{Parser, Subcommand};

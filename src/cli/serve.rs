@@ -118,6 +118,10 @@ pub struct Args {
     /// switch it per gesture or for the bank with auto_learn).
     #[arg(long)]
     no_auto_learn: bool,
+    /// Do not retrain changed gestures in batch from random starts when the streams are
+    /// idle (paper section 7); models are then exactly what incremental training made.
+    #[arg(long)]
+    no_batch_retrain: bool,
     /// Most of one core that learning from certain recognitions may use (0.05-1): the rest
     /// stays for readings and replies when the machine is busy.
     #[arg(long, default_value_t = RecognizerConfig::default().learn_cpu)]
@@ -274,6 +278,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     config.recognizer.segmenter.speed_threshold = a.speed_threshold;
     config.recognizer.segmenter.noise_factor = a.noise_factor;
     config.recognizer.auto_learn = !a.no_auto_learn;
+    config.recognizer.batch_retrain = !a.no_batch_retrain;
     config.recognizer.segmentation = if a.spotting {
         Segmentation::Spotting
     } else {
@@ -308,9 +313,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let codebook = match server.opened().fitted_on {
         Some(0) => "the bank's own codebook, to be fitted on its first example".to_string(),
         Some(n) => format!("the bank's own codebook, fitted on {n} examples"),
-        None if a.codebook.is_none() => format!(
-            "{codebook} (a device with other channels, declared to an empty bank, gets one fitted from its examples)"
-        ),
         None => codebook,
     };
     eprintln!(
@@ -318,6 +320,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         bank_dir.display(),
         server.gestures()
     );
+    if a.codebook.is_none() && server.opened().fitted_on.is_none() && server.gestures() == 0 {
+        eprintln!("gestured: a device of other channels, declared to this empty bank, gets a codebook fitted from its examples");
+    }
     if !same_preprocessing && server.opened().fitted_on.is_none() {
         eprintln!(
             "gestured: note: {configuration} preprocesses otherwise than the codebook, whose preprocessing is in force; \

@@ -395,11 +395,22 @@ pub fn evaluate_with_progress(
     p: &Protocol,
     progress: impl Fn(usize, usize) + Sync,
 ) -> Result<Report, EvalError> {
+    evaluate_each(data, p, |s| run_split(data, config, s, p.dtw), progress)
+}
+
+/// The protocol's report with each split run by `run` (on up to `p.threads` at once),
+/// calling `progress(done, total)` as each finishes.
+pub fn evaluate_each(
+    data: &Dataset,
+    p: &Protocol,
+    run: impl Fn(&Split) -> Result<SplitResult, EvalError> + Sync,
+    progress: impl Fn(usize, usize) + Sync,
+) -> Result<Report, EvalError> {
     let start = Instant::now();
     let splits = splits(data, p)?;
     let done = std::sync::atomic::AtomicUsize::new(0);
     let results = parallel_map(&splits, p.threads, |s| {
-        let r = run_split(data, config, s, p.dtw);
+        let r = run(s);
         progress(
             done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
             splits.len(),

@@ -99,16 +99,20 @@ pub fn read(dir: &Path, fp: u64) -> Result<Option<OwnCodebook>, StoreError> {
     Ok(Some(own))
 }
 
-/// Removes the codebook files other than those of `keep` (the snapshots' that remain).
+/// Removes the codebook files other than those of `keep` (the snapshots' that remain), and
+/// any a killed server left half written.
 pub fn prune(dir: &Path, keep: &[u64]) {
     let Ok(entries) = fs::read_dir(dir) else { return };
     for e in entries.filter_map(|e| e.ok()) {
         let name = e.file_name().to_string_lossy().into_owned();
-        let fp = name
-            .strip_prefix("codebook-")
-            .and_then(|rest| rest.strip_suffix(".json"))
-            .and_then(|hex| u64::from_str_radix(hex, 16).ok());
-        if fp.is_some_and(|fp| !keep.contains(&fp)) {
+        let Some(rest) = name.strip_prefix("codebook-") else {
+            continue;
+        };
+        let unneeded = match rest.strip_suffix(".json") {
+            Some(hex) => u64::from_str_radix(hex, 16).is_ok_and(|fp| !keep.contains(&fp)),
+            None => rest.ends_with(".json.tmp"),
+        };
+        if unneeded {
             let _ = fs::remove_file(e.path());
         }
     }

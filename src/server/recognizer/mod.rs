@@ -148,8 +148,12 @@ pub struct RecognizerConfig {
     pub query_ttl: Duration,
     /// At most this many open queries; the oldest expires first.
     pub max_queries: usize,
-    /// Retrain in batch after this long without readings.
+    /// Retrain in batch after this long without readings (and fit a bank's own codebook
+    /// on every example taught).
     pub idle_retrain_after: Duration,
+    /// Retrain changed gestures in batch from random starts when idle, keeping a model
+    /// only if it explains the examples better.
+    pub batch_retrain: bool,
     /// Seed for batch retraining's random starts.
     pub seed: u64,
     /// Keep raw readings with each example, so a new codebook can re-encode it.
@@ -203,6 +207,7 @@ impl Default for RecognizerConfig {
             query_ttl: Duration::from_secs(120),
             max_queries: 100,
             idle_retrain_after: Duration::from_secs(2),
+            batch_retrain: true,
             seed: 1,
             keep_recordings: true,
             max_line: crate::protocol::DEFAULT_MAX_LINE,
@@ -804,7 +809,7 @@ impl Recognizer {
         self.refit_codebook(idle);
         // While nobody is gesturing, try batch training from random starts on one changed
         // gesture per tick (paper section 7); keep it only if it explains the examples better.
-        if self.last_reading.elapsed() >= self.config.idle_retrain_after && self.store.failed().is_none() {
+        if idle && self.config.batch_retrain && self.store.failed().is_none() {
             if let Some(name) = self.dirty.pop() {
                 if let Some(i) = self.bank.find(&name) {
                     if let Err(e) = self.retrain(i) {
