@@ -1,6 +1,7 @@
 //! A server child process under a stream of new gestures, killed with SIGKILL at random
 //! moments: after every restart each acknowledged gesture is there, exactly once, and the
-//! bank loads. Rounds: GESTURED_CRASH_ROUNDS (default 6; docs/RELIABILITY.md's 200 were
+//! bank loads; the same for a bank that fits its own codebook, killed while it refits too.
+//! Rounds: GESTURED_CRASH_ROUNDS (default 6; docs/RELIABILITY.md's 200 were
 //! `GESTURED_CRASH_ROUNDS=200 cargo test --release --test crash`).
 
 mod common;
@@ -35,9 +36,9 @@ fn rpc(stream: &mut TcpStream, reader: &mut BufReader<TcpStream>, msg: Value, id
     }
 }
 
-/// A made-up gesture: from rest to a random hand shape and back.
-fn random_gesture(rng: &mut ChaCha8Rng) -> (Vec<f64>, Vec<Vec<f64>>) {
-    let target: Vec<f64> = (0..22).map(|_| rng.gen_range(0.0..90.0)).collect();
+/// A made-up gesture on `channels` channels: from rest to a random shape and back.
+fn random_gesture(rng: &mut ChaCha8Rng, channels: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let target: Vec<f64> = (0..channels).map(|_| rng.gen_range(0.0..90.0)).collect();
     let (mut t, mut v) = (Vec::new(), Vec::new());
     for i in 0..120 {
         let x = (i as f64 / 119.0 * std::f64::consts::PI).sin();
@@ -62,6 +63,19 @@ fn list(addr: &str) -> Vec<String> {
 
 #[test]
 fn sigkill_loses_nothing_acknowledged() {
+    kill_while_teaching(None);
+}
+
+/// A 3-channel device declared to the empty bank: it fits its own codebook as gestures are
+/// taught (at once for the first, then off the recognizer's thread), so kills also land in
+/// fits and in the snapshots that go on with them.
+#[test]
+fn sigkill_during_codebook_fits_loses_nothing_acknowledged() {
+    kill_while_teaching(Some(3));
+}
+
+fn kill_while_teaching(device: Option<usize>) {
+    let channels = device.unwrap_or(22);
     let rounds: usize = std::env::var("GESTURED_CRASH_ROUNDS")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -93,8 +107,17 @@ fn sigkill_loses_nothing_acknowledged() {
             };
             s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
             let mut r = BufReader::new(s.try_clone().unwrap());
+            if let Some(n) = device {
+                let names: Vec<String> = (0..n).map(|c| format!("c{c}")).collect();
+                let hello = json!({"type":"hello","proto":1,"device":{"name":"dev","channels":names}});
+                match rpc(&mut s, &mut r, hello, "h") {
+                    Some(ok) if ok["type"] == "ok" => {}
+                    Some(other) => panic!("the device was refused: {other}"),
+                    None => return done,
+                }
+            }
             for i in first.. {
-                let (t, v) = random_gesture(&mut rng);
+                let (t, v) = random_gesture(&mut rng, channels);
                 let Some(reply) = rpc(&mut s, &mut r, json!({"type":"gesture","t_ms":t,"values":v}), "g") else {
                     break;
                 };
@@ -121,6 +144,14 @@ fn sigkill_loses_nothing_acknowledged() {
     let names = list(&server.addr);
     for a in &acked {
         assert!(names.contains(a), "acknowledged gesture {a} is missing at the end");
+    }
+    if device.is_some() {
+        let mut s = TcpStream::connect(&server.addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        let mut r = BufReader::new(s.try_clone().unwrap());
+        let info = rpc(&mut s, &mut r, json!({"type":"codebook"}), "c").expect("codebook");
+        assert_eq!(info["channels"], 3, "the bank's own codebook is loaded: {info}");
+        assert!(info["fitted_on"].as_u64() > Some(0), "{info}");
     }
     server.child.kill().unwrap();
     let _ = server.child.wait();
