@@ -507,11 +507,11 @@ async fn actions_are_delivered_or_reported() {
 /// with ten examples.
 fn write_bank(dir: &std::path::Path, gestures: usize, command_len: usize) {
     use gestured::core::bank::{Action, Bank, Example, LearningConfig, Origin};
-    use gestured::server::store::{fingerprint, Op, Store};
+    use gestured::server::store::{Op, Store};
     use std::sync::Arc;
     let encoder = Arc::new(gestured::assets::default_encoder());
     let model = gestured::core::config::Preset::Default.config();
-    let codebook = fingerprint(&serde_json::to_vec(&*encoder).unwrap());
+    let codebook = gestured::server::codebooks::fingerprint_of(&encoder);
     let empty = || Bank::for_encoder(model.model.clone(), model.decision, &encoder).unwrap();
     let (mut store, mut bank, _) = Store::open(dir, codebook, 1_000_000, empty, |b| {
         b.attach_distances(&encoder.all_codeword_distances())

@@ -138,17 +138,28 @@ impl Conn {
         Ok(id)
     }
 
-    /// The details of the reply to request `id`; an error reply is an error.
-    fn reply(&mut self, id: u64) -> Result<serde_json::Map<String, Value>, EvalError> {
+    /// The first message `want` takes, from the pushes kept or as read; pushes read
+    /// meanwhile are kept for later.
+    fn wait(&mut self, want: impl Fn(&Message) -> bool) -> Result<Message, EvalError> {
+        if let Some(i) = self.pushes.iter().position(&want) {
+            return Ok(self.pushes.remove(i).expect("found"));
+        }
         loop {
             match self.read()? {
-                Message::Ok { re, detail } if re == Some(Value::from(id)) => return Ok(detail),
-                Message::Error { re, code, message, .. } if re == Some(Value::from(id)) => {
-                    return Err(err(format!("{code:?}: {message}")))
-                }
+                m if want(&m) => return Ok(m),
                 m if m.topic().is_some() => self.pushes.push_back(m),
                 _ => {}
             }
+        }
+    }
+
+    /// The details of the reply to request `id`; an error reply is an error.
+    fn reply(&mut self, id: u64) -> Result<serde_json::Map<String, Value>, EvalError> {
+        let re = Some(Value::from(id));
+        match self.wait(|m| matches!(m, Message::Ok { re: r, .. } | Message::Error { re: r, .. } if *r == re))? {
+            Message::Ok { detail, .. } => Ok(detail),
+            Message::Error { code, message, .. } => Err(err(format!("{code:?}: {message}"))),
+            _ => unreachable!("a reply"),
         }
     }
 
@@ -159,16 +170,7 @@ impl Conn {
 
     /// The next `classified` push.
     fn classified(&mut self) -> Result<Message, EvalError> {
-        if let Some(i) = self.pushes.iter().position(|m| matches!(m, Message::Classified { .. })) {
-            return Ok(self.pushes.remove(i).expect("found"));
-        }
-        loop {
-            match self.read()? {
-                m @ Message::Classified { .. } => return Ok(m),
-                m if m.topic().is_some() => self.pushes.push_back(m),
-                _ => {}
-            }
-        }
+        self.wait(|m| matches!(m, Message::Classified { .. }))
     }
 
     /// Streams `take` between start and end, from reading `seq` on; the push classifying it.

@@ -9,13 +9,12 @@
 //! before the first snapshot that names it, so a snapshot never names a codebook that is
 //! not on disk.
 
-use std::fs::{self, File};
-use std::io::Write;
+use std::fs;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::store::{fingerprint, StoreError};
+use super::store::{fingerprint, io_err, write_durably, StoreError};
 use crate::core::encoder::Encoder;
 
 const FORMAT: &str = "gestured-own-codebook";
@@ -50,28 +49,11 @@ fn path(dir: &Path, fp: u64) -> PathBuf {
     dir.join(format!("codebook-{fp:016x}.json"))
 }
 
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
-    move |error| StoreError::Io {
-        path: path.to_path_buf(),
-        error,
-    }
-}
-
-/// Writes `own` (to a temporary file, fsynced, renamed, directory fsynced); returns its
-/// fingerprint.
+/// Writes `own` as a crash leaves whole or not at all; returns its fingerprint.
 pub fn write(dir: &Path, own: &OwnCodebook) -> Result<u64, StoreError> {
     let fp = fingerprint_of(&own.encoder);
-    let path = path(dir, fp);
-    let tmp = path.with_extension("json.tmp");
     let bytes = serde_json::to_vec(own).expect("codebooks serialise");
-    let written = File::create(&tmp)
-        .and_then(|mut f| f.write_all(&bytes).and_then(|_| f.sync_all()))
-        .and_then(|_| fs::rename(&tmp, &path))
-        .and_then(|_| File::open(dir).and_then(|d| d.sync_all()));
-    if let Err(e) = written {
-        let _ = fs::remove_file(&tmp);
-        return Err(io_err(&path)(e));
-    }
+    write_durably(dir, &path(dir, fp), &bytes)?;
     Ok(fp)
 }
 

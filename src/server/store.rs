@@ -301,7 +301,7 @@ const HEADER: usize = 8;
 /// Largest record payload, in bytes: refused when written, and taken for damage when read.
 pub const MAX_RECORD: usize = 64 << 20;
 
-fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {
+pub(super) fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {
     move |error| StoreError::Io {
         path: path.to_path_buf(),
         error,
@@ -828,7 +828,6 @@ impl Drop for Syncer {
 /// snapshot's size.
 fn write_snapshot(dir: &Path, g: u64, codebook: u64, changes: u64, bank: &Bank) -> Result<u64, StoreError> {
     let path = snapshot_path(dir, g);
-    let tmp = path.with_extension("json.tmp");
     let bank = serde_json::to_vec(bank).expect("banks serialise");
     let header = SnapshotHeader {
         generation: g,
@@ -840,14 +839,7 @@ fn write_snapshot(dir: &Path, g: u64, codebook: u64, changes: u64, bank: &Bank) 
     let mut body = serde_json::to_vec(&header).expect("headers serialise");
     body.push(b'\n');
     body.extend_from_slice(&bank);
-    let written = File::create(&tmp)
-        .and_then(|mut f| f.write_all(&body).and_then(|_| f.sync_all()))
-        .and_then(|_| fs::rename(&tmp, &path));
-    if let Err(e) = written {
-        let _ = fs::remove_file(&tmp);
-        return Err(io_err(&path)(e));
-    }
-    sync_dir(dir)?;
+    write_durably(dir, &path, &body)?;
     let fallback = generations(dir, "snapshot-")?.into_iter().filter(|&s| s < g).max();
     if let Some(keep) = fallback {
         for s in generations(dir, "snapshot-")?.into_iter().filter(|&s| s < keep) {
@@ -858,6 +850,20 @@ fn write_snapshot(dir: &Path, g: u64, codebook: u64, changes: u64, bank: &Bank) 
         }
     }
     Ok(body.len() as u64)
+}
+
+/// Writes `bytes` as `path` in `dir` so that a crash leaves the old file or the new one,
+/// never part of it: to a temporary file, fsynced, renamed, directory fsynced.
+pub(super) fn write_durably(dir: &Path, path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
+    let tmp = path.with_extension("json.tmp");
+    let written = File::create(&tmp)
+        .and_then(|mut f| f.write_all(bytes).and_then(|_| f.sync_all()))
+        .and_then(|_| fs::rename(&tmp, path));
+    if let Err(e) = written {
+        let _ = fs::remove_file(&tmp);
+        return Err(io_err(path)(e));
+    }
+    sync_dir(dir)
 }
 
 /// A 64-bit FNV-1a fingerprint of bytes (of a codebook file, say).

@@ -17,14 +17,8 @@ impl Bank {
         bank.learning = self.learning;
         bank.auto_learn = self.auto_learn;
         bank.segmentation = self.segmentation.clone();
-        let mut examples: Vec<(&str, &Example)> = self
-            .gestures
-            .iter()
-            .flat_map(|g| g.examples.iter().map(move |e| (g.name.as_str(), e)))
-            .collect();
-        examples.sort_by_key(|(_, e)| e.id);
         let mut pre = encoder.preprocessor();
-        for (name, e) in examples {
+        for (name, e) in self.examples_by_id() {
             let Some(recording) = &e.recording else {
                 return Err(BankError::BadExample(format!(
                     "example {} of {name:?} has no readings to encode again",
@@ -61,13 +55,19 @@ impl Bank {
 
     /// Examples that keep their readings, which [`Self::recoded`] can encode again.
     pub fn recordings(&self) -> impl Iterator<Item = &Arc<crate::core::recording::Recording>> {
-        self.examples_by_id().into_iter().filter_map(|e| e.recording.as_ref())
+        self.examples_by_id()
+            .into_iter()
+            .filter_map(|(_, e)| e.recording.as_ref())
     }
 
-    /// Every example, oldest first.
-    fn examples_by_id(&self) -> Vec<&Example> {
-        let mut all: Vec<&Example> = self.gestures.iter().flat_map(|g| &g.examples).collect();
-        all.sort_by_key(|e| e.id);
+    /// Every example with its gesture's name, oldest first.
+    fn examples_by_id(&self) -> Vec<(&str, &Example)> {
+        let mut all: Vec<(&str, &Example)> = self
+            .gestures
+            .iter()
+            .flat_map(|g| g.examples.iter().map(move |e| (g.name.as_str(), e)))
+            .collect();
+        all.sort_by_key(|(_, e)| e.id);
         all
     }
 

@@ -350,27 +350,17 @@ impl Recognizer {
     /// Gives each stream followed a spotter, or takes it away, as its mode now says. A
     /// stream that stops spotting keeps its gesture under way, which stillness will end.
     fn resegment_streams(&mut self) {
-        let names: Vec<String> = self.streams.keys().cloned().collect();
-        for name in names {
-            if self.spots(&name) == self.streams[&name].spotter.is_some() {
-                continue;
-            }
-            let spotter = self.spotter_for(&name);
-            let state = self.streams.get_mut(&name).expect("listed");
-            self.held -= state.held();
-            state.spotter = spotter;
-            self.held += state.held();
-        }
+        self.remake_spotters(|me, name| me.spots(name) != me.streams[name].spotter.is_some());
     }
 
     /// Every spotted stream's spotter made again, for a new codebook.
     pub(super) fn respot_streams(&mut self) {
-        let names: Vec<String> = self
-            .streams
-            .iter()
-            .filter(|(_, s)| s.spotter.is_some())
-            .map(|(n, _)| n.clone())
-            .collect();
+        self.remake_spotters(|me, name| me.streams[name].spotter.is_some());
+    }
+
+    /// Gives the streams `remake` picks the spotter their mode says (or none).
+    fn remake_spotters(&mut self, remake: impl Fn(&Self, &str) -> bool) {
+        let names: Vec<String> = self.streams.keys().filter(|n| remake(self, n)).cloned().collect();
         for name in names {
             let spotter = self.spotter_for(&name);
             let state = self.streams.get_mut(&name).expect("listed");
