@@ -4,11 +4,17 @@
 //!
 //! The command language is parsed by [`parse`], which knows nothing of sockets.
 
+use std::collections::HashMap;
 use std::time::Duration;
 
-use serde_json::{json, Value};
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
-use tokio::net::TcpStream;
+use serde::de::DeserializeOwned;
+use serde_json::Value;
+use tokio::io::{AsyncBufReadExt, BufReader};
+
+use crate::core::bank::{Action, Segmentation};
+use crate::protocol::reply::{Listing, Segmentations, Shown, Stats, Taught};
+use crate::protocol::{CandidateMsg, Message, Request, Role, SegmentationChoice};
+use crate::remote::{Client, ClientError, Hello};
 
 /// The help text.
 pub const HELP: &str = "\
@@ -69,38 +75,30 @@ const ANSWER_ID: &str = "answer:";
 
 impl Seen {
     /// Follows a push or reply from the server.
-    pub fn follow(&mut self, m: &Value) {
-        match m["type"].as_str() {
-            Some("query") => {
-                let Some(qid) = m["qid"].as_str() else { return };
-                self.queries.push(Query {
-                    qid: qid.to_string(),
-                    stream: m["stream"].as_str().unwrap_or("?").to_string(),
-                    candidates: m["candidates"]
-                        .as_array()
-                        .map(|c| {
-                            c.iter()
-                                .filter_map(|c| c["gesture"].as_str().map(String::from))
-                                .collect()
-                        })
-                        .unwrap_or_default(),
-                    guess: m["best"].as_str().map(String::from),
-                });
-            }
-            Some("classified") => {
-                if let Some(stream) = m["stream"].as_str() {
-                    if !self.streams.iter().any(|s| s == stream) {
-                        self.streams.push(stream.to_string());
-                    }
+    pub fn follow(&mut self, m: &Message) {
+        match m {
+            Message::Query {
+                qid,
+                stream,
+                best,
+                candidates,
+                ..
+            } => self.queries.push(Query {
+                qid: qid.clone(),
+                stream: stream.clone(),
+                candidates: candidates.iter().map(|c| c.gesture.clone()).collect(),
+                guess: best.clone(),
+            }),
+            Message::Classified { stream, .. } if !self.streams.contains(stream) => self.streams.push(stream.clone()),
+            Message::Bank { event, gesture, to, .. } => self.bank_changed(event, gesture, to.as_deref()),
+            // The reply to an answer closes its query, whatever it says: answered now,
+            // before, or expired.
+            Message::Ok { re: Some(re), .. } | Message::Error { re: Some(re), .. } => {
+                if let Some(qid) = re.as_str().and_then(|re| re.strip_prefix(ANSWER_ID)) {
+                    self.queries.retain(|q| q.qid != qid);
                 }
             }
-            Some("bank") => self.bank_changed(m),
             _ => {}
-        }
-        // The reply to an answer closes its query, whatever it says: answered now, before,
-        // or expired.
-        if let Some(qid) = m["re"].as_str().and_then(|re| re.strip_prefix(ANSWER_ID)) {
-            self.queries.retain(|q| q.qid != qid);
         }
     }
 
@@ -112,12 +110,9 @@ impl Seen {
     /// Follows a `bank` push: a renamed gesture keeps its place among the candidates under
     /// its new name, a deleted one leaves them (and is no guess any more), as the server
     /// has it.
-    pub fn bank_changed(&mut self, m: &Value) {
-        let (Some(event), Some(gesture)) = (m["event"].as_str(), m["gesture"].as_str()) else {
-            return;
-        };
+    pub fn bank_changed(&mut self, event: &str, gesture: &str, to: Option<&str>) {
         for q in &mut self.queries {
-            match (event, m["to"].as_str()) {
+            match (event, to) {
                 ("renamed", Some(to)) => {
                     for name in q.candidates.iter_mut().chain(q.guess.as_mut()) {
                         if name == gesture {
@@ -160,8 +155,16 @@ impl Seen {
 /// What a typed line means.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Input {
-    /// Send this request.
-    Send(Value),
+    /// Send this request; an answer's id names its query, so that its reply closes it
+    /// (other requests get an id when sent).
+    Send {
+        /// The request.
+        request: Box<Request>,
+        /// Its id, for an answer.
+        id: Option<String>,
+    },
+    /// Send this JSON request as typed.
+    Raw(Value),
     /// Print this, from what the client knows.
     Say(String),
     /// Print the help.
@@ -181,7 +184,7 @@ pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
     let line = line.trim();
     if line.starts_with('{') {
         return serde_json::from_str(line)
-            .map(Input::Send)
+            .map(Input::Raw)
             .map_err(|e| format!("not JSON: {e}"));
     }
     let mut words: Vec<&str> = line.split_whitespace().collect();
@@ -190,7 +193,8 @@ pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
     let named_stream = words
         .first()
         .and_then(|w| w.strip_prefix('@'))
-        .filter(|s| !s.is_empty());
+        .filter(|s| !s.is_empty())
+        .map(String::from);
     if named_query.is_some() || named_stream.is_some() {
         words.remove(0);
     }
@@ -204,12 +208,19 @@ pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
             None => seen.queries.last().ok_or_else(|| "no open query to answer".to_string()),
         }
     };
-    let answer = |mut request: Value, q: &Query| {
-        request["qid"] = json!(q.qid);
-        request["id"] = json!(format!("{ANSWER_ID}{}", q.qid));
-        request
+    let answer = |q: &Query, request: fn(String, Option<String>) -> Request, label: Option<String>| {
+        Ok(Input::Send {
+            request: Box::new(request(q.qid.clone(), label)),
+            id: Some(format!("{ANSWER_ID}{}", q.qid)),
+        })
     };
     let rest = |from: usize| words[from..].join(" ");
+    let command = |from: usize| {
+        (words.len() > from).then(|| Action {
+            command: rest(from),
+            target: None,
+        })
+    };
     let need = |n: usize, usage: &str| {
         if words.len() < n {
             Err(format!("usage: {usage}"))
@@ -217,13 +228,19 @@ pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
             Ok(())
         }
     };
+    let word = |i: usize| words[i].to_string();
+    let confirm: fn(String, Option<String>) -> Request = |qid, _| Request::Confirm { qid };
+    let correct: fn(String, Option<String>) -> Request = |qid, label| Request::Correct {
+        qid,
+        label: label.expect("a label"),
+    };
     let request = match words.first().copied().unwrap_or("") {
         "" | "y" | "yes" => {
             let q = query()?;
             if q.guess.is_none() {
                 return Err(format!("{} has no guess to confirm: answer with n NAME", q.qid));
             }
-            answer(json!({"type":"confirm"}), q)
+            return answer(q, confirm, None);
         }
         n if n.len() == 1 && n.as_bytes()[0].is_ascii_digit() => {
             let q = query()?;
@@ -232,82 +249,94 @@ pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
                 .candidates
                 .get(i.wrapping_sub(1))
                 .ok_or_else(|| format!("{} has no candidate {n}", q.qid))?;
-            answer(json!({"type":"correct","label":name}), q)
+            return answer(q, correct, Some(name.clone()));
         }
         "c" | "correct" => {
             need(2, "c NAME")?;
-            answer(json!({"type":"correct","label":words[1]}), query()?)
+            return answer(query()?, correct, Some(word(1)));
         }
         "n" | "new" => {
             need(2, "n NAME [COMMAND...]")?;
-            let mut m = json!({"type":"new","label":words[1]});
-            if words.len() > 2 {
-                m["action"] = json!({"command": rest(2)});
-            }
-            answer(m, query()?)
+            let q = query()?;
+            return Ok(Input::Send {
+                request: Box::new(Request::New {
+                    qid: q.qid.clone(),
+                    label: word(1),
+                    action: command(2),
+                }),
+                id: Some(format!("{ANSWER_ID}{}", q.qid)),
+            });
         }
         "queries" => return Ok(Input::Say(seen.list())),
         "list" | "l" => match words.get(1) {
-            None => json!({"type":"list"}),
-            Some(from) => {
-                let offset: usize = from.parse().map_err(|_| format!("{from:?} is not a gesture number"))?;
-                json!({"type":"list","offset":offset})
-            }
+            None => Request::List { offset: 0, limit: None },
+            Some(from) => Request::List {
+                offset: from.parse().map_err(|_| format!("{from:?} is not a gesture number"))?,
+                limit: None,
+            },
         },
         "show" => {
             need(2, "show NAME")?;
-            json!({"type":"show","gesture":words[1]})
+            Request::Show {
+                gesture: word(1),
+                offset: 0,
+                limit: None,
+            }
         }
         "rename" => {
             need(3, "rename OLD NEW")?;
-            json!({"type":"rename","from":words[1],"to":words[2]})
+            Request::Rename {
+                from: word(1),
+                to: word(2),
+            }
         }
         "delete" => {
             need(2, "delete NAME")?;
-            json!({"type":"delete","gesture":words[1]})
+            Request::Delete { gesture: word(1) }
         }
         "bind" => {
             need(3, "bind NAME COMMAND...")?;
-            json!({"type":"bind","gesture":words[1],"action":{"command":rest(2)}})
+            Request::Bind {
+                gesture: word(1),
+                action: command(2).expect("needed"),
+            }
         }
         "unbind" => {
             need(2, "unbind NAME")?;
-            json!({"type":"unbind","gesture":words[1]})
+            Request::Unbind { gesture: word(1) }
         }
         "retrain" => {
             need(2, "retrain NAME")?;
-            json!({"type":"retrain","gesture":words[1]})
+            Request::Retrain { gesture: word(1) }
         }
         "undo" | "u" => {
-            let mut m = match words.get(1..) {
-                Some(["new", label, ..]) => {
-                    let mut m = json!({"type":"undo","label":label,"new":true});
-                    if words.len() > 3 {
-                        m["action"] = json!({"command": rest(3)});
-                    }
-                    m
-                }
-                Some([label, ..]) => json!({"type":"undo","label":label}),
-                _ => json!({"type":"undo"}),
+            let (label, new, action) = match words.get(1..) {
+                Some(["new", label, ..]) => (Some(label.to_string()), true, command(3)),
+                Some([label, ..]) => (Some(label.to_string()), false, None),
+                _ => (None, false, None),
             };
-            match (named_stream, seen.streams.as_slice()) {
-                (Some(stream), _) => m["stream"] = json!(stream),
-                (None, [_, _, ..]) => {
-                    return Err(format!(
-                        "recognitions came from {}: say which stream, as undo @STREAM ...",
-                        seen.streams.join(", ")
-                    ))
-                }
-                (None, _) => {}
+            if named_stream.is_none() && seen.streams.len() > 1 {
+                return Err(format!(
+                    "recognitions came from {}: say which stream, as undo @STREAM ...",
+                    seen.streams.join(", ")
+                ));
             }
-            m
+            Request::Undo {
+                stream: named_stream,
+                label,
+                new,
+                action,
+            }
         }
         "forget" => {
             need(3, "forget NAME ID")?;
-            let id: u64 = words[2]
+            let example: u64 = words[2]
                 .parse()
                 .map_err(|_| format!("{:?} is not an example id", words[2]))?;
-            json!({"type":"remove_example","gesture":words[1],"example":id})
+            Request::RemoveExample {
+                gesture: word(1),
+                example,
+            }
         }
         "auto" => {
             need(2, "auto on|off [NAME]")?;
@@ -316,207 +345,219 @@ pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
                 "off" => false,
                 other => return Err(format!("auto {other:?}: say on or off")),
             };
-            match words.get(2) {
-                Some(name) => json!({"type":"auto_learn","gesture":name,"on":on}),
-                None => json!({"type":"auto_learn","on":on}),
+            Request::AutoLearn {
+                gesture: words.get(2).map(|g| g.to_string()),
+                on,
             }
         }
         "spotting" => {
-            let mut m = json!({"type":"segmentation"});
-            match words.get(1).copied() {
-                Some("on") => m["mode"] = json!("spotting"),
-                Some("off") => m["mode"] = json!("stillness"),
-                Some("default") => m["mode"] = json!("default"),
+            let mode = match words.get(1).copied() {
+                Some("on") => Some(SegmentationChoice::Spotting),
+                Some("off") => Some(SegmentationChoice::Stillness),
+                Some("default") => Some(SegmentationChoice::Default),
                 Some(other) => return Err(format!("spotting {other:?}: say on, off or default")),
-                None => {}
+                None => None,
+            };
+            Request::Segmentation {
+                stream: named_stream,
+                mode,
             }
-            if let Some(stream) = named_stream {
-                m["stream"] = json!(stream);
-            }
-            m
         }
-        "stats" => json!({"type":"stats"}),
-        "codebook" => json!({"type":"codebook"}),
-        "ping" => json!({"type":"ping"}),
+        "stats" => Request::Stats {},
+        "codebook" => Request::Codebook {},
+        "ping" => Request::Ping {},
         "help" | "h" | "?" => return Ok(Input::Help),
         "quit" | "q" | "exit" => return Ok(Input::Quit),
         other => return Err(format!("unknown command {other:?}; type help")),
     };
-    Ok(Input::Send(request))
+    Ok(Input::Send {
+        request: Box::new(request),
+        id: None,
+    })
 }
 
-/// One line for a person, for a message from the server.
-pub fn render(m: &Value) -> String {
-    let cands = |m: &Value| -> String {
-        m["candidates"]
-            .as_array()
-            .map(|c| {
-                c.iter()
-                    .enumerate()
-                    .map(|(i, c)| {
-                        // The score, which candidates are ranked by (the log-likelihood
-                        // less a broad model's penalty), so that the list reads in order.
-                        let score = c["score"].as_f64().or_else(|| c["log_likelihood"].as_f64());
-                        format!(
-                            "{}={} ({:.1})",
-                            i + 1,
-                            c["gesture"].as_str().unwrap_or("?"),
-                            score.unwrap_or(f64::NAN)
-                        )
-                    })
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            })
-            .unwrap_or_default()
-    };
-    // V is log10 of the others' likelihood over the best's: -1 and below is sure.
-    let v = |m: &Value| {
-        m["v"]
-            .as_f64()
-            .map_or("-".into(), |v| format!("{v:.2}, sure at -1 and below"))
-    };
-    match m["type"].as_str().unwrap_or("") {
-        "classified" => format!(
-            "[{}] {} {} (V {}){}",
-            m["stream"].as_str().unwrap_or("?"),
-            m["decision"].as_str().unwrap_or("?"),
-            m["gesture"].as_str().unwrap_or("-"),
-            v(m),
-            if m["decision"] == "certain" {
-                String::new()
-            } else {
-                format!("  candidates: {}", cands(m))
-            }
-        ),
-        "query" => match m["best"].as_str() {
-            Some(best) => format!(
-                "? {} {}: {} — best guess {best}. Answer: y (confirm), 1-5, c NAME, n NAME [command]",
-                m["qid"].as_str().unwrap_or("?"),
-                m["reason"].as_str().unwrap_or("?"),
-                m["stream"].as_str().unwrap_or("?"),
-            ),
-            None => format!(
-                "? {} {}: {} — no guess. Answer: n NAME [command] (a new gesture), c NAME (a known one)",
-                m["qid"].as_str().unwrap_or("?"),
-                m["reason"].as_str().unwrap_or("?"),
-                m["stream"].as_str().unwrap_or("?"),
-            ),
-        },
-        "learned" => format!(
-            "learned {} ({} examples{}, {:.2} ms, example {} {}){}",
-            m["gesture"].as_str().unwrap_or("?"),
-            m["examples"],
-            if m["created"] == true { ", new" } else { "" },
-            m["train_ms"].as_f64().unwrap_or(0.0),
-            m["example"],
-            m["origin"].as_str().unwrap_or("?"),
-            if m["origin"] == "auto" { " — wrong? type undo [NAME] or undo new NAME" } else { "" }
-        ),
-        "drift" => format!(
-            "drift: {} dropped {} auto-added examples (user examples' fit {:.2} -> {:.2} nats/symbol); retrained from the user's",
-            m["gesture"].as_str().unwrap_or("?"),
-            m["dropped"],
-            m["reference"].as_f64().unwrap_or(f64::NAN),
-            m["fit"].as_f64().unwrap_or(f64::NAN)
-        ),
-        "action" => format!(
-            "action {} -> {}",
-            m["gesture"].as_str().unwrap_or("?"),
-            m["action"]["command"].as_str().unwrap_or("")
-        ),
-        "bank" => format!(
-            "bank: {} {}{}",
-            m["event"].as_str().unwrap_or("?"),
-            m["gesture"].as_str().unwrap_or("?"),
-            m["to"].as_str().map(|t| format!(" -> {t}")).unwrap_or_default()
-        ),
-        "error" => format!(
-            "error {}: {}",
-            m["code"].as_str().unwrap_or("?"),
-            m["message"].as_str().unwrap_or("")
-        ),
-        "hello" => format!(
-            "connected to gestured {} ({} gestures, {} channels)",
-            m["version"].as_str().unwrap_or("?"),
-            m["gestures"],
-            m["channels"]
-        ),
-        "ok" => {
-            if let Some(g) = m["gestures"].as_array() {
-                if g.is_empty() {
-                    return "no gestures yet".into();
-                }
-                let mut lines: Vec<String> = g
-                    .iter()
-                    .map(|g| {
-                        format!(
-                            "  {:<16} {:>3} examples {:>3} states  {}",
-                            g["name"].as_str().unwrap_or("?"),
-                            g["examples"],
-                            g["states"],
-                            g["action"]["command"].as_str().unwrap_or("")
-                        )
-                    })
-                    .collect();
-                if let Some(next) = m["next"].as_u64() {
-                    lines.push(format!("  ... {} in all; `list {next}` for the next ones", m["total"]));
-                }
-                return lines.join("\n");
-            }
-            if m["examples"].is_array() && m["gesture"].is_string() {
-                return render_show(m);
-            }
-            if m["uptime_s"].is_number() {
-                return render_stats(m);
-            }
-            if m["command_line"].is_string() {
-                return render_segmentation(m);
-            }
-            if let (Some(gesture), Some(examples)) = (m["gesture"].as_str(), m["examples"].as_u64()) {
-                if m["created"].is_boolean() {
-                    // The reply to an answer: the learned push said it too; this says it was ours.
-                    return format!(
-                        "ok: {gesture} taught, {examples} examples{}",
-                        if m["created"] == true { " (new)" } else { "" }
-                    );
-                }
-            }
-            let mut d = m.clone();
-            if let Some(o) = d.as_object_mut() {
-                o.remove("type");
-                o.remove("re");
-            }
-            format!("ok {d}")
-        }
-        _ => m.to_string(),
+/// An enum's name on the wire (`unknown`, `auto`, `not_found`).
+fn wire_name(t: &impl serde::Serialize) -> String {
+    match serde_json::to_value(t) {
+        Ok(Value::String(s)) => s,
+        _ => "?".into(),
     }
+}
+
+/// The candidates as a person reads them: numbered, with the score they are ranked by
+/// (the log-likelihood less a broad model's penalty), so that the list reads in order.
+fn candidates(c: &[CandidateMsg]) -> String {
+    c.iter()
+        .enumerate()
+        .map(|(i, c)| format!("{}={} ({:.1})", i + 1, c.gesture, c.score))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// One line (or a few) for a person, for a message from the server; `kind` is the kind of
+/// request a reply answers, where the client knows it.
+pub fn render(m: &Message, kind: Option<&str>) -> String {
+    // V is log10 of the others' likelihood over the best's: -1 and below is sure.
+    let v = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}, sure at -1 and below"));
+    match m {
+        Message::Classified {
+            stream,
+            decision,
+            gesture,
+            v: confidence,
+            candidates: c,
+            ..
+        } => format!(
+            "[{stream}] {} {} (V {}){}",
+            decision.as_str(),
+            gesture.as_deref().unwrap_or("-"),
+            v(*confidence),
+            match decision {
+                crate::core::bank::Decision::Certain => String::new(),
+                _ => format!("  candidates: {}", candidates(c)),
+            }
+        ),
+        Message::Query {
+            qid,
+            stream,
+            reason,
+            best,
+            ..
+        } => {
+            let reason = wire_name(reason);
+            match best {
+                Some(best) => format!(
+                    "? {qid} {reason}: {stream} — best guess {best}. Answer: y (confirm), 1-5, c NAME, n NAME [command]"
+                ),
+                None => format!(
+                    "? {qid} {reason}: {stream} — no guess. Answer: n NAME [command] (a new gesture), c NAME (a known one)"
+                ),
+            }
+        }
+        Message::Learned {
+            gesture,
+            examples,
+            created,
+            train_ms,
+            origin,
+            example,
+            ..
+        } => {
+            let origin = wire_name(origin);
+            format!(
+                "learned {gesture} ({examples} examples{}, {train_ms:.2} ms, example {example} {origin}){}",
+                if *created { ", new" } else { "" },
+                if origin == "auto" {
+                    " — wrong? type undo [NAME] or undo new NAME"
+                } else {
+                    ""
+                }
+            )
+        }
+        Message::Drift {
+            gesture,
+            reference,
+            fit,
+            dropped,
+            ..
+        } => format!(
+            "drift: {gesture} dropped {dropped} auto-added examples (user examples' fit {reference:.2} -> {fit:.2} nats/symbol); retrained from the user's"
+        ),
+        Message::Action { gesture, action, .. } => format!("action {gesture} -> {}", action.command),
+        Message::ActionFailed {
+            gesture,
+            command,
+            reason,
+            ..
+        } => format!("action {gesture} -> {command} not delivered: {reason}"),
+        Message::Bank { event, gesture, to, .. } => format!(
+            "bank: {event} {gesture}{}",
+            to.as_ref().map(|t| format!(" -> {t}")).unwrap_or_default()
+        ),
+        Message::Error { code, message, .. } => format!("error {code}: {message}"),
+        Message::Hello {
+            version,
+            gestures,
+            channels,
+            ..
+        } => format!("connected to gestured {version} ({gestures} gestures, {channels} channels)"),
+        Message::Signal { stream, t_ms, .. } => format!("signal {stream}: {} readings", t_ms.len()),
+        Message::Ok { detail, .. } => render_reply(m, kind).unwrap_or_else(|| format!("ok {}", Value::Object(detail.clone()))),
+    }
+}
+
+/// The `ok` reply to a request of `kind`, for a person; `None` for those shown as they
+/// came.
+fn render_reply(m: &Message, kind: Option<&str>) -> Option<String> {
+    fn typed<T: DeserializeOwned>(m: &Message) -> Option<T> {
+        m.ok_detail::<T>()?.ok()
+    }
+    match kind? {
+        "list" => typed::<Listing>(m).map(|l| render_list(&l)),
+        "show" => typed::<Shown>(m).map(|s| render_show(&s)),
+        "stats" => typed::<Stats>(m).map(|s| render_stats(&s)),
+        "segmentation" => typed::<Segmentations>(m).map(|s| render_segmentation(&s)),
+        // The learned push said it too; this says it was ours.
+        "confirm" | "correct" | "new" => typed::<Taught>(m).map(|t| {
+            format!(
+                "ok: {} taught, {} examples{}",
+                t.gesture,
+                t.examples,
+                if t.created { " (new)" } else { "" }
+            )
+        }),
+        _ => None,
+    }
+}
+
+/// A `list` reply: a line per gesture.
+fn render_list(l: &Listing) -> String {
+    if l.gestures.is_empty() {
+        return "no gestures yet".into();
+    }
+    let mut lines: Vec<String> = l
+        .gestures
+        .iter()
+        .map(|g| {
+            format!(
+                "  {:<16} {:>3} examples {:>3} states  {}",
+                g.name,
+                g.examples,
+                g.states,
+                g.action.as_ref().map_or("", |a| a.command.as_str())
+            )
+        })
+        .collect();
+    if let Some(next) = l.next {
+        lines.push(format!("  ... {} in all; `list {next}` for the next ones", l.total));
+    }
+    lines.join("\n")
 }
 
 /// The reply to `segmentation`: the mode of the stream asked about, the server's, and the
 /// streams with one of their own.
-fn render_segmentation(m: &Value) -> String {
-    let mode = |v: &Value| v.as_str().unwrap_or("?").to_string();
-    let mut out = match m["stream"].as_str() {
-        Some(stream) => format!("{stream}: {}; ", mode(&m["mode"])),
-        None => String::new(),
+fn render_segmentation(m: &Segmentations) -> String {
+    let mode = |s: Segmentation| s.as_str();
+    let mut out = match (&m.stream, m.mode) {
+        (Some(stream), Some(own)) => format!("{stream}: {}; ", mode(own)),
+        _ => String::new(),
     };
-    out.push_str(&format!("server: {}", mode(&m["server"])));
-    if m["server"] != m["command_line"] {
+    out.push_str(&format!("server: {}", mode(m.server)));
+    if m.server != m.command_line {
         out.push_str(&format!(
             " (set by a client; the command line says {})",
-            mode(&m["command_line"])
+            mode(m.command_line)
         ));
     }
-    if let Some(own) = m["streams"].as_object().filter(|o| !o.is_empty()) {
-        let list: Vec<String> = own.iter().map(|(s, v)| format!("{s} {}", mode(v))).collect();
+    if !m.streams.is_empty() {
+        let list: Vec<String> = m.streams.iter().map(|(s, v)| format!("{s} {}", mode(*v))).collect();
         out.push_str(&format!("; streams of their own: {}", list.join(", ")));
     }
     out
 }
 
 /// How long ago an epoch-milliseconds time was, for a person.
-fn ago(ms: Option<u64>) -> String {
-    let Some(ms) = ms else { return "?".into() };
+fn ago(ms: u64) -> String {
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_millis() as u64);
@@ -530,88 +571,67 @@ fn ago(ms: Option<u64>) -> String {
 }
 
 /// A `show` reply: the gesture, then a line per example.
-fn render_show(m: &Value) -> String {
+fn render_show(m: &Shown) -> String {
     let mut lines = vec![format!(
         "{}: {} states, {} examples, action {}, learns from recognitions: {}",
-        m["gesture"].as_str().unwrap_or("?"),
-        m["states"],
-        m["examples_total"]
-            .as_u64()
-            .unwrap_or(m["examples"].as_array().map_or(0, |e| e.len() as u64)),
-        m["action"]["command"].as_str().unwrap_or("none"),
-        if m["auto_learn"] == false { "no" } else { "yes" },
+        m.gesture,
+        m.states,
+        m.examples_total,
+        m.action.as_ref().map_or("none", |a| a.command.as_str()),
+        if m.auto_learn { "yes" } else { "no" },
     )];
-    for e in m["examples"].as_array().into_iter().flatten() {
+    for e in &m.examples {
         lines.push(format!(
             "  example {:<5} {:<10} {:>4} symbols {:>5} readings  added {}",
-            e["id"],
-            e["origin"].as_str().unwrap_or("?"),
-            e["symbols"],
-            e["readings"].as_u64().map_or("-".into(), |r| r.to_string()),
-            ago(e["added_ms"].as_u64())
+            e.id,
+            wire_name(&e.origin),
+            e.symbols,
+            e.readings.map_or("-".into(), |r| r.to_string()),
+            ago(e.added_ms)
         ));
     }
-    if let Some(next) = m["next"].as_u64() {
+    if let Some(next) = m.next {
         lines.push(format!(
             "  ... more from example {next}: {{\"type\":\"show\",\"gesture\":\"{}\",\"offset\":{next}}}",
-            m["gesture"].as_str().unwrap_or("")
+            m.gesture
         ));
     }
     lines.join("\n")
 }
 
 /// A `stats` reply: the counters a person looks at, a line each.
-fn render_stats(m: &Value) -> String {
-    let n = |k: &str| m[k].as_u64().unwrap_or(0);
+fn render_stats(m: &Stats) -> String {
+    let n = &m.counters;
     [
         format!(
             "up {:.0} s; {} clients, {} collectors, {} streams",
-            m["uptime_s"].as_f64().unwrap_or(0.0),
-            n("clients"),
-            n("collectors"),
-            n("streams")
+            m.uptime_s, m.clients, m.collectors, m.streams
         ),
         format!(
             "gestures known {}; classified {}: {} certain, {} ambiguous, {} unknown",
-            n("gestures_known"),
-            n("gestures"),
-            n("certain"),
-            n("ambiguous"),
-            n("unknown")
+            m.gestures_known, n.gestures, n.certain, n.ambiguous, n.unknown
         ),
         format!(
             "queries open {}, answered {}, expired {}; undone {}",
-            n("queries_open"),
-            n("answered"),
-            n("expired"),
-            n("undone")
+            m.queries_open, n.answered, n.expired, n.undone
         ),
         format!(
             "examples learned {} ({} from recognitions, {} refused by the gate, {} evicted, {} drift resets)",
-            n("learned"),
-            n("auto_learned"),
-            n("auto_refused"),
-            n("evicted"),
-            n("drift_resets")
+            n.learned, n.auto_learned, n.auto_refused, n.evicted, n.drift_resets
         ),
         format!(
             "actions {}: {} delivered, {} failed",
-            n("actions"),
-            n("actions_delivered"),
-            n("actions_failed")
+            n.actions, n.actions_delivered, n.actions_failed
         ),
         format!(
             "readings {} ({} refused, {} duplicates, {} missing)",
-            n("readings"),
-            n("readings_refused"),
-            n("readings_duplicate"),
-            n("readings_missing")
+            n.readings, n.readings_refused, n.readings_duplicate, n.readings_missing
         ),
         format!(
             "storage errors {}{}",
-            n("storage_errors"),
-            m["storage_failed"]
-                .as_str()
+            n.storage_errors,
+            m.storage_failed
+                .as_ref()
                 .map_or(String::new(), |e| format!(" (storage failed: {e})"))
         ),
     ]
@@ -648,8 +668,11 @@ pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
     let mut draining: Option<tokio::time::Instant> = None;
     let mut backoff = Duration::from_millis(200);
     let mut attempts = 0;
+    // The kind of request each id sent asks, so that its reply is shown as it means.
+    let mut kinds: HashMap<String, String> = HashMap::new();
+    let mut next_id = 0u64;
     'reconnect: loop {
-        let conn = match TcpStream::connect(&server).await {
+        let mut conn = match Client::connect(&server).await {
             Ok(c) => c,
             Err(e) => {
                 attempts += 1;
@@ -666,30 +689,46 @@ pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
         };
         attempts = 0;
         backoff = Duration::from_millis(200);
-        let (read, mut write) = conn.into_split();
-        let mut lines = BufReader::new(read).lines();
+        if !say(&render(conn.server(), None)) {
+            return Ok(());
+        }
         if let Some(t) = &token {
-            let hello = json!({"type":"hello","proto":1,"role":"client","name":"gestured client","token":t});
-            write.write_all(format!("{hello}\n").as_bytes()).await?;
+            let hello = Hello::new(Role::Client).name("gestured client").token(t.clone());
+            let id = Value::from("hello");
+            kinds.insert(id.to_string(), "hello".into());
+            conn.send_with_id(&hello.request(), id).await?;
         }
         loop {
             tokio::select! {
-                line = lines.next_line() => {
-                    let Ok(Some(line)) = line else {
-                        if draining.is_some() {
-                            // The replies went with the connection; there is nothing to wait for.
-                            return Ok(());
+                m = conn.next_message() => {
+                    let m = match m {
+                        Ok(Some(m)) => m,
+                        Ok(None) | Err(ClientError::Io(_)) | Err(ClientError::Closed) => {
+                            if draining.is_some() {
+                                // The replies went with the connection; there is nothing to wait for.
+                                return Ok(());
+                            }
+                            eprintln!("lost the server; reconnecting");
+                            seen.reset();
+                            continue 'reconnect;
                         }
-                        eprintln!("lost the server; reconnecting");
-                        seen.reset();
-                        continue 'reconnect;
+                        // A line of another protocol version, say: shown as it came.
+                        Err(e) => {
+                            eprintln!("{e}");
+                            continue;
+                        }
                     };
-                    let Ok(m) = serde_json::from_str::<Value>(&line) else { continue };
-                    if m["re"] == LAST_PING {
-                        return Ok(());
-                    }
+                    let kind = match &m {
+                        Message::Ok { re: Some(re), .. } | Message::Error { re: Some(re), .. } => {
+                            if *re == LAST_PING {
+                                return Ok(());
+                            }
+                            kinds.remove(&re.to_string())
+                        }
+                        _ => None,
+                    };
                     seen.follow(&m);
-                    if !say(&render(&m)) {
+                    if !say(&render(&m, kind.as_deref())) {
                         return Ok(());
                     }
                 }
@@ -699,28 +738,49 @@ pub async fn run(server: String, token: Option<String>) -> anyhow::Result<()> {
                 }
                 input = stdin.next_line(), if draining.is_none() => {
                     let Ok(Some(input)) = input else {
-                        let ping = json!({"type":"ping","id":LAST_PING});
-                        if write.write_all(format!("{ping}\n").as_bytes()).await.is_err() {
+                        if conn.send_with_id(&Request::Ping {}, Value::from(LAST_PING)).await.is_err() {
                             return Ok(());
                         }
                         draining = Some(tokio::time::Instant::now() + DRAIN_FOR);
                         continue;
                     };
-                    let said = match parse(&input, &seen) {
-                        Ok(Input::Send(req)) => {
-                            if write.write_all(format!("{req}\n").as_bytes()).await.is_err() {
-                                eprintln!("lost the server; reconnecting");
-                                continue 'reconnect;
-                            }
-                            true
+                    let sent = match parse(&input, &seen) {
+                        Ok(Input::Send { request, id }) => {
+                            let id = id.unwrap_or_else(|| {
+                                next_id += 1;
+                                format!("c{next_id}")
+                            });
+                            let id = Value::from(id);
+                            kinds.insert(id.to_string(), request.kind().into());
+                            conn.send_with_id(&request, id).await
                         }
-                        Ok(Input::Say(text)) => say(&text),
-                        Ok(Input::Help) => say(HELP),
-                        Ok(Input::Quit) => return Ok(()),
-                        Err(e) => say(&e),
+                        Ok(Input::Raw(v)) => {
+                            if let (Some(id), Some(kind)) = (v.get("id"), v["type"].as_str()) {
+                                kinds.insert(id.to_string(), kind.into());
+                            }
+                            conn.send_line(&v.to_string()).await
+                        }
+                        Ok(other) => {
+                            let text = match other {
+                                Input::Say(text) => text,
+                                Input::Help => HELP.into(),
+                                _ => return Ok(()),
+                            };
+                            if !say(&text) {
+                                return Ok(());
+                            }
+                            Ok(())
+                        }
+                        Err(e) => {
+                            if !say(&e) {
+                                return Ok(());
+                            }
+                            Ok(())
+                        }
                     };
-                    if !said {
-                        return Ok(());
+                    if sent.is_err() {
+                        eprintln!("lost the server; reconnecting");
+                        continue 'reconnect;
                     }
                 }
             }
@@ -748,17 +808,30 @@ mod tests {
         }
     }
 
-    fn send(line: &str, seen: &Seen) -> Value {
+    use serde_json::json;
+
+    /// The request a line sends, and the id it is given.
+    fn send(line: &str, seen: &Seen) -> (Request, Option<String>) {
         match parse(line, seen).unwrap() {
-            Input::Send(v) => v,
+            Input::Send { request, id } => (*request, id),
+            Input::Raw(v) => (serde_json::from_value(v).unwrap(), None),
             other => panic!("{other:?}"),
         }
     }
 
-    fn answer(mut v: Value, qid: &str) -> Value {
+    /// A request as its wire form says it, sent with no id of the line's own.
+    fn plain(v: Value) -> (Request, Option<String>) {
+        (serde_json::from_value(v).unwrap(), None)
+    }
+
+    /// An answer to `qid`, as its wire form (less the qid) says it.
+    fn answer(mut v: Value, qid: &str) -> (Request, Option<String>) {
         v["qid"] = json!(qid);
-        v["id"] = json!(format!("answer:{qid}"));
-        v
+        (serde_json::from_value(v).unwrap(), Some(format!("answer:{qid}")))
+    }
+
+    fn msg(v: Value) -> Message {
+        serde_json::from_value(v).unwrap()
     }
 
     #[test]
@@ -808,90 +881,105 @@ mod tests {
     #[test]
     fn replies_to_answers_close_their_queries() {
         let mut seen = Seen::default();
-        seen.follow(&json!({"type":"query","qid":"q1","stream":"s","best":"A","candidates":[{"gesture":"A"}]}));
-        seen.follow(&json!({"type":"query","qid":"q2","stream":"t","best":null,"candidates":[]}));
+        seen.follow(&msg(
+            json!({"type":"query","seq":1,"qid":"q1","stream":"s","reason":"ambiguous","best":"A",
+            "candidates":[{"gesture":"A","log_likelihood":-1.0}],"expires_s":60.0}),
+        ));
+        seen.follow(&msg(
+            json!({"type":"query","seq":2,"qid":"q2","stream":"t","reason":"unknown","best":null,
+            "candidates":[],"expires_s":60.0}),
+        ));
         assert_eq!(seen.queries.len(), 2);
-        seen.follow(&json!({"type":"error","code":"already_answered","re":"answer:q1"}));
+        assert_eq!(seen.queries[0].candidates, ["A"]);
+        seen.follow(&msg(
+            json!({"type":"error","code":"already_answered","message":"","re":"answer:q1","fatal":false}),
+        ));
         assert_eq!(seen.queries.iter().map(|q| q.qid.as_str()).collect::<Vec<_>>(), ["q2"]);
-        seen.follow(&json!({"type":"ok","re":"answer:q2","gesture":"x"}));
+        seen.follow(&msg(json!({"type":"ok","re":"answer:q2","gesture":"x"})));
         assert!(seen.queries.is_empty());
     }
 
     #[test]
     fn the_open_queries_follow_renames_and_deletes() {
         let mut l = q();
-        l.bank_changed(&json!({"type":"bank","event":"renamed","gesture":"A","to":"Z"}));
+        l.bank_changed("renamed", "A", Some("Z"));
         let q3 = &l.queries[0];
         assert_eq!(
             (q3.candidates.clone(), q3.guess.clone()),
             (vec!["Z".to_string(), "B".into()], Some("Z".into()))
         );
         assert_eq!(send("1", &l), answer(json!({"type":"correct","label":"Z"}), "q3"));
-        l.bank_changed(&json!({"type":"bank","event":"deleted","gesture":"Z"}));
+        l.bank_changed("deleted", "Z", None);
         let q3 = &l.queries[0];
         assert_eq!((q3.candidates.clone(), q3.guess.clone()), (vec!["B".to_string()], None));
         assert!(parse("y", &l).unwrap_err().contains("no guess"));
-        l.bank_changed(&json!({"type":"bank","event":"bound","gesture":"B"}));
+        l.bank_changed("bound", "B", None);
         assert_eq!(l.queries[0].candidates, ["B"]);
     }
 
     #[test]
     fn undo_names_its_stream_when_several_are_live() {
         let one = q();
-        assert_eq!(send("undo", &one), json!({"type":"undo"}));
+        assert_eq!(send("undo", &one), plain(json!({"type":"undo"})));
         let mut two = q();
         two.streams.push("glove-2".into());
         assert!(parse("undo", &two).unwrap_err().contains("glove-1, glove-2"));
-        assert_eq!(send("@glove-2 undo", &two), json!({"type":"undo","stream":"glove-2"}));
+        assert_eq!(
+            send("@glove-2 undo", &two),
+            plain(json!({"type":"undo","stream":"glove-2"}))
+        );
         assert_eq!(
             send("@glove-1 undo new wave", &two),
-            json!({"type":"undo","label":"wave","new":true,"stream":"glove-1"})
+            plain(json!({"type":"undo","label":"wave","new":true,"stream":"glove-1"}))
         );
     }
 
     #[test]
     fn bank_commands() {
         let none = Seen::default();
-        assert_eq!(send("rename a b", &none), json!({"type":"rename","from":"a","to":"b"}));
+        assert_eq!(
+            send("rename a b", &none),
+            plain(json!({"type":"rename","from":"a","to":"b"}))
+        );
         assert_eq!(
             send("bind a go home", &none),
-            json!({"type":"bind","gesture":"a","action":{"command":"go home"}})
+            plain(json!({"type":"bind","gesture":"a","action":{"command":"go home"}}))
         );
-        assert_eq!(send("{\"type\":\"ping\"}", &none), json!({"type":"ping"}));
-        assert_eq!(send("undo", &none), json!({"type":"undo"}));
-        assert_eq!(send("undo go", &none), json!({"type":"undo","label":"go"}));
-        assert_eq!(send("undo new", &none), json!({"type":"undo","label":"new"}));
+        assert_eq!(send("{\"type\":\"ping\"}", &none), plain(json!({"type":"ping"})));
+        assert_eq!(send("undo", &none), plain(json!({"type":"undo"})));
+        assert_eq!(send("undo go", &none), plain(json!({"type":"undo","label":"go"})));
+        assert_eq!(send("undo new", &none), plain(json!({"type":"undo","label":"new"})));
         assert_eq!(
             send("undo new wave", &none),
-            json!({"type":"undo","label":"wave","new":true})
+            plain(json!({"type":"undo","label":"wave","new":true}))
         );
         assert_eq!(
             send("undo new wave WAVE arm1", &none),
-            json!({"type":"undo","label":"wave","new":true,"action":{"command":"WAVE arm1"}})
+            plain(json!({"type":"undo","label":"wave","new":true,"action":{"command":"WAVE arm1"}}))
         );
         assert_eq!(
             send("forget go 7", &none),
-            json!({"type":"remove_example","gesture":"go","example":7})
+            plain(json!({"type":"remove_example","gesture":"go","example":7}))
         );
         assert!(parse("forget go seven", &none).is_err());
-        assert_eq!(send("auto off", &none), json!({"type":"auto_learn","on":false}));
+        assert_eq!(send("auto off", &none), plain(json!({"type":"auto_learn","on":false})));
         assert_eq!(
             send("auto on go", &none),
-            json!({"type":"auto_learn","gesture":"go","on":true})
+            plain(json!({"type":"auto_learn","gesture":"go","on":true}))
         );
         assert!(parse("auto maybe", &none).is_err());
-        assert_eq!(send("spotting", &none), json!({"type":"segmentation"}));
+        assert_eq!(send("spotting", &none), plain(json!({"type":"segmentation"})));
         assert_eq!(
             send("@glove-2 spotting on", &none),
-            json!({"type":"segmentation","mode":"spotting","stream":"glove-2"})
+            plain(json!({"type":"segmentation","mode":"spotting","stream":"glove-2"}))
         );
         assert_eq!(
             send("spotting off", &none),
-            json!({"type":"segmentation","mode":"stillness"})
+            plain(json!({"type":"segmentation","mode":"stillness"}))
         );
         assert_eq!(
             send("spotting default", &none),
-            json!({"type":"segmentation","mode":"default"})
+            plain(json!({"type":"segmentation","mode":"default"}))
         );
         assert!(parse("spotting maybe", &none).is_err());
         assert_eq!(parse("quit", &none), Ok(Input::Quit));
@@ -900,23 +988,37 @@ mod tests {
 
     #[test]
     fn renders_queries_readably() {
-        let m = json!({"type":"query","qid":"q1","stream":"g","reason":"ambiguous","best":"A","candidates":[]});
-        assert!(render(&m).contains("q1 ambiguous"));
-        let unguessed = json!({"type":"query","qid":"q2","stream":"g","reason":"unknown","best":null,"candidates":[]});
-        let line = render(&unguessed);
+        let query = |qid: &str, reason: &str, best: Value| {
+            msg(
+                json!({"type":"query","seq":1,"qid":qid,"stream":"g","reason":reason,"best":best,
+                "candidates":[],"expires_s":60.0}),
+            )
+        };
+        assert!(render(&query("q1", "ambiguous", json!("A")), None).contains("q1 ambiguous"));
+        let line = render(&query("q2", "unknown", Value::Null), None);
         assert!(line.contains("no guess") && !line.contains("confirm"), "{line}");
         // Candidates in the order they are ranked, by score.
-        let c = json!({"type":"classified","stream":"g","decision":"ambiguous","gesture":"A","v":-0.4,
-            "candidates":[{"gesture":"A","log_likelihood":-3062.2,"score":-3000.0},{"gesture":"L","log_likelihood":-3012.0,"score":-3020.0}]});
-        let line = render(&c);
+        let c = msg(
+            json!({"type":"classified","seq":2,"stream":"g","decision":"ambiguous","gesture":"A","v":-0.4,
+            "symbols":12,"candidates":[{"gesture":"A","log_likelihood":-3062.2,"score":-3000.0},
+            {"gesture":"L","log_likelihood":-3012.0,"score":-3020.0}]}),
+        );
+        let line = render(&c, None);
         assert!(line.contains("1=A (-3000.0), 2=L (-3020.0)"), "{line}");
         assert!(line.contains("sure at -1"), "{line}");
-        let taught = json!({"type":"ok","re":"answer:q2","gesture":"first","examples":1,"created":true,"train_ms":0.4,"example":1,"stream":"g"});
-        assert_eq!(render(&taught), "ok: first taught, 1 examples (new)");
-        let seg = json!({"type":"ok","re":"x","server":"spotting","command_line":"stillness",
-            "streams":{"phone":"stillness"},"stream":"glove","mode":"spotting"});
+        // Replies as the request they answer means them; the same fields otherwise as they came.
+        let taught = msg(
+            json!({"type":"ok","re":"answer:q2","gesture":"first","examples":1,"created":true,
+            "train_ms":0.4,"example":1,"stream":"g"}),
+        );
+        assert_eq!(render(&taught, Some("new")), "ok: first taught, 1 examples (new)");
+        assert!(render(&taught, None).starts_with("ok {"), "{}", render(&taught, None));
+        let seg = msg(
+            json!({"type":"ok","re":"x","server":"spotting","command_line":"stillness",
+            "streams":{"phone":"stillness"},"stream":"glove","mode":"spotting"}),
+        );
         assert_eq!(
-            render(&seg),
+            render(&seg, Some("segmentation")),
             "glove: spotting; server: spotting (set by a client; the command line says stillness); streams of their own: phone stillness"
         );
     }

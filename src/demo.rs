@@ -13,11 +13,8 @@ use rand::seq::SliceRandom;
 use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde_json::{json, Value};
-use tokio::io::Lines;
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
-use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
-use tokio::net::{TcpListener, TcpStream};
+use serde_json::Value;
+use tokio::net::TcpListener;
 use tokio::sync::mpsc;
 
 use crate::collector::{self, CollectorConfig};
@@ -25,6 +22,9 @@ use crate::core::config::Preset;
 use crate::emulator::{self, EmulatorConfig};
 use crate::eval::continuous::score::quantile;
 use crate::glove::hand::LETTERS;
+use crate::protocol::reply::{Segmentations, Stats, Subscribed, Taught, Undone};
+use crate::protocol::{Message, Request, SegmentationChoice, Topic};
+use crate::remote::Client;
 use crate::server::{self, ServerConfig};
 
 /// Demo settings.
@@ -85,48 +85,12 @@ pub struct FluidReport {
     pub latency_ms: Vec<f64>,
 }
 
-/// The labelling client's connection to the recognizer.
-struct Labeller {
-    write: OwnedWriteHalf,
-    lines: Lines<BufReader<OwnedReadHalf>>,
-    /// Lines that came while it waited for a reply, in order, to be read after it (a
-    /// classification among them is a gesture to answer).
-    backlog: VecDeque<String>,
-    next_id: u64,
-}
-
-impl Labeller {
-    async fn connect(addr: std::net::SocketAddr) -> anyhow::Result<Self> {
-        let (read, mut write) = TcpStream::connect(addr).await?.into_split();
-        write
-            .write_all(b"{\"type\":\"subscribe\",\"topics\":[\"classified\",\"learned\"]}\n")
-            .await?;
-        Ok(Self {
-            write,
-            lines: BufReader::new(read).lines(),
-            backlog: VecDeque::new(),
-            next_id: 0,
-        })
-    }
-
-    /// Sends `msg` with the next id and waits for its reply, an error unless it is `ok`.
-    async fn call(&mut self, mut msg: Value) -> anyhow::Result<Value> {
-        self.next_id += 1;
-        let id = format!("a{}", self.next_id);
-        msg["id"] = json!(id);
-        self.write.write_all(format!("{msg}\n").as_bytes()).await?;
-        loop {
-            let Some(l) = self.lines.next_line().await? else {
-                anyhow::bail!("the recognizer went away")
-            };
-            let r: Value = serde_json::from_str(&l)?;
-            if r["re"] == id.as_str() {
-                anyhow::ensure!(r["type"] == "ok", "the recognizer refused {msg}: {r}");
-                return Ok(r);
-            }
-            self.backlog.push_back(l);
-        }
-    }
+/// The labelling client's connection to the recognizer, subscribed to what it answers.
+async fn labeller(addr: std::net::SocketAddr) -> anyhow::Result<Client> {
+    let mut c = Client::connect(addr).await?;
+    let topics = vec![Topic::Classified, Topic::Learned];
+    let _: Subscribed = c.call(Request::Subscribe { topics }).await?;
+    Ok(c)
 }
 
 /// The letters the glove performed and has not had a gesture paired with yet, oldest
@@ -229,49 +193,57 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         "#", "letter", "decision", "guess", "V", "answer", "examples", "update"
     );
 
-    let mut labeller = Labeller::connect(addr).await?;
+    let mut labeller = labeller(addr).await?;
     let mut performed = Performed::default();
     let mut taught = std::collections::HashSet::new();
     let mut report = DemoReport::default();
     let mut n = 0usize;
     while report.gestures - report.unperformed < total {
-        let line = match labeller.backlog.pop_front() {
-            Some(line) => line,
-            None => tokio::select! {
-                e = events_rx.recv() => {
-                    let Some(e) = e else { break };
-                    performed.note(&e);
-                    continue;
-                }
-                line = labeller.lines.next_line() => match line? {
-                    Some(line) => line,
-                    None => break,
-                },
-                _ = tokio::time::sleep(Duration::from_secs(30)) => {
-                    anyhow::bail!("nothing happened for 30 s: the glove, collector or recognizer is stuck");
-                }
+        let push = tokio::select! {
+            e = events_rx.recv() => {
+                let Some(e) = e else { break };
+                performed.note(&e);
+                continue;
+            }
+            push = labeller.next_push() => match push? {
+                Some(push) => push,
+                None => break,
             },
+            _ = tokio::time::sleep(Duration::from_secs(30)) => {
+                anyhow::bail!("nothing happened for 30 s: the glove, collector or recognizer is stuck");
+            }
         };
-        // Letters announced while this line waited are known before it is paired.
+        // Letters announced while this push waited are known before it is paired.
         while let Ok(e) = events_rx.try_recv() {
             performed.note(&e);
         }
-        let m: Value = serde_json::from_str(&line)?;
-        if m["type"] != "classified" {
+        let Message::Classified {
+            gesture: guess,
+            decision,
+            v,
+            qid,
+            stream,
+            ..
+        } = push
+        else {
             continue;
-        }
+        };
         n += 1;
         report.gestures += 1;
-        let guess = m["gesture"].as_str().map(String::from);
-        let decision = m["decision"].as_str().unwrap_or("?").to_string();
-        let v = m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
+        let decision = decision.as_str();
+        let v = v.map_or("-".to_string(), |v| format!("{v:.2}"));
         let Some(truth) = performed.pair() else {
             report.unperformed += 1;
-            let answer = match m["qid"].as_str() {
+            let answer = match qid {
                 Some(_) => "(left open)".to_string(),
                 None => {
-                    let undo = json!({"type":"undo","stream":m["stream"]});
-                    labeller.call(undo).await?;
+                    let undo = Request::Undo {
+                        stream: Some(stream),
+                        label: None,
+                        new: false,
+                        action: None,
+                    };
+                    let _: Undone = labeller.call(undo).await?;
                     "undo".to_string()
                 }
             };
@@ -294,39 +266,52 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         }
         // The labeller answers every query and, like a user watching the robot
         // do the wrong thing, takes back every wrong action and says what it was.
-        let undo = m["qid"].is_null();
-        let request = match m["qid"].as_str() {
+        let label = truth.clone();
+        let request = match qid {
             None if right => None,
             None => Some((
                 if known { "undo" } else { "undo new" },
-                json!({"type":"undo","stream":m["stream"],"label":truth,"new":!known}),
+                Request::Undo {
+                    stream: Some(stream),
+                    label: Some(label),
+                    new: !known,
+                    action: None,
+                },
             )),
             Some(qid) => Some(if !known {
-                ("new", json!({"type":"new","qid":qid,"label":truth}))
+                (
+                    "new",
+                    Request::New {
+                        qid,
+                        label,
+                        action: None,
+                    },
+                )
             } else if right {
-                ("confirm", json!({"type":"confirm","qid":qid}))
+                ("confirm", Request::Confirm { qid })
             } else {
-                ("correct", json!({"type":"correct","qid":qid,"label":truth}))
+                ("correct", Request::Correct { qid, label })
             }),
         };
         let (answer, examples, update) = match request {
             None => ("(acted)".to_string(), String::new(), String::new()),
-            Some((kind, msg)) => {
-                let reply = labeller.call(msg).await?;
-                if undo {
-                    report.undone += 1;
-                } else {
-                    report.answered += 1;
-                }
-                taught.insert(truth.clone());
+            Some((kind, request)) => {
                 // An undo's reply tells of the gesture it moved the example to.
-                let learned = if undo { &reply["moved_to"] } else { &reply };
+                let learned = match request {
+                    Request::Undo { .. } => {
+                        report.undone += 1;
+                        labeller.call::<Undone>(request).await?.moved_to
+                    }
+                    answer => {
+                        report.answered += 1;
+                        Some(labeller.call::<Taught>(answer).await?)
+                    }
+                };
+                taught.insert(truth.clone());
                 (
                     format!("{kind} {truth}"),
-                    learned["examples"].to_string(),
-                    learned["train_ms"]
-                        .as_f64()
-                        .map_or(String::new(), |t| format!("{t:.2} ms")),
+                    learned.as_ref().map_or(String::new(), |t| t.examples.to_string()),
+                    learned.map_or(String::new(), |t| format!("{:.2} ms", t.train_ms)),
                 )
             }
         };
@@ -348,7 +333,7 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         let fluid = fluid(&mut labeller, &cmd_tx, &mut events_rx, config.fluid_rounds, &mut rng).await?;
         report.fluid = Some(fluid);
     }
-    let stats = labeller.call(json!({"type":"stats"})).await?;
+    let stats: Stats = labeller.call(Request::Stats {}).await?;
     // The collector first, and waited for: with the glove gone first it would warn that
     // the glove was unplugged.
     collector.abort();
@@ -392,8 +377,8 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
         "{} queries answered, {} wrong actions taken back; readings {}; mean training time per update {:.2} ms.",
         report.answered,
         report.undone,
-        stats["readings"],
-        stats["train_ms_total"].as_f64().unwrap_or(0.0) / stats["learned"].as_f64().unwrap_or(1.0).max(1.0)
+        stats.counters.readings,
+        stats.counters.train_ms_total / stats.counters.learned.max(1) as f64
     );
     Ok(report)
 }
@@ -403,13 +388,17 @@ pub async fn run(config: DemoConfig) -> anyhow::Result<DemoReport> {
 /// labeller answers nothing here; it prints what the glove performs and what the
 /// recognizer hears, and at the end how many letters were heard in order.
 async fn fluid(
-    labeller: &mut Labeller,
+    labeller: &mut Client,
     glove: &mpsc::Sender<emulator::Command>,
     events: &mut mpsc::UnboundedReceiver<String>,
     rounds: usize,
     rng: &mut ChaCha8Rng,
 ) -> anyhow::Result<FluidReport> {
-    labeller.call(json!({"type":"segmentation","mode":"spotting"})).await?;
+    let spotting = Request::Segmentation {
+        stream: None,
+        mode: Some(SegmentationChoice::Spotting),
+    };
+    let _: Segmentations = labeller.call(spotting).await?;
     let mut script = Vec::new();
     for _ in 0..rounds {
         let mut round: Vec<&str> = LETTERS.to_vec();
@@ -441,9 +430,7 @@ async fn fluid(
     // After the last performance, the hand rests: stillness ends a gesture it was in.
     let settle = Duration::from_secs(2);
     loop {
-        let line = match labeller.backlog.pop_front() {
-            Some(line) => line,
-            None => tokio::select! {
+        let push = tokio::select! {
                 e = events.recv() => {
                     let Some(e) = e else { break };
                     let Ok(e) = serde_json::from_str::<Value>(&e) else { continue };
@@ -462,31 +449,35 @@ async fn fluid(
                     }
                     continue;
                 }
-                line = labeller.lines.next_line() => match line? {
-                    Some(line) => line,
+                push = labeller.next_push() => match push? {
+                    Some(push) => push,
                     None => anyhow::bail!("the recognizer went away"),
                 },
                 _ = tokio::time::sleep(settle), if ended(&performed) => break,
                 _ = tokio::time::sleep(Duration::from_secs(30)) => {
                     anyhow::bail!("nothing happened for 30 s: the glove, collector or recognizer is stuck");
                 }
-            },
         };
-        let m: Value = serde_json::from_str(&line)?;
-        if m["type"] != "classified" {
+        let Message::Classified {
+            gesture,
+            decision,
+            v,
+            span,
+            ..
+        } = push
+        else {
             continue;
-        }
+        };
         let at = Instant::now();
-        let span = &m["span"];
         println!(
             "  heard {:<6} {:<9} V {:>6}  {:.0} ms of stream",
-            m["gesture"].as_str().unwrap_or("-"),
-            m["decision"].as_str().unwrap_or("?"),
-            m["v"].as_f64().map_or("-".to_string(), |v| format!("{v:.2}")),
-            span["end_ms"].as_f64().unwrap_or(0.0) - span["start_ms"].as_f64().unwrap_or(0.0),
+            gesture.as_deref().unwrap_or("-"),
+            decision.as_str(),
+            v.map_or("-".to_string(), |v| format!("{v:.2}")),
+            span.map_or(0.0, |s| s.end_ms - s.start_ms),
         );
-        if let Some(name) = m["gesture"].as_str() {
-            heard.push((name.to_string(), at));
+        if let Some(name) = gesture {
+            heard.push((name, at));
         }
     }
     let letters: Vec<(&str, Instant)> = performed
@@ -544,7 +535,7 @@ mod tests {
     use super::*;
 
     fn event(kind: &str, letter: &str) -> String {
-        json!({"event": kind, "letter": letter}).to_string()
+        serde_json::json!({"event": kind, "letter": letter}).to_string()
     }
 
     #[test]

@@ -12,6 +12,7 @@
 //! - [`protocol`]: the wire protocol's messages, decoding and line framing (no I/O).
 //! - [`server`]: the recognizer service over TCP, and the bank's durable store.
 //! - [`web`]: the web page and its WebSocket (`serve --http`), served by the server.
+//! - [`remote`]: a connection to a recognizer for programs: hello, calls, pushes.
 //! - [`client`]: the interactive labelling client.
 //! - [`collector`]: the serial host's glove reader, streaming to the server.
 //! - [`emulator`]: a CyberGlove on a pseudo-terminal.
@@ -35,5 +36,6 @@ pub mod osc;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod protocol;
+pub mod remote;
 pub mod server;
 pub mod web;

@@ -5,9 +5,7 @@
 //! certain, by undo with the label, as a user corrects one), and the test takes counted
 //! by what the `classified` pushes say.
 
-use std::collections::VecDeque;
-use std::io::{BufRead, BufReader, Write};
-use std::net::TcpStream;
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -17,8 +15,9 @@ use gestured::core::config::Config;
 use gestured::core::recording::Recording;
 use gestured::dataset::Dataset;
 use gestured::eval::{EvalError, Split, SplitResult};
+use gestured::protocol::reply::{CodebookInfo, Ended, Started, Taught, Undone};
 use gestured::protocol::{Device, Message, ReadingItem, Request, Role};
-use serde_json::Value;
+use gestured::remote::{Client, Hello};
 
 /// How long any one answer from the server may take.
 const REPLY_TIMEOUT: Duration = Duration::from_secs(60);
@@ -91,95 +90,27 @@ impl Drop for Served {
     }
 }
 
-/// A connection to the server, speaking its protocol in its types.
+/// The client's connection, and the readings it streams.
 struct Conn {
-    reader: BufReader<TcpStream>,
-    writer: TcpStream,
-    next_id: u64,
-    /// Pushes read while waiting for a reply.
-    pushes: VecDeque<Message>,
+    client: Client,
+    seq: u64,
 }
 
 impl Conn {
-    fn connect(addr: &str) -> Result<Self, EvalError> {
-        let stream = TcpStream::connect(addr).map_err(err)?;
-        stream.set_read_timeout(Some(REPLY_TIMEOUT)).map_err(err)?;
-        stream.set_nodelay(true).map_err(err)?;
-        let mut c = Self {
-            reader: BufReader::new(stream.try_clone().map_err(err)?),
-            writer: stream,
-            next_id: 1,
-            pushes: VecDeque::new(),
-        };
-        match c.read()? {
-            Message::Hello { .. } => Ok(c),
-            other => Err(err(format!("the server's first message was {other:?}"))),
-        }
+    async fn call<R: serde::de::DeserializeOwned>(&mut self, r: Request) -> Result<R, EvalError> {
+        self.client.call(r).await.map_err(err)
     }
 
-    fn read(&mut self) -> Result<Message, EvalError> {
-        let mut line = String::new();
-        match self.reader.read_line(&mut line) {
-            Ok(0) => Err(err("the server closed the connection")),
-            Ok(_) => serde_json::from_str(&line).map_err(|e| err(format!("{e} in {line:?}"))),
-            Err(e) => Err(err(e)),
-        }
-    }
-
-    /// Sends `r` with an id; the id.
-    fn send(&mut self, r: &Request) -> Result<u64, EvalError> {
-        let id = self.next_id;
-        self.next_id += 1;
-        let mut v = serde_json::to_value(r).expect("requests serialise");
-        v["id"] = Value::from(id);
-        let mut line = v.to_string();
-        line.push('\n');
-        self.writer.write_all(line.as_bytes()).map_err(err)?;
-        Ok(id)
-    }
-
-    /// The first message `want` takes, from the pushes kept or as read; pushes read
-    /// meanwhile are kept for later.
-    fn wait(&mut self, want: impl Fn(&Message) -> bool) -> Result<Message, EvalError> {
-        if let Some(i) = self.pushes.iter().position(&want) {
-            return Ok(self.pushes.remove(i).expect("found"));
-        }
-        loop {
-            match self.read()? {
-                m if want(&m) => return Ok(m),
-                m if m.topic().is_some() => self.pushes.push_back(m),
-                _ => {}
-            }
-        }
-    }
-
-    /// The details of the reply to request `id`; an error reply is an error.
-    fn reply(&mut self, id: u64) -> Result<serde_json::Map<String, Value>, EvalError> {
-        let re = Some(Value::from(id));
-        match self.wait(|m| matches!(m, Message::Ok { re: r, .. } | Message::Error { re: r, .. } if *r == re))? {
-            Message::Ok { detail, .. } => Ok(detail),
-            Message::Error { code, message, .. } => Err(err(format!("{code:?}: {message}"))),
-            _ => unreachable!("a reply"),
-        }
-    }
-
-    fn call(&mut self, r: &Request) -> Result<serde_json::Map<String, Value>, EvalError> {
-        let id = self.send(r)?;
-        self.reply(id)
-    }
-
-    /// The next `classified` push.
-    fn classified(&mut self) -> Result<Message, EvalError> {
-        self.wait(|m| matches!(m, Message::Classified { .. }))
-    }
-
-    /// Streams `take` between start and end, from reading `seq` on; the push classifying it.
-    fn perform(&mut self, take: &Recording, seq: &mut u64, t0: f64) -> Result<Message, EvalError> {
+    /// Streams `take` between start and end; the push classifying it.
+    async fn perform(&mut self, take: &Recording, t0: f64) -> Result<Message, EvalError> {
         let stream = STREAM.to_string();
-        self.call(&Request::Start {
-            stream: stream.clone(),
-            seq: None,
-        })?;
+        let _: Started = self
+            .call(Request::Start {
+                stream: stream.clone(),
+                seq: None,
+            })
+            .await?;
+        let seq = &mut self.seq;
         let items: Vec<ReadingItem> = take
             .readings()
             .map(|(t, v)| {
@@ -192,39 +123,50 @@ impl Conn {
             })
             .collect();
         for chunk in items.chunks(BATCH) {
-            self.send(&Request::Readings {
+            let readings = Request::Readings {
                 stream: stream.clone(),
                 items: chunk.to_vec(),
-            })?;
+            };
+            self.client.send(&readings).await.map_err(err)?;
         }
-        self.call(&Request::End { stream, seq: None })?;
-        self.classified()
+        let _: Ended = self.call(Request::End { stream, seq: None }).await?;
+        self.client
+            .wait(|m| matches!(m, Message::Classified { .. }))
+            .await
+            .map_err(err)
     }
 }
 
 /// Runs one split through a server of its own, configured by the file `config`.
 pub fn run_split(data: &Dataset, config: &Path, split: &Split) -> Result<SplitResult, EvalError> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(err)?;
+    runtime.block_on(run_split_on(data, config, split))
+}
+
+async fn run_split_on(data: &Dataset, config: &Path, split: &Split) -> Result<SplitResult, EvalError> {
     let t_start = Instant::now();
     let served = Served::start(config, split)?;
-    let mut c = Conn::connect(&served.addr)?;
+    let client = Client::connect(served.addr.as_str()).await.map_err(err)?;
+    let mut c = Conn {
+        client: client.with_timeout(REPLY_TIMEOUT),
+        seq: 0,
+    };
     let device = Device {
         name: data.name.clone(),
         channels: data.channels.clone(),
         units: None,
         rate_hz: None,
     };
-    c.call(&Request::Hello {
-        proto: gestured::protocol::PROTO_VERSION,
-        role: Role::Collector,
-        name: Some(STREAM.into()),
-        token: None,
-        wall_ms: None,
-        session: Some("eval".into()),
-        device: Some(device),
-        require_empty_bank: true,
-        _server: None,
-    })?;
-    let (mut seq, mut t0) = (0u64, 0.0);
+    let hello = Hello::new(Role::Collector)
+        .name(STREAM)
+        .session("eval")
+        .device(device)
+        .require_empty_bank();
+    c.client.hello(hello).await.map_err(err)?;
+    let mut t0 = 0.0;
     let mut advance = |take: &Recording| {
         let at = t0;
         t0 += take.span_ms() + 1000.0;
@@ -235,7 +177,7 @@ pub fn run_split(data: &Dataset, config: &Path, split: &Split) -> Result<SplitRe
     for round in 0..split.k {
         for (class, takes) in split.train.iter().enumerate() {
             let take = &data.takes[takes[round]].recording;
-            let m = c.perform(take, &mut seq, advance(take))?;
+            let m = c.perform(take, advance(take)).await?;
             let Message::Classified { qid, .. } = m else {
                 unreachable!("classified")
             };
@@ -254,26 +196,27 @@ pub fn run_split(data: &Dataset, config: &Path, split: &Split) -> Result<SplitRe
                     action: None,
                 },
             };
-            c.call(&r)?;
+            match r {
+                Request::Undo { .. } => c.call::<Undone>(r).await.map(drop)?,
+                answer => c.call::<Taught>(answer).await.map(drop)?,
+            };
         }
     }
     let taught = split.k * split.train.len();
     // The codebook is fitted again once the stream is idle; wait for the fit on them all.
     let deadline = Instant::now() + REPLY_TIMEOUT;
-    let mut resample_hz = 0.0;
-    loop {
-        let info = c.call(&Request::Codebook {})?;
-        resample_hz = info.get("resample_hz").and_then(Value::as_f64).unwrap_or(resample_hz);
-        if info.get("fitted_on").and_then(Value::as_u64) == Some(taught as u64) {
-            break;
+    let resample_hz = loop {
+        let info: CodebookInfo = c.call(Request::Codebook {}).await?;
+        if info.fitted_on == Some(taught) {
+            break info.resample_hz;
         }
         if Instant::now() > deadline {
             return Err(err(format!(
                 "the codebook was not fitted on the {taught} examples: {info:?}"
             )));
         }
-        std::thread::sleep(Duration::from_millis(100));
-    }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
     let train_s = t_start.elapsed().as_secs_f64();
     let t_test = Instant::now();
     let classes = split.test.len();
@@ -284,7 +227,7 @@ pub fn run_split(data: &Dataset, config: &Path, split: &Split) -> Result<SplitRe
             let take = &data.takes[i].recording;
             let Message::Classified {
                 gesture, candidates, ..
-            } = c.perform(take, &mut seq, advance(take))?
+            } = c.perform(take, advance(take)).await?
             else {
                 unreachable!("classified")
             };

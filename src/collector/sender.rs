@@ -5,11 +5,13 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use serde_json::{json, Value};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 use tokio::sync::Notify;
 use tokio::time::Instant;
+
+use crate::protocol::{ErrorCode, Message, Role};
+use crate::remote::Hello;
 
 use super::{CollectorConfig, Item, Shared};
 
@@ -17,12 +19,12 @@ use super::{CollectorConfig, Item, Shared};
 const HELLO_ID: &str = "hello";
 
 /// Error codes in reply to the hello that another connection would get again.
-const FATAL: [&str; 5] = [
-    "wrong_channels",
-    "unauthorized",
-    "unsupported_proto",
-    "bad_value",
-    "bad_field",
+const FATAL: [ErrorCode; 5] = [
+    ErrorCode::WrongChannels,
+    ErrorCode::Unauthorized,
+    ErrorCode::UnsupportedProto,
+    ErrorCode::BadValue,
+    ErrorCode::BadField,
 ];
 
 fn wall_ms() -> f64 {
@@ -33,15 +35,15 @@ fn wall_ms() -> f64 {
 
 /// Whether `line` refuses the hello for good, and if so the server's words.
 fn refusal(line: &str) -> Option<String> {
-    let v: Value = serde_json::from_str(line).ok()?;
-    let fatal = v["type"] == "error" && v["re"] == HELLO_ID && FATAL.iter().any(|c| v["code"] == *c);
-    fatal.then(|| {
-        format!(
-            "{}: {}",
-            v["code"].as_str().unwrap_or("?"),
-            v["message"].as_str().unwrap_or("")
-        )
-    })
+    match serde_json::from_str(line).ok()? {
+        Message::Error {
+            code,
+            message,
+            re: Some(re),
+            ..
+        } if re == HELLO_ID && FATAL.contains(&code) => Some(format!("{code}: {message}")),
+        _ => None,
+    }
 }
 
 pub(super) async fn send_loop(config: &CollectorConfig, shared: &Shared, session: &str) -> anyhow::Result<()> {
@@ -104,7 +106,15 @@ pub(super) async fn send_loop(config: &CollectorConfig, shared: &Shared, session
                 closed.notify_one();
             });
         }
-        let hello = json!({"type":"hello","id":HELLO_ID,"proto":1,"role":"collector","name":config.stream,"token":config.token,"wall_ms":wall_ms(),"session":session,"device":device}).to_string();
+        let mut hello = Hello::new(Role::Collector)
+            .name(config.stream.clone())
+            .session(session)
+            .device(device.clone())
+            .wall_ms(wall_ms());
+        if let Some(t) = &config.token {
+            hello = hello.token(t.clone());
+        }
+        let hello = hello.request().line_with_id(Some(HELLO_ID.into()));
         let mut resend: Vec<String> = {
             let mut q = shared.queue.lock().expect("queue");
             q.stats.server_connects += 1;

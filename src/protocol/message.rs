@@ -1,10 +1,12 @@
 //! What the server sends: replies and pushes, each encoded as one line.
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::core::bank::{Action, Decision, Origin};
 
+use super::reply::Reply;
 use super::{ErrorCode, ProtoError, Topic};
 
 /// One gesture's score, as sent.
@@ -96,6 +98,7 @@ pub enum Message {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         re: Option<Value>,
         /// Whether the server closes the connection.
+        #[serde(default)]
         fatal: bool,
     },
     /// A gesture was classified.
@@ -253,18 +256,21 @@ impl Message {
         }
     }
 
-    /// An ok reply with details.
-    pub fn ok(re: Option<Value>, detail: Value) -> Self {
-        let detail = match detail {
-            Value::Object(m) => m,
-            Value::Null => serde_json::Map::new(),
-            other => {
-                let mut m = serde_json::Map::new();
-                m.insert("result".into(), other);
-                m
-            }
-        };
-        Message::Ok { re, detail }
+    /// An ok reply.
+    pub fn ok(re: Option<Value>, reply: impl Into<Reply>) -> Self {
+        Message::Ok {
+            re,
+            detail: reply.into().into_detail(),
+        }
+    }
+
+    /// The fields of an `ok` reply as the reply type of the request it answers (see
+    /// [`super::reply`]); `None` for other messages.
+    pub fn ok_detail<T: DeserializeOwned>(&self) -> Option<Result<T, serde_json::Error>> {
+        match self {
+            Message::Ok { detail, .. } => Some(T::deserialize(serde_json::Value::Object(detail.clone()))),
+            _ => None,
+        }
     }
 
     /// The message as one line, with its newline.
@@ -281,9 +287,14 @@ mod tests {
 
     #[test]
     fn messages_encode_as_one_line() {
-        let m = Message::ok(Some(Value::from(3)), serde_json::json!({"pong": true}));
+        let m = Message::ok(Some(Value::from(3)), super::super::Pong { pong: true });
         let line = m.encode();
         assert_eq!(line, "{\"type\":\"ok\",\"re\":3,\"pong\":true}\n");
+        let back: Message = serde_json::from_str(&line).unwrap();
+        assert_eq!(
+            back.ok_detail::<super::super::Pong>().unwrap().unwrap(),
+            super::super::Pong { pong: true }
+        );
         let e = Message::error(None, &ProtoError::new(ErrorCode::SlowConsumer, "x"));
         assert!(e.encode().contains("\"fatal\":true"));
     }

@@ -8,12 +8,14 @@ mod codec;
 mod device;
 mod error;
 mod message;
+pub mod reply;
 mod request;
 
 pub use codec::{decode, reading_line};
 pub use device::{Device, MAX_RATE_HZ};
 pub use error::{ErrorCode, ProtoError};
 pub use message::{CandidateMsg, GestureSummary, Message, QueryReason, Span};
+pub use reply::{Counters, Pong, Reply};
 pub use request::{Envelope, ReadingItem, Request, Role, SegmentationChoice, Topic, REQUEST_TYPES};
 
 /// The protocol version this build speaks.

@@ -315,6 +315,14 @@ impl Request {
         serde_json::to_string(self).expect("a request serialises")
     }
 
+    /// The request as its line (without the newline), with `id` when given.
+    pub fn line_with_id(&self, id: Option<Value>) -> String {
+        let Some(id) = id else { return self.line() };
+        let mut v = serde_json::to_value(self).expect("a request serialises");
+        v["id"] = id;
+        v.to_string()
+    }
+
     /// The type name, as on the wire.
     pub fn kind(&self) -> &'static str {
         match self {

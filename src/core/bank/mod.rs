@@ -264,6 +264,17 @@ pub enum Decision {
     Unknown,
 }
 
+impl Decision {
+    /// The name on the wire and on screen.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Decision::Certain => "certain",
+            Decision::Ambiguous => "ambiguous",
+            Decision::Unknown => "unknown",
+        }
+    }
+}
+
 /// One gesture's score.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Candidate {

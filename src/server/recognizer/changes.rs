@@ -2,16 +2,15 @@
 
 use std::time::Instant;
 
-use serde_json::{json, Value};
-
 use crate::core::bank::{Action, Bank, Example, Origin, Update};
+use crate::protocol::reply::{DriftReport, Refusal, Taught};
 use crate::protocol::{ErrorCode, Message, ProtoError};
 use crate::server::store::{Change, Durability, Op};
 
 use super::{bank_err, now_ms, proto_err, store_err, LearnedChange, Recognizer};
 
-/// What learning one example gives: the reply's detail, and what undo needs to put it back.
-pub(super) type LearnResult = Result<(Value, Option<LearnedChange>), ProtoError>;
+/// What learning one example gives: the reply, and what undo needs to put it back.
+pub(super) type LearnResult = Result<(Taught, Option<LearnedChange>), ProtoError>;
 
 /// Changes journalled in one record with a learn, so that a crash keeps all or none.
 #[derive(Default)]
@@ -109,8 +108,20 @@ impl Recognizer {
             // example is ever refused, and nobody waits on it.
             self.stats.auto_refused += 1;
             tracing::info!(gesture = %label, fit = r.fit, floor = r.floor, "admission gate: recognition not learned");
-            let detail = json!({ "gesture": label, "refused": { "fit": r.fit, "floor": r.floor } });
-            return Ok((detail, None));
+            let taught = Taught {
+                gesture: label.to_string(),
+                examples: self.bank.get(label).map_or(0, |g| g.examples.len()),
+                created: false,
+                train_ms,
+                example: None,
+                refused: Some(Refusal {
+                    fit: r.fit,
+                    floor: r.floor,
+                }),
+                drift: None,
+                stream: None,
+            };
+            return Ok((taught, None));
         }
         let base = along.before.as_ref().map_or(&self.bank, |(_, bank)| bank);
         let before = base.get(label).map(|g| {
@@ -166,7 +177,13 @@ impl Recognizer {
         let seq = self.next_seq();
         if let Some(d) = drift {
             self.stats.drift_resets += 1;
-            let report = json!({ "gesture": label, "reference": d.reference, "fit": d.fit, "dropped": d.dropped, "at_ms": now_ms() });
+            let report = DriftReport {
+                gesture: label.to_string(),
+                reference: d.reference,
+                fit: d.fit,
+                dropped: d.dropped,
+                at_ms: now_ms(),
+            };
             tracing::warn!(gesture = %label, reference = d.reference, fit = d.fit, dropped = d.dropped, "drift: retrained from user-given examples only");
             self.stats.last_drift = Some(report.clone());
             self.push(Message::Drift {
@@ -176,7 +193,17 @@ impl Recognizer {
                 fit: d.fit,
                 dropped: d.dropped,
             });
-            return Ok((json!({ "gesture": label, "examples": examples, "drift": report }), None));
+            let taught = Taught {
+                gesture: label.to_string(),
+                examples,
+                created: update.created,
+                train_ms,
+                example: None,
+                refused: None,
+                drift: Some(report),
+                stream: None,
+            };
+            return Ok((taught, None));
         }
         let example = example_id.expect("kept unless drift");
         self.stats.learned += 1;
@@ -196,8 +223,17 @@ impl Recognizer {
         if bound {
             self.bank_push("bound", label, None);
         }
-        let detail = json!({ "gesture": label, "examples": examples, "created": update.created, "train_ms": train_ms, "example": example });
-        Ok((detail, Some(LearnedChange { example, before, after })))
+        let taught = Taught {
+            gesture: label.to_string(),
+            examples,
+            created: update.created,
+            train_ms,
+            example: Some(example),
+            refused: None,
+            drift: None,
+            stream: None,
+        };
+        Ok((taught, Some(LearnedChange { example, before, after })))
     }
 
     /// Checks a change, journals it, then applies it: nothing is acknowledged that is not

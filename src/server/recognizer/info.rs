@@ -1,8 +1,7 @@
 //! Read-only views of the bank and the counters: list, show, codebook, stats.
 
-use serde_json::{json, Value};
-
 use crate::core::recording::Recording;
+use crate::protocol::reply::{CodebookInfo, CodebookStream, ExampleReadings, ExampleSummary, Listing, Shown, Stats};
 use crate::protocol::{ErrorCode, GestureSummary, ProtoError, Role, DEFAULT_EXAMPLE_POINTS, MAX_PAGE, MAX_PAGE_BYTES};
 
 use super::{proto_err, Recognizer};
@@ -13,19 +12,18 @@ fn page<T: serde::Serialize>(
     items: impl ExactSizeIterator<Item = T>,
     offset: usize,
     limit: Option<usize>,
-) -> (Vec<Value>, Option<usize>) {
+) -> (Vec<T>, Option<usize>) {
     let total = items.len();
     let limit = limit.unwrap_or(MAX_PAGE).clamp(1, MAX_PAGE);
     let mut out = Vec::new();
     let mut bytes = 0;
     for item in items.skip(offset).take(limit) {
-        let v = serde_json::to_value(item).expect("items serialise");
-        let len = serde_json::to_vec(&v).map_or(0, |b| b.len());
+        let len = serde_json::to_vec(&item).map_or(0, |b| b.len());
         if !out.is_empty() && bytes + len > MAX_PAGE_BYTES {
             break;
         }
         bytes += len;
-        out.push(v);
+        out.push(item);
     }
     let end = offset.min(total) + out.len();
     (out, (end < total).then_some(end))
@@ -46,7 +44,7 @@ pub(super) fn hundredths(values: &[f64]) -> Vec<f64> {
 }
 
 impl Recognizer {
-    pub(super) fn list(&self, offset: usize, limit: Option<usize>) -> Value {
+    pub(super) fn list(&self, offset: usize, limit: Option<usize>) -> Listing {
         let summaries = self.bank.gestures().iter().map(|g| GestureSummary {
             name: g.name.clone(),
             examples: g.examples.len(),
@@ -54,43 +52,47 @@ impl Recognizer {
             action: g.action.clone(),
         });
         let (gestures, next) = page(summaries, offset, limit);
-        json!({ "gestures": gestures, "total": self.bank.len(), "next": next })
+        Listing {
+            gestures,
+            total: self.bank.len(),
+            next,
+        }
     }
 
-    pub(super) fn show(&self, name: &str, offset: usize, limit: Option<usize>) -> Result<Value, ProtoError> {
+    pub(super) fn show(&self, name: &str, offset: usize, limit: Option<usize>) -> Result<Shown, ProtoError> {
         let g = self
             .bank
             .get(name)
             .ok_or_else(|| proto_err(ErrorCode::NotFound, format!("no gesture named {name:?}")))?;
-        let examples = g.examples.iter().enumerate().map(|(i, e)| {
-            json!({
-                "index": i,
-                "id": e.id,
-                "origin": e.origin,
-                "added_ms": e.added_ms,
-                "symbols": e.symbols.len(),
-                "readings": e.recording.as_deref().map(Recording::len),
-            })
+        let examples = g.examples.iter().enumerate().map(|(index, e)| ExampleSummary {
+            index,
+            id: e.id,
+            origin: e.origin,
+            added_ms: e.added_ms,
+            symbols: e.symbols.len(),
+            readings: e.recording.as_deref().map(Recording::len),
         });
         let (examples, next) = page(examples, offset, limit);
-        Ok(json!({
-            "gesture": g.name,
-            "states": g.hmm.n(),
-            "action": g.action,
-            "self_score": g.self_score,
-            // Changes whenever the model does: lets a client see that undo restored it.
-            "model": format!("{:08x}", crc32fast::hash(&serde_json::to_vec(&g.hmm).expect("models serialise"))),
-            "auto_learn": g.auto_learn,
-            "user_fit": g.user_fit(self.bank.fit_streams()),
-            "reference": g.reference,
-            "examples": examples,
-            "examples_total": g.examples.len(),
-            "next": next,
-        }))
+        Ok(Shown {
+            gesture: g.name.clone(),
+            states: g.hmm.n(),
+            action: g.action.clone(),
+            self_score: g.self_score,
+            model: format!(
+                "{:08x}",
+                crc32fast::hash(&serde_json::to_vec(&g.hmm).expect("models serialise"))
+            ),
+            auto_learn: g.auto_learn,
+            user_fit: g.user_fit(self.bank.fit_streams()),
+            reference: g.reference,
+            examples,
+            examples_total: g.examples.len(),
+            next,
+        })
     }
 
     /// One example's readings, at most `points` of them spread evenly over it.
-    pub(super) fn example(&self, name: &str, id: u64, points: Option<usize>) -> Result<Value, ProtoError> {
+    pub(super) fn example(&self, name: &str, id: u64, points: Option<usize>) -> Result<ExampleReadings, ProtoError> {
         let g = self
             .bank
             .get(name)
@@ -106,55 +108,62 @@ impl Recognizer {
             .into_iter()
             .filter_map(|i| rec.map(|r| r.reading(i)))
             .collect();
-        Ok(json!({
-            "gesture": g.name,
-            "example": e.id,
-            "origin": e.origin,
-            "added_ms": e.added_ms,
-            "readings": n,
-            "t_ms": chosen.iter().map(|r| r.0).collect::<Vec<_>>(),
-            "values": chosen.iter().map(|r| hundredths(r.1)).collect::<Vec<_>>(),
-        }))
+        Ok(ExampleReadings {
+            gesture: g.name.clone(),
+            example: e.id,
+            origin: e.origin,
+            added_ms: e.added_ms,
+            readings: n,
+            t_ms: chosen.iter().map(|r| r.0).collect(),
+            values: chosen.iter().map(|r| hundredths(r.1)).collect(),
+        })
     }
 
-    pub(super) fn codebook_info(&self) -> Value {
+    pub(super) fn codebook_info(&self) -> CodebookInfo {
         let c = self.encoder.config();
-        let streams: Vec<Value> = self
+        let streams: Vec<CodebookStream> = self
             .encoder
             .streams()
             .iter()
             .zip(c.codebook_specs(self.encoder.channels()))
-            .map(|(s, spec)| json!({ "features": spec.features, "size": s.codebook.len(), "dim": s.codebook.dim(), "distortion": s.distortion(), "judges_fit": spec.judges_fit }))
+            .map(|(s, spec)| CodebookStream {
+                features: spec.features.clone(),
+                size: s.codebook.len(),
+                dim: s.codebook.dim(),
+                distortion: s.distortion(),
+                judges_fit: spec.judges_fit,
+            })
             .collect();
-        json!({
-            "channels": self.encoder.channels(),
-            "resample_hz": c.resample_hz,
-            "window": c.window,
-            "hop": c.hop,
-            "normalization": c.normalization,
-            "streams": streams,
-            // Absent for a codebook the operator gave (or the embedded one).
-            "fitted_on": self.codebook_fitted_on(),
-        })
+        CodebookInfo {
+            channels: self.encoder.channels(),
+            resample_hz: c.resample_hz,
+            window: c.window,
+            hop: c.hop,
+            normalization: c.normalization,
+            streams,
+            fitted_on: self.codebook_fitted_on(),
+        }
     }
 
-    pub(super) fn stats_json(&self) -> Value {
-        let mut v = serde_json::to_value(&self.stats).expect("stats serialise");
-        v["uptime_s"] = json!(self.started.elapsed().as_secs_f64());
-        v["clients"] = json!(self.clients.len());
-        v["collectors"] = json!(self.clients.values().filter(|c| c.role == Role::Collector).count());
-        v["gestures_known"] = json!(self.bank.len());
-        v["queries_open"] = json!(self.queries.len());
-        v["streams"] = json!(self.streams.len());
-        v["streams_spotted"] = json!(self.streams_spotted());
-        v["segmentation"] = json!(self.bank.segmentation().server_mode(self.config.segmentation).as_str());
-        v["bank_generation"] = json!(self.store.generation());
-        v["storage_failed"] = json!(self.store.failed());
-        v["auto_learn"] = json!(self.config.auto_learn && self.bank.auto_learn());
-        v["max_examples"] = json!(self.bank.learning().max_examples);
-        v["drift_margin"] = json!(self.bank.learning().drift_margin);
-        v["admit_margin"] = json!(self.bank.learning().admit_margin);
-        v
+    pub(super) fn stats(&self) -> Stats {
+        let learning = self.bank.learning();
+        Stats {
+            counters: self.stats.clone(),
+            uptime_s: self.started.elapsed().as_secs_f64(),
+            clients: self.clients.len(),
+            collectors: self.clients.values().filter(|c| c.role == Role::Collector).count(),
+            gestures_known: self.bank.len(),
+            queries_open: self.queries.len(),
+            streams: self.streams.len(),
+            streams_spotted: self.streams_spotted(),
+            segmentation: self.bank.segmentation().server_mode(self.config.segmentation),
+            bank_generation: self.store.generation(),
+            storage_failed: self.store.failed(),
+            auto_learn: self.config.auto_learn && self.bank.auto_learn(),
+            max_examples: learning.max_examples,
+            drift_margin: learning.drift_margin,
+            admit_margin: learning.admit_margin,
+        }
     }
 }
 

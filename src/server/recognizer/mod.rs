@@ -8,24 +8,26 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde_json::{json, Value};
+use serde_json::Value;
 use tokio::sync::{mpsc, Notify};
 
 use crate::core::bank::{Bank, BankError, LearningConfig, Segmentation};
 use crate::core::encoder::{Encoder, Preprocessor};
 use crate::core::features::PreprocessConfig;
-use crate::core::recording::Recording;
 use crate::core::segment::{ChannelScales, SegmenterConfig};
-use crate::protocol::{ErrorCode, Message, ProtoError, ReadingItem, Request, Role, Topic};
+use crate::protocol::reply::{Ended, Started, Welcomed};
+use crate::protocol::{Counters, ErrorCode, Message, Pong, ProtoError, ReadingItem, Reply, Request, Role, Topic};
 
 pub use super::actions::ActionLine;
 use super::actions::{Outcome, Targets};
-use super::store::{Op, Store, StoreError};
+use super::store::{Store, StoreError};
 use super::trainer::Trainer;
 
 mod auto_learn;
 mod changes;
 mod codebook;
+mod connections;
+mod edits;
 mod fair;
 mod info;
 mod queries;
@@ -230,70 +232,6 @@ impl Default for RecognizerConfig {
     }
 }
 
-/// Counters reported by `stats`.
-#[derive(Clone, Debug, Default, serde::Serialize)]
-pub struct Stats {
-    /// Readings accepted.
-    pub readings: u64,
-    /// Readings refused (bad channel count, say).
-    pub readings_refused: u64,
-    /// Readings whose seq was not after the stream's last (resent after a reconnect).
-    pub readings_duplicate: u64,
-    /// Readings missing from seq gaps.
-    pub readings_missing: u64,
-    /// Gestures classified.
-    pub gestures: u64,
-    /// By decision.
-    pub certain: u64,
-    /// By decision.
-    pub ambiguous: u64,
-    /// By decision.
-    pub unknown: u64,
-    /// Queries answered.
-    pub answered: u64,
-    /// Queries expired.
-    pub expired: u64,
-    /// Examples learned.
-    pub learned: u64,
-    /// Of those, added automatically after a certain recognition.
-    pub auto_learned: u64,
-    /// Certain recognitions the admission gate did not learn: the model of the gesture's
-    /// user-given examples found them too unlikely.
-    pub auto_refused: u64,
-    /// Certain recognitions not learned because too many waited (the recognizer was busy).
-    pub auto_skipped: u64,
-    /// Examples removed by the bound on examples per gesture.
-    pub evicted: u64,
-    /// Undos done.
-    pub undone: u64,
-    /// Times the drift safeguard dropped auto-added examples.
-    pub drift_resets: u64,
-    /// The last time it did: gesture, before, after, dropped.
-    pub last_drift: Option<Value>,
-    /// Batch retrains that kept a better model.
-    pub retrained: u64,
-    /// Batch retrains tried (by request or while idle).
-    pub retrain_attempts: u64,
-    /// Changes refused because storage failed.
-    pub storage_errors: u64,
-    /// Codebooks the bank fitted from its own examples and went on with.
-    pub codebook_fits: u64,
-    /// Clients dropped for not reading.
-    pub slow_consumers: u64,
-    /// Gestures under way dropped because the server held its limit of readings.
-    pub gestures_dropped: u64,
-    /// Certain recognitions of a gesture with an action.
-    pub actions: u64,
-    /// Of those, commands written to their target.
-    pub actions_delivered: u64,
-    /// Of those, commands not delivered (each pushed as `action_failed`).
-    pub actions_failed: u64,
-    /// Total time spent training, ms.
-    pub train_ms_total: f64,
-    /// Total time spent encoding and scoring gestures, ms.
-    pub classify_ms_total: f64,
-}
-
 /// The recognizer's state.
 pub struct Recognizer {
     config: RecognizerConfig,
@@ -314,7 +252,7 @@ pub struct Recognizer {
     push_seq: u64,
     /// Whether any client wants `signal` pushes (see [`signal`]).
     signal_watched: bool,
-    stats: Stats,
+    stats: Counters,
     started: Instant,
     last_reading: Instant,
     /// Gestures changed since their last batch retrain.
@@ -399,7 +337,7 @@ impl Recognizer {
             next_qid: 1,
             push_seq: 0,
             signal_watched: false,
-            stats: Stats::default(),
+            stats: Counters::default(),
             started: Instant::now(),
             last_reading: Instant::now(),
             dirty,
@@ -575,20 +513,11 @@ impl Recognizer {
         self.push_seq
     }
 
-    /// Answers a request: `None` for readings (no reply unless they are refused).
-    fn request(&mut self, client: ClientId, _id: Option<Value>, request: Request) -> Option<Result<Value, ProtoError>> {
-        let action = match &request {
-            Request::Bind { action, .. } => Some(action),
-            Request::New { action, .. } | Request::Undo { action, .. } => action.as_ref(),
-            _ => None,
-        };
-        if let Some(target) = action.and_then(|a| a.target.as_deref()) {
-            if !self.config.targets.allows(target) {
-                return Some(Err(proto_err(
-                    ErrorCode::TargetNotAllowed,
-                    format!("the server sends actions only to the endpoints its operator allowed (--action-target), not {target:?}"),
-                )));
-            }
+    /// Answers a request: `None` for readings (no reply unless they are refused). One
+    /// handler per kind, each in the module that owns what it touches.
+    fn request(&mut self, client: ClientId, _id: Option<Value>, request: Request) -> Option<Result<Reply, ProtoError>> {
+        if let Err(e) = self.check_target(&request) {
+            return Some(Err(e));
         }
         let result = match request {
             Request::Reading {
@@ -603,200 +532,65 @@ impl Recognizer {
                     .map(Err)
             }
             Request::Readings { stream, items } => return self.readings(client, &stream, &items).err().map(Err),
-            Request::Start { stream, seq } => self.start(client, &stream, seq).map(|begun| json!({ "started": begun })),
-            Request::End { stream, seq } => self.end(client, &stream, seq).map(|found| json!({ "ended": found })),
-            Request::Gesture { stream, t_ms, values } => {
-                let channels = self.encoder.channels();
-                if let Some(v) = values.iter().find(|v| v.len() != channels) {
-                    Err(proto_err(
-                        ErrorCode::WrongChannels,
-                        format!("a reading has {} values; the codebook has {channels} channels", v.len()),
-                    ))
-                } else {
-                    match Recording::new(channels, t_ms, values.concat()) {
-                        // A streamed gesture is cut at the segmenter's max_ms; a whole one
-                        // is held to the same bound, since resampling it costs frames in
-                        // proportion to its time span, whatever its readings.
-                        Ok(rec) if rec.span_ms() > self.config.segmenter.max_ms => Err(proto_err(
-                            ErrorCode::BadValue,
-                            format!(
-                                "the gesture spans {} ms of t_ms; a gesture may span at most {} ms (where the segmenter cuts streamed ones)",
-                                rec.span_ms(),
-                                self.config.segmenter.max_ms
-                            ),
-                        )),
-                        Ok(rec) => {
-                            let qid = self.gesture(&stream, rec);
-                            Ok(json!({ "qid": qid }))
-                        }
-                        Err(e) => Err(proto_err(ErrorCode::BadValue, e.to_string())),
-                    }
-                }
-            }
-            Request::Confirm { qid } => self.answer(&qid, None, false, None),
-            Request::Correct { qid, label } => self.answer(&qid, Some(label), false, None),
-            Request::New { qid, label, action } => self.answer(&qid, Some(label), true, action),
-            Request::List { offset, limit } => Ok(self.list(offset, limit)),
-            Request::Show { gesture, offset, limit } => self.show(&gesture, offset, limit),
-            Request::Rename { from, to } if from == to => {
-                // Nothing changes: no journal record and no `bank` push, just the answer
-                // a real rename would get (and its errors, for a gesture that is not there).
-                let op = Op::Rename { from, to: to.clone() };
-                op.check(&self.bank)
-                    .map_err(bank_err)
-                    .map(|()| json!({ "gesture": to }))
-            }
-            Request::Rename { from, to } => self
-                .change(Op::Rename {
-                    from: from.clone(),
-                    to: to.clone(),
-                })
-                .map(|_| {
-                    self.rename_dirty(&from, &to);
-                    for e in self.undo.iter_mut().filter(|e| e.gesture == from) {
-                        e.gesture = to.clone();
-                    }
-                    for p in self.pending.iter_mut().filter(|p| p.gesture == from) {
-                        p.gesture = to.clone();
-                    }
-                    // An open query's guess is the gesture, not its old name: confirming it
-                    // must add to the renamed gesture, not create one under the old name.
-                    for q in self.queries.values_mut().filter(|q| q.best.as_ref() == Some(&from)) {
-                        q.best = Some(to.clone());
-                    }
-                    self.bank_push("renamed", &from, Some(to.clone()));
-                    json!({ "gesture": to })
-                }),
-            Request::Delete { gesture } => self
-                .change(Op::Delete {
-                    gesture: gesture.clone(),
-                })
-                .map(|_| {
-                    self.dirty.retain(|g| g != &gesture);
-                    self.undo.retain(|e| e.gesture != gesture);
-                    self.pending.retain(|p| p.gesture != gesture);
-                    // A deleted guess is no guess: confirming it would bring the gesture back
-                    // with one example.
-                    for q in self.queries.values_mut().filter(|q| q.best.as_ref() == Some(&gesture)) {
-                        q.best = None;
-                    }
-                    self.bank_push("deleted", &gesture, None);
-                    json!({ "gesture": gesture })
-                }),
-            Request::Bind { gesture, action } => self
-                .change(Op::SetAction {
-                    gesture: gesture.clone(),
-                    action: Some(action),
-                })
-                .map(|_| {
-                    self.bank_push("bound", &gesture, None);
-                    json!({ "gesture": gesture })
-                }),
-            Request::Unbind { gesture } => self
-                .change(Op::SetAction {
-                    gesture: gesture.clone(),
-                    action: None,
-                })
-                .map(|_| {
-                    self.bank_push("unbound", &gesture, None);
-                    json!({ "gesture": gesture })
-                }),
-            Request::Retrain { gesture } => match self.bank.find(&gesture) {
-                None => Err(proto_err(ErrorCode::NotFound, format!("no gesture named {gesture:?}"))),
-                Some(i) => self
-                    .retrain(i)
-                    .map(|improved| json!({ "gesture": gesture, "improved": improved })),
-            },
+            Request::Start { stream, seq } => self
+                .start(client, &stream, seq)
+                .map(|started| Started { started }.into()),
+            Request::End { stream, seq } => self.end(client, &stream, seq).map(|ended| Ended { ended }.into()),
+            Request::Gesture { stream, t_ms, values } => self.whole_gesture(&stream, t_ms, values).map(Reply::from),
+            Request::Confirm { qid } => self.answer(&qid, None, false, None).map(Reply::from),
+            Request::Correct { qid, label } => self.answer(&qid, Some(label), false, None).map(Reply::from),
+            Request::New { qid, label, action } => self.answer(&qid, Some(label), true, action).map(Reply::from),
+            Request::List { offset, limit } => Ok(self.list(offset, limit).into()),
+            Request::Show { gesture, offset, limit } => self.show(&gesture, offset, limit).map(Reply::from),
+            Request::Rename { from, to } => self.rename(from, to).map(Reply::from),
+            Request::Delete { gesture } => self.delete(gesture).map(Reply::from),
+            Request::Bind { gesture, action } => self.bind(gesture, Some(action)).map(Reply::from),
+            Request::Unbind { gesture } => self.bind(gesture, None).map(Reply::from),
+            Request::Retrain { gesture } => self.retrain_named(gesture).map(Reply::from),
             Request::Undo {
                 stream,
                 label,
                 new,
                 action,
-            } => self.undo(stream.as_deref(), label, new, action),
-            Request::RemoveExample { gesture, example } => self.remove_example(&gesture, example),
-            Request::AutoLearn { gesture, on } => self
-                .change(Op::SetAutoLearn {
-                    gesture: gesture.clone(),
-                    on,
-                })
-                .map(|_| {
-                    let effective = match &gesture {
-                        Some(g) => self.bank.find(g).is_some_and(|i| self.bank.learns_from_recognition(i)),
-                        None => self.bank.auto_learn(),
-                    } && self.config.auto_learn;
-                    json!({ "gesture": gesture, "on": on, "effective": effective })
-                }),
-            Request::Segmentation { stream, mode } => self.segmentation(stream, mode),
+            } => self.undo(stream.as_deref(), label, new, action).map(Reply::from),
+            Request::RemoveExample { gesture, example } => self.remove_example(&gesture, example).map(Reply::from),
+            Request::AutoLearn { gesture, on } => self.set_auto_learn(gesture, on).map(Reply::from),
+            Request::Segmentation { stream, mode } => self.segmentation(stream, mode).map(Reply::from),
             Request::Example {
                 gesture,
                 example,
                 points,
-            } => self.example(&gesture, example, points),
-            Request::Codebook {} => Ok(self.codebook_info()),
-            Request::Stats {} => Ok(self.stats_json()),
-            Request::Ping {} => Ok(json!({ "pong": true })),
-            Request::Subscribe { topics } => {
-                if let Some(c) = self.clients.get_mut(&client) {
-                    c.topics = topics.iter().copied().collect();
-                }
-                self.watch_signals();
-                Ok(json!({ "topics": topics }))
-            }
-            Request::Hello {
-                require_empty_bank: true,
-                ..
-            } if !self.bank.is_empty() => {
-                if let Some(c) = self.clients.get_mut(&client) {
-                    c.closing = true;
-                    c.finish.notify_one();
-                }
-                Err(proto_err(
-                    ErrorCode::BankNotEmpty,
-                    format!(
-                        "this bank has {} gestures, and the hello requires an empty one: give the server a bank of its own (gestured serve --bank \"$(mktemp -d)\")",
-                        self.bank.len()
-                    ),
-                ))
-            }
-            Request::Hello { device: Some(d), .. }
-                if d.channels.len() != self.encoder.channels() && !self.may_fit_codebook() =>
-            {
-                Err(proto_err(
-                ErrorCode::WrongChannels,
-                format!(
-                    "device {:?} has {} channels, but this server's codebook takes {}: give the server a codebook made for this device (gestured codebook on its recordings, then serve --codebook FILE)",
-                    d.name,
-                    d.channels.len(),
-                    self.encoder.channels()
-                ),
-            ))
-            }
+            } => self.example(&gesture, example, points).map(Reply::from),
+            Request::Codebook {} => Ok(self.codebook_info().into()),
+            Request::Stats {} => Ok(self.stats().into()),
+            Request::Ping {} => Ok(Pong { pong: true }.into()),
+            Request::Subscribe { topics } => Ok(self.subscribe(client, topics).into()),
             Request::Hello {
                 role,
                 name,
                 session,
                 device,
+                require_empty_bank,
                 ..
-            } => self.hello(client, role, name, session, device).map(|()| json!({})),
+            } => self
+                .hello(client, role, name, session, device, require_empty_bank)
+                .map(|()| Welcomed {}.into()),
         };
         Some(result)
     }
 
-    /// A hello that passed the checks: a device the codebook does not take gets one of its
-    /// own, and a collector's hello names its stream and run.
-    fn hello(
-        &mut self,
-        client: ClientId,
-        role: Role,
-        name: Option<String>,
-        session: Option<String>,
-        device: Option<crate::protocol::Device>,
-    ) -> Result<(), ProtoError> {
-        if let Some(d) = device.filter(|d| d.channels.len() != self.encoder.channels()) {
-            self.adopt_device(&d)?;
-        }
-        match (role, name, session) {
-            (Role::Collector, Some(stream), Some(session)) => self.collector_hello(client, &stream, session),
+    /// Refuses a request whose action names a target the operator did not allow.
+    fn check_target(&self, request: &Request) -> Result<(), ProtoError> {
+        let action = match request {
+            Request::Bind { action, .. } => Some(action),
+            Request::New { action, .. } | Request::Undo { action, .. } => action.as_ref(),
+            _ => None,
+        };
+        match action.and_then(|a| a.target.as_deref()) {
+            Some(target) if !self.config.targets.allows(target) => Err(proto_err(
+                ErrorCode::TargetNotAllowed,
+                format!("the server sends actions only to the endpoints its operator allowed (--action-target), not {target:?}"),
+            )),
             _ => Ok(()),
         }
     }

@@ -2,11 +2,10 @@
 
 use std::time::Instant;
 
-use serde_json::Value;
-
 use crate::core::bank::{Example, Origin};
 use crate::core::hmm::Observations;
 use crate::core::recording::Recording;
+use crate::protocol::reply::Taught;
 use crate::protocol::{ErrorCode, ProtoError};
 
 use super::{bank_err, now_ms, proto_err, Recognizer, UndoEntry};
@@ -96,7 +95,7 @@ impl Recognizer {
         label: Option<String>,
         new: bool,
         action: Option<crate::core::bank::Action>,
-    ) -> Result<Value, ProtoError> {
+    ) -> Result<Taught, ProtoError> {
         let Some(q) = self.queries.get(qid) else {
             return Err(match self.closed.get(qid) {
                 Some(Closed::Answered) => proto_err(ErrorCode::AlreadyAnswered, format!("{qid} was answered already")),
@@ -132,7 +131,7 @@ impl Recognizer {
         );
         let stream = q.stream.clone();
         let along = Self::binding(&label, action);
-        let (mut detail, learned) = self.learn_along(&label, example, &stream, along, |_| {})?;
+        let (mut taught, learned) = self.learn_along(&label, example, &stream, along, |_| {})?;
         let q = self.close_query(qid, Closed::Answered).expect("open query");
         self.stats.answered += 1;
         let ticket = self.next_ticket;
@@ -145,8 +144,8 @@ impl Recognizer {
             recording: q.recording,
             learned,
         });
-        detail["stream"] = Value::from(q.stream);
-        Ok(detail)
+        taught.stream = Some(q.stream);
+        Ok(taught)
     }
 
     /// Checks the label a user gives an example: a known gesture's (`new` false: a

@@ -10,6 +10,7 @@ use crate::core::hmm::Observations;
 use crate::core::recording::Recording;
 use crate::core::segment::Segmenter;
 use crate::core::spot::{SpotConfig, Spotter};
+use crate::protocol::reply;
 use crate::protocol::{
     CandidateMsg, ErrorCode, Message, ProtoError, QueryReason, ReadingItem, SegmentationChoice, Span,
 };
@@ -321,7 +322,7 @@ impl Recognizer {
         &mut self,
         stream: Option<String>,
         choice: Option<SegmentationChoice>,
-    ) -> Result<serde_json::Value, ProtoError> {
+    ) -> Result<reply::Segmentations, ProtoError> {
         if let Some(choice) = choice {
             self.change(Op::SetSegmentation {
                 stream: stream.clone(),
@@ -330,16 +331,13 @@ impl Recognizer {
             self.resegment_streams();
         }
         let chosen = self.bank.segmentation();
-        let mut reply = serde_json::json!({
-            "server": chosen.server_mode(self.config.segmentation).as_str(),
-            "command_line": self.config.segmentation.as_str(),
-            "streams": chosen.streams,
-        });
-        if let Some(stream) = stream {
-            reply["mode"] = chosen.mode(&stream, self.config.segmentation).as_str().into();
-            reply["stream"] = stream.into();
-        }
-        Ok(reply)
+        Ok(reply::Segmentations {
+            server: chosen.server_mode(self.config.segmentation),
+            command_line: self.config.segmentation,
+            streams: chosen.streams.clone(),
+            mode: stream.as_ref().map(|s| chosen.mode(s, self.config.segmentation)),
+            stream,
+        })
     }
 
     /// How many streams followed are spotted.
@@ -419,6 +417,41 @@ impl Recognizer {
             }
             keep
         });
+    }
+
+    /// A `gesture` request: a whole gesture, already cut, classified as if it had been
+    /// streamed; the query it opened, if any.
+    pub(super) fn whole_gesture(
+        &mut self,
+        stream: &str,
+        t_ms: Vec<f64>,
+        values: Vec<Vec<f64>>,
+    ) -> Result<reply::Queued, ProtoError> {
+        let channels = self.encoder.channels();
+        if let Some(v) = values.iter().find(|v| v.len() != channels) {
+            return Err(proto_err(
+                ErrorCode::WrongChannels,
+                format!("a reading has {} values; the codebook has {channels} channels", v.len()),
+            ));
+        }
+        let rec = Recording::new(channels, t_ms, values.concat())
+            .map_err(|e| proto_err(ErrorCode::BadValue, e.to_string()))?;
+        // A streamed gesture is cut at the segmenter's max_ms; a whole one is held to the
+        // same bound, since resampling it costs frames in proportion to its time span,
+        // whatever its readings.
+        if rec.span_ms() > self.config.segmenter.max_ms {
+            return Err(proto_err(
+                ErrorCode::BadValue,
+                format!(
+                    "the gesture spans {} ms of t_ms; a gesture may span at most {} ms (where the segmenter cuts streamed ones)",
+                    rec.span_ms(),
+                    self.config.segmenter.max_ms
+                ),
+            ));
+        }
+        Ok(reply::Queued {
+            qid: self.gesture(stream, rec),
+        })
     }
 
     /// Classifies a segmented gesture, pushes the result and acts or asks. Returns the qid

@@ -1,11 +1,10 @@
 //! Taking back a recognition or an answer, exactly where nothing has changed the gesture
 //! since.
 
-use serde_json::{json, Value};
-
 use crate::core::bank::{BankError, Example, Revision};
 use crate::core::hmm::{DiscreteHmm, Observations};
 use crate::core::recording::Recording;
+use crate::protocol::reply::{Removed, Restored, Undone};
 use crate::protocol::{ErrorCode, ProtoError};
 use crate::server::store::Op;
 
@@ -52,7 +51,7 @@ impl Recognizer {
         label: Option<String>,
         new: bool,
         action: Option<crate::core::bank::Action>,
-    ) -> Result<Value, ProtoError> {
+    ) -> Result<Undone, ProtoError> {
         let origin = self.check_label(
             label.as_deref(),
             new,
@@ -81,17 +80,18 @@ impl Recognizer {
         let cancelled = self.pending.iter().any(|p| p.ticket == entry.ticket);
         let restored = match (&take_back, cancelled) {
             (Some((_, how, _)), _) => *how,
-            (None, true) => "cancelled",
-            (None, false) => "nothing",
+            (None, true) => Restored::Cancelled,
+            (None, false) => Restored::Nothing,
         };
         let removed = take_back.as_ref().map(|(_, _, example)| *example);
-        let deleted = restored == "deleted";
-        let mut detail = json!({
-            "gesture": entry.gesture,
-            "stream": entry.stream,
-            "removed": removed,
-            "restored": restored,
-        });
+        let deleted = restored == Restored::Deleted;
+        let mut undone = Undone {
+            gesture: entry.gesture.clone(),
+            stream: entry.stream.clone(),
+            removed,
+            restored,
+            moved_to: None,
+        };
         // Taken back, and then (with a label) taught elsewhere: one journal record, so that a
         // crash between the two cannot keep the removal alone.
         let done = match &label {
@@ -143,15 +143,13 @@ impl Recognizer {
         if moved_to.is_none() {
             self.bank_push("undone", &entry.gesture, None);
         }
-        if let Some(learned) = moved_to {
-            detail["moved_to"] = learned;
-        }
-        Ok(detail)
+        undone.moved_to = moved_to;
+        Ok(undone)
     }
 
-    /// The change that takes back `change` on `gesture`, and how: "exact", "retrained" or
-    /// "deleted". `None` if the example is gone already.
-    fn undo_op(&self, gesture: &str, change: &LearnedChange) -> Result<Option<(Op, &'static str)>, BankError> {
+    /// The change that takes back `change` on `gesture`, and how. `None` if the example is
+    /// gone already.
+    fn undo_op(&self, gesture: &str, change: &LearnedChange) -> Result<Option<(Op, Restored)>, BankError> {
         let Some(g) = self.bank.get(gesture) else {
             return Ok(None);
         };
@@ -160,7 +158,7 @@ impl Recognizer {
         }
         let gesture = gesture.to_string();
         if g.examples.len() == 1 {
-            return Ok(Some((Op::Delete { gesture }, "deleted")));
+            return Ok(Some((Op::Delete { gesture }, Restored::Deleted)));
         }
         match &change.before {
             Some((hmm, reference, removed)) if g.hmm == change.after => {
@@ -175,7 +173,7 @@ impl Recognizer {
                         gesture,
                         revision: Box::new(revision),
                     },
-                    "exact",
+                    Restored::Exact,
                 )))
             }
             _ => {
@@ -185,13 +183,13 @@ impl Recognizer {
                         gesture,
                         revision: Box::new(revision),
                     },
-                    "retrained",
+                    Restored::Retrained,
                 )))
             }
         }
     }
 
-    pub(super) fn remove_example(&mut self, gesture: &str, id: u64) -> Result<Value, ProtoError> {
+    pub(super) fn remove_example(&mut self, gesture: &str, id: u64) -> Result<Removed, ProtoError> {
         let revision = self.bank.prepare_removal(gesture, id).map_err(bank_err)?;
         self.change(Op::Revise {
             gesture: gesture.to_string(),
@@ -199,6 +197,10 @@ impl Recognizer {
         })?;
         let examples = self.bank.get(gesture).map_or(0, |g| g.examples.len());
         self.bank_push("example_removed", gesture, None);
-        Ok(json!({ "gesture": gesture, "removed": id, "examples": examples }))
+        Ok(Removed {
+            gesture: gesture.to_string(),
+            removed: id,
+            examples,
+        })
     }
 }
