@@ -506,8 +506,9 @@ async fn actions_are_delivered_or_reported() {
 /// gestures `g0`.. with one example each and a command of `command_len` bytes, then `ten`
 /// with ten examples.
 fn write_bank(dir: &std::path::Path, gestures: usize, command_len: usize) {
+    use gestured::core::bank::Op;
     use gestured::core::bank::{Action, Bank, Example, LearningConfig, Origin};
-    use gestured::server::store::{Op, Store};
+    use gestured::server::store::Store;
     use std::sync::Arc;
     let encoder = Arc::new(gestured::assets::default_encoder());
     let model = gestured::core::config::Preset::Default.config();

@@ -10,10 +10,11 @@ use std::time::{Duration, Instant};
 
 use common::child::ServerChild;
 
+use gestured::core::bank::Op;
 use gestured::core::bank::{Action, Bank, DecisionConfig, Example, Origin};
 use gestured::core::config::Preset;
 use gestured::core::hmm::Observations;
-use gestured::server::store::{encode_record, Change, Durability, Op, Store, StoreError, MAX_RECORD};
+use gestured::server::store::{encode_record, Change, Durability, Store, StoreError, MAX_RECORD};
 
 fn empty() -> Bank {
     Bank::new(Preset::PaperB.config().model, DecisionConfig::default(), &[16], &[]).unwrap()

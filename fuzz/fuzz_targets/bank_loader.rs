@@ -4,7 +4,8 @@
 #![no_main]
 
 use gestured::core::bank::Bank;
-use gestured::server::store::{decode_journal, encode_record, Change, Op};
+use gestured::core::bank::Op;
+use gestured::server::store::{decode_journal, encode_record, Change};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -12,8 +12,8 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::Instant;
 
-use super::store::{Change, Op};
-use crate::core::bank::{Bank, BankError, Example, Update};
+use super::store::Change;
+use crate::core::bank::{Bank, BankError, Example, Op, Update};
 
 /// An example to train into a copy of its gesture.
 pub struct Job<T> {

@@ -1,32 +1,31 @@
 //! The bank of gesture models (paper section 3): per gesture a name, its HMM, its examples
 //! and an optional action; scoring, the confidence V, and the decision to act or to ask.
 
-use std::sync::Arc;
-
 use serde::{Deserialize, Serialize};
 
 use super::encoder::Encoder;
 use super::hmm::{DiscreteHmm, HmmError, Observations, TrainReport};
 use super::model::{Kernels, ModelConfig};
-use super::recording::Recording;
 
 mod breadth;
+mod change;
+mod decision;
+mod file;
+mod gesture;
 mod learn;
 mod recode;
 mod segmentation;
 mod streams;
 pub use breadth::{COHORT_MAX, COHORT_PER_GESTURE};
+pub use change::Op;
+pub use decision::{best_index, confidence, Candidate, Classification, Decision, DecisionConfig};
+use file::BankFile;
+pub use file::{BANK_FORMAT, BANK_VERSION};
+pub use gesture::{check_name, Action, Example, Gesture, Origin, MAX_COMMAND, MAX_NAME_LEN};
+use gesture::{mean_user_fit, per_symbol};
 pub use learn::{Drift, LearningConfig, Refusal, Revision, Trained, Update};
 pub use segmentation::{Segmentation, Segmentations, MAX_STREAM_CHOICES};
 pub use streams::{FitModel, FitStreams, RankWeights};
-
-/// Format tag of a bank file.
-pub const BANK_FORMAT: &str = "gestured-bank";
-/// Current version of the bank file format.
-pub const BANK_VERSION: u32 = 1;
-
-/// Longest gesture name, in bytes.
-pub const MAX_NAME_LEN: usize = 64;
 
 /// Errors from changing or loading a bank.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -53,282 +52,6 @@ pub enum BankError {
     /// One stream more would have a segmentation of its own than the bank keeps.
     #[error("{} streams have a segmentation of their own, the most the bank keeps; set the server's, or clear one with \"default\"", segmentation::MAX_STREAM_CHOICES)]
     TooManyStreamChoices,
-}
-
-/// Where an example came from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Origin {
-    /// A user confirmed the system's guess.
-    Confirmed,
-    /// A user corrected the guess to this gesture.
-    Corrected,
-    /// A user named it as a new gesture.
-    Named,
-    /// Added automatically after a certain recognition.
-    Auto,
-    /// Loaded from a data set or by a tool.
-    Imported,
-}
-
-impl Origin {
-    /// Whether a person vouched for the example (everything but [`Origin::Auto`]): these
-    /// are the ground truth the drift safeguard measures the model against.
-    pub fn is_user(self) -> bool {
-        self != Origin::Auto
-    }
-}
-
-/// What to do when a gesture is recognised: a command line for a target (a robot
-/// controller, say). The bank only stores it.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Action {
-    /// The command line to send.
-    pub command: String,
-    /// Where to send it; `None` means the configured default endpoint.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub target: Option<String>,
-}
-
-/// The longest action command, in bytes.
-pub const MAX_COMMAND: usize = 1024;
-
-impl Action {
-    /// Checks that the action can be sent as it is meant: a command of one non-empty line
-    /// of at most [`MAX_COMMAND`] bytes with no control characters (it goes to the robot as
-    /// one line, and a line break inside would make it two commands, or a terminal's escape
-    /// could act on the robot's console), and a target, if any, of the form host:port with
-    /// a port of 1-65535.
-    pub fn check(&self) -> Result<(), String> {
-        let control = |c: char| c.is_control() || c == '\u{2028}' || c == '\u{2029}';
-        if self.command.trim().is_empty() || self.command.contains(control) {
-            return Err(format!(
-                "an action's command must be one line, not empty, with no control characters (got {:?})",
-                self.command
-            ));
-        }
-        if self.command.len() > MAX_COMMAND {
-            return Err(format!(
-                "an action's command may have at most {MAX_COMMAND} bytes (got {})",
-                self.command.len()
-            ));
-        }
-        if let Some(target) = &self.target {
-            let port = target
-                .rsplit_once(':')
-                .filter(|(host, _)| !host.is_empty() && !host.contains(char::is_whitespace));
-            if !port.is_some_and(|(_, p)| p.parse::<u16>().is_ok_and(|p| p > 0)) {
-                return Err(format!("an action's target must be host:port, not {target:?}"));
-            }
-        }
-        Ok(())
-    }
-}
-
-/// One example of a gesture.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Example {
-    /// Unique in its bank, increasing with time; 0 until the bank assigns one.
-    #[serde(default)]
-    pub id: u64,
-    /// Its symbols under the bank's encoder.
-    pub symbols: Observations,
-    /// The raw readings, kept so that a new codebook can re-encode the example (shared:
-    /// they are the bulk of a bank, and copies of a bank are taken to train and to write
-    /// snapshots off the recognizer's thread).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub recording: Option<Arc<Recording>>,
-    /// Where it came from.
-    pub origin: Origin,
-    /// When it was added, in milliseconds since the Unix epoch (given by the caller).
-    pub added_ms: u64,
-}
-
-impl Example {
-    /// An example without an id yet: the bank gives it one when it learns it.
-    pub fn new(symbols: Observations, recording: Option<Recording>, origin: Origin, added_ms: u64) -> Self {
-        Self {
-            id: 0,
-            symbols,
-            recording: recording.map(Arc::new),
-            origin,
-            added_ms,
-        }
-    }
-}
-
-/// A gesture: its name, model, examples and action.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Gesture {
-    /// Unique name.
-    pub name: String,
-    /// The model scored for recognition.
-    pub hmm: DiscreteHmm,
-    /// Every example it was trained on, oldest first.
-    pub examples: Vec<Example>,
-    /// Performed when the gesture is recognised with certainty.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub action: Option<Action>,
-    /// Lowest log-likelihood per symbol of its own examples: the yardstick for "unknown".
-    pub self_score: f64,
-    /// Whether certain recognitions of it add examples (when the bank's switch is on too).
-    #[serde(default = "crate::core::yes")]
-    pub auto_learn: bool,
-    /// The drift safeguard's reference: the mean log-likelihood per symbol of its
-    /// user-given examples under a model trained on them alone, as of the last one added.
-    /// `None` in banks written before it existed (then: their fit under the current model).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub reference: Option<f64>,
-}
-
-impl Gesture {
-    /// How far `o` fits this gesture's model above (+) or below (-) the worst of its own
-    /// examples, in nats per symbol over the fit streams. Below minus the unknown margin,
-    /// the bank says unknown.
-    pub fn fit_gap(&self, o: &Observations, streams: &FitStreams) -> f64 {
-        streams.fit(&self.hmm, o) - self.self_score
-    }
-
-    fn refresh_self_score(&mut self, streams: &FitStreams) {
-        let model = streams.model(&self.hmm);
-        self.self_score = self
-            .examples
-            .iter()
-            .map(|e| model.fit(&e.symbols))
-            .fold(f64::INFINITY, f64::min);
-    }
-
-    fn observations(&self) -> Vec<&Observations> {
-        self.examples.iter().map(|e| &e.symbols).collect()
-    }
-
-    /// Mean log-likelihood per symbol of its user-given examples under its model; `None`
-    /// when it has none.
-    pub fn user_fit(&self, streams: &FitStreams) -> Option<f64> {
-        mean_user_fit(&self.hmm, self.examples.iter(), streams)
-    }
-}
-
-fn mean_user_fit<'a>(
-    hmm: &DiscreteHmm,
-    examples: impl Iterator<Item = &'a Example>,
-    streams: &FitStreams,
-) -> Option<f64> {
-    let model = streams.model(hmm);
-    let (sum, n) = examples
-        .filter(|e| e.origin.is_user())
-        .map(|e| model.fit(&e.symbols))
-        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-    (n > 0).then(|| sum / n as f64)
-}
-
-fn per_symbol(ll: f64, len: usize) -> f64 {
-    ll / len.max(1) as f64
-}
-
-/// When the bank acts and when it asks.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct DecisionConfig {
-    /// Certain only when V ≤ this (V = -1: the best model is ten times likelier than all
-    /// others together). Above it, the bank asks: ambiguous.
-    pub certain_v: f64,
-    /// Unknown when the best log-likelihood per symbol falls this many nats below the
-    /// worst of that gesture's own examples.
-    pub unknown_margin: f64,
-    /// Gestures are ranked by ln P(O | λ) less this × T × how far the model's breadth
-    /// (its mean log-likelihood per symbol of other gestures' examples) exceeds the
-    /// bank's mean (see [`Bank::scores`]); 0 ranks by likelihood alone (the paper).
-    #[serde(default)]
-    pub breadth_penalty: f64,
-}
-
-impl Default for DecisionConfig {
-    fn default() -> Self {
-        Self {
-            certain_v: -1.0,
-            unknown_margin: 2.0,
-            breadth_penalty: 0.0,
-        }
-    }
-}
-
-/// The bank's verdict on one gesture.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Decision {
-    /// Act on it.
-    Certain,
-    /// Ask: the best gestures are too close.
-    Ambiguous,
-    /// Ask: no known gesture explains it well.
-    Unknown,
-}
-
-impl Decision {
-    /// The name on the wire and on screen.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Decision::Certain => "certain",
-            Decision::Ambiguous => "ambiguous",
-            Decision::Unknown => "unknown",
-        }
-    }
-}
-
-/// One gesture's score.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Candidate {
-    /// Index in the bank.
-    pub index: usize,
-    /// ln P(O | λ), each stream counted as often as its rank weight.
-    pub log_likelihood: f64,
-    /// What it is ranked by: the log-likelihood less the breadth penalty.
-    pub score: f64,
-}
-
-/// A scored and decided observation.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Classification {
-    /// All gestures, best first.
-    pub candidates: Vec<Candidate>,
-    /// V of the best gesture: log10 of the others' total likelihood over the best's;
-    /// -∞ when there is only one gesture.
-    pub v: f64,
-    /// What to do.
-    pub decision: Decision,
-}
-
-impl Classification {
-    /// Index of the best gesture, if the bank has any.
-    pub fn best(&self) -> Option<usize> {
-        self.candidates.first().map(|c| c.index)
-    }
-}
-
-/// The index of the highest of `scores`, the lowest index among equals (as
-/// [`Bank::classify`] ranks them); `None` if there are none.
-pub fn best_index(scores: &[f64]) -> Option<usize> {
-    (0..scores.len()).max_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(b.cmp(&a)))
-}
-
-/// The paper's confidence V = log10(Σ_{i≠c} P_i / P_c) from natural-log likelihoods,
-/// computed in the log domain. V < 0 means gesture `c` beats all others together.
-pub fn confidence(log_likelihoods: &[f64], c: usize) -> f64 {
-    let pc = log_likelihoods[c];
-    let others = log_likelihoods
-        .iter()
-        .enumerate()
-        .filter(|&(i, _)| i != c)
-        .map(|(_, &l)| l);
-    let m = others.clone().fold(f64::NEG_INFINITY, f64::max);
-    if m == f64::NEG_INFINITY {
-        return f64::NEG_INFINITY;
-    }
-    if pc == f64::NEG_INFINITY {
-        return f64::INFINITY;
-    }
-    let sum: f64 = others.map(|l| (l - m).exp()).sum();
-    (m + sum.ln() - pc) / std::f64::consts::LN_10
 }
 
 /// What `learn` did.
@@ -376,132 +99,6 @@ pub struct Bank {
     /// Each gesture's breadth (derived from the models and examples; not stored). Kept up
     /// to date only when the breadth penalty is on.
     breadth: breadth::Breadth,
-}
-
-#[derive(Serialize, Deserialize)]
-struct BankFile {
-    format: String,
-    version: u32,
-    model: ModelConfig,
-    decision: DecisionConfig,
-    alphabet: Vec<usize>,
-    #[serde(default, skip_serializing_if = "FitStreams::is_all")]
-    fit_streams: FitStreams,
-    #[serde(default, skip_serializing_if = "RankWeights::is_plain")]
-    rank_weights: RankWeights,
-    gestures: Vec<Gesture>,
-    #[serde(default = "crate::core::yes")]
-    auto_learn: bool,
-    #[serde(default, skip_serializing_if = "Segmentations::is_empty")]
-    segmentation: Segmentations,
-    #[serde(default)]
-    next_id: u64,
-}
-
-impl From<Bank> for BankFile {
-    fn from(b: Bank) -> Self {
-        BankFile {
-            format: BANK_FORMAT.into(),
-            version: BANK_VERSION,
-            model: b.model,
-            decision: b.decision,
-            alphabet: b.alphabet,
-            fit_streams: b.fit_streams,
-            rank_weights: b.rank_weights,
-            gestures: b.gestures,
-            auto_learn: b.auto_learn,
-            segmentation: b.segmentation,
-            next_id: b.next_id,
-        }
-    }
-}
-
-impl TryFrom<BankFile> for Bank {
-    type Error = BankError;
-    fn try_from(mut f: BankFile) -> Result<Self, BankError> {
-        if f.format != BANK_FORMAT {
-            return Err(BankError::File(format!(
-                "format is {:?}, not {BANK_FORMAT:?}",
-                f.format
-            )));
-        }
-        if f.version != BANK_VERSION {
-            return Err(BankError::File(format!(
-                "version {} is not supported (this build reads {BANK_VERSION})",
-                f.version
-            )));
-        }
-        f.model.check()?;
-        f.fit_streams.check(f.alphabet.len())?;
-        f.rank_weights.check(f.alphabet.len())?;
-        let mut seen = std::collections::HashSet::new();
-        for g in &f.gestures {
-            check_name(&g.name)?;
-            if !seen.insert(g.name.as_str()) {
-                return Err(BankError::File(format!("gesture {:?} appears twice", g.name)));
-            }
-            // Models were checked as they were deserialised; the alphabet must agree too.
-            if g.hmm.symbols() != f.alphabet.as_slice() {
-                return Err(BankError::File(format!("gesture {:?} has another alphabet", g.name)));
-            }
-            if g.examples.is_empty() {
-                return Err(BankError::File(format!("gesture {:?} has no examples", g.name)));
-            }
-            for e in &g.examples {
-                g.hmm
-                    .check_observation(&e.symbols)
-                    .map_err(|err| BankError::File(format!("gesture {:?}: {err}", g.name)))?;
-            }
-        }
-        // Banks written before examples had ids get them now, in their stored order.
-        let mut next_id = f.next_id.max(1);
-        let mut ids = std::collections::HashSet::new();
-        for e in f.gestures.iter().flat_map(|g| &g.examples) {
-            if e.id != 0 && !ids.insert(e.id) {
-                return Err(BankError::File(format!("example id {} appears twice", e.id)));
-            }
-            next_id = next_id.max(e.id + 1);
-        }
-        for e in f.gestures.iter_mut().flat_map(|g| &mut g.examples) {
-            if e.id == 0 {
-                e.id = next_id;
-                next_id += 1;
-            }
-        }
-        for g in &mut f.gestures {
-            if g.reference.is_none() {
-                g.reference = g.user_fit(&f.fit_streams);
-            }
-        }
-        let mut bank = Bank {
-            model: f.model,
-            decision: f.decision,
-            alphabet: f.alphabet,
-            fit_streams: f.fit_streams,
-            rank_weights: f.rank_weights,
-            gestures: f.gestures,
-            kernels: None,
-            auto_learn: f.auto_learn,
-            segmentation: f.segmentation,
-            next_id,
-            learning: LearningConfig::default(),
-            breadth: Default::default(),
-        };
-        bank.refresh_breadth();
-        Ok(bank)
-    }
-}
-
-/// Checks a gesture name: 1-64 bytes of ASCII letters, digits, '_', '-' and '.'.
-pub fn check_name(name: &str) -> Result<(), BankError> {
-    let ok = !name.is_empty()
-        && name.len() <= MAX_NAME_LEN
-        && name.bytes().all(|b| b.is_ascii_alphanumeric() || b"_-.".contains(&b));
-    if ok {
-        Ok(())
-    } else {
-        Err(BankError::BadName(name.into()))
-    }
 }
 
 impl Bank {

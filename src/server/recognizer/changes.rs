@@ -2,10 +2,10 @@
 
 use std::time::Instant;
 
-use crate::core::bank::{Action, Bank, Example, Origin, Update};
+use crate::core::bank::{Action, Bank, Example, Op, Origin, Update};
 use crate::protocol::reply::{DriftReport, Refusal, Taught};
 use crate::protocol::{ErrorCode, Message, ProtoError};
-use crate::server::store::{Change, Durability, Op};
+use crate::server::store::{Change, Durability};
 
 use super::{bank_err, now_ms, proto_err, store_err, LearnedChange, Recognizer};
 

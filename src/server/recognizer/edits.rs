@@ -2,10 +2,9 @@
 //! switch for learning from recognitions, batch retraining. Each is journaled (through
 //! [`Recognizer::change`]) before the recognizer's own bookkeeping follows it.
 
-use crate::core::bank::Action;
+use crate::core::bank::{Action, Op};
 use crate::protocol::reply::{AutoLearnSet, Named, Retrained};
 use crate::protocol::{ErrorCode, ProtoError};
-use crate::server::store::Op;
 
 use super::{bank_err, proto_err, Recognizer};
 

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use tokio::sync::mpsc;
 
-use crate::core::bank::{Classification, Decision, Segmentation};
+use crate::core::bank::{Classification, Decision, Op, Segmentation};
 use crate::core::hmm::Observations;
 use crate::core::recording::Recording;
 use crate::core::segment::Segmenter;
@@ -14,7 +14,6 @@ use crate::protocol::reply;
 use crate::protocol::{
     CandidateMsg, ErrorCode, Message, ProtoError, QueryReason, ReadingItem, SegmentationChoice, Span,
 };
-use crate::server::store::Op;
 
 use super::{proto_err, ActionLine, ClientId, Outcome, Recognizer};
 

@@ -1,12 +1,11 @@
 //! Taking back a recognition or an answer, exactly where nothing has changed the gesture
 //! since.
 
-use crate::core::bank::{BankError, Example, Revision};
+use crate::core::bank::{BankError, Example, Op, Revision};
 use crate::core::hmm::{DiscreteHmm, Observations};
 use crate::core::recording::Recording;
 use crate::protocol::reply::{Removed, Restored, Undone};
 use crate::protocol::{ErrorCode, ProtoError};
-use crate::server::store::Op;
 
 use super::{bank_err, now_ms, proto_err, Recognizer};
 
