@@ -16,18 +16,24 @@ mod alphabet;
 mod band;
 mod emissions;
 mod estep;
+mod forward;
 mod lane;
 mod ln_product;
+mod observations;
 mod pace;
 #[cfg(target_arch = "x86_64")]
 mod register;
+mod topology;
 mod train;
+mod viterbi;
 
 use alphabet::UsedSymbols;
-use band::{with_width, Width};
 use emissions::{Emissions, RESCALE_BELOW};
-use pace::Pace;
 use train::Accumulator;
+
+use forward::Extra;
+pub use observations::Observations;
+pub use topology::{Topology, END_PENALTY};
 
 /// One quantised observation symbol.
 pub type Symbol = u16;
@@ -47,211 +53,6 @@ pub enum HmmError {
     /// Training was given no sequences.
     #[error("no training sequences")]
     NoData,
-}
-
-/// A sequence of T observations over S streams, stored time-major.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(try_from = "ObservationsFile")]
-pub struct Observations {
-    streams: usize,
-    symbols: Vec<Symbol>,
-}
-
-/// [`Observations`] as stored, checked by [`Observations::new`] when read: a bank file's
-/// sequence of 0 streams, or of symbols that do not split into its streams, is refused
-/// rather than left to divide by zero or hide a partial step.
-#[derive(Deserialize)]
-struct ObservationsFile {
-    streams: usize,
-    symbols: Vec<Symbol>,
-}
-
-impl TryFrom<ObservationsFile> for Observations {
-    type Error = HmmError;
-    fn try_from(raw: ObservationsFile) -> Result<Self, HmmError> {
-        Self::new(raw.streams, raw.symbols)
-    }
-}
-
-impl Observations {
-    /// Builds a sequence from time-major symbols (`symbols.len()` must be a multiple of `streams`).
-    pub fn new(streams: usize, symbols: Vec<Symbol>) -> Result<Self, HmmError> {
-        if streams == 0 || !symbols.len().is_multiple_of(streams) {
-            return Err(HmmError::BadObservation(format!(
-                "{} symbols do not split into {streams} streams",
-                symbols.len()
-            )));
-        }
-        Ok(Self { streams, symbols })
-    }
-
-    /// The same steps with only some of the streams, in the order given.
-    ///
-    /// # Panics
-    /// If `streams` is empty or names a stream the sequence does not have.
-    pub fn select(&self, streams: &[usize]) -> Observations {
-        assert!(
-            !streams.is_empty() && streams.iter().all(|&s| s < self.streams),
-            "bad streams"
-        );
-        let symbols = self
-            .symbols
-            .chunks_exact(self.streams)
-            .flat_map(|step| streams.iter().map(|&s| step[s]))
-            .collect();
-        Observations {
-            streams: streams.len(),
-            symbols,
-        }
-    }
-
-    /// A single-stream sequence.
-    pub fn single(symbols: Vec<Symbol>) -> Self {
-        Self { streams: 1, symbols }
-    }
-
-    /// Number of time steps T.
-    pub fn len(&self) -> usize {
-        self.symbols.len() / self.streams
-    }
-
-    /// True when there are no time steps.
-    pub fn is_empty(&self) -> bool {
-        self.symbols.is_empty()
-    }
-
-    /// Number of streams S.
-    pub fn streams(&self) -> usize {
-        self.streams
-    }
-
-    /// The S symbols observed at time `t`.
-    pub fn step(&self, t: usize) -> &[Symbol] {
-        &self.symbols[t * self.streams..(t + 1) * self.streams]
-    }
-
-    /// Whether every symbol is inside its stream's alphabet, for as many streams: one
-    /// pass, which for one stream takes the maximum (vectorised), where a test per symbol
-    /// at a time would not be. The E-step's and scoring's kernels read the tables at the
-    /// columns that symbols name unchecked, and ask this of every sequence.
-    fn inside(&self, alphabet: &[usize]) -> bool {
-        if let [k] = alphabet {
-            return (self.symbols.iter().fold(0, |a, &s| a.max(s)) as usize) < *k;
-        }
-        self.symbols
-            .chunks_exact(alphabet.len())
-            .all(|step| step.iter().zip(alphabet).all(|(&s, &k)| (s as usize) < k))
-    }
-
-    /// Checks that the sequence has one stream per alphabet and only symbols within each.
-    pub fn check_alphabet(&self, alphabet: &[usize]) -> Result<(), HmmError> {
-        if self.streams != alphabet.len() {
-            return Err(HmmError::BadObservation(format!(
-                "{} streams, the alphabet has {}",
-                self.streams,
-                alphabet.len()
-            )));
-        }
-        if self.inside(alphabet) {
-            return Ok(());
-        }
-        // Some symbol is outside: find the first, for the message.
-        for t in 0..self.len() {
-            for (s, &sym) in self.step(t).iter().enumerate() {
-                if sym as usize >= alphabet[s] {
-                    return Err(HmmError::BadObservation(format!(
-                        "symbol {sym} at t={t} is outside stream {s}'s alphabet of {}",
-                        alphabet[s]
-                    )));
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// All symbols, time-major.
-    pub fn as_slice(&self) -> &[Symbol] {
-        &self.symbols
-    }
-
-    /// Appends one time step.
-    ///
-    /// # Panics
-    /// If `step.len()` differs from the number of streams.
-    pub fn push(&mut self, step: &[Symbol]) {
-        assert_eq!(step.len(), self.streams, "wrong number of streams");
-        self.symbols.extend_from_slice(step);
-    }
-}
-
-/// The shape of a Bakis model.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Topology {
-    /// Number of states N.
-    pub states: usize,
-    /// From state i the chain may move to i, i+1, …, i+max_jump (2 in the paper).
-    pub max_jump: usize,
-    /// A sequence should end in one of the last `end_states` states; 0 lets it end anywhere.
-    /// The constraint is soft (see [`END_PENALTY`]) so that every sequence keeps a finite
-    /// likelihood, however short it is.
-    pub end_states: usize,
-    /// Paths keep pace with the sequence: at step t of T a path may be only within this
-    /// fraction of N states of the diagonal t (N - 1) / (T - 1) (at least 1.5 states), in
-    /// training as in scoring (see `pace.rs`). `None`: anywhere the jumps allow, as in the
-    /// paper.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub pace: Option<f64>,
-}
-
-/// Weight of ending outside the last `end_states` states: small, but never zero.
-pub const END_PENALTY: f64 = 1e-4;
-
-impl Topology {
-    /// The paper's 5-state Bakis model, free to end in any state.
-    pub const PAPER: Topology = Topology {
-        states: 5,
-        max_jump: 2,
-        end_states: 0,
-        pace: None,
-    };
-
-    fn check(&self) -> Result<(), HmmError> {
-        if self.states == 0 || self.states > MAX_STATES {
-            return Err(HmmError::Invalid(format!(
-                "{} states (allowed 1..={MAX_STATES})",
-                self.states
-            )));
-        }
-        Self::check_pace(self.pace)
-    }
-
-    /// Checks a pace band's fraction: a number above 0, where there is one.
-    pub(crate) fn check_pace(pace: Option<f64>) -> Result<(), HmmError> {
-        match pace {
-            Some(p) if !(p.is_finite() && p > 0.0) => {
-                Err(HmmError::Invalid(format!("pace must be a number above 0 (got {p})")))
-            }
-            _ => Ok(()),
-        }
-    }
-
-    /// The open states of each step of a sequence of `t_len` steps.
-    fn pace_for(&self, t_len: usize) -> Option<Pace> {
-        Pace::new(self.pace, self.states, self.max_jump, t_len)
-    }
-
-    /// Whether the topology allows the transition i → j.
-    pub fn allows(&self, i: usize, j: usize) -> bool {
-        j >= i && j - i <= self.max_jump && j < self.states
-    }
-
-    fn end_weights(&self) -> Vec<f64> {
-        let n = self.states;
-        let e = self.end_states.min(n);
-        (0..n)
-            .map(|i| if e == 0 || i >= n - e { 1.0 } else { END_PENALTY })
-            .collect()
-    }
 }
 
 /// Options for Baum-Welch re-estimation.
@@ -392,14 +193,6 @@ const SUM_TOLERANCE: f64 = 1e-6;
 
 /// Expected visits below which a row is left as it was rather than re-estimated from noise.
 const MIN_VISITS: f64 = 1e-12;
-
-/// The streams a weighted forward pass counts again (see
-/// [`DiscreteHmm::log_likelihood_weighted`]), and whether the product needs no checks.
-#[derive(Clone, Copy)]
-struct Extra<'a> {
-    streams: &'a [usize],
-    unchecked: bool,
-}
 
 impl DiscreteHmm {
     /// A model with uniform allowed transitions, starting in state 0, and uniform emissions.
@@ -673,174 +466,6 @@ impl DiscreteHmm {
             (Some(x), _) => self.b.product_with(step, x.streams, x.unchecked, states, buf),
         };
         (&buf[..self.n()], offset)
-    }
-
-    /// ln P(O | λ) by the forward algorithm, rescaled lazily so that it never underflows.
-    /// An empty sequence has likelihood 1; one the model cannot produce gives -∞.
-    ///
-    /// This is the recogniser's hot path: it walks only the Bakis band (N·(jump+1)
-    /// multiply-adds per symbol, not N²) and takes a logarithm only when the forward
-    /// variables have shrunk by `RESCALE_BELOW` (1e-50), not at every step.
-    ///
-    /// # Panics
-    /// If `o` does not fit the model (see [`Self::check_observation`]); callers that take
-    /// observations from outside check them first.
-    pub fn log_likelihood(&self, o: &Observations) -> f64 {
-        self.forward(o, None)
-    }
-
-    /// ln of the forward algorithm's value when each step's emission probability is the
-    /// product over every stream once and over each stream of `extra` once more for each
-    /// time it is named (a stream of weight 2 named once has its probabilities squared):
-    /// how the bank ranks gestures with streams of a weight above 1. Not a probability
-    /// unless `extra` is empty, when it is [`Self::log_likelihood`].
-    ///
-    /// # Panics
-    /// As [`Self::log_likelihood`], and if a stream in `extra` is not the model's.
-    pub fn log_likelihood_weighted(&self, o: &Observations, extra: &[usize]) -> f64 {
-        if extra.is_empty() {
-            return self.log_likelihood(o);
-        }
-        let streams = self.symbols().len();
-        assert!(
-            extra.iter().all(|&s| s < streams),
-            "extra streams {extra:?} beyond the model's {streams}"
-        );
-        let unchecked = self.b.unchecked_with(extra);
-        self.forward(
-            o,
-            Some(Extra {
-                streams: extra,
-                unchecked,
-            }),
-        )
-    }
-
-    fn forward(&self, o: &Observations, extra: Option<Extra>) -> f64 {
-        if o.is_empty() {
-            return 0.0;
-        }
-        assert_eq!(
-            o.streams(),
-            self.symbols().len(),
-            "observation streams differ from the model's"
-        );
-        #[cfg(target_arch = "x86_64")]
-        {
-            // One stream: the E-step's forward recursion, its states across registers.
-            if extra.is_none() {
-                if let Some(ll) = estep::log_likelihood(self, o) {
-                    return ll;
-                }
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2.
-                return unsafe { self.forward_avx2(o, extra) };
-            }
-        }
-        with_width!(self.band_width(), |width| self.forward_band(o, extra, width))
-    }
-
-    /// [`Self::forward_band`] compiled for AVX2: the same arithmetic.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn forward_avx2(&self, o: &Observations, extra: Option<Extra>) -> f64 {
-        with_width!(self.band_width(), |width| self.forward_band(o, extra, width))
-    }
-
-    /// The forward pass over the transition band (of a width fixed at compile time, so
-    /// that the band's dot product unrolls, or not). Baum-Welch's E-step
-    /// (`estep`) runs the same recursion over several sequences side by side.
-    #[inline(always)]
-    fn forward_band<B: Width>(&self, o: &Observations, extra: Option<Extra>, width: B) -> f64 {
-        let n = self.n();
-        let jump = width.get() - 1;
-        let band = &self.band[..n * width.get()];
-        let mut padded = width.padded();
-        let alpha = padded.as_mut();
-        let mut e = [0.0f64; MAX_STATES];
-        let pace = self.topology.pace_for(o.len());
-        let open0 = pace::open(pace.as_ref(), 0, n);
-        // Only the open states' emissions are worked out: the closed ones' forward
-        // variables are zero whatever they are.
-        let (e0, mut log_scale) = self.emissions_at(o.step(0), extra, open0.clone(), &mut e);
-        for j in 0..n {
-            alpha[jump + j] = if open0.contains(&j) { self.pi[j] * e0[j] } else { 0.0 };
-        }
-        let mut sum: f64 = alpha[jump..jump + n].iter().sum();
-        for t in 1..o.len() {
-            if sum < RESCALE_BELOW {
-                if sum <= 0.0 {
-                    return f64::NEG_INFINITY;
-                }
-                alpha[jump..jump + n].iter_mut().for_each(|x| *x /= sum);
-                log_scale += sum.ln();
-            }
-            let open = pace::open(pace.as_ref(), t, n);
-            let (et, offset) = self.emissions_at(o.step(t), extra, open.clone(), &mut e);
-            log_scale += offset;
-            sum = band::forward(width, alpha, band, et, open);
-        }
-        let end: f64 = alpha[jump..jump + n].iter().zip(&self.end).map(|(a, w)| a * w).sum();
-        if end <= 0.0 {
-            return f64::NEG_INFINITY;
-        }
-        log_scale + end.ln()
-    }
-
-    /// The most likely state path and its log-probability (Viterbi, in the log domain).
-    pub fn viterbi(&self, o: &Observations) -> (Vec<usize>, f64) {
-        let n = self.n();
-        let t_len = o.len();
-        if t_len == 0 {
-            return (Vec::new(), 0.0);
-        }
-        let ln = |p: f64| if p > 0.0 { p.ln() } else { f64::NEG_INFINITY };
-        let mut e = [0.0f64; MAX_STATES];
-        let mut delta = vec![f64::NEG_INFINITY; n];
-        let mut back = vec![0usize; t_len * n];
-        let pace = self.topology.pace_for(t_len);
-        let open0 = pace::open(pace.as_ref(), 0, n);
-        let offset = self.emissions(o.step(0), open0.clone(), &mut e);
-        for j in open0 {
-            delta[j] = ln(self.pi[j]) + ln(e[j]) + offset;
-        }
-        let mut next = vec![f64::NEG_INFINITY; n];
-        for t in 1..t_len {
-            let open = pace::open(pace.as_ref(), t, n);
-            let offset = self.emissions(o.step(t), open.clone(), &mut e);
-            for j in 0..n {
-                if !open.contains(&j) {
-                    (next[j], back[t * n + j]) = (f64::NEG_INFINITY, j);
-                    continue;
-                }
-                let (mut best, mut arg) = (f64::NEG_INFINITY, j);
-                for i in j.saturating_sub(self.topology.max_jump)..=j {
-                    let v = delta[i] + ln(self.a[i * n + j]);
-                    if v > best {
-                        best = v;
-                        arg = i;
-                    }
-                }
-                next[j] = best + ln(e[j]) + offset;
-                back[t * n + j] = arg;
-            }
-            std::mem::swap(&mut delta, &mut next);
-        }
-        let (mut state, mut best) = (0, f64::NEG_INFINITY);
-        for j in 0..n {
-            let v = delta[j] + ln(self.end[j]);
-            if v > best {
-                best = v;
-                state = j;
-            }
-        }
-        let mut path = vec![0; t_len];
-        for t in (0..t_len).rev() {
-            path[t] = state;
-            state = back[t * n + state];
-        }
-        (path, best)
     }
 
     /// Re-estimates the model from `sequences` by multi-sequence Baum-Welch, starting from
