@@ -43,10 +43,10 @@ pub const MAX_COMMAND_MS: f64 = 3_600_000.0;
 impl Command {
     /// Checks that a pause or unplug is a time from 0 to [`MAX_COMMAND_MS`]: a NaN, a
     /// negative or an unbounded one would otherwise reach a timer.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), CommandError> {
         match *self {
             Command::Pause(ms) | Command::Unplug(ms) if !(0.0..=MAX_COMMAND_MS).contains(&ms) => {
-                Err(format!("a pause or unplug must be 0-{MAX_COMMAND_MS} ms, not {ms:?}"))
+                Err(CommandError::Time(ms))
             }
             Command::Perform(ref letter) => check_letter(letter),
             _ => Ok(()),
@@ -54,19 +54,24 @@ impl Command {
     }
 }
 
+/// A command the emulator cannot carry out.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum CommandError {
+    /// A pause or unplug of a time outside 0 to [`MAX_COMMAND_MS`].
+    #[error("a pause or unplug must be 0-{MAX_COMMAND_MS} ms, not {0:?}")]
+    Time(f64),
+    /// A letter the hand cannot perform (and the upper-case one it can, if any).
+    #[error("cannot perform {0:?}{hint}; the letters are {letters}", hint = .1.as_ref().map_or(String::new(), |u| format!(" (letters are upper case: {u})")), letters = LETTERS.join(" "))]
+    Letter(String, Option<String>),
+}
+
 /// Refuses a letter the hand cannot perform, saying which it can.
-pub fn check_letter(letter: &str) -> Result<(), String> {
+pub fn check_letter(letter: &str) -> Result<(), CommandError> {
     if crate::glove::hand::shape(letter).is_some() {
         return Ok(());
     }
-    let hint = match letter.to_uppercase() {
-        upper if crate::glove::hand::shape(&upper).is_some() => format!(" (letters are upper case: {upper})"),
-        _ => String::new(),
-    };
-    Err(format!(
-        "cannot perform {letter:?}{hint}; the letters are {}",
-        LETTERS.join(" ")
-    ))
+    let upper = Some(letter.to_uppercase()).filter(|u| crate::glove::hand::shape(u).is_some());
+    Err(CommandError::Letter(letter.to_string(), upper))
 }
 
 /// One line of the emulator's event output, as JSON.
@@ -481,8 +486,10 @@ mod tests {
     fn a_letter_the_hand_cannot_perform_is_refused_with_a_hint() {
         assert_eq!(Command::Perform("A".into()).check(), Ok(()));
         let e = Command::Perform("Z".into()).check().unwrap_err();
-        assert!(e.contains("the letters are A B C"), "{e}");
+        assert_eq!(e, CommandError::Letter("Z".into(), None));
+        assert!(e.to_string().contains("the letters are A B C"), "{e}");
         let e = Command::Perform("w".into()).check().unwrap_err();
-        assert!(e.contains("upper case: W"), "{e}");
+        assert_eq!(e, CommandError::Letter("w".into(), Some("W".into())));
+        assert!(e.to_string().contains("upper case: W"), "{e}");
     }
 }

@@ -198,7 +198,7 @@ fn a_configuration_that_fails_its_checks_is_refused_by_name() {
         &["serve", "--listen", "127.0.0.1:0", "--bank", bank, "--config", file],
     ] {
         let stderr = refused(args, "weightless.json is not a valid configuration");
-        assert!(stderr.contains("rank_weight 0 is outside 1..=8"), "{stderr}");
+        assert!(stderr.contains("rank_weight must be in 1..=8 (got 0)"), "{stderr}");
     }
     assert!(!dir.path().join("bank").exists(), "serve made its bank before refusing");
     let mut config: serde_json::Value = serde_json::to_value(gestured::core::config::Preset::Default.config()).unwrap();

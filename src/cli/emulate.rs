@@ -150,7 +150,7 @@ fn emulate(a: Args) -> anyhow::Result<()> {
                 }
                 match serde_json::from_str::<Command>(&line)
                     .map_err(|e| e.to_string())
-                    .and_then(|c| c.check().map(|()| c))
+                    .and_then(|c| c.check().map(|()| c).map_err(|e| e.to_string()))
                 {
                     Ok(c) => {
                         if cmd_tx.blocking_send(c).is_err() {

@@ -27,6 +27,30 @@ pub mod segment;
 pub mod spot;
 pub mod vq;
 
+/// A setting outside what it may be: the checks of every configuration in the core say
+/// which, what it must be, and what it was.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{setting} must be {must} (got {got})")]
+pub struct BadSetting {
+    /// The setting (with its stream, for a stream's).
+    pub setting: String,
+    /// What it may be.
+    pub must: String,
+    /// What it was.
+    pub got: String,
+}
+
+impl BadSetting {
+    /// `setting` must be `must`; it was `got`.
+    pub fn new(setting: impl Into<String>, must: impl Into<String>, got: impl std::fmt::Display) -> Self {
+        Self {
+            setting: setting.into(),
+            must: must.into(),
+            got: got.to_string(),
+        }
+    }
+}
+
 /// Serde default of a flag that was on before files stored it.
 pub(crate) fn yes() -> bool {
     true

@@ -205,6 +205,17 @@ pub const DEFAULT_GAIN: f64 = 0.6;
 /// Raw count of 0° in the default calibration.
 pub const DEFAULT_OFFSET: f64 = 40.0;
 
+/// A calibration that cannot map this glove's readings.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum CalibrationError {
+    /// Not one gain and one offset per sensor.
+    #[error("calibration must have {0} gains and offsets")]
+    Sizes(usize),
+    /// A gain of zero, or a value that is not finite.
+    #[error("calibration gains must be finite and non-zero, offsets finite")]
+    Values,
+}
+
 impl Calibration {
     /// The same gain and offset for every sensor: 0.6°/count, 0° at count 40 (so counts
     /// 1..255 span -23.4° to 129°).
@@ -216,12 +227,12 @@ impl Calibration {
     }
 
     /// Checks sizes and values.
-    pub fn check(&self, sensors: usize) -> Result<(), String> {
+    pub fn check(&self, sensors: usize) -> Result<(), CalibrationError> {
         if self.gain.len() != sensors || self.offset.len() != sensors {
-            return Err(format!("calibration must have {sensors} gains and offsets"));
+            return Err(CalibrationError::Sizes(sensors));
         }
         if self.gain.iter().chain(&self.offset).any(|x| !x.is_finite()) || self.gain.contains(&0.0) {
-            return Err("calibration gains must be finite and non-zero, offsets finite".into());
+            return Err(CalibrationError::Values);
         }
         Ok(())
     }

@@ -175,7 +175,7 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
         Ok(())
     };
     let check_action = |a: Option<&crate::core::bank::Action>| match a.map(|a| a.check()) {
-        Some(Err(e)) => bad(e),
+        Some(Err(e)) => bad(e.to_string()),
         _ => Ok(()),
     };
     match r {
@@ -223,7 +223,9 @@ fn validate(r: &Request) -> Result<(), ProtoError> {
         } => {
             name.iter().try_for_each(|n| check_id("name", n))?;
             session.iter().try_for_each(|s| check_id("session", s))?;
-            device.iter().try_for_each(|d| d.check().or_else(bad))
+            device
+                .iter()
+                .try_for_each(|d| d.check().or_else(|e| bad(e.to_string())))
         }
         _ => Ok(()),
     }

@@ -28,38 +28,50 @@ pub struct Device {
 impl Device {
     /// Checks the ranges serde cannot: names of 1-64 printable bytes, 1-256 channels, each
     /// named once, a positive rate.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), DeviceError> {
         let printable =
-            |what: &str, s: &str| match s.is_empty() || s.len() > MAX_ID_LEN || s.chars().any(char::is_control) {
-                true => Err(format!(
-                    "{what} must be 1-{MAX_ID_LEN} bytes with no control characters, not {s:?}"
-                )),
+            |what: &'static str, s: &str| match s.is_empty() || s.len() > MAX_ID_LEN || s.chars().any(char::is_control)
+            {
+                true => Err(DeviceError::BadName(what, s.to_string())),
                 false => Ok(()),
             };
         printable("device name", &self.name)?;
         if self.channels.is_empty() || self.channels.len() > MAX_CHANNELS {
-            return Err(format!(
-                "a device has 1-{MAX_CHANNELS} channels, not {}",
-                self.channels.len()
-            ));
+            return Err(DeviceError::Channels(self.channels.len()));
         }
         let mut seen = std::collections::HashSet::new();
         for c in &self.channels {
             printable("a channel name", c)?;
             if !seen.insert(c.as_str()) {
-                return Err(format!("channel {c:?} is named twice"));
+                return Err(DeviceError::NamedTwice(c.clone()));
             }
         }
         if let Some(u) = &self.units {
             printable("units", u)?;
         }
         match self.rate_hz {
-            Some(r) if !(r.is_finite() && r > 0.0 && r <= MAX_RATE_HZ) => {
-                Err(format!("rate_hz must be above 0 and at most {MAX_RATE_HZ}, not {r}"))
-            }
+            Some(r) if !(r.is_finite() && r > 0.0 && r <= MAX_RATE_HZ) => Err(DeviceError::Rate(r)),
             _ => Ok(()),
         }
     }
+}
+
+/// A device declaration that cannot be right.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum DeviceError {
+    /// A name (of the device, a channel, or the units) empty, too long or with control
+    /// characters.
+    #[error("{0} must be 1-{MAX_ID_LEN} bytes with no control characters, not {1:?}")]
+    BadName(&'static str, String),
+    /// No channels, or too many.
+    #[error("a device has 1-{MAX_CHANNELS} channels, not {0}")]
+    Channels(usize),
+    /// A channel named twice.
+    #[error("channel {0:?} is named twice")]
+    NamedTwice(String),
+    /// A rate that is not a positive number within the limit.
+    #[error("rate_hz must be above 0 and at most {MAX_RATE_HZ}, not {0}")]
+    Rate(f64),
 }
 
 #[cfg(test)]
@@ -78,9 +90,13 @@ mod tests {
     #[test]
     fn a_plain_declaration_passes_and_bad_ones_say_what_is_wrong() {
         device(&["ax", "ay", "az"]).check().unwrap();
-        assert!(device(&[]).check().unwrap_err().contains("1-256 channels"));
-        assert!(device(&["ax", "ax"]).check().unwrap_err().contains("named twice"));
-        assert!(device(&["a\nb"]).check().unwrap_err().contains("control"));
+        assert!(device(&[]).check().unwrap_err().to_string().contains("1-256 channels"));
+        assert!(device(&["ax", "ax"])
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("named twice"));
+        assert!(device(&["a\nb"]).check().unwrap_err().to_string().contains("control"));
         let many: Vec<String> = (0..=MAX_CHANNELS).map(|i| format!("c{i}")).collect();
         let refs: Vec<&str> = many.iter().map(String::as_str).collect();
         assert!(device(&refs).check().is_err());
@@ -89,12 +105,12 @@ mod tests {
                 rate_hz: Some(rate),
                 ..device(&["x"])
             };
-            assert!(d.check().unwrap_err().contains("rate_hz"), "{rate}");
+            assert!(d.check().unwrap_err().to_string().contains("rate_hz"), "{rate}");
         }
         let nameless = Device {
             name: String::new(),
             ..device(&["x"])
         };
-        assert!(nameless.check().unwrap_err().contains("device name"));
+        assert!(nameless.check().unwrap_err().to_string().contains("device name"));
     }
 }

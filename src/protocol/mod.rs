@@ -12,7 +12,7 @@ pub mod reply;
 mod request;
 
 pub use codec::{decode, reading_line};
-pub use device::{Device, MAX_RATE_HZ};
+pub use device::{Device, DeviceError, MAX_RATE_HZ};
 pub use error::{ErrorCode, ProtoError};
 pub use message::{CandidateMsg, GestureSummary, Message, QueryReason, Span};
 pub use reply::{Counters, Pong, Reply};

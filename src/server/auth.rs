@@ -12,15 +12,17 @@ use tokio::time::Instant;
 /// The shortest token accepted: shorter ones can be guessed.
 pub const MIN_TOKEN_LEN: usize = 16;
 
+/// A token too short to be secret, of this many bytes.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error("a token must be at least {MIN_TOKEN_LEN} bytes (got {0}); make one with `head -c 18 /dev/urandom | base64`")]
+pub struct ShortToken(pub usize);
+
 /// Refuses a token too short to be secret.
-pub fn check_token(token: &str) -> Result<(), String> {
-    if token.len() < MIN_TOKEN_LEN {
-        return Err(format!(
-            "a token must be at least {MIN_TOKEN_LEN} bytes (got {}); make one with `head -c 18 /dev/urandom | base64`",
-            token.len()
-        ));
+pub fn check_token(token: &str) -> Result<(), ShortToken> {
+    match token.len() {
+        n if n < MIN_TOKEN_LEN => Err(ShortToken(n)),
+        _ => Ok(()),
     }
-    Ok(())
 }
 
 /// Compares tokens in time independent of where they differ.

@@ -206,7 +206,7 @@ impl Server {
     /// Loads (or creates) the bank and builds the recognizer.
     pub fn load(encoder: Arc<Encoder>, model: &Config, config: ServerConfig) -> anyhow::Result<Self> {
         if let Some(token) = &config.token {
-            auth::check_token(token).map_err(anyhow::Error::msg)?;
+            auth::check_token(token)?;
         }
         let (action_tx, actions) = mpsc::channel(256);
         let opened = open(encoder, model, &config, Some(action_tx))?;

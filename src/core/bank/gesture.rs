@@ -51,32 +51,40 @@ pub struct Action {
 /// The longest action command, in bytes.
 pub const MAX_COMMAND: usize = 1024;
 
+/// An action that cannot be sent as it is meant.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ActionError {
+    /// An empty command, or one of more than one line, or with control characters.
+    #[error("an action's command must be one line, not empty, with no control characters (got {0:?})")]
+    NotOneLine(String),
+    /// A command of more than [`MAX_COMMAND`] bytes.
+    #[error("an action's command may have at most {MAX_COMMAND} bytes (got {0})")]
+    TooLong(usize),
+    /// A target not of the form host:port.
+    #[error("an action's target must be host:port, not {0:?}")]
+    BadTarget(String),
+}
+
 impl Action {
     /// Checks that the action can be sent as it is meant: a command of one non-empty line
     /// of at most [`MAX_COMMAND`] bytes with no control characters (it goes to the robot as
     /// one line, and a line break inside would make it two commands, or a terminal's escape
     /// could act on the robot's console), and a target, if any, of the form host:port with
     /// a port of 1-65535.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), ActionError> {
         let control = |c: char| c.is_control() || c == '\u{2028}' || c == '\u{2029}';
         if self.command.trim().is_empty() || self.command.contains(control) {
-            return Err(format!(
-                "an action's command must be one line, not empty, with no control characters (got {:?})",
-                self.command
-            ));
+            return Err(ActionError::NotOneLine(self.command.clone()));
         }
         if self.command.len() > MAX_COMMAND {
-            return Err(format!(
-                "an action's command may have at most {MAX_COMMAND} bytes (got {})",
-                self.command.len()
-            ));
+            return Err(ActionError::TooLong(self.command.len()));
         }
         if let Some(target) = &self.target {
             let port = target
                 .rsplit_once(':')
                 .filter(|(host, _)| !host.is_empty() && !host.contains(char::is_whitespace));
             if !port.is_some_and(|(_, p)| p.parse::<u16>().is_ok_and(|p| p > 0)) {
-                return Err(format!("an action's target must be host:port, not {target:?}"));
+                return Err(ActionError::BadTarget(target.clone()));
             }
         }
         Ok(())

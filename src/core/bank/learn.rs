@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{check_name, mean_user_fit, Bank, BankError, Example, FitModel, Gesture, Learned, Origin};
 use crate::core::hmm::{DiscreteHmm, Observations, TrainReport};
+use crate::core::BadSetting;
 
 /// The bound on examples per gesture and the drift safeguard.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -54,17 +55,17 @@ impl Default for LearningConfig {
 
 impl LearningConfig {
     /// Checks every setting's range.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), BadSetting> {
         if self.max_examples < 2 {
-            return Err(format!("max_examples must be at least 2 (got {})", self.max_examples));
+            return Err(BadSetting::new("max_examples", "at least 2", self.max_examples));
         }
         for (name, margin) in [
             ("drift_margin", self.drift_margin),
             ("readmit_margin", self.readmit_margin),
             ("admit_margin", self.admit_margin),
         ] {
-            if margin.is_some_and(|m| !(m.is_finite() && m >= 0.0)) {
-                return Err(format!("{name} must be a finite number, 0 or more, or null (off)"));
+            if let Some(m) = margin.filter(|m| !(m.is_finite() && *m >= 0.0)) {
+                return Err(BadSetting::new(name, "a finite number, 0 or more, or null (off)", m));
             }
         }
         Ok(())

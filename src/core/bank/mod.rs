@@ -21,7 +21,7 @@ pub use change::Op;
 pub use decision::{best_index, confidence, Candidate, Classification, Decision, DecisionConfig};
 use file::BankFile;
 pub use file::{BANK_FORMAT, BANK_VERSION};
-pub use gesture::{check_name, Action, Example, Gesture, Origin, MAX_COMMAND, MAX_NAME_LEN};
+pub use gesture::{check_name, Action, ActionError, Example, Gesture, Origin, MAX_COMMAND, MAX_NAME_LEN};
 use gesture::{mean_user_fit, per_symbol};
 pub use learn::{Drift, LearningConfig, Refusal, Revision, Trained, Update};
 pub use segmentation::{Segmentation, Segmentations, MAX_STREAM_CHOICES};

@@ -23,6 +23,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::recording::Recording;
+use super::BadSetting;
 use history::History;
 use noise::NoiseFloor;
 
@@ -88,14 +89,14 @@ impl SegmenterConfig {
     /// Checks ranges: times finite and not negative, thresholds finite and positive, and
     /// room for a gesture between `min_ms` and `max_ms`. A NaN would otherwise make every
     /// comparison false, and a gesture never start or never end.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), BadSetting> {
         let times = [
             ("still_ms", self.still_ms),
             ("smooth_ms", self.smooth_ms),
             ("min_ms", self.min_ms),
         ];
         if let Some((name, v)) = times.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
-            return Err(format!("{name} must be a finite number of ms, 0 or more (got {v})"));
+            return Err(BadSetting::new(*name, "a finite number of ms, 0 or more", v));
         }
         let positive = [
             ("speed_threshold", self.speed_threshold),
@@ -105,13 +106,17 @@ impl SegmenterConfig {
             ("min_speed_threshold", self.min_speed_threshold),
         ];
         if let Some((name, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
-            return Err(format!("{name} must be a finite number above 0 (got {v})"));
+            return Err(BadSetting::new(*name, "a finite number above 0", v));
         }
-        if !(self.max_ms.is_finite() && self.max_ms > self.min_ms) || self.max_readings == 0 {
-            return Err(format!(
-                "max_ms ({}) must be finite and above min_ms ({}), and max_readings ({}) at least 1",
-                self.max_ms, self.min_ms, self.max_readings
+        if !(self.max_ms.is_finite() && self.max_ms > self.min_ms) {
+            return Err(BadSetting::new(
+                "max_ms",
+                format!("finite and above min_ms ({})", self.min_ms),
+                self.max_ms,
             ));
+        }
+        if self.max_readings == 0 {
+            return Err(BadSetting::new("max_readings", "at least 1", 0));
         }
         Ok(())
     }
