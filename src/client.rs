@@ -208,10 +208,11 @@ pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
             None => seen.queries.last().ok_or_else(|| "no open query to answer".to_string()),
         }
     };
-    let answer = |q: &Query, request: fn(String, Option<String>) -> Request, label: Option<String>| {
+    // An answer's id names its query, so that the reply closes it.
+    let answer = |qid: &str, request: Request| {
         Ok(Input::Send {
-            request: Box::new(request(q.qid.clone(), label)),
-            id: Some(format!("{ANSWER_ID}{}", q.qid)),
+            request: Box::new(request),
+            id: Some(format!("{ANSWER_ID}{qid}")),
         })
     };
     let rest = |from: usize| words[from..].join(" ");
@@ -229,18 +230,13 @@ pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
         }
     };
     let word = |i: usize| words[i].to_string();
-    let confirm: fn(String, Option<String>) -> Request = |qid, _| Request::Confirm { qid };
-    let correct: fn(String, Option<String>) -> Request = |qid, label| Request::Correct {
-        qid,
-        label: label.expect("a label"),
-    };
     let request = match words.first().copied().unwrap_or("") {
         "" | "y" | "yes" => {
             let q = query()?;
             if q.guess.is_none() {
                 return Err(format!("{} has no guess to confirm: answer with n NAME", q.qid));
             }
-            return answer(q, confirm, None);
+            return answer(&q.qid, Request::Confirm { qid: q.qid.clone() });
         }
         n if n.len() == 1 && n.as_bytes()[0].is_ascii_digit() => {
             let q = query()?;
@@ -249,23 +245,35 @@ pub fn parse(line: &str, seen: &Seen) -> Result<Input, String> {
                 .candidates
                 .get(i.wrapping_sub(1))
                 .ok_or_else(|| format!("{} has no candidate {n}", q.qid))?;
-            return answer(q, correct, Some(name.clone()));
+            let label = name.clone();
+            return answer(
+                &q.qid,
+                Request::Correct {
+                    qid: q.qid.clone(),
+                    label,
+                },
+            );
         }
         "c" | "correct" => {
             need(2, "c NAME")?;
-            return answer(query()?, correct, Some(word(1)));
+            let qid = query()?.qid.clone();
+            return answer(
+                &qid,
+                Request::Correct {
+                    qid: qid.clone(),
+                    label: word(1),
+                },
+            );
         }
         "n" | "new" => {
             need(2, "n NAME [COMMAND...]")?;
-            let q = query()?;
-            return Ok(Input::Send {
-                request: Box::new(Request::New {
-                    qid: q.qid.clone(),
-                    label: word(1),
-                    action: command(2),
-                }),
-                id: Some(format!("{ANSWER_ID}{}", q.qid)),
-            });
+            let qid = query()?.qid.clone();
+            let new = Request::New {
+                qid: qid.clone(),
+                label: word(1),
+                action: command(2),
+            };
+            return answer(&qid, new);
         }
         "queries" => return Ok(Input::Say(seen.list())),
         "list" | "l" => match words.get(1) {

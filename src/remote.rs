@@ -143,6 +143,12 @@ impl Hello {
     }
 }
 
+/// Whether a message is no reply to a request of its own: a push, or an error answering no
+/// id (a refused reading).
+fn is_push(m: &Message) -> bool {
+    m.topic().is_some() || matches!(m, Message::Error { re: None, .. })
+}
+
 /// A connection to a recognizer.
 pub struct Client {
     lines: Lines<BufReader<OwnedReadHalf>>,
@@ -266,7 +272,7 @@ impl Client {
         }
         loop {
             match self.read().await {
-                Ok(m) if m.topic().is_some() || matches!(m, Message::Error { re: None, .. }) => return Ok(Some(m)),
+                Ok(m) if is_push(&m) => return Ok(Some(m)),
                 // A reply nobody waits for any more (its call was cancelled).
                 Ok(_) => continue,
                 Err(ClientError::Closed) => return Ok(None),
@@ -284,7 +290,7 @@ impl Client {
         loop {
             match self.read().await? {
                 m if want(&m) => return Ok(m),
-                m if m.topic().is_some() || matches!(m, Message::Error { re: None, .. }) => self.pushes.push_back(m),
+                m if is_push(&m) => self.pushes.push_back(m),
                 _ => {}
             }
         }
