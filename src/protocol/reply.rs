@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::core::bank::{Action, Origin, Segmentation};
+use crate::core::bank::{Action, Drift, Origin, Refusal, Segmentation};
 use crate::core::dsp::Feature;
 use crate::core::features::Normalization;
 
@@ -43,24 +43,11 @@ pub struct Queued {
 pub struct DriftReport {
     /// The gesture.
     pub gesture: String,
-    /// The user-given examples' mean ln-likelihood per symbol before.
-    pub reference: f64,
-    /// What it would have fallen to.
-    pub fit: f64,
-    /// Auto-added examples dropped.
-    pub dropped: usize,
+    /// What it saw and dropped.
+    #[serde(flatten)]
+    pub drift: Drift,
     /// When, ms since the epoch.
     pub at_ms: u64,
-}
-
-/// Why the admission gate refused an example: its fit under a model of the gesture's
-/// user-given examples, and the floor it had to reach, nats per symbol.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Refusal {
-    /// Its fit.
-    pub fit: f64,
-    /// The floor.
-    pub floor: f64,
 }
 
 /// `confirm`, `correct`, `new` (and an `undo`'s `moved_to`): the example taught.
@@ -472,5 +459,29 @@ impl Reply {
             serde_json::Value::Object(m) => m,
             other => unreachable!("a reply is an object, not {other}"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_drift_report_is_flat_on_the_wire_as_before_it_had_a_type() {
+        let report = DriftReport {
+            gesture: "A".into(),
+            drift: Drift {
+                reference: -0.5,
+                fit: -1.25,
+                dropped: 3,
+            },
+            at_ms: 7,
+        };
+        let v = serde_json::to_value(&report).unwrap();
+        assert_eq!(
+            v,
+            serde_json::json!({"gesture":"A","reference":-0.5,"fit":-1.25,"dropped":3,"at_ms":7})
+        );
+        assert_eq!(serde_json::from_value::<DriftReport>(v).unwrap(), report);
     }
 }

@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use crate::core::bank::{Action, Bank, Example, Op, Origin, Update};
-use crate::protocol::reply::{DriftReport, Refusal, Taught};
+use crate::protocol::reply::{DriftReport, Taught};
 use crate::protocol::{ErrorCode, Message, ProtoError};
 use crate::server::store::{Change, Durability};
 
@@ -114,10 +114,7 @@ impl Recognizer {
                 created: false,
                 train_ms,
                 example: None,
-                refused: Some(Refusal {
-                    fit: r.fit,
-                    floor: r.floor,
-                }),
+                refused: Some(r),
                 drift: None,
                 stream: None,
             };
@@ -179,9 +176,7 @@ impl Recognizer {
             self.stats.drift_resets += 1;
             let report = DriftReport {
                 gesture: label.to_string(),
-                reference: d.reference,
-                fit: d.fit,
-                dropped: d.dropped,
+                drift: d.clone(),
                 at_ms: now_ms(),
             };
             tracing::warn!(gesture = %label, reference = d.reference, fit = d.fit, dropped = d.dropped, "drift: retrained from user-given examples only");
